@@ -1,0 +1,16 @@
+"""The guidance-by-repulsion model: kernels, symbolic dynamics, schedules, simulation and analysis."""
+
+from .herding import HerdingModel, StateLayout
+from .kernels import ESCOBEDO_2016, KERNEL_SETS, KO_ZUAZUA_2020, KernelSet, kernel_set
+from .schedules import ConstantSchedule, FeedbackSchedule, OffBangOffSchedule, PiecewiseSchedule, Schedule, Segment
+from .feedback import FeedbackLaw, HerdingFeedback, herd_radius
+from .simulation import SimulationError, Simulator, simulate
+from .trajectory import Trajectory, csv_header, read_trajectory_csv, write_trajectory_csv
+
+__all__ = [
+    "HerdingModel", "StateLayout", "KernelSet", "KERNEL_SETS", "KO_ZUAZUA_2020", "ESCOBEDO_2016", "kernel_set",
+    "Schedule", "Segment", "ConstantSchedule", "OffBangOffSchedule", "PiecewiseSchedule", "FeedbackSchedule",
+    "FeedbackLaw", "HerdingFeedback", "herd_radius",
+    "simulate", "Simulator", "SimulationError",
+    "Trajectory", "csv_header", "write_trajectory_csv", "read_trajectory_csv",
+]
