@@ -1,0 +1,140 @@
+"""Optimal control problems of the herding model: what is minimised, over which horizon, within which bounds.
+
+Guidance (the paper's OCP0)::
+
+    J = (1/N) sum_i |u_ei(t_f) - u_f|^2 + (delta_running / M) sum_j int kappa_c_j^2 dt + delta_time t_f
+
+Stabilisation (Section 4.4), over a fixed horizon::
+
+    J = (1/N) sum_i int |u_ei - u_f|^2 dt + delta_state int (1/N) sum_i |u_ei'|^2 dt
+        + delta_state int (1/M) sum_j (|u_dj - u_f|^2 + |u_dj'|^2) dt
+        + (delta_running / M) sum_j int kappa_c_j^2 dt
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from models import HerdingModel
+
+__all__ = ["Horizon", "ControlBounds", "GuidanceProblem", "StabilizationProblem", "DEFAULT_REACH_TOLERANCE"]
+
+DEFAULT_REACH_TOLERANCE = 0.05
+
+
+def _pair(name, value) -> tuple[float, float]:
+    arr = np.asarray(value, dtype=float).ravel()
+    if arr.shape != (2,):
+        raise ValueError(f"{name} must be a pair [lower, upper] (got {np.asarray(value).tolist()})")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite numbers (got {arr.tolist()})")
+    if arr[0] > arr[1]:
+        raise ValueError(f"{name} = {arr.tolist()} is inverted: give [lower, upper] with lower <= upper")
+    return float(arr[0]), float(arr[1])
+
+
+@dataclass(frozen=True)
+class Horizon:
+    """A fixed final time (``final_time`` a number) or a free one within ``bounds``."""
+
+    final_time: float | None = None
+    bounds: tuple[float, float] = (0.5, 30.0)
+
+    def __post_init__(self):
+        lo, hi = _pair("horizon bounds", self.bounds)
+        if lo <= 0:
+            raise ValueError(f"horizon bounds = [{lo}, {hi}]: the lower bound on t_f must be > 0")
+        object.__setattr__(self, "bounds", (lo, hi))
+        if self.final_time is not None:
+            t = float(self.final_time)
+            if not np.isfinite(t) or t <= 0:
+                raise ValueError(f"final_time = {self.final_time} must be a finite number > 0, or \"free\"")
+            object.__setattr__(self, "final_time", t)
+
+    @property
+    def free(self) -> bool:
+        return self.final_time is None
+
+
+@dataclass(frozen=True)
+class ControlBounds:
+    """Bounds per control, the same for every driver; equal bounds fix a control (``pursuit=(1, 1)`` is kappa_p = 1)."""
+
+    pursuit: tuple[float, float] = (0.0, 1.0)
+    circumvention: tuple[float, float] = (-5.0, 5.0)
+
+    def __post_init__(self):
+        object.__setattr__(self, "pursuit", _pair("controls.pursuit", self.pursuit))
+        object.__setattr__(self, "circumvention", _pair("controls.circumvention", self.circumvention))
+
+
+def _check_common(problem):
+    if not isinstance(problem.model, HerdingModel):
+        raise TypeError("model must be a models.HerdingModel")
+    x0 = np.asarray(problem.x0, dtype=float).ravel()
+    if x0.shape != (problem.model.n_states,):
+        raise ValueError(f"initial state must have {problem.model.n_states} entries, got {x0.size}")
+    object.__setattr__(problem, "x0", x0)
+    target = np.asarray(problem.target, dtype=float).ravel()
+    if target.shape != (2,) or not np.all(np.isfinite(target)):
+        raise ValueError(f"objective.target must be two finite numbers [x, y] (got {np.asarray(problem.target).tolist()})")
+    object.__setattr__(problem, "target", target)
+    for name in ("delta_running", "delta_time", "delta_state"):
+        if hasattr(problem, name):
+            v = float(getattr(problem, name))
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"objective.{name} = {v} must be a finite number >= 0")
+            object.__setattr__(problem, name, v)
+    tol = float(problem.reach_tolerance)
+    if not np.isfinite(tol) or tol <= 0:
+        raise ValueError(f"reach_tolerance = {tol} must be > 0")
+
+
+@dataclass(frozen=True)
+class GuidanceProblem:
+    """Bring the evaders to ``target`` at the final time (cost OCP0 of the paper)."""
+
+    model: HerdingModel
+    x0: np.ndarray
+    target: np.ndarray
+    delta_running: float = 0.001
+    delta_time: float = 0.01
+    horizon: Horizon = field(default_factory=Horizon)
+    controls: ControlBounds = field(default_factory=ControlBounds)
+    reach_tolerance: float = DEFAULT_REACH_TOLERANCE
+    name: str = "guidance"
+
+    kind = "guidance"
+
+    def __post_init__(self):
+        _check_common(self)
+
+
+@dataclass(frozen=True)
+class StabilizationProblem:
+    """Hold the herd and the drivers near ``target`` over a fixed horizon (Section 4.4)."""
+
+    model: HerdingModel
+    x0: np.ndarray
+    target: np.ndarray
+    final_time: float = 40.0
+    delta_running: float = 0.1
+    delta_state: float = 0.1
+    controls: ControlBounds = field(default_factory=ControlBounds)
+    reach_tolerance: float = DEFAULT_REACH_TOLERANCE
+    name: str = "stabilization"
+
+    kind = "stabilization"
+
+    def __post_init__(self):
+        _check_common(self)
+        t = float(self.final_time)
+        if not np.isfinite(t) or t <= 0:
+            raise ValueError(f"final_time = {self.final_time} must be a finite number > 0 (stabilisation has a fixed horizon)")
+        object.__setattr__(self, "final_time", t)
+
+    @property
+    def horizon(self) -> Horizon:
+        return Horizon(final_time=self.final_time, bounds=(self.final_time, self.final_time))

@@ -1,0 +1,124 @@
+"""The result of a solve: trajectory, controls, cost terms, solver status, verification."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from models import PiecewiseSchedule, Trajectory, simulate
+
+__all__ = ["Solution", "SUCCESS_STATUSES", "ACCEPTABLE_STATUS"]
+
+SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+ACCEPTABLE_STATUS = "Solved_To_Acceptable_Level"
+# Relative distance under which a variable counts as at its bound.
+_ACTIVE_TOL = 1e-6
+
+
+@dataclass
+class Solution:
+    """An optimal (or last) iterate of a transcribed problem.
+
+    Attributes
+    ----------
+    problem, method : what was solved, and how
+    times : (K+1,) array, physical node times
+    states : (K+1, n_states) array, the solution's own states at the nodes
+    kappa_p, kappa_c : (K+1, M) arrays; row k acts on [t_k, t_{k+1}), the last row repeats the last interval's
+    final_time : float
+    cost : dict, the cost terms as they enter J (``total`` and guidance ``terminal``/``running``/``time`` or
+        stabilisation ``evaders``/``state``/``running``)
+    running_unweighted : float, (1/M) sum_j int kappa_c_j^2 dt (the paper's "running cost")
+    status : str, the solver's own word; ``success`` True for ``Solve_Succeeded`` and ``Solved_To_Acceptable_Level``
+    iterations : int
+    seconds : dict, ``build``, ``warm_start``, ``solve``, ``verify``
+    verification : dict, ``max_position_error``: largest gap between the solution's positions and a
+        re-simulation of its controls by CVODES, at the nodes
+    warnings : list of str
+    """
+
+    problem: object
+    method: object
+    times: np.ndarray
+    states: np.ndarray
+    kappa_p: np.ndarray
+    kappa_c: np.ndarray
+    final_time: float
+    cost: dict
+    running_unweighted: float
+    status: str
+    iterations: int
+    seconds: dict
+    verification: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+    warm_start: dict = field(default_factory=dict)
+    raw: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def success(self) -> bool:
+        return self.status in SUCCESS_STATUSES
+
+    @property
+    def model(self):
+        return self.problem.model
+
+    @property
+    def layout(self):
+        return self.model.layout
+
+    def schedule(self) -> PiecewiseSchedule:
+        """The optimal controls as a piecewise-constant schedule."""
+        return PiecewiseSchedule(self.times, self.kappa_p[:-1].T, self.kappa_c[:-1].T)
+
+    def trajectory(self) -> Trajectory:
+        """The solution's own states and controls at the nodes."""
+        return Trajectory(self.times, self.states, self.kappa_p, self.kappa_c, self.model, resample_fn=self.sample)
+
+    def sample(self, times) -> Trajectory:
+        """Re-simulate the optimal controls with the adaptive integrator on any grid in [0, t_f]."""
+        return simulate(self.model, self.problem.x0, self.schedule(), self.final_time, times=np.asarray(times, float))
+
+    def resimulate(self) -> Trajectory:
+        return self.sample(self.times)
+
+    @property
+    def evaders_final(self) -> np.ndarray:
+        return self.layout.evader_positions(self.states[-1])
+
+    @property
+    def drivers_final(self) -> np.ndarray:
+        return self.layout.driver_positions(self.states[-1])
+
+    @property
+    def miss(self) -> float:
+        """Largest evader distance to the target at t_f."""
+        return float(np.max(np.linalg.norm(self.evaders_final - self.problem.target, axis=1)))
+
+    @property
+    def reached(self) -> bool:
+        return self.miss <= self.problem.reach_tolerance
+
+    def active_bounds(self) -> dict:
+        """Which bounds the solution touches: t_f (lower/upper/None) and the fraction of control intervals at each bound."""
+        out = {}
+        h = self.problem.horizon
+        if getattr(h, "free", False):
+            lo, hi = h.bounds
+            scale = max(1.0, abs(hi))
+            out["final_time"] = "upper" if hi - self.final_time <= _ACTIVE_TOL * scale else "lower" if self.final_time - lo <= _ACTIVE_TOL * scale else None
+        else:
+            out["final_time"] = "fixed"
+        for name, values, (lo, hi) in (
+            ("kappa_p", self.kappa_p[:-1], self.problem.controls.pursuit),
+            ("kappa_c", self.kappa_c[:-1], self.problem.controls.circumvention),
+        ):
+            if hi - lo <= 0:
+                out[name] = {"fixed": True}
+                continue
+            tol = _ACTIVE_TOL * max(1.0, hi - lo) + 1e-7
+            out[name] = {"lower": float(np.mean(values <= lo + tol)), "upper": float(np.mean(values >= hi - tol))}
+        return out
+
+    def max_abs(self, name: str = "kappa_c") -> float:
+        return float(np.max(np.abs(getattr(self, name)[:-1])))

@@ -1,0 +1,397 @@
+"""Warm starts: initial guesses that fill every NLP variable.
+
+A warm start gives a final time and a control schedule; the solve turns the
+schedule into one value per interval (its exact interval averages) and fills
+the states at every node and collocation point by simulating those
+piecewise-constant controls with the adaptive integrator, so the initial guess
+is feasible up to the integration error.
+
+* :class:`ConstantWarmStart` -- kappa_p = 1 and one constant kappa_c; when not
+  given, ``(kappa_c, t_f)`` are found by a small NLP that puts the evaders'
+  barycenter on the target (what the paper did with fmincon).
+* :class:`OffBangOffWarmStart` -- kappa_c on over ``[t_on, t_off)``; ``t_off`` and
+  ``t_f`` found by a small NLP when not given (the paper's Figure 3).
+* :class:`PiecewiseWarmStart` -- controls given by hand.
+* :class:`FeedbackWarmStart` -- the feedback law of Section 5, run until the
+  barycenter is closest to the target.
+* :class:`SolutionWarmStart` -- a previous solution (any grid, any method).
+* :class:`NoWarmStart` -- states held at the initial state, kappa_p = 1,
+  kappa_c = 0: the naive guess, for comparison only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from models import ConstantSchedule, FeedbackSchedule, HerdingFeedback, OffBangOffSchedule, PiecewiseSchedule, read_trajectory_csv, simulate
+
+__all__ = [
+    "WarmStart",
+    "ConstantWarmStart",
+    "OffBangOffWarmStart",
+    "PiecewiseWarmStart",
+    "FeedbackWarmStart",
+    "SolutionWarmStart",
+    "NoWarmStart",
+    "interval_averages",
+    "WarmStartError",
+]
+
+# Fixed-step RK4 steps per time unit for the small fitting NLPs (the fit is
+# only a guess; the transcription refines it).
+_STEPS_PER_TIME = 25
+
+
+class WarmStartError(ValueError):
+    """A warm start could not be built (e.g. no constant control reaches the target)."""
+
+
+def stability_bound(model, kappa_p: float = 1.0) -> float:
+    """``nu sqrt(kappa_p gamma_m)``: constant kappa_c above it does not settle into a rotation (Theorem 2.1)."""
+    nu = min(model.driver_friction + model.evader_friction)
+    return float(nu * np.sqrt(kappa_p * model.kernels.gamma_m))
+
+
+def _rollout(model, n_steps: int) -> ca.Function:
+    """``(x0, kappa_p, kappa_c, duration) -> states (nx, n_steps + 1)`` by fixed-step RK4, constant controls."""
+    f = model.function()
+    x, kp, kc = model.symbols()
+    T = ca.SX.sym("T")
+    h = T / n_steps
+    step = ca.Function("rk4", [x, kp, kc, T], [_rk4(f, x, kp, kc, h)])
+    xs = ca.MX.sym("x0", model.n_states)
+    kpm, kcm, Tm = ca.MX.sym("kp", model.n_drivers), ca.MX.sym("kc", model.n_drivers), ca.MX.sym("T")
+    acc = step.mapaccum("roll", n_steps)
+    traj = acc(xs, ca.repmat(kpm, 1, n_steps), ca.repmat(kcm, 1, n_steps), Tm)
+    return ca.Function("rollout", [xs, kpm, kcm, Tm], [ca.horzcat(xs, traj)])
+
+
+def _rk4(f, x, kp, kc, h):
+    k1 = f(x, kp, kc)
+    k2 = f(x + h / 2 * k1, kp, kc)
+    k3 = f(x + h / 2 * k2, kp, kc)
+    k4 = f(x + h * k3, kp, kc)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _barycenter(model, X):
+    L = model.layout
+    return sum(X[L.evader_position(i), :] for i in range(model.n_evaders)) / model.n_evaders
+
+
+def _fit(objective_of, x_guess, lower, upper) -> np.ndarray:
+    """Least-squares fit of a few parameters with IPOPT (quiet)."""
+    p = ca.MX.sym("p", len(x_guess))
+    solver = ca.nlpsol("fit", "ipopt", {"x": p, "f": objective_of(p)}, {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12, "ipopt.max_iter": 200})
+    sol = solver(x0=x_guess, lbx=lower, ubx=upper)
+    return np.asarray(sol["x"]).ravel()
+
+
+class WarmStart:
+    """Interface: ``initial(problem) -> (final_time, schedule)``; ``simulated`` says whether states come from simulation."""
+
+    kind = "base"
+    simulated = True
+
+    def initial(self, problem):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def describe(self) -> dict:
+        return {"kind": self.kind}
+
+
+def _final_time_in_bounds(problem, t: float, what: str) -> float:
+    lo, hi = problem.horizon.bounds
+    if problem.horizon.free:
+        if not lo <= t <= hi:
+            raise WarmStartError(f"{what}: its final time {t:.4g} is outside the t_f bounds [{lo:g}, {hi:g}]; widen horizon.bounds or give warm_start.final_time")
+        return t
+    return problem.horizon.final_time
+
+
+@dataclass(frozen=True)
+class ConstantWarmStart(WarmStart):
+    """kappa_p = 1 (or the upper pursuit bound) and constant kappa_c.
+
+    Parameters
+    ----------
+    kappa_c : float or sequence (one per driver), optional
+        When None, found with ``final_time`` by the barycenter fit.
+    final_time : float, optional
+    """
+
+    kappa_c: float | Sequence[float] | None = None
+    final_time: float | None = None
+    kind = "constant"
+
+    def describe(self):
+        return {"kind": self.kind, "kappa_c": self.kappa_c, "final_time": self.final_time}
+
+    def fit(self, problem) -> tuple[float, float]:
+        """``(kappa_c, t_f)`` that put the barycenter on the target with kappa_p fixed (scan, then IPOPT)."""
+        model, x0 = problem.model, problem.x0
+        kp_val = problem.controls.pursuit[1]
+        lo_c, hi_c = problem.controls.circumvention
+        bound = 0.98 * stability_bound(model, kp_val)
+        lo_c, hi_c = max(lo_c, -bound), min(hi_c, bound)
+        t_lo, t_hi = problem.horizon.bounds
+        if not problem.horizon.free:
+            t_lo = t_hi = problem.horizon.final_time
+        n = max(50, int(_STEPS_PER_TIME * t_hi))
+        roll = _rollout(model, n)
+        kp = np.full(model.n_drivers, kp_val)
+        target = np.asarray(problem.target)
+        best = (np.inf, None, None)
+        times = np.linspace(0, t_hi, n + 1)
+        ok = (times >= t_lo - 1e-12) & (times <= t_hi + 1e-12)
+        candidates = np.linspace(lo_c, hi_c, 61) if self.kappa_c is None else [None]
+        for kc in candidates:
+            kcv = np.full(model.n_drivers, kc) if kc is not None else np.broadcast_to(np.asarray(self.kappa_c, float), (model.n_drivers,))
+            X = np.asarray(roll(x0, kp, kcv, t_hi))
+            if not np.all(np.isfinite(X)):
+                continue
+            c = np.asarray(_barycenter(model, X)).T
+            dist = np.where(ok, np.linalg.norm(c - target, axis=1), np.inf)
+            k = int(np.argmin(dist))
+            if dist[k] < best[0]:
+                best = (dist[k], kcv[0], times[k])
+        if best[1] is None:
+            raise WarmStartError("constant warm start: every candidate control made the simulation fail; give warm_start.kappa_c and final_time")
+        kc0, t0 = best[1], best[2]
+        m = max(50, int(_STEPS_PER_TIME * max(t0, 1.0)))
+        roll_m = _rollout(model, m)
+
+        def miss(p):
+            kcv = ca.repmat(p[0], model.n_drivers, 1) if self.kappa_c is None else ca.DM(np.broadcast_to(np.asarray(self.kappa_c, float), (model.n_drivers,)))
+            X = roll_m(x0, kp, kcv, p[1])
+            return ca.sumsqr(_barycenter(model, X[:, -1]) - target)
+
+        lower = [lo_c if self.kappa_c is None else kc0, t_lo]
+        upper = [hi_c if self.kappa_c is None else kc0, t_hi]
+        kc_fit, t_fit = _fit(miss, [kc0, t0], lower, upper)
+        return float(kc_fit), float(t_fit)
+
+    def initial(self, problem):
+        model = problem.model
+        kp_val = problem.controls.pursuit[1]
+        if self.kappa_c is not None and self.final_time is not None:
+            kc, tf = self.kappa_c, float(self.final_time)
+        elif self.kappa_c is None and self.final_time is not None and not problem.horizon.free:
+            kc, tf = self.fit(problem)[0], problem.horizon.final_time
+        else:
+            kc, tf = self.fit(problem)
+        if self.final_time is not None:
+            tf = float(self.final_time)
+        return _final_time_in_bounds(problem, tf, "constant warm start"), ConstantSchedule(kp_val, kc)
+
+
+@dataclass(frozen=True)
+class OffBangOffWarmStart(WarmStart):
+    """kappa_c on over ``[t_on, t_off)``, kappa_p constant; ``t_off``, ``t_f`` fitted when not given."""
+
+    t_on: float = 2.0
+    kappa_c: float = 1.0
+    t_off: float | None = None
+    final_time: float | None = None
+    kind = "off-bang-off"
+
+    def describe(self):
+        return {"kind": self.kind, "t_on": self.t_on, "kappa_c": self.kappa_c, "t_off": self.t_off, "final_time": self.final_time}
+
+    def fit(self, problem) -> tuple[float, float]:
+        """``(t_off, t_f)`` minimising the barycenter's miss (scan over t_off, then IPOPT)."""
+        return fit_off_bang_off(problem.model, problem.x0, problem.target, self.t_on, self.kappa_c, problem.controls.pursuit[1], problem.horizon.bounds)
+
+    def initial(self, problem):
+        kp_val = problem.controls.pursuit[1]
+        if self.t_off is None or self.final_time is None:
+            t_off, tf = self.fit(problem)
+            t_off = t_off if self.t_off is None else self.t_off
+            tf = tf if self.final_time is None else self.final_time
+        else:
+            t_off, tf = self.t_off, self.final_time
+        tf = _final_time_in_bounds(problem, float(tf), "off-bang-off warm start")
+        return tf, OffBangOffSchedule(self.t_on, min(t_off, tf), self.kappa_c, kp_val)
+
+
+def fit_off_bang_off(model, x0, target, t_on, kappa_c, kappa_p=1.0, final_time_bounds=(0.5, 30.0)) -> tuple[float, float]:
+    """Switching-off time and final time of an off-bang-off control that bring the barycenter to ``target``.
+
+    Returns ``(t_off, t_f)`` with ``t_on <= t_off <= t_f`` and ``t_f`` within the bounds.
+    """
+    t_lo, t_hi = final_time_bounds
+    target = np.asarray(target, float)
+    kp = np.full(model.n_drivers, kappa_p)
+    on = np.full(model.n_drivers, kappa_c)
+    off = np.zeros(model.n_drivers)
+    if t_on >= t_hi:
+        raise WarmStartError(f"off-bang-off: t_on = {t_on} is past the largest final time {t_hi}")
+    n1 = max(10, int(_STEPS_PER_TIME * t_on))
+    x_on = np.asarray(_rollout(model, n1)(x0, kp, off, t_on))[:, -1] if t_on > 0 else np.asarray(x0, float)
+    span = t_hi - t_on
+    n2 = max(50, int(_STEPS_PER_TIME * span))
+    X2 = np.asarray(_rollout(model, n2)(x_on, kp, on, span))
+    t_offs = t_on + np.linspace(0, span, n2 + 1)
+    roll3 = _rollout(model, n2)
+    best = (np.inf, None, None)
+    for k in range(0, n2 + 1, max(1, n2 // 120)):
+        rest = t_hi - t_offs[k]
+        if rest <= 0:
+            continue
+        X3 = np.asarray(roll3(X2[:, k], kp, off, rest))
+        if not np.all(np.isfinite(X3)):
+            continue
+        times = t_offs[k] + np.linspace(0, rest, n2 + 1)
+        dist = np.linalg.norm(np.asarray(_barycenter(model, X3)).T - target, axis=1)
+        dist[times < t_lo] = np.inf
+        j = int(np.argmin(dist))
+        if dist[j] < best[0]:
+            best = (dist[j], t_offs[k], times[j])
+    if best[1] is None:
+        raise WarmStartError("off-bang-off warm start: no switching time gave a finite simulation; give t_off and final_time")
+    t_off0, tf0 = best[1], best[2]
+    m2 = max(20, int(_STEPS_PER_TIME * max(t_off0 - t_on, 0.5)))
+    m3 = max(20, int(_STEPS_PER_TIME * max(tf0 - t_off0, 0.5)))
+    r2, r3 = _rollout(model, m2), _rollout(model, m3)
+
+    def miss(p):
+        X2 = r2(x_on, kp, on, p[0])
+        X3 = r3(X2[:, -1], kp, off, p[1])
+        return ca.sumsqr(_barycenter(model, X3[:, -1]) - target)
+
+    d2, d3 = _fit(miss, [t_off0 - t_on, tf0 - t_off0], [0.0, 0.0], [t_hi - t_on, t_hi - t_on])
+    t_off, tf = t_on + d2, t_on + d2 + d3
+    if tf < t_lo or tf > t_hi:
+        t_off, tf = t_off0, tf0
+    return float(t_off), float(tf)
+
+
+@dataclass(frozen=True)
+class PiecewiseWarmStart(WarmStart):
+    """Controls by hand: value k on ``[times[k], times[k+1])``; the final time is ``times[-1]``."""
+
+    times: Sequence[float]
+    kappa_p: Sequence
+    kappa_c: Sequence
+    kind = "piecewise"
+
+    def describe(self):
+        return {"kind": self.kind, "times": list(map(float, self.times)), "kappa_p": np.asarray(self.kappa_p).tolist(), "kappa_c": np.asarray(self.kappa_c).tolist()}
+
+    def initial(self, problem):
+        schedule = PiecewiseSchedule(self.times, self.kappa_p, self.kappa_c)
+        schedule.segments(problem.model.n_drivers, float(self.times[-1]))  # shape check now
+        return _final_time_in_bounds(problem, float(self.times[-1]), "piecewise warm start"), schedule
+
+
+@dataclass(frozen=True)
+class FeedbackWarmStart(WarmStart):
+    """The feedback law of Section 5 (gain kappa_bar_c, optional release thresholds).
+
+    Without ``final_time``, the run stops at the closest approach of the
+    barycenter to the target within the t_f bounds.
+    """
+
+    gain: float = 3.0
+    release: tuple[float, float] | None = None
+    final_time: float | None = None
+    kind = "feedback"
+
+    def describe(self):
+        return {"kind": self.kind, "gain": self.gain, "release": None if self.release is None else list(self.release), "final_time": self.final_time}
+
+    def initial(self, problem):
+        law = HerdingFeedback(tuple(problem.target), gain=self.gain, release=self.release, kappa_p=problem.controls.pursuit[1])
+        lo, hi = problem.horizon.bounds
+        if self.final_time is not None:
+            tf = float(self.final_time)
+        elif not problem.horizon.free:
+            tf = problem.horizon.final_time
+        else:
+            traj = simulate(problem.model, problem.x0, FeedbackSchedule(law), hi, samples=int(50 * hi) + 1)
+            dist = np.linalg.norm(traj.barycenter() - problem.target, axis=1)
+            dist[traj.times < lo] = np.inf
+            tf = float(traj.times[int(np.argmin(dist))])
+        return _final_time_in_bounds(problem, tf, "feedback warm start"), FeedbackSchedule(law)
+
+
+@dataclass(frozen=True)
+class SolutionWarmStart(WarmStart):
+    """A previous solution's controls and final time, onto this method's grid.
+
+    ``source`` is a :class:`ocp.solution.Solution` or a path to its ``trajectory.csv``.
+    """
+
+    source: object
+    kind = "solution"
+
+    def describe(self):
+        return {"kind": self.kind, "path": str(self.source) if not hasattr(self.source, "times") else "<solution>"}
+
+    def initial(self, problem):
+        M = problem.model.n_drivers
+        if hasattr(self.source, "times"):
+            times, kp, kc = self.source.times, self.source.kappa_p, self.source.kappa_c
+        else:
+            cols = read_trajectory_csv(self.source)
+            times = cols["t"]
+            try:
+                kp = np.column_stack([cols[f"kappa_p{j}"] for j in range(1, M + 1)])
+                kc = np.column_stack([cols[f"kappa_c{j}"] for j in range(1, M + 1)])
+            except KeyError:
+                raise WarmStartError(f"warm start {self.source}: its columns do not match {M} driver(s)") from None
+        times = np.asarray(times, float)
+        schedule = PiecewiseSchedule(times, np.asarray(kp)[:-1].T, np.asarray(kc)[:-1].T)
+        tf = float(times[-1])
+        if problem.horizon.free:
+            lo, hi = problem.horizon.bounds
+            tf = min(max(tf, lo), hi)
+        return _final_time_in_bounds(problem, tf, "solution warm start"), schedule
+
+
+@dataclass(frozen=True)
+class NoWarmStart(WarmStart):
+    """States held at the initial state, kappa_p at its upper bound, kappa_c = 0, t_f mid-bounds."""
+
+    kind = "none"
+    simulated = False
+
+    def initial(self, problem):
+        lo, hi = problem.horizon.bounds
+        tf = 0.5 * (lo + hi) if problem.horizon.free else problem.horizon.final_time
+        return tf, ConstantSchedule(problem.controls.pursuit[1], 0.0)
+
+
+def interval_averages(schedule, model, x0, final_time: float, intervals: int) -> tuple[np.ndarray, np.ndarray]:
+    """Average of each control over each of K equal intervals: arrays (M, K).
+
+    Exact for constant, off-bang-off and piecewise schedules; for feedback, the
+    controls are simulated and averaged by the trapezoid rule.
+    """
+    M, K = model.n_drivers, int(intervals)
+    grid = np.linspace(0.0, final_time, K + 1)
+    segments = schedule.segments(M, final_time)
+    if any(s.law is not None for s in segments):
+        fine = np.linspace(0.0, final_time, 20 * K + 1)
+        traj = simulate(model, x0, schedule, final_time, times=fine)
+        kp = np.zeros((M, K))
+        kc = np.zeros((M, K))
+        for k in range(K):
+            sel = (traj.times >= grid[k]) & (traj.times <= grid[k + 1])
+            kp[:, k] = traj.kappa_p[sel].mean(axis=0)
+            kc[:, k] = traj.kappa_c[sel].mean(axis=0)
+        return kp, kc
+    kp = np.zeros((M, K))
+    kc = np.zeros((M, K))
+    for s in segments:
+        for k in range(K):
+            overlap = min(s.t_end, grid[k + 1]) - max(s.t_start, grid[k])
+            if overlap > 0:
+                kp[:, k] += overlap * s.kappa_p
+                kc[:, k] += overlap * s.kappa_c
+    h = np.diff(grid)
+    return kp / h, kc / h
