@@ -145,10 +145,11 @@ class ConstantWarmStart(WarmStart):
         roll = _rollout(model, n)
         kp = np.full(model.n_drivers, kp_val)
         target = np.asarray(problem.target)
-        best = (np.inf, None, None)
         times = np.linspace(0, t_hi, n + 1)
         ok = (times >= t_lo - 1e-12) & (times <= t_hi + 1e-12)
         candidates = np.linspace(lo_c, hi_c, 61) if self.kappa_c is None else [None]
+        passes = []  # (distance, time, kappa_c) of each candidate's closest pass
+        close = 0.05 * max(1.0, float(np.linalg.norm(target - np.asarray(_barycenter(model, x0[:, None])).ravel())))
         for kc in candidates:
             kcv = np.full(model.n_drivers, kc) if kc is not None else np.broadcast_to(np.asarray(self.kappa_c, float), (model.n_drivers,))
             X = np.asarray(roll(x0, kp, kcv, t_hi))
@@ -156,9 +157,14 @@ class ConstantWarmStart(WarmStart):
                 continue
             c = np.asarray(_barycenter(model, X)).T
             dist = np.where(ok, np.linalg.norm(c - target, axis=1), np.inf)
-            k = int(np.argmin(dist))
-            if dist[k] < best[0]:
-                best = (dist[k], kcv[0], times[k])
+            # The first pass near the target, not a later one after more turns:
+            # that is the short, cheap solution the paper starts from.
+            near = np.flatnonzero(dist < close)
+            k = int(near[0] + np.argmin(dist[near[0] : near[0] + max(1, n // 20)])) if near.size else int(np.argmin(dist))
+            passes.append((dist[k], times[k], kcv[0]))
+        near_passes = [p for p in passes if p[0] < close]
+        best = min(near_passes, key=lambda p: p[1]) if near_passes else min(passes, default=(np.inf, None, None))
+        best = (best[0], best[2], best[1])
         if best[1] is None:
             raise WarmStartError("constant warm start: every candidate control made the simulation fail; give warm_start.kappa_c and final_time")
         kc0, t0 = best[1], best[2]
@@ -237,8 +243,9 @@ def fit_off_bang_off(model, x0, target, t_on, kappa_c, kappa_p=1.0, final_time_b
     X2 = np.asarray(_rollout(model, n2)(x_on, kp, on, span))
     t_offs = t_on + np.linspace(0, span, n2 + 1)
     roll3 = _rollout(model, n2)
-    best = (np.inf, None, None)
-    for k in range(0, n2 + 1, max(1, n2 // 120)):
+    close = 0.05 * max(1.0, float(np.linalg.norm(target - np.asarray(_barycenter(model, np.asarray(x0, float)[:, None])).ravel())))
+    passes = []  # (distance, t_off, t_f) of each candidate's closest pass
+    for k in range(0, n2 + 1, max(1, n2 // 240)):
         rest = t_hi - t_offs[k]
         if rest <= 0:
             continue
@@ -249,8 +256,10 @@ def fit_off_bang_off(model, x0, target, t_on, kappa_c, kappa_p=1.0, final_time_b
         dist = np.linalg.norm(np.asarray(_barycenter(model, X3)).T - target, axis=1)
         dist[times < t_lo] = np.inf
         j = int(np.argmin(dist))
-        if dist[j] < best[0]:
-            best = (dist[j], t_offs[k], times[j])
+        passes.append((dist[j], t_offs[k], times[j]))
+    # The earliest final time among the passes that come close: fewer turns, as in the paper.
+    near_passes = [p for p in passes if p[0] < close]
+    best = min(near_passes, key=lambda p: p[2]) if near_passes else min(passes, default=(np.inf, None, None))
     if best[1] is None:
         raise WarmStartError("off-bang-off warm start: no switching time gave a finite simulation; give t_off and final_time")
     t_off0, tf0 = best[1], best[2]
