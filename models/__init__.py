@@ -5,6 +5,7 @@ from .kernels import ESCOBEDO_2016, KERNEL_SETS, KO_ZUAZUA_2020, KernelSet, kern
 from .schedules import ConstantSchedule, FeedbackSchedule, OffBangOffSchedule, PiecewiseSchedule, Schedule, Segment
 from .feedback import FeedbackLaw, HerdingFeedback, herd_radius
 from .simulation import SimulationError, Simulator, simulate
+from .analysis import CircumventionOrbit, analyze, circumvention_orbit, circumvention_radius, pursuit_radius, pursuit_velocity, stability_bound
 from .trajectory import Trajectory, csv_header, read_trajectory_csv, write_trajectory_csv
 
 __all__ = [
@@ -12,5 +13,6 @@ __all__ = [
     "Schedule", "Segment", "ConstantSchedule", "OffBangOffSchedule", "PiecewiseSchedule", "FeedbackSchedule",
     "FeedbackLaw", "HerdingFeedback", "herd_radius",
     "simulate", "Simulator", "SimulationError",
+    "analyze", "pursuit_radius", "stability_bound", "circumvention_radius", "circumvention_orbit", "CircumventionOrbit", "pursuit_velocity",
     "Trajectory", "csv_header", "write_trajectory_csv", "read_trajectory_csv",
 ]

@@ -1,9 +1,14 @@
-"""State-feedback laws for the simulation (Section 5 of the paper).
+"""State-feedback laws for the simulation (Section 5 of the paper), and what their runs give.
 
 A law gives ``(kappa_p, kappa_c)`` as CasADi expressions of the state for each
 of its discrete modes.  A law with more than one mode (hysteresis) also gives a
 switch function per mode: the simulation switches to ``next_mode(mode)`` at
 the first time the switch function becomes positive, located by bisection.
+
+:func:`feedback_report` reads a simulated run (closest approach of the
+barycenter to the target, the running cost up to then, herd radius,
+releases); :func:`feedback_scenario` builds the paper's feedback experiments
+(Figures 16--19) by name.
 """
 
 from __future__ import annotations
@@ -14,12 +19,29 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-__all__ = ["FeedbackLaw", "HerdingFeedback", "herd_radius"]
+__all__ = [
+    "FeedbackLaw",
+    "HerdingFeedback",
+    "herd_radius",
+    "feedback_report",
+    "FeedbackScenario",
+    "feedback_scenario",
+    "FEEDBACK_SCENARIOS",
+]
 
 # Smoothing of the norms in the denominators: the law is undefined where the
 # barycenter sits on the target or a driver sits on the barycenter.  There the
-# numerator vanishes too, so the guarded law gives kappa_c = 0.
+# numerator vanishes too, so the guarded law gives kappa_c = 0, and
+# |a . b^perp| <= |a| |b| <= sqrt(|a|^2 + g^2) sqrt(|b|^2 + g^2) keeps
+# |kappa_c| <= gain everywhere.
 _GUARD = 1e-9
+
+# models.simulation caches the integrator of a law under ``id(law)``.  A law
+# that is garbage-collected frees its id for the next law, which would then be
+# integrated with the stale integrator of the old one (another target, gain
+# or thresholds).  Keeping every law alive keeps ids unique; laws are a few
+# floats, and the simulator keeps their integrators anyway.
+_LIVE_LAWS: list = []
 
 
 def herd_radius(model, x):
@@ -50,6 +72,14 @@ class FeedbackLaw:
     def next_mode(self, mode: int) -> int:
         return mode
 
+    def evaluate(self, model, x, mode: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """The controls at a numeric state: ``(kappa_p, kappa_c)``, arrays of shape (M,)."""
+        xs = ca.SX.sym("x", model.n_states)
+        kp, kc = self.controls(model, xs, mode)
+        fun = ca.Function("controls", [xs], [ca.vec(kp), ca.vec(kc)])
+        kp_v, kc_v = fun(np.asarray(x, float).ravel())
+        return np.asarray(kp_v).ravel(), np.asarray(kc_v).ravel()
+
 
 @dataclass(frozen=True)
 class HerdingFeedback(FeedbackLaw):
@@ -59,10 +89,21 @@ class HerdingFeedback(FeedbackLaw):
 
         kappa_c_j = -gain ((u_f - u_ec) . w_j^perp) / (|u_f - u_ec| |w_j|),   |kappa_c_j| <= gain
 
-    feedback2 (``release = (upper, lower)``): mode 0 pursues (kappa_p = 1); when
-    the herd radius ``max_i |u_ei - u_ec|`` rises above ``upper`` the drivers
-    release (mode 1, kappa_p = 0) until it falls below ``lower``.  The paper
-    sets only kappa_p in feedback2, so kappa_c stays that of feedback1.
+    with ``w_j = u_dj - u_ec``; where it is undefined (``u_ec = u_f`` or
+    ``u_dj = u_ec``) it is 0.
+
+    feedback2 (``release = (upper, lower)``): mode 0 pursues (kappa_p =
+    ``kappa_p``); when the herd radius ``max_i |u_ei - u_ec|`` rises above
+    ``upper`` the drivers release (mode 1, kappa_p = 0) until it falls below
+    ``lower``.  The paper sets only kappa_p in feedback2, so kappa_c stays that
+    of feedback1.
+
+    Parameters
+    ----------
+    target : (2,) sequence, u_f
+    gain : float, kappa_bar_c >= 0
+    release : (upper, lower) or None, thresholds on the herd radius, 0 < lower < upper
+    kappa_p : float, the pursuit control outside release
     """
 
     target: Sequence[float]
@@ -71,12 +112,20 @@ class HerdingFeedback(FeedbackLaw):
     kappa_p: float = 1.0
 
     def __post_init__(self):
+        target = np.asarray(self.target, dtype=float).ravel()
+        if target.shape != (2,) or not np.all(np.isfinite(target)):
+            raise ValueError(f"feedback target must be two finite numbers [x, y] (got {np.asarray(self.target).tolist()})")
+        object.__setattr__(self, "target", (float(target[0]), float(target[1])))
         if not np.isfinite(self.gain) or self.gain < 0:
             raise ValueError(f"feedback gain must be a finite number >= 0 (got {self.gain})")
+        if not np.isfinite(self.kappa_p):
+            raise ValueError(f"feedback kappa_p must be finite (got {self.kappa_p})")
         if self.release is not None:
             upper, lower = self.release
             if not (0 < lower < upper):
                 raise ValueError(f"feedback release thresholds must satisfy 0 < lower < upper (got upper={upper}, lower={lower})")
+            object.__setattr__(self, "release", (float(upper), float(lower)))
+        _LIVE_LAWS.append(self)
 
     @property
     def n_modes(self) -> int:
@@ -110,3 +159,252 @@ class HerdingFeedback(FeedbackLaw):
 
     def next_mode(self, mode):
         return 1 - mode if self.release is not None else mode
+
+
+# ---------------------------------------------------------------------------
+# Reading a run
+
+
+def _hermite(p0, p1, v0, v1, h, s):
+    """Cubic Hermite interpolant on [0, h] at s (positions p, velocities v; arrays broadcast)."""
+    u = s / h
+    h00 = 2 * u**3 - 3 * u**2 + 1
+    h10 = u**3 - 2 * u**2 + u
+    h01 = -2 * u**3 + 3 * u**2
+    h11 = u**3 - u**2
+    return h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1
+
+
+def _refine_minimum(t, c, v, target, k):
+    """Time and distance of the minimum of |c(t) - target| on [t_k, t_{k+1}] (Hermite interpolation, golden section)."""
+    h = t[k + 1] - t[k]
+    if h <= 0:
+        return float(t[k]), float(np.linalg.norm(c[k] - target))
+
+    def dist(s):
+        return float(np.linalg.norm(_hermite(c[k], c[k + 1], v[k], v[k + 1], h, s) - target))
+
+    a, b = 0.0, h
+    g = (np.sqrt(5) - 1) / 2
+    x1, x2 = b - g * (b - a), a + g * (b - a)
+    f1, f2 = dist(x1), dist(x2)
+    for _ in range(80):
+        if f1 <= f2:
+            b, x2, f2 = x2, x1, f1
+            x1 = b - g * (b - a)
+            f1 = dist(x1)
+        else:
+            a, x1, f1 = x1, x2, f2
+            x2 = a + g * (b - a)
+            f2 = dist(x2)
+        if b - a < 1e-13 * max(1.0, abs(t[k])):
+            break
+    s = 0.5 * (a + b)
+    candidates = [(dist(s), s), (dist(0.0), 0.0), (dist(h), h)]
+    d, s = min(candidates)
+    return float(t[k] + s), float(d)
+
+
+def _evaders_at(traj, t_star) -> np.ndarray:
+    """(N, 2) evader positions at ``t_star``, by cubic Hermite interpolation between the rows."""
+    t = np.asarray(traj.times, float)
+    L = traj.layout
+    k = int(np.clip(np.searchsorted(t, t_star, side="right") - 1, 0, len(t) - 2))
+    h = t[k + 1] - t[k]
+    p, v = L.evader_positions(traj.states[k : k + 2]), L.evader_velocities(traj.states[k : k + 2])
+    if h <= 0:
+        return p[0].copy()
+    return _hermite(p[0], p[1], v[0], v[1], h, float(np.clip(t_star - t[k], 0.0, h)))
+
+
+def _running_at(traj, t_star) -> float:
+    """(1/M) sum_j int_0^t* kappa_c_j^2 dt from the exact cumulative integral at the rows.
+
+    Between rows a quadratic matches the two cumulative values and the
+    integrand at the left row: exact for piecewise-constant controls (then it
+    is linear), third order for a feedback (the rows hold the control at t_k).
+    """
+    t = traj.times
+    M = traj.model.n_drivers
+    if traj.running_integral is None:
+        q = np.concatenate([[0.0], np.cumsum(np.diff(t) * np.sum(traj.kappa_c[:-1] ** 2, axis=1) / M)])
+    else:
+        q = np.asarray(traj.running_integral, float)
+    if t_star >= t[-1]:
+        return float(q[-1])
+    k = int(np.clip(np.searchsorted(t, t_star, side="right") - 1, 0, len(t) - 2))
+    h = t[k + 1] - t[k]
+    s = t_star - t[k]
+    if h <= 0:
+        return float(q[k])
+    g = float(np.sum(traj.kappa_c[k] ** 2) / M)
+    a = (q[k + 1] - q[k] - g * h) / h**2
+    return float(q[k] + g * s + a * s**2)
+
+
+def _release_count(traj, until=np.inf) -> int:
+    """Number of times the drivers enter release: events into mode 1, plus a release from t = 0."""
+    n = sum(1 for t, mode in traj.events if mode == 1 and t <= until)
+    if len(traj.kappa_p) and np.all(traj.kappa_p[0] == 0) and not any(t == traj.times[0] for t, _ in traj.events):
+        n += 1
+    return int(n)
+
+
+def feedback_report(traj, target, reach_tolerance: float = 0.05, radius_threshold: float = 0.3) -> dict:
+    """What a (feedback) run gives: closest approach, cost up to then, herd radius, releases.
+
+    The closest approach is the first pass of the barycenter within
+    ``reach_tolerance`` of the target (a local minimum of the distance), the
+    short solution the paper reports; when no pass comes that close, the
+    nearest point of the whole run.  Between rows the barycenter is
+    interpolated by cubic Hermite polynomials (positions and velocities are
+    both in the state), so the time and the distance do not depend on the
+    sample grid to first order.
+
+    Parameters
+    ----------
+    traj : Trajectory (from :func:`models.simulate`; ``running_integral`` is used when present)
+    target : (2,) array, u_f
+    reach_tolerance : float, what counts as a pass
+    radius_threshold : float, for ``first_radius_exceeds`` (the paper's 0.3)
+
+    Returns
+    -------
+    dict
+        ``t_closest``, ``distance`` (of the barycenter to the target then),
+        ``reached`` (distance <= tolerance), ``first_pass`` (a pass within the
+        tolerance was found; otherwise the nearest point of the run),
+        ``running`` ((1/M) sum_j int_0^t_closest kappa_c_j^2 dt),
+        ``evaders_at_closest`` ((N, 2) list) and ``evader_miss`` (largest
+        evader distance to the target then), ``max_abs_kappa_c``, ``max_herd_radius``,
+        ``releases`` (up to t_closest), and over the whole run
+        ``max_abs_kappa_c_run``, ``max_herd_radius_run``, ``releases_run``,
+        ``running_run``, ``first_radius_exceeds`` (first time the herd radius
+        exceeds ``radius_threshold``, None if never), ``global_closest``
+        {``t``, ``distance``}, ``t_end``, ``events`` [(t, mode), ...].
+    """
+    target = np.asarray(target, dtype=float).ravel()
+    t = np.asarray(traj.times, float)
+    L = traj.layout
+    c = traj.barycenter()
+    v = L.evader_velocities(traj.states).mean(axis=1)
+    d = np.linalg.norm(c - target, axis=1)
+    radial = np.sum((c - target) * v, axis=1)  # d/dt of |c - target|^2 / 2
+
+    # Local minima: the radial speed turns from negative to non-negative inside (t_k, t_{k+1}].
+    minima = []
+    for k in range(len(t) - 1):
+        if radial[k] < 0 <= radial[k + 1] and t[k + 1] > t[k]:
+            minima.append(_refine_minimum(t, c, v, target, k))
+    ends = [(float(t[0]), float(d[0])), (float(t[-1]), float(d[-1]))]
+    nearest = min(minima + ends, key=lambda p: p[1])
+    passes = [m for m in minima if m[1] <= reach_tolerance]
+    t_star, dist = passes[0] if passes else nearest
+
+    radius = traj.herd_diameter()
+    upto = t <= t_star + 1e-12
+    evaders = _evaders_at(traj, t_star)
+    above = np.flatnonzero(radius > radius_threshold)
+    if above.size == 0:
+        first_exceeds = None
+    elif above[0] == 0:
+        first_exceeds = float(t[0])
+    else:
+        k = above[0]
+        r0, r1 = radius[k - 1], radius[k]
+        first_exceeds = float(t[k - 1] + (radius_threshold - r0) / (r1 - r0) * (t[k] - t[k - 1]))
+
+    return {
+        "t_closest": float(t_star),
+        "distance": float(dist),
+        "reached": bool(dist <= reach_tolerance),
+        "first_pass": bool(passes),
+        "running": _running_at(traj, t_star),
+        "evaders_at_closest": evaders.tolist(),
+        "evader_miss": float(np.max(np.linalg.norm(evaders - target, axis=1))),
+        "max_abs_kappa_c": float(np.max(np.abs(traj.kappa_c[upto]))),
+        "max_herd_radius": float(np.max(radius[upto])),
+        "releases": _release_count(traj, until=t_star),
+        "max_abs_kappa_c_run": float(np.max(np.abs(traj.kappa_c))),
+        "max_herd_radius_run": float(np.max(radius)),
+        "releases_run": _release_count(traj),
+        "running_run": float(traj.running_cost()),
+        "first_radius_exceeds": first_exceeds,
+        "global_closest": {"t": nearest[0], "distance": nearest[1]},
+        "t_end": float(t[-1]),
+        "events": [(float(te), int(m)) for te, m in traj.events],
+    }
+
+
+# ---------------------------------------------------------------------------
+# The paper's feedback experiments
+
+FEEDBACK_SCENARIOS = ("fig16a", "fig16b", "fig17", "fig18", "fig19")
+# The paper gives no data for Figures 17-19 but the drivers of Figure 19; the
+# herd is seed 0's uniform draw in [-0.2, 0.2]^2, the single driver (-1, -1).
+_HERD_SEED = 0
+_RELEASE = (0.3, 0.27)
+
+
+@dataclass(frozen=True)
+class FeedbackScenario:
+    """A feedback experiment: model, initial state, law and horizon.
+
+    ``simulate()`` runs it; ``report()`` runs it (or reads a given run) through
+    :func:`feedback_report`.
+    """
+
+    name: str
+    model: object
+    x0: np.ndarray
+    target: tuple[float, float]
+    law: HerdingFeedback
+    final_time: float
+    description: str = ""
+
+    def simulate(self, final_time: float | None = None, samples_per_time: int = 100):
+        """The run over ``[0, final_time]`` (default the scenario's), sampled ``samples_per_time`` per time unit.
+
+        The sample spacing is also the resolution at which a release threshold
+        is checked before bisection locates the crossing.
+        """
+        from .schedules import FeedbackSchedule
+        from .simulation import simulate
+
+        tf = float(self.final_time if final_time is None else final_time)
+        return simulate(self.model, self.x0, FeedbackSchedule(self.law), tf, samples=int(samples_per_time * tf) + 1)
+
+    def report(self, traj=None, **kwargs) -> dict:
+        traj = self.simulate() if traj is None else traj
+        return {"name": self.name, **feedback_report(traj, self.target, **kwargs)}
+
+
+def feedback_scenario(name: str, gain: float = 3.0, final_time: float | None = None) -> FeedbackScenario:
+    """One of the paper's feedback experiments by figure number (``FEEDBACK_SCENARIOS``).
+
+    * ``fig16a``: 1 driver (-3, 0), 1 evader (0, 0), target (-1, 1), feedback1, kappa_p = 1.
+    * ``fig16b``: as fig16a with 2 drivers (-3, +-0.5).
+    * ``fig17``: 1 driver (-1, -1), 16 evaders ``default_rng(0).uniform(-0.2, 0.2, (16, 2))``,
+      target (4, 4), feedback1 only (the paper gives no initial data).
+    * ``fig18``: fig17 with the release (feedback2) at herd radius 0.3, resumed below 0.27.
+    * ``fig19``: fig18 with 3 drivers (-1, 0), (-1, -2), (0, -1).
+    """
+    from .herding import HerdingModel
+
+    if name in ("fig16a", "fig16b"):
+        drivers = [[-3.0, 0.0]] if name == "fig16a" else [[-3.0, 0.5], [-3.0, -0.5]]
+        evaders = [[0.0, 0.0]]
+        target, release, tf = (-1.0, 1.0), None, 12.0
+        desc = f"feedback1 (gain {gain:g}), {len(drivers)} driver(s), 1 evader, target (-1, 1)"
+    elif name in ("fig17", "fig18", "fig19"):
+        drivers = [[-1.0, 0.0], [-1.0, -2.0], [0.0, -1.0]] if name == "fig19" else [[-1.0, -1.0]]
+        evaders = np.random.default_rng(_HERD_SEED).uniform(-0.2, 0.2, size=(16, 2))
+        target, tf = (4.0, 4.0), 25.0
+        release = None if name == "fig17" else _RELEASE
+        desc = f"feedback1 (gain {gain:g}){' + release (0.3, 0.27)' if release else ''}, {len(drivers)} driver(s), 16 evaders (seed 0), target (4, 4)"
+    else:
+        raise ValueError(f"unknown feedback scenario {name!r}; choose one of {', '.join(FEEDBACK_SCENARIOS)}")
+    model = HerdingModel(len(drivers), len(evaders))
+    x0 = model.initial_state(drivers, evaders)
+    law = HerdingFeedback(target, gain=gain, release=release)
+    return FeedbackScenario(name, model, x0, target, law, float(tf if final_time is None else final_time), desc)

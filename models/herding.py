@@ -25,6 +25,8 @@ equation's ``-``, which is the repulsive one for ``psi_d > 0``.
 
 from __future__ import annotations
 
+import weakref
+
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -145,7 +147,7 @@ class HerdingModel:
 
     def __post_init__(self):
         for what, n in (("drivers", self.n_drivers), ("evaders", self.n_evaders)):
-            if not isinstance(n, (int, np.integer)) or n < 1:
+            if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
                 raise ValueError(f"number of {what} must be an integer >= 1 (got {n!r})")
         object.__setattr__(self, "driver_friction", _as_friction(self.driver_friction, self.n_drivers, "driver"))
         object.__setattr__(self, "evader_friction", _as_friction(self.evader_friction, self.n_evaders, "evader"))
@@ -232,16 +234,15 @@ class HerdingModel:
         return x0
 
 
-_FUNCTION_CACHE: dict[int, tuple[HerdingModel, ca.Function]] = {}
+# Models are frozen; building the expression graph is the expensive part for
+# large herds, so each live model keeps its Function (dropped with the model).
+_FUNCTION_CACHE: "weakref.WeakKeyDictionary[HerdingModel, ca.Function]" = weakref.WeakKeyDictionary()
 
 
 def _cached_function(model: HerdingModel) -> ca.Function:
-    # Models are frozen; building the expression graph is the expensive part for large herds.
-    key = id(model)
-    hit = _FUNCTION_CACHE.get(key)
-    if hit is not None and hit[0] is model:
-        return hit[1]
-    x, kp, kc = model.symbols()
-    fun = ca.Function("herding", [x, kp, kc], [model.rhs(x, kp, kc)], ["x", "kappa_p", "kappa_c"], ["xdot"])
-    _FUNCTION_CACHE[key] = (model, fun)
+    fun = _FUNCTION_CACHE.get(model)
+    if fun is None:
+        x, kp, kc = model.symbols()
+        fun = ca.Function("herding", [x, kp, kc], [model.rhs(x, kp, kc)], ["x", "kappa_p", "kappa_c"], ["xdot"])
+        _FUNCTION_CACHE[model] = fun
     return fun

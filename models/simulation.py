@@ -46,10 +46,15 @@ class Simulator:
     """
 
     def __init__(self, model: HerdingModel, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, max_steps: int = 200000):
-        self.model = model
+        self._model = weakref.ref(model)
         self.options = {"reltol": float(rtol), "abstol": float(atol), "max_num_steps": int(max_steps)}
         self._constant = None
         self._feedback: dict[tuple[int, int], _Step] = {}
+
+    @property
+    def model(self) -> HerdingModel:
+        # A weak reference, so the per-model cache below does not keep models alive.
+        return self._model()
 
     def _integrator(self, name, x, p, kp, kc):
         h = p[0]
