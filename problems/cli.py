@@ -1,0 +1,395 @@
+"""``gbr``: the command line.
+
+Exit status: 0 success; 2 bad input (one line naming the key and the fix, no
+traceback unless ``--debug``); 3 the solver did not converge (results are
+still written, with ``success`` false); 130 interrupted (Ctrl-C).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 2, 3, 130
+
+EXAMPLES = {
+    "list": "gbr list",
+    "show": "gbr show fig7 > my.toml     # edit it, then: gbr solve my.toml",
+    "solve": "gbr solve fig7 --method multiple-shooting --intervals 200 --out out/fig7",
+    "simulate": "gbr simulate fig3 --out out/fig3 --samples 2001",
+    "compare": "gbr compare fig8 --out out/fig8      # running cost vs minimum time",
+    "analyze": "gbr analyze --kappa-c 1 --nu 2        # r_p, bound, r_c, r_d, r_e",
+    "reproduce": "gbr reproduce --only fig3,fig7 --out results",
+    "bench": "gbr bench --repeats 5                 # or: gbr bench --scale",
+}
+
+
+class BadInput(Exception):
+    """A user error: printed as one line, exit 2."""
+
+
+def _say(args, text: str) -> None:
+    if not getattr(args, "quiet", False):
+        print(text, flush=True)
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def load_spec(ref: str, method_overrides: dict | None = None):
+    """A problem spec from a named problem or a TOML file path."""
+    from . import catalog, spec as spec_mod
+
+    path = Path(ref)
+    if ref.endswith(".toml") or path.is_file():
+        if not path.is_file():
+            raise spec_mod.ProblemFileError(f"no such problem file {ref!r}; give a path to a .toml file or a name from `gbr list`")
+        return spec_mod.load(path)
+    return catalog.get(ref, method_overrides)
+
+
+def _method_overrides(args) -> dict:
+    out = {}
+    for key in ("transcription", "intervals", "degree", "substeps", "scheme"):
+        value = getattr(args, key, None)
+        if value is not None:
+            out[key] = value
+    return out
+
+
+def _paper(spec) -> dict | None:
+    from .catalog import PAPER_NUMBERS
+
+    return PAPER_NUMBERS.get(spec.figure or "")
+
+
+# --------------------------------------------------------------------------- runs
+
+
+def run_solve(spec, args, out: Path) -> tuple[dict, object]:
+    """Solve (or fit, or simulate) ``spec`` and write its outputs; return ``(summary, trajectory-like)``."""
+    from ocp import solve
+
+    from .output import write_solution
+
+    kind = spec.kind
+    if kind in ("simulation", "feedback"):
+        if spec.tables["objective"] is not None and spec.tables["schedule"]["kind"] in ("off-bang-off", "constant") and kind == "simulation":
+            return run_fit(spec, args, out)
+        return run_simulate(spec, args, out)
+    if kind == "waypoints":
+        return run_waypoints(spec, args, out)
+    problem = spec.problem()
+    method = spec.method(**_method_overrides(args))
+    warm = spec.warm_start()
+    solver = spec.solver(max_iter=args.max_iter, verbose=args.verbose)
+    sol = solve(problem, method, warm, solver)
+    summary = write_solution(out, sol, spec.name, _paper(spec))
+    summary["figure"] = spec.figure
+    if not args.no_plot:
+        _plots(spec, sol.trajectory(), out)
+    return summary, sol
+
+
+def run_fit(spec, args, out: Path):
+    """The paper's fmincon fits: off-bang-off (t_off, t_f) or constant (kappa_c, t_f) to hit the target."""
+    from models import ConstantSchedule, OffBangOffSchedule, simulate
+    from ocp import ConstantWarmStart, fit_off_bang_off
+
+    from .output import simulation_summary, write_simulation
+
+    s = spec.tables["schedule"]
+    model, x0, target = spec.model(), spec.initial_state(), spec.target
+    t0 = time.perf_counter()
+    if s["kind"] == "off-bang-off":
+        bounds = tuple((spec.tables["horizon"] or {}).get("bounds", (0.5, 30.0)))
+        t_off, tf = fit_off_bang_off(model, x0, target, s["t_on"], s["kappa_c"], s["kappa_p"], bounds)
+        schedule, fit = OffBangOffSchedule(s["t_on"], t_off, s["kappa_c"], s["kappa_p"]), {"t_on": s["t_on"], "t_off": t_off, "final_time": tf}
+    else:
+        kc, tf = ConstantWarmStart().fit(spec.problem())
+        schedule, fit = ConstantSchedule(spec.tables["controls"]["pursuit"][1], kc), {"kappa_c": kc, "final_time": tf}
+    seconds = time.perf_counter() - t0
+    traj = simulate(model, x0, schedule, tf, samples=args.samples)
+    summary = simulation_summary(traj, spec.name, "fit", target, spec.reach_tolerance, {"fit": fit, "seconds": {"solve": seconds}})
+    summary["status"] = "fitted"
+    if _paper(spec):
+        summary["paper"] = _paper(spec)
+    write_simulation(out, traj, summary)
+    if not args.no_plot:
+        _plots(spec, traj, out)
+    return summary, traj
+
+
+def run_simulate(spec, args, out: Path):
+    from models import simulate
+
+    from .output import simulation_summary, write_simulation
+
+    schedule, tf = spec.schedule()
+    t0 = time.perf_counter()
+    traj = simulate(spec.model(), spec.initial_state(), schedule, tf, samples=args.samples)
+    extra = {"seconds": {"solve": time.perf_counter() - t0}}
+    if _paper(spec):
+        extra["paper"] = _paper(spec)
+    summary = simulation_summary(traj, spec.name, spec.kind, spec.target, spec.reach_tolerance, extra)
+    write_simulation(out, traj, summary)
+    if not args.no_plot:
+        _plots(spec, traj, out)
+    return summary, traj
+
+
+def run_waypoints(spec, args, out: Path):
+    from ocp import waypoints as wp
+
+    from .output import simulation_summary, write_simulation
+
+    model, x0 = spec.model(), spec.initial_state()
+    t0 = time.perf_counter()
+    result = wp.compare_waypoints(model, x0, spec.waypoints) if hasattr(wp, "compare_waypoints") else None
+    if result is None:
+        raise BadInput("waypoint problems need ocp.waypoints.compare_waypoints")
+    traj = result["trajectory"]
+    extra = {"seconds": {"solve": time.perf_counter() - t0}, "waypoints": result["summary"]}
+    summary = simulation_summary(traj, spec.name, "waypoints", None, spec.reach_tolerance, extra)
+    write_simulation(out, traj, summary)
+    if not args.no_plot:
+        from .plots import plot_waypoints
+
+        plot_waypoints(traj, spec.waypoints, path=out / "waypoints.png", title=spec.name)
+    return summary, traj
+
+
+def _plots(spec, traj, out: Path) -> None:
+    from . import plots
+
+    title = f"{spec.figure or ''} {spec.name}".strip()
+    target = spec.target
+    if spec.n_evaders > 2:
+        rel = (spec.tables["schedule"] or {}).get("release")
+        plots.plot_herd(traj, target=target, thresholds=rel, path=out / "herd.png", title=title)
+    windows = None
+    if spec.kind == "stabilization":
+        tf = traj.final_time
+        windows = [(0.0, tf / 4), (tf / 4, tf)]
+    plots.plot_trajectory(traj, target=target, title=title, path=out / "trajectory.png", time_windows=windows)
+
+
+def _print_summary(args, summary: dict) -> None:
+    keys = ["name", "status", "final_time", "running_unweighted", "miss", "reached", "iterations"]
+    parts = []
+    for k in keys:
+        if k in summary:
+            v = summary[k]
+            parts.append(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}")
+    if "cost" in summary:
+        parts.append("J=" + f"{summary['cost']['total']:.6g}")
+    if "verification" in summary:
+        parts.append(f"resim_gap={summary['verification'].get('max_position_error', float('nan')):.2g}")
+    if "seconds" in summary:
+        parts.append("seconds=" + "/".join(f"{v:.2f}" for v in summary["seconds"].values()))
+    _say(args, "  ".join(parts))
+    for w in summary.get("warnings", []):
+        print(f"gbr: warning: {w}", file=sys.stderr)
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def cmd_list(args) -> int:
+    from . import catalog
+
+    rows = catalog.entries()
+    width = max(len(r["name"]) for r in rows)
+    print(f"{'alias':<14}{'name':<{width + 2}}{'MxN':<7}{'kind':<15}description")
+    for r in rows:
+        print(f"{r['alias']:<14}{r['name']:<{width + 2}}{r['size']:<7}{r['kind']:<15}{r['description']}")
+    return EXIT_OK
+
+
+def cmd_show(args) -> int:
+    from .spec import dumps
+
+    sys.stdout.write(dumps(load_spec(args.problem)))
+    return EXIT_OK
+
+
+def cmd_solve(args) -> int:
+    from . import catalog
+
+    try:
+        spec = load_spec(args.problem, _method_overrides(args))
+    except catalog.UnknownProblemError:
+        raise
+    for w in spec.warnings:
+        print(f"gbr: warning: {w}", file=sys.stderr)
+    out = Path(args.out or Path("out") / (spec.figure or spec.name))
+    _say(args, f"solving {spec.figure or spec.name} ({spec.size}, {spec.kind}) -> {out}")
+    summary, _ = run_solve(spec, args, out)
+    _print_summary(args, summary)
+    if not summary["success"]:
+        print(f"gbr: the solver did not converge ({summary['status']}); the last iterate is in {out} (success = false). {_failure_hint(summary)}", file=sys.stderr)
+        return EXIT_NOT_CONVERGED
+    return EXIT_OK
+
+
+def _failure_hint(summary: dict) -> str:
+    status = summary.get("status", "")
+    if status == "Maximum_Iterations_Exceeded":
+        return "Raise --max-iter, or start from a better warm start."
+    if status in ("Restoration_Failed", "Infeasible_Problem_Detected", "Error_In_Step_Computation"):
+        return "Try --method multiple-shooting or more --intervals, a warm start closer to a solution, or wider t_f bounds."
+    if status == "Invalid_Number_Detected":
+        return "The model hit a singularity (agents met, where f_e is infinite): give a simulated warm start or t_f bounds."
+    return "See `--verbose` for IPOPT's log."
+
+
+def cmd_simulate(args) -> int:
+    spec = load_spec(args.problem)
+    out = Path(args.out or Path("out") / (spec.figure or spec.name))
+    args.no_plot = getattr(args, "no_plot", False)
+    summary, _ = run_simulate(spec, args, out)
+    _print_summary(args, summary)
+    return EXIT_OK
+
+
+def cmd_compare(args) -> int:
+    from .compare import compare
+
+    summary = compare(args.problem, args, Path(args.out) if args.out else None)
+    return EXIT_OK if all(r["success"] for r in summary["variants"]) else EXIT_NOT_CONVERGED
+
+
+def cmd_analyze(args) -> int:
+    from models import analyze, kernel_set
+
+    kernels, nu = args.kernels, args.nu
+    if args.problem:
+        spec = load_spec(args.problem)
+        kernels = spec.tables["model"]["kernels"]
+        model = spec.model()
+        nu = min(model.driver_friction + model.evader_friction)
+    try:
+        ks = kernel_set(kernels)
+        result = analyze(ks, nu=nu, kappa_p=args.kappa_p, kappa_c=args.kappa_c)
+    except ValueError as exc:
+        raise BadInput(str(exc)) from None
+    for k, v in result.items():
+        print(f"{k:>16}: {v:.6g}" if isinstance(v, float) else f"{k:>16}: {v}")
+    return EXIT_OK
+
+
+def cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+
+    only = [s.strip() for s in args.only.split(",")] if args.only else None
+    return reproduce(Path(args.out), only, args)
+
+
+def cmd_bench(args) -> int:
+    from .bench import main as bench_main
+
+    return bench_main(args)
+
+
+# --------------------------------------------------------------------------- parser
+
+
+def _common(p, solver=True):
+    p.add_argument("--out", metavar="DIR", help="output folder (default out/<name>)")
+    p.add_argument("--no-plot", action="store_true", help="write no PNG")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    p.add_argument("--samples", type=int, default=1001, help="simulation output nodes (default 1001)")
+    if solver:
+        p.add_argument("--method", dest="transcription", choices=["collocation", "multiple-shooting"], help="transcription (default: the problem's)")
+        p.add_argument("--intervals", type=int, metavar="K", help="control intervals")
+        p.add_argument("--degree", type=int, metavar="d", help="collocation degree")
+        p.add_argument("--substeps", type=int, metavar="m", help="RK4 steps per interval (multiple shooting)")
+        p.add_argument("--scheme", choices=["radau", "legendre"], help="collocation points")
+        p.add_argument("--max-iter", type=int, metavar="N", help="IPOPT iteration limit")
+        p.add_argument("--verbose", action="store_true", help="IPOPT's iteration log")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="gbr",
+        description="Optimal control of herding (Ko & Zuazua's guidance-by-repulsion model): solve, simulate, compare, reproduce.",
+        epilog="examples:\n  " + "\n  ".join(EXAMPLES.values()),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    def add(name, help_text, func):
+        p = sub.add_parser(name, help=help_text, description=help_text, epilog=f"example:\n  {EXAMPLES[name]}", formatter_class=argparse.RawDescriptionHelpFormatter)
+        p.set_defaults(func=func)
+        return p
+
+    add("list", "every named problem: alias, name, size, kind, description", cmd_list)
+    p = add("show", "print a problem as a TOML problem file", cmd_show)
+    p.add_argument("problem", metavar="NAME|FILE")
+    p.add_argument("--debug", action="store_true")
+    p = add("solve", "solve a named problem or a problem file; write trajectory.csv, summary.json, plots", cmd_solve)
+    p.add_argument("problem", metavar="NAME|FILE")
+    _common(p)
+    p = add("simulate", "simulate the [schedule] of a problem; write trajectory.csv, summary.json, plots", cmd_simulate)
+    p.add_argument("problem", metavar="NAME|FILE")
+    _common(p, solver=False)
+    p = add("compare", "solve the running-cost and the minimum-time variants of one scenario side by side", cmd_compare)
+    p.add_argument("problem", metavar="NAME|FILE")
+    p.add_argument("--delta-time", type=float, help="delta_2 of the minimum-time variant (default: the paper's 0.01)")
+    p.add_argument("--feedback", action="store_true", help="also run the feedback law of Section 5 on the scenario")
+    _common(p)
+    p = add("analyze", "the one-driver quantities of Section 2 (r_p, bound, r_c, r_d, r_e, phases)", cmd_analyze)
+    p.add_argument("problem", nargs="?", metavar="FILE", help="take kernels and friction from a problem")
+    p.add_argument("--kernels", default="ko-zuazua-2020")
+    p.add_argument("--nu", type=float, default=2.0)
+    p.add_argument("--kappa-p", type=float, default=1.0)
+    p.add_argument("--kappa-c", type=float, default=1.0)
+    p.add_argument("--debug", action="store_true")
+    p = add("reproduce", "run every experiment of the paper into results/ with a comparison table", cmd_reproduce)
+    p.add_argument("--only", metavar="figN,...", help="a comma-separated subset")
+    _common(p)
+    p.set_defaults(out="results")
+    p = add("bench", "time build and solve (median of runs) and write results/bench.json", cmd_bench)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--scale", action="store_true", help="the 4-driver scale study N = 4 ... 64 (results/scaling.csv)")
+    p.add_argument("--only", metavar="figN,...")
+    p.add_argument("--out", default="results")
+    p.add_argument("--debug", action="store_true")
+    return parser
+
+
+def main(argv=None) -> int:
+    from .spec import ProblemFileError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return EXIT_OK
+    try:
+        return int(args.func(args) or 0)
+    except (ProblemFileError, BadInput) as exc:
+        if args.debug:
+            traceback.print_exc()
+        print(f"gbr: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("gbr: interrupted; files already written are complete (they are written atomically)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except ValueError as exc:
+        # Raised by the model and OCP constructors for inconsistent input.
+        if args.debug:
+            traceback.print_exc()
+        print(f"gbr: error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

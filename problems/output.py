@@ -1,0 +1,144 @@
+"""What ``gbr`` writes: ``trajectory.csv``, ``summary.json`` (DESIGN.md section 3), written atomically.
+
+summary.json keys (sorted on disk; all always present for a solve):
+
+* ``name``, ``kind`` ("guidance", "stabilization", "simulation", "feedback", "fit"),
+  ``size`` ("MxN"), ``success``, ``status`` (the solver's own word),
+  ``warnings`` (list of str)
+* ``method`` {``transcription``, ``intervals``, ``substeps`` or ``degree`` and ``scheme``}
+* ``final_time``, ``cost`` (guidance {total, terminal, running, time}; stabilisation
+  {total, evaders, state, running}; each term as it enters J),
+  ``running_unweighted`` ((1/M) sum_j int kappa_c_j^2 dt, the paper's "running cost")
+* ``miss`` (largest evader distance to the target at t_f), ``reached``
+  (miss <= ``reach_tolerance``), ``reach_tolerance``
+* ``iterations``, ``seconds`` {build, warm_start, solve, verify}
+* ``evaders_final``, ``drivers_final`` (lists of [x, y], from the solution's own states)
+* ``verification`` {``max_position_error``, ``final_position_error``, ``integrator``}
+* ``active_bounds`` {``final_time``: "lower"/"upper"/null/"fixed", ``kappa_p``/``kappa_c``:
+  fraction of intervals at each bound}, ``max_abs_kappa_c``, ``warm_start``
+* ``paper`` (the paper's reported numbers for a named problem, where it gives some)
+
+``gbr simulate`` writes the same file without solver keys (``status`` is
+"simulated"), plus ``closest_approach`` {time, distance} and ``events`` (mode
+switches of a hysteresis law) where they apply.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from models import write_trajectory_csv
+from models.trajectory import atomic_write_text
+
+__all__ = ["write_json", "solution_summary", "simulation_summary", "write_solution", "write_simulation", "jsonable"]
+
+
+def jsonable(value):
+    """Plain JSON values from numpy scalars/arrays; non-finite floats become null."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (np.bool_,)):
+        return bool(value)
+    return value
+
+
+def write_json(path, data: dict) -> None:
+    atomic_write_text(path, json.dumps(jsonable(data), indent=2, sort_keys=True) + "\n")
+
+
+def solution_summary(sol, name: str, paper: dict | None = None) -> dict:
+    """summary.json of a solve."""
+    L = sol.layout
+    out = {
+        "name": name,
+        "kind": sol.problem.kind,
+        "size": f"{sol.model.n_drivers}x{sol.model.n_evaders}",
+        "success": bool(sol.success),
+        "status": sol.status,
+        "method": sol.method.describe(),
+        "final_time": sol.final_time,
+        "cost": dict(sol.cost),
+        "running_unweighted": sol.running_unweighted,
+        "miss": sol.miss,
+        "reached": bool(sol.reached),
+        "reach_tolerance": sol.problem.reach_tolerance,
+        "iterations": sol.iterations,
+        "seconds": dict(sol.seconds),
+        "evaders_final": L.evader_positions(sol.states[-1]).tolist(),
+        "drivers_final": L.driver_positions(sol.states[-1]).tolist(),
+        "verification": dict(sol.verification),
+        "active_bounds": sol.active_bounds(),
+        "max_abs_kappa_c": sol.max_abs("kappa_c"),
+        "warm_start": sol.warm_start,
+        "warnings": list(sol.warnings),
+    }
+    if paper:
+        out["paper"] = dict(paper)
+    return out
+
+
+def simulation_summary(traj, name: str, kind: str = "simulation", target=None, reach_tolerance: float = 0.05, extra: dict | None = None) -> dict:
+    """summary.json of a simulation."""
+    L = traj.layout
+    out = {
+        "name": name,
+        "kind": kind,
+        "size": f"{traj.model.n_drivers}x{traj.model.n_evaders}",
+        "success": True,
+        "status": "simulated",
+        "final_time": traj.final_time,
+        "running_unweighted": traj.running_cost(),
+        "evaders_final": L.evader_positions(traj.final_state).tolist(),
+        "drivers_final": L.driver_positions(traj.final_state).tolist(),
+        "max_abs_kappa_c": float(np.max(np.abs(traj.kappa_c))),
+        "max_herd_radius": float(np.max(traj.herd_diameter())),
+        "events": [{"time": t, "mode": m} for t, m in traj.events],
+        "warnings": [],
+    }
+    if target is not None:
+        target = np.asarray(target, float)
+        miss = float(np.max(np.linalg.norm(L.evader_positions(traj.final_state) - target, axis=1)))
+        dist = np.linalg.norm(traj.barycenter() - target, axis=1)
+        k = int(np.argmin(dist))
+        out.update(
+            {
+                "miss": miss,
+                "reached": miss <= reach_tolerance,
+                "reach_tolerance": reach_tolerance,
+                "closest_approach": {"time": float(traj.times[k]), "distance": float(dist[k]), "running_unweighted": float(traj.running_integral[k]) if traj.running_integral is not None else None},
+            }
+        )
+    if extra:
+        out.update(extra)
+    return out
+
+
+def write_solution(out_dir, sol, name: str, paper: dict | None = None) -> dict:
+    """Write ``trajectory.csv`` (K+1 node rows) and ``summary.json``; return the summary."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_trajectory_csv(out_dir / "trajectory.csv", sol.layout, sol.times, sol.states, sol.kappa_p, sol.kappa_c)
+    summary = solution_summary(sol, name, paper)
+    write_json(out_dir / "summary.json", summary)
+    return summary
+
+
+def write_simulation(out_dir, traj, summary: dict) -> dict:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    traj.write_csv(out_dir / "trajectory.csv")
+    write_json(out_dir / "summary.json", summary)
+    return summary
