@@ -1,0 +1,437 @@
+"""The paper's experiments (DESIGN.md section 2) as named problems.
+
+Each named problem is a factory that returns a :class:`problems.spec.ProblemSpec`
+(validated exactly as a problem file is), reachable by a descriptive name
+(``min-time``), by the number of its figure in the paper (``fig7``), and by the
+paper's own label (``simus4``).  A bare ``figN`` of a two-variant figure
+(``fig1``, ``fig8``, ``fig9``, ``fig10``, ``fig16``) names a scenario:
+:func:`scenario` lists its variants, :func:`get` refuses it with a message that
+names them.
+
+Choices of initial data the paper does not give (each also said in the
+problem's description):
+
+* ``fig1a``/``fig1b``: the driver at (-3, 0), five evaders on a regular pentagon
+  of circumradius 0.1 about the origin (psi_e vanishes at distance 0.1),
+  vertices at angles 90 + 72 k degrees, rounded to 4 decimals.
+* ``fig4``: the initial data of ``fig3`` (u_d = (-3, 0), u_e = (0, 0)).
+* ``fig9a``/``fig9b``: the warm start is a hand guess, kappa_c = -1.5 (driver 1)
+  and +1.5 (driver 2) on [0, 4], then 0 until t = 10.58, kappa_p = 1; simulated,
+  it brings the evader within 3e-4 of (0, -3).
+* ``fig10a``/``fig10b``: the warm start is pure pursuit (kappa_c = 0, t_f fitted);
+  the set-up is symmetric about the x axis and the target lies straight ahead.
+* ``fig11``...``fig15``: the warm start is constant, kappa_p = 1, kappa_c = 0 over
+  the whole horizon (the paper: "constant controls which steer the evader in the
+  direction toward (1,1)").
+* ``fig14``, ``fig15``, ``fig17``...``fig19``: the 16 evaders are the seeded
+  uniform herd ``{ uniform = [[-0.2, 0.2], [-0.2, 0.2]], count = 16, seed = 0 }``.
+* ``fig17``/``fig18``: the driver at (-1, -1).
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+from .spec import ProblemFileError, ProblemSpec, from_dict
+
+__all__ = ["get", "names", "entries", "scenario", "aliases", "UnknownProblemError", "PAPER_NUMBERS"]
+
+
+class UnknownProblemError(ProblemFileError):
+    """No named problem has this name; the message lists close matches or the variants of a bare ``figN``."""
+
+
+# The paper's reported numbers (DESIGN.md section 2), keyed by figure alias, in
+# the vocabulary of summary.json: final_time (t_f, the paper's "control time"),
+# running_unweighted ((1/M) sum int kappa_c^2 dt, the paper's "running cost"),
+# miss (the final position error), t_off (off-bang-off switch-off time).
+PAPER_NUMBERS: dict[str, dict[str, float]] = {
+    "fig3": {"t_off": 9.256, "final_time": 13.0421},
+    "fig5": {"running_unweighted": 7.0682, "final_time": 8.5467},
+    "fig5-escobedo": {"kappa_c": 1.5662, "final_time": 5.1727},
+    "fig6": {"running_unweighted": 4.8546, "final_time": 8.4470},
+    "fig7": {"final_time": 6.9884, "running_unweighted": 6.9923},
+    "fig8a": {"final_time": 10.1166, "running_unweighted": 3.0268},
+    "fig8b": {"final_time": 6.9578, "running_unweighted": 5.6042},
+    "fig11": {"miss": 0.12362, "running_unweighted": 229.0},
+    "fig12": {"miss": 0.01340, "running_unweighted": 187.7},
+    "fig13": {"miss": 0.001306, "running_unweighted": 13.94},
+    "fig16a": {"running_unweighted": 6.0734, "final_time": 7.582},
+}
+
+SIMUS1_DRIVERS = [[-3.0, 0.0]]
+ORIGIN = [[0.0, 0.0]]
+HERD16 = {"uniform": [[-0.2, 0.2], [-0.2, 0.2]], "count": 16, "seed": 0}
+PENTAGON = [[round(0.1 * math.cos(math.radians(90 + 72 * k)), 4), round(0.1 * math.sin(math.radians(90 + 72 * k)), 4)] for k in range(5)]
+RUNNING, TIME = "running cost", "minimum time"
+
+
+def _doc(name, alias, description, drivers, evaders, *, kernels="ko-zuazua-2020", friction=2.0, flocking=True):
+    return {
+        "name": name,
+        "description": description,
+        "figure": alias,
+        "model": {"kernels": kernels, "friction": friction, "flocking": flocking},
+        "agents": {"drivers": drivers, "evaders": copy.deepcopy(evaders)},
+    }
+
+
+def _guidance(target, delta_running, delta_time, bounds):
+    return {
+        "objective": {"kind": "guidance", "target": target, "delta_running": delta_running, "delta_time": delta_time},
+        "horizon": {"final_time": "free", "bounds": bounds},
+    }
+
+
+def _stabilization(target, delta, final_time):
+    return {
+        "objective": {"kind": "stabilization", "target": target, "delta_running": delta, "delta_state": delta},
+        "horizon": {"final_time": final_time},
+        "warm_start": {"kind": "constant", "kappa_c": 0.0, "final_time": final_time},
+        "method": {"transcription": "multiple-shooting", "intervals": 200, "substeps": 4},
+    }
+
+
+# --------------------------------------------------------------------------- the experiments
+
+
+def _fig1a():
+    d = _doc("multi-circumvention", "fig1a",
+             "fig. multi (left): 1 driver, 5 evaders, circumvention kappa_p = 1, kappa_c = 1 on [0, 15] -> rotation; "
+             "initial data not given by the paper: driver at (-3, 0), evaders on a pentagon of radius 0.1 about the origin",
+             SIMUS1_DRIVERS, PENTAGON)
+    d["schedule"] = {"kind": "constant", "final_time": 15.0, "kappa_p": 1.0, "kappa_c": 1.0}
+    return d
+
+
+def _fig1b():
+    d = _doc("multi-circumvention-then-pursuit", "fig1b",
+             "fig. multi (right): as fig1a but kappa_c = 1 on [0, 10], then 0 (pursuit) until 15 -> linear motion; "
+             "initial data not given by the paper: driver at (-3, 0), evaders on a pentagon of radius 0.1 about the origin",
+             SIMUS1_DRIVERS, PENTAGON)
+    d["schedule"] = {"kind": "piecewise", "final_time": 15.0, "times": [0.0, 10.0, 15.0], "kappa_p": [[1.0, 1.0]], "kappa_c": [[1.0, 0.0]]}
+    return d
+
+
+def _fig3():
+    d = _doc("off-bang-off", "fig3",
+             "simus1: off-bang-off control, kappa_c = 1 on [2, t_off], u_d = (-3, 0), u_e = (0, 0), target (-1, 1); "
+             "paper: t_off = 9.256, t_f = 13.0421 (refit t_off, t_f with ocp.fit_off_bang_off)",
+             SIMUS1_DRIVERS, ORIGIN)
+    d |= _guidance([-1.0, 1.0], 0.001, 0.0, [0.5, 20.0])
+    d["warm_start"] = {"kind": "off-bang-off", "t_on": 2.0, "kappa_c": 1.0}
+    d["schedule"] = {"kind": "off-bang-off", "final_time": 13.0421, "kappa_p": 1.0, "kappa_c": 1.0, "t_on": 2.0, "t_off": 9.256}
+    return d
+
+
+def _fig4():
+    d = _doc("multi-target", "fig4",
+             "multi_target: one evader led through 6 waypoints by concatenated off-bang-off controls; "
+             "initial data not given by the paper: as simus1 (u_d = (-3, 0), u_e = (0, 0)); picture only",
+             SIMUS1_DRIVERS, ORIGIN)
+    d["objective"] = {"kind": "waypoints", "waypoints": [[3.0, 3.0], [4.5, 5.0], [6.0, 1.0], [9.0, 3.0], [7.5, 5.0], [6.0, 7.0]]}
+    d["controls"] = {"pursuit": [1.0, 1.0], "circumvention": [-5.0, 5.0]}  # kappa_p = 1, as in the off-bang-off construction
+    return d
+
+
+def _fig5():
+    d = _doc("constant-control", "fig5",
+             "simus2: constant control kappa_p = 1, kappa_c = 0.9094 for t_f = 8.555 (the fit with the paper's kernels) "
+             "brings the evader to (-1, 1); paper's text: running cost 7.0682, t_f 8.5467",
+             SIMUS1_DRIVERS, ORIGIN)
+    d |= _guidance([-1.0, 1.0], 0.001, 0.0, [0.5, 12.0])
+    d["warm_start"] = {"kind": "constant"}
+    d["schedule"] = {"kind": "constant", "final_time": 8.555, "kappa_p": 1.0, "kappa_c": 0.9094}
+    return d
+
+
+def _fig5_escobedo():
+    d = _doc("constant-control-escobedo", "fig5-escobedo",
+             "simus2 caption: constant control kappa_c = 1.5662 for t_f = 5.1727, which reaches (-1, 1) with the "
+             "escobedo-2016 kernels (not the paper's)",
+             SIMUS1_DRIVERS, ORIGIN, kernels="escobedo-2016")
+    d |= _guidance([-1.0, 1.0], 0.001, 0.0, [0.5, 12.0])
+    d["warm_start"] = {"kind": "constant"}
+    d["schedule"] = {"kind": "constant", "final_time": 5.1727, "kappa_p": 1.0, "kappa_c": 1.5662}
+    return d
+
+
+def _fig6():
+    d = _doc("min-running-cost", "fig6",
+             "simus3: 1x1, minimum running cost delta = (0.001, 0), target (-1, 1); t_f free in [0.5, 12] "
+             "(delta_2 = 0 prices no time: t_f drifts to its upper bound); paper: running 4.8546, t_f 8.4470",
+             SIMUS1_DRIVERS, ORIGIN)
+    d |= _guidance([-1.0, 1.0], 0.001, 0.0, [0.5, 12.0])
+    d["warm_start"] = {"kind": "constant"}
+    return d
+
+
+def _fig7():
+    d = _doc("min-time", "fig7",
+             "simus4: 1x1, minimum time delta = (0.001, 0.01), target (-1, 1), t_f free in [0.5, 12]; "
+             "paper: t_f 6.9884, running 6.9923, kappa_p = 1",
+             SIMUS1_DRIVERS, ORIGIN)
+    d |= _guidance([-1.0, 1.0], 0.001, 0.01, [0.5, 12.0])
+    d["warm_start"] = {"kind": "constant"}
+    return d
+
+
+def _two_drivers(variant):
+    alias = "fig8" + variant
+    if variant == "a":
+        d = _doc("two-drivers-running-cost", alias,
+                 "simus5 (running cost): 2x1, u_d = (-3, +-0.5), target (-1, 1), delta = (0.001, 0), t_f free in [0.5, 15]; "
+                 "paper: t_f 10.1166, running 3.0268", [[-3.0, 0.5], [-3.0, -0.5]], ORIGIN)
+        d |= _guidance([-1.0, 1.0], 0.001, 0.0, [0.5, 15.0])
+    else:
+        d = _doc("two-drivers-min-time", alias,
+                 "simus5 (minimum time): 2x1, u_d = (-3, +-0.5), target (-1, 1), delta = (0.001, 0.01), t_f free in [0.5, 15]; "
+                 "paper: t_f 6.9578, running 5.6042", [[-3.0, 0.5], [-3.0, -0.5]], ORIGIN)
+        d |= _guidance([-1.0, 1.0], 0.001, 0.01, [0.5, 15.0])
+    d["warm_start"] = {"kind": "constant"}
+    return d
+
+
+def _opposite_drivers(variant):
+    alias = "fig9" + variant
+    what = ("running cost", "(0.001, 0)", "running-cost") if variant == "a" else ("minimum time", "(0.001, 0.01)", "min-time")
+    d = _doc(f"two-drivers-opposite-{what[2]}", alias,
+             f"simus6 ({what[0]}): 2x1, u_d = (-2, -2), (2, -2), u_e = (0, 0), target (0, -3) (the caption's; the text says "
+             f"(-3, 0)), delta = {what[1]}, t_f free in [0.5, 15]; paper: symmetric kappa_c, kappa_p = 1; "
+             "warm start: a hand guess, kappa_c = -1.5 / +1.5 on [0, 4] then 0 until 10.58",
+             [[-2.0, -2.0], [2.0, -2.0]], ORIGIN)
+    d |= _guidance([0.0, -3.0], 0.001, 0.0 if variant == "a" else 0.01, [0.5, 15.0])
+    d["warm_start"] = {"kind": "piecewise", "times": [0.0, 4.0, 10.58], "kappa_p": [[1.0, 1.0], [1.0, 1.0]], "kappa_c": [[-1.5, 0.0], [1.5, 0.0]]}
+    return d
+
+
+def _two_by_two(variant):
+    alias = "fig10" + variant
+    what = ("running cost", "(0.01, 0)", "running-cost") if variant == "a" else ("minimum time", "(0.01, 0.1)", "min-time")
+    d = _doc(f"two-by-two-{what[2]}", alias,
+             f"simus7 ({what[0]}): 2x2, u_d = (-4, +-3), u_e = (-2, +-0.5), target (2, 0) (the caption's; the text says (0, 0)), "
+             f"delta = {what[1]}, t_f free in [0.5, 15]; warm start pure pursuit (kappa_c = 0, t_f fitted); pictures only",
+             [[-4.0, 3.0], [-4.0, -3.0]], [[-2.0, 0.5], [-2.0, -0.5]])
+    d |= _guidance([2.0, 0.0], 0.01, 0.0 if variant == "a" else 0.1, [0.5, 15.0])
+    d["warm_start"] = {"kind": "constant", "kappa_c": 0.0}
+    return d
+
+
+def _fig11():
+    d = _doc("stabilize-one-driver", "fig11",
+             "simus8-0: stabilisation at (1, 1), 1x1, u_d = (-1, 0), u_e = (0, 0), friction 10, delta_1 = delta_3 = 0.01, "
+             "t_f = 60; paper: final error 0.12362, running 229.0", [[-1.0, 0.0]], ORIGIN, friction=10.0)
+    return d | _stabilization([1.0, 1.0], 0.01, 60.0)
+
+
+def _fig12():
+    d = _doc("stabilize-two-drivers", "fig12",
+             "simus8-1: stabilisation at (1, 1), 2x1, u_d = (-1, 1), (1, -1), u_e = (0, 0), friction 10, "
+             "delta_1 = delta_3 = 0.01, t_f = 60; paper: final error 0.01340, running 187.7",
+             [[-1.0, 1.0], [1.0, -1.0]], ORIGIN, friction=10.0)
+    return d | _stabilization([1.0, 1.0], 0.01, 60.0)
+
+
+FOUR_DRIVERS = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]
+
+
+def _fig13():
+    d = _doc("stabilize-four-drivers", "fig13",
+             "simus8: stabilisation at (1, 1), 4x1, u_d = (+-1, 0), (0, +-1), u_e = (0, 0), friction 10, "
+             "delta_1 = delta_3 = 0.1, t_f = 40; paper: final error 0.001306, running 13.94", FOUR_DRIVERS, ORIGIN, friction=10.0)
+    return d | _stabilization([1.0, 1.0], 0.1, 40.0)
+
+
+def _fig14():
+    d = _doc("stabilize-herd", "fig14",
+             "simus9: stabilisation at (1, 1), 4x16, drivers as simus8, 16 evaders uniform in [-0.2, 0.2]^2 (seed 0), "
+             "friction 10, delta_1 = delta_3 = 0.1, t_f = 40; pictures only", FOUR_DRIVERS, HERD16, friction=10.0)
+    return d | _stabilization([1.0, 1.0], 0.1, 40.0)
+
+
+def _fig15():
+    d = _doc("stabilize-herd-no-flocking", "fig15",
+             "simus10: as simus9 (fig14) without flocking (psi_e = 0); pictures only", FOUR_DRIVERS, HERD16, friction=10.0, flocking=False)
+    return d | _stabilization([1.0, 1.0], 0.1, 40.0)
+
+
+def _fig16(variant):
+    base = _fig6() if variant == "a" else _two_drivers("a")
+    who = "one driver, set-up of simus3 (fig6)" if variant == "a" else "two drivers, set-up of simus5 (fig8a)"
+    numbers = "; paper: cost 6.0734, control time 7.582 (not reproduced by the law as printed)" if variant == "a" else ""
+    base["name"] = "feedback-one-driver" if variant == "a" else "feedback-two-drivers"
+    base["figure"] = "fig16" + variant
+    base["description"] = f"feedback0: feedback law (feedback1), gain 3, kappa_p = 1, {who}, target (-1, 1), simulated to t = 12{numbers}"
+    base.pop("warm_start", None)
+    base["schedule"] = {"kind": "feedback", "final_time": 12.0, "gain": 3.0}
+    return base
+
+
+def _herd_feedback(name, alias, description, drivers, final_time, release=None):
+    d = _doc(name, alias, description, drivers, HERD16)
+    d["objective"] = {"kind": "guidance", "target": [4.0, 4.0]}
+    d["schedule"] = {"kind": "feedback", "final_time": final_time, "gain": 3.0}
+    if release is not None:
+        d["schedule"]["release"] = release
+    return d
+
+
+def _fig17():
+    return _herd_feedback("feedback-herd", "fig17",
+                          "feedback1: 1x16, evaders uniform in [-0.2, 0.2]^2 (seed 0), target (4, 4), feedback gain 3, t = 15; "
+                          "driver at (-1, -1) (not given by the paper); the herd's diameter grows",
+                          [[-1.0, -1.0]], 15.0)
+
+
+def _fig18():
+    return _herd_feedback("feedback-herd-release", "fig18",
+                          "feedback3: as feedback1 (fig17) plus the release hysteresis feedback2 (release above herd radius 0.3, "
+                          "resume below 0.27); driver at (-1, -1) (not given by the paper); the diameter is held",
+                          [[-1.0, -1.0]], 15.0, [0.3, 0.27])
+
+
+def _fig19():
+    return _herd_feedback("feedback-three-drivers-release", "fig19",
+                          "feedback4: 3x16, drivers (-1, 0), (-1, -2), (0, -1), evaders uniform in [-0.2, 0.2]^2 (seed 0), "
+                          "target (4, 4), feedback1 + release [0.3, 0.27], t = 20; the diameter exceeds 0.3 near t = 12",
+                          [[-1.0, 0.0], [-1.0, -2.0], [0.0, -1.0]], 20.0, [0.3, 0.27])
+
+
+@dataclass(frozen=True)
+class _Entry:
+    alias: str
+    label: str  # the paper's own label (simus4, feedback0, ...)
+    factory: Callable[[], dict]
+
+    def document(self) -> dict:
+        return self.factory()
+
+
+_ENTRIES = [
+    _Entry("fig1a", "multi-left", _fig1a),
+    _Entry("fig1b", "multi-right", _fig1b),
+    _Entry("fig3", "simus1", _fig3),
+    _Entry("fig4", "multi_target", _fig4),
+    _Entry("fig5", "simus2", _fig5),
+    _Entry("fig5-escobedo", "simus2-escobedo", _fig5_escobedo),
+    _Entry("fig6", "simus3", _fig6),
+    _Entry("fig7", "simus4", _fig7),
+    _Entry("fig8a", "simus5-running", lambda: _two_drivers("a")),
+    _Entry("fig8b", "simus5-time", lambda: _two_drivers("b")),
+    _Entry("fig9a", "simus6-running", lambda: _opposite_drivers("a")),
+    _Entry("fig9b", "simus6-time", lambda: _opposite_drivers("b")),
+    _Entry("fig10a", "simus7-running", lambda: _two_by_two("a")),
+    _Entry("fig10b", "simus7-time", lambda: _two_by_two("b")),
+    _Entry("fig11", "simus8-0", _fig11),
+    _Entry("fig12", "simus8-1", _fig12),
+    _Entry("fig13", "simus8", _fig13),
+    _Entry("fig14", "simus9", _fig14),
+    _Entry("fig15", "simus10", _fig15),
+    _Entry("fig16a", "feedback0-one", lambda: _fig16("a")),
+    _Entry("fig16b", "feedback0-two", lambda: _fig16("b")),
+    _Entry("fig17", "feedback1", _fig17),
+    _Entry("fig18", "feedback3", _fig18),
+    _Entry("fig19", "feedback4", _fig19),
+]
+
+# Bare figN of a two-variant figure: (variant a, its meaning), (variant b, its meaning); and the paper's label.
+_SCENARIOS = {
+    "fig1": (("fig1a", "left: kappa_c = 1 throughout"), ("fig1b", "right: kappa_c switched off at t = 10"), "multi"),
+    "fig8": (("fig8a", RUNNING), ("fig8b", TIME), "simus5"),
+    "fig9": (("fig9a", RUNNING), ("fig9b", TIME), "simus6"),
+    "fig10": (("fig10a", RUNNING), ("fig10b", TIME), "simus7"),
+    "fig16": (("fig16a", "one driver"), ("fig16b", "two drivers"), "feedback0"),
+}
+_NOT_PROBLEMS = {"fig2": "fig2 is the plot of the kernels f_d, f_e, psi_d, psi_e, not a problem"}
+
+_BY_ALIAS = {e.alias: e for e in _ENTRIES}
+_NAMES: dict[str, str] = {}  # descriptive name -> alias, filled lazily (the names live in the documents)
+
+
+def _names() -> dict[str, str]:
+    if not _NAMES:
+        for e in _ENTRIES:
+            _NAMES[e.document()["name"]] = e.alias
+    return _NAMES
+
+
+def _normalise(name) -> str:
+    return str(name).strip().lower().replace("_", "-")
+
+
+def _resolve(name) -> str:
+    """Alias of a named problem, or raise UnknownProblemError (scenarios included)."""
+    key = _normalise(name)
+    if key in _BY_ALIAS:
+        return key
+    if key in _names():
+        return _names()[key]
+    labels = {_normalise(e.label): e.alias for e in _ENTRIES}
+    if key in labels:
+        return labels[key]
+    scen = {s[2]: fig for fig, s in _SCENARIOS.items()}
+    if key in scen:
+        key = scen[key]
+    if key in _SCENARIOS:
+        (a, what_a), (b, what_b), _ = _SCENARIOS[key]
+        raise UnknownProblemError(f"{key} has two variants: {a} ({what_a}) and {b} ({what_b}); `gbr compare {key}` runs both", key)
+    if key in _NOT_PROBLEMS:
+        raise UnknownProblemError(_NOT_PROBLEMS[key], key)
+    choices = list(_BY_ALIAS) + list(_names()) + list(labels) + list(_SCENARIOS)
+    close = difflib.get_close_matches(key, choices, n=4, cutoff=0.5)
+    hint = f"did you mean {', '.join(close)}?" if close else "`gbr list` shows them all"
+    raise UnknownProblemError(f"no named problem {name!r}; {hint}", str(name))
+
+
+def get(name: str, method: dict | None = None) -> ProblemSpec:
+    """The named problem ``name`` (descriptive name, figure alias or paper label) as a validated spec.
+
+    Parameters
+    ----------
+    name : str
+        ``"min-time"``, ``"fig7"`` or ``"simus4"`` (case-insensitive).
+    method : dict, optional
+        Overrides of the ``[method]`` table (``{"transcription": "multiple-shooting", "intervals": 50}``),
+        validated like the file's.
+    """
+    alias = _resolve(name)
+    doc = _BY_ALIAS[alias].document()
+    if method:
+        if not isinstance(method, dict):
+            raise ProblemFileError(f"method overrides must be a dict of [method] keys, got {type(method).__name__}", "method")
+        doc["method"] = dict(doc.get("method", {})) | dict(method)
+    return from_dict(doc, source=f"<named problem {alias}>")
+
+
+def names() -> list[str]:
+    """Descriptive names of every named problem, in the paper's order."""
+    return [e.document()["name"] for e in _ENTRIES]
+
+
+def aliases() -> list[str]:
+    """Figure aliases of every named problem, in the paper's order (``fig1a`` ... ``fig19``)."""
+    return [e.alias for e in _ENTRIES]
+
+
+def entries() -> list[dict]:
+    """One dict per named problem: ``name``, ``alias``, ``label`` (the paper's), ``size`` ("MxN"), ``kind``, ``description``."""
+    out = []
+    for e in _ENTRIES:
+        spec = from_dict(e.document(), source=f"<named problem {e.alias}>")
+        out.append({"name": spec.name, "alias": e.alias, "label": e.label, "size": spec.size, "kind": spec.kind, "description": spec.description})
+    return out
+
+
+def scenario(name: str) -> list[str]:
+    """Figure aliases of a scenario: both variants of a bare two-variant ``figN`` (``fig8`` -> ``[fig8a, fig8b]``),
+    or the one alias of a single named problem."""
+    key = _normalise(name)
+    scen = {s[2]: fig for fig, s in _SCENARIOS.items()}
+    key = scen.get(key, key)
+    if key in _SCENARIOS:
+        return [_SCENARIOS[key][0][0], _SCENARIOS[key][1][0]]
+    return [_resolve(name)]

@@ -1,0 +1,148 @@
+"""``gbr compare``: the running-cost and minimum-time variants of one scenario, side by side.
+
+A bare two-variant alias (``fig8``) runs its ``a`` (running cost) and ``b``
+(minimum time) problems.  Any other guidance problem is run twice: with
+``delta_time = 0`` (running cost) and with ``delta_time`` = ``--delta-time``
+(default 0.01, the paper's), ``delta_running`` unchanged.  ``--feedback`` adds
+the feedback law of Section 5 run to its closest approach.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+import numpy as np
+
+from .output import write_json
+
+__all__ = ["compare", "variants"]
+
+COLUMNS = ["variant", "success", "status", "J", "terminal", "running", "time", "final_time", "running_unweighted", "max_abs_kappa_c", "miss", "iterations", "seconds"]
+
+
+def variants(ref: str, delta_time: float | None = None, overrides: dict | None = None) -> list[tuple[str, object]]:
+    """``[(label, spec), ...]``: the running-cost variant first, then the minimum-time one."""
+    from . import catalog
+    from .cli import load_spec
+    from .spec import ProblemFileError, from_dict
+
+    try:
+        aliases = catalog.scenario(ref)
+    except catalog.UnknownProblemError:
+        aliases = None
+    if aliases and len(aliases) == 2:
+        specs = [catalog.get(a, overrides) for a in aliases]
+        if delta_time is not None:
+            specs[1] = _with_delta_time(specs[1], delta_time)
+        return [("running cost", specs[0]), ("minimum time", specs[1])]
+    spec = load_spec(ref, overrides)
+    if spec.kind != "guidance":
+        raise ProblemFileError(f"compare needs a guidance problem (objective.kind = \"guidance\"); {ref} is {spec.kind}", "objective.kind")
+    running = _with_delta_time(spec, 0.0)
+    timed = _with_delta_time(spec, 0.01 if delta_time is None else delta_time)
+    return [("running cost", running), ("minimum time", timed)]
+
+
+def _with_delta_time(spec, value: float):
+    from .spec import from_dict
+
+    doc = spec.to_dict()
+    doc["objective"]["delta_time"] = float(value)
+    return from_dict(doc, source=spec.source, base_dir=spec.base_dir)
+
+
+def _row(label, summary) -> dict:
+    cost = summary.get("cost", {})
+    return {
+        "variant": label,
+        "success": summary["success"],
+        "status": summary["status"],
+        "J": cost.get("total"),
+        "terminal": cost.get("terminal"),
+        "running": cost.get("running"),
+        "time": cost.get("time"),
+        "final_time": summary["final_time"],
+        "running_unweighted": summary["running_unweighted"],
+        "max_abs_kappa_c": summary["max_abs_kappa_c"],
+        "miss": summary.get("miss"),
+        "iterations": summary.get("iterations"),
+        "seconds": sum(summary.get("seconds", {}).values()),
+    }
+
+
+def _feedback_row(spec, out: Path, args) -> tuple[dict, object]:
+    """feedback1 (gain 3) on the scenario, stopped at the barycenter's closest approach; cost terms as in J."""
+    from models import FeedbackSchedule, HerdingFeedback, simulate
+
+    problem = spec.problem()
+    law = HerdingFeedback(tuple(problem.target), gain=3.0, kappa_p=problem.controls.pursuit[1])
+    hi = problem.horizon.bounds[1]
+    probe = simulate(problem.model, problem.x0, FeedbackSchedule(law), hi, samples=int(100 * hi) + 1)
+    k = int(np.argmin(np.linalg.norm(probe.barycenter() - problem.target, axis=1)))
+    tf = float(probe.times[max(k, 1)])
+    traj = simulate(problem.model, problem.x0, FeedbackSchedule(law), tf, samples=1001)
+    L = traj.layout
+    terminal = float(np.mean(np.sum((L.evader_positions(traj.final_state) - problem.target) ** 2, axis=1)))
+    running_u = traj.running_cost()
+    summary = {
+        "success": True,
+        "status": "simulated",
+        "cost": {"total": terminal + problem.delta_running * running_u + problem.delta_time * tf, "terminal": terminal,
+                 "running": problem.delta_running * running_u, "time": problem.delta_time * tf},
+        "final_time": tf,
+        "running_unweighted": running_u,
+        "max_abs_kappa_c": float(np.max(np.abs(traj.kappa_c))),
+        "miss": float(np.max(np.linalg.norm(L.evader_positions(traj.final_state) - problem.target, axis=1))),
+        "iterations": None,
+        "seconds": {},
+    }
+    return summary, traj
+
+
+def compare(ref: str, args, out: Path | None = None) -> dict:
+    """Solve both variants, print the table, write comparison.csv/.json and comparison.png; return the JSON."""
+    from .cli import _method_overrides, _say, run_solve
+
+    pairs = variants(ref, getattr(args, "delta_time", None), _method_overrides(args))
+    base = pairs[0][1]
+    out = out or Path("out") / f"compare-{ref.replace('/', '_').removesuffix('.toml')}"
+    out.mkdir(parents=True, exist_ok=True)
+    rows, trajs = [], {}
+    for label, spec in pairs:
+        sub = out / label.replace(" ", "-")
+        _say(args, f"solving {label}: {spec.figure or spec.name} ...")
+        summary, sol = run_solve(spec, args, sub)
+        rows.append(_row(label, summary))
+        trajs[label] = sol.trajectory() if hasattr(sol, "trajectory") else sol
+    if getattr(args, "feedback", False):
+        summary, traj = _feedback_row(pairs[1][1], out, args)
+        rows.append(_row("feedback", summary))
+        trajs["feedback"] = traj
+    text = _table(rows)
+    _say(args, text)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    from models.trajectory import atomic_write_text
+
+    atomic_write_text(out / "comparison.csv", buf.getvalue())
+    result = {"scenario": ref, "variants": rows}
+    write_json(out / "comparison.json", result)
+    if not getattr(args, "no_plot", False):
+        from .plots import plot_comparison
+
+        plot_comparison(trajs, target=base.target, path=out / "comparison.png", title=f"{ref}: " + " vs ".join(trajs))
+    return result
+
+
+def _table(rows) -> str:
+    fmt = lambda v: "-" if v is None else (f"{v:.6g}" if isinstance(v, float) else str(v))  # noqa: E731
+    keys = [c for c in COLUMNS if c != "variant"]
+    width = max(len(r["variant"]) for r in rows) + 2
+    lines = [f"{'':<20}" + "".join(f"{r['variant']:>{max(width, 16)}}" for r in rows)]
+    for k in keys:
+        lines.append(f"{k:<20}" + "".join(f"{fmt(r[k]):>{max(width, 16)}}" for r in rows))
+    return "\n".join(lines)

@@ -1,0 +1,178 @@
+"""Named problems: every one round-trips through its TOML text and builds its objects (nothing is solved)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from models import PiecewiseSchedule, simulate
+from ocp import DirectCollocation, GuidanceProblem, MultipleShooting, StabilizationProblem
+from problems import catalog
+from problems.catalog import PAPER_NUMBERS, UnknownProblemError
+from problems.spec import KINDS, ProblemFileError, dumps, load, parse
+
+ALIASES = catalog.aliases()
+
+# The paper's label each description must name (DESIGN.md section 2).
+LABELS = {
+    "fig1a": "multi", "fig1b": "multi", "fig3": "simus1", "fig4": "multi_target", "fig5": "simus2", "fig5-escobedo": "simus2",
+    "fig6": "simus3", "fig7": "simus4", "fig8a": "simus5", "fig8b": "simus5", "fig9a": "simus6", "fig9b": "simus6",
+    "fig10a": "simus7", "fig10b": "simus7", "fig11": "simus8-0", "fig12": "simus8-1", "fig13": "simus8", "fig14": "simus9",
+    "fig15": "simus10", "fig16a": "feedback0", "fig16b": "feedback0", "fig17": "feedback1", "fig18": "feedback3", "fig19": "feedback4",
+}
+KIND = {
+    "fig1a": "simulation", "fig1b": "simulation", "fig3": "simulation", "fig4": "waypoints", "fig5": "simulation",
+    "fig5-escobedo": "simulation", "fig11": "stabilization", "fig12": "stabilization", "fig13": "stabilization",
+    "fig14": "stabilization", "fig15": "stabilization", "fig16a": "feedback", "fig16b": "feedback", "fig17": "feedback",
+    "fig18": "feedback", "fig19": "feedback",
+}
+SIZE = {"fig1a": "1x5", "fig1b": "1x5", "fig8a": "2x1", "fig8b": "2x1", "fig9a": "2x1", "fig9b": "2x1", "fig10a": "2x2",
+        "fig10b": "2x2", "fig12": "2x1", "fig13": "4x1", "fig14": "4x16", "fig15": "4x16", "fig16b": "2x1", "fig17": "1x16",
+        "fig18": "1x16", "fig19": "3x16"}
+
+
+def test_every_figure_of_the_design_is_named():
+    expected = {"fig1a", "fig1b", "fig3", "fig4", "fig5", "fig5-escobedo", "fig6", "fig7"} | {f"fig{n}{v}" for n in (8, 9, 10, 16) for v in "ab"}
+    expected |= {f"fig{n}" for n in range(11, 16)} | {"fig17", "fig18", "fig19"}
+    assert set(ALIASES) == expected and set(LABELS) == expected
+    assert len(set(catalog.names())) == len(ALIASES)
+
+
+@pytest.mark.parametrize("alias", ALIASES)
+def test_named_problem_round_trips_and_builds(alias, tmp_path):
+    spec = catalog.get(alias)
+    assert spec.figure == alias and spec.kind in KINDS and spec.kind == KIND.get(alias, "guidance")
+    assert spec.size == SIZE.get(alias, "1x1")
+    assert LABELS[alias] in spec.description and "\n" not in spec.description
+    assert spec.warnings == []
+    text = dumps(spec)
+    assert parse(text) == spec
+    (tmp_path / f"{alias}.toml").write_text(text, encoding="utf-8")
+    assert load(tmp_path / f"{alias}.toml") == spec
+    # builders only: nothing is solved
+    model = spec.model()
+    x0 = spec.initial_state()
+    assert x0.shape == (model.n_states,) and np.all(x0[2::4] == 0) and np.all(x0[3::4] == 0)  # zero initial velocities
+    assert isinstance(spec.method(), (DirectCollocation, MultipleShooting))
+    spec.solver()
+    objective = spec["objective"]
+    if objective is not None and objective["kind"] != "waypoints":
+        problem = spec.problem()
+        assert isinstance(problem, StabilizationProblem if objective["kind"] == "stabilization" else GuidanceProblem)
+        spec.warm_start()
+    if spec["schedule"] is not None:
+        schedule, final_time = spec.schedule()
+        assert final_time > 0 and schedule.segments(model.n_drivers, final_time)
+
+
+def test_names_labels_and_aliases_reach_the_same_problem():
+    assert catalog.get("min-time") == catalog.get("fig7") == catalog.get("simus4") == catalog.get("FIG7")
+    assert catalog.get("multi_target") == catalog.get("fig4")
+    assert catalog.get("stabilize-herd-no-flocking").figure == "fig15"
+
+
+def test_method_overrides():
+    spec = catalog.get("fig7", method={"transcription": "multiple-shooting", "intervals": 50})
+    method = spec.method()
+    assert isinstance(method, MultipleShooting) and method.intervals == 50 and method.substeps == 4
+    assert catalog.get("fig7").method().intervals == 100
+    with pytest.raises(ProblemFileError, match=r"method\.intervals = -3"):
+        catalog.get("fig7", method={"intervals": -3})
+    with pytest.raises(ProblemFileError, match=r"method\.degre; did you mean method\.degree"):
+        catalog.get("fig7", method={"degre": 2})
+
+
+def test_bare_two_variant_alias_explains_itself():
+    with pytest.raises(UnknownProblemError) as info:
+        catalog.get("fig8")
+    assert str(info.value) == "fig8 has two variants: fig8a (running cost) and fig8b (minimum time); `gbr compare fig8` runs both"
+    for bare, a, b in (("fig1", "fig1a", "fig1b"), ("fig9", "fig9a", "fig9b"), ("fig10", "fig10a", "fig10b"), ("fig16", "fig16a", "fig16b")):
+        with pytest.raises(UnknownProblemError, match=rf"{bare} has two variants: {a} .* and {b} .*`gbr compare {bare}` runs both"):
+            catalog.get(bare)
+    with pytest.raises(UnknownProblemError, match=r"fig8 has two variants"):
+        catalog.get("simus5")
+
+
+def test_scenarios():
+    assert catalog.scenario("fig8") == ["fig8a", "fig8b"]
+    assert catalog.scenario("fig1") == ["fig1a", "fig1b"]
+    assert catalog.scenario("fig16") == ["fig16a", "fig16b"]
+    assert catalog.scenario("feedback0") == ["fig16a", "fig16b"]
+    assert catalog.scenario("fig7") == ["fig7"] and catalog.scenario("min-time") == ["fig7"]
+    with pytest.raises(UnknownProblemError):
+        catalog.scenario("fig99")
+
+
+def test_unknown_names_suggest_close_matches():
+    with pytest.raises(UnknownProblemError, match=r"no named problem 'fig77'; did you mean fig7"):
+        catalog.get("fig77")
+    with pytest.raises(UnknownProblemError, match=r"did you mean min-time"):
+        catalog.get("min-tme")
+    with pytest.raises(UnknownProblemError, match=r"fig2 is the plot of the kernels"):
+        catalog.get("fig2")
+    assert issubclass(UnknownProblemError, ProblemFileError) and issubclass(UnknownProblemError, ValueError)
+
+
+def test_entries():
+    rows = catalog.entries()
+    assert [r["alias"] for r in rows] == ALIASES
+    for r in rows:
+        assert set(r) >= {"name", "alias", "size", "kind", "description"}
+        assert r["size"] == SIZE.get(r["alias"], "1x1") and r["kind"] == KIND.get(r["alias"], "guidance")
+
+
+def test_seeded_herd_is_deterministic():
+    first, second = catalog.get("fig14"), catalog.get("fig14")
+    np.testing.assert_array_equal(first.initial_state(), second.initial_state())
+    np.testing.assert_array_equal(parse(dumps(first)).initial_state(), first.initial_state())
+    evaders = first.positions()[1]
+    u = np.random.default_rng(0).uniform(size=(16, 2))
+    np.testing.assert_array_equal(evaders, -0.2 + 0.4 * u)
+    assert np.all(np.abs(evaders) <= 0.2)
+    # the same herd in every 16-evader problem
+    for alias in ("fig15", "fig17", "fig18", "fig19"):
+        np.testing.assert_array_equal(catalog.get(alias).positions()[1], evaders)
+
+
+def test_the_paper_data():
+    fig3 = catalog.get("fig3")
+    assert fig3["schedule"] == {"kind": "off-bang-off", "final_time": 13.0421, "kappa_p": 1.0, "kappa_c": 1.0, "t_on": 2.0, "t_off": 9.256}
+    assert fig3["objective"]["target"] == [-1.0, 1.0] and fig3.initial_state()[:2].tolist() == [-3.0, 0.0]
+    assert catalog.get("fig5")["schedule"]["kappa_c"] == 0.9094
+    esc = catalog.get("fig5-escobedo")
+    assert esc["model"]["kernels"] == "escobedo-2016" and esc["schedule"]["kappa_c"] == 1.5662 and esc["schedule"]["final_time"] == 5.1727
+    for alias, delta, bounds in (("fig6", 0.0, [0.5, 12.0]), ("fig7", 0.01, [0.5, 12.0]), ("fig8a", 0.0, [0.5, 15.0]), ("fig8b", 0.01, [0.5, 15.0])):
+        spec = catalog.get(alias)
+        assert spec["objective"]["delta_running"] == 0.001 and spec["objective"]["delta_time"] == delta and spec["horizon"]["bounds"] == bounds
+    assert catalog.get("fig9a")["objective"]["target"] == [0.0, -3.0]
+    assert [catalog.get(a)["objective"]["delta_time"] for a in ("fig10a", "fig10b")] == [0.0, 0.1]
+    assert catalog.get("fig10a")["objective"]["target"] == [2.0, 0.0]
+    for alias, delta, tf in (("fig11", 0.01, 60.0), ("fig12", 0.01, 60.0), ("fig13", 0.1, 40.0), ("fig14", 0.1, 40.0), ("fig15", 0.1, 40.0)):
+        spec = catalog.get(alias)
+        assert spec["model"]["friction"] == 10.0 and spec["objective"]["target"] == [1.0, 1.0]
+        assert spec["objective"]["delta_running"] == spec["objective"]["delta_state"] == delta and spec.problem().final_time == tf
+    assert catalog.get("fig14")["model"]["flocking"] and not catalog.get("fig15")["model"]["flocking"]
+    assert catalog.get("fig18")["schedule"]["release"] == [0.3, 0.27] and "release" not in catalog.get("fig17")["schedule"]
+    fig19 = catalog.get("fig19")
+    assert fig19["agents"]["drivers"] == [[-1.0, 0.0], [-1.0, -2.0], [0.0, -1.0]] and fig19["schedule"]["final_time"] == 20.0
+    fig16b = catalog.get("fig16b")
+    assert fig16b["agents"]["drivers"] == catalog.get("fig8a")["agents"]["drivers"] and fig16b["schedule"]["gain"] == 3.0
+    assert catalog.get("fig4").waypoints.tolist() == [[3, 3], [4.5, 5], [6, 1], [9, 3], [7.5, 5], [6, 7]]
+
+
+def test_paper_numbers():
+    assert set(PAPER_NUMBERS) <= set(ALIASES)
+    assert PAPER_NUMBERS["fig7"] == {"final_time": 6.9884, "running_unweighted": 6.9923}
+    assert PAPER_NUMBERS["fig3"] == {"t_off": 9.256, "final_time": 13.0421}
+    assert PAPER_NUMBERS["fig11"]["miss"] == 0.12362 and PAPER_NUMBERS["fig16a"]["final_time"] == 7.582
+
+
+def test_fig9_hand_warm_start_is_symmetric_and_plausible():
+    spec = catalog.get("fig9a")
+    ws = spec["warm_start"]
+    kc = np.array(ws["kappa_c"])
+    np.testing.assert_array_equal(kc[0], -kc[1])
+    # simulated (not solved), the guess brings the evader near (0, -3) at its final time
+    problem = spec.problem()
+    traj = simulate(problem.model, problem.x0, PiecewiseSchedule(ws["times"], ws["kappa_p"], ws["kappa_c"]), ws["times"][-1], samples=51)
+    assert np.linalg.norm(traj.evader_positions()[-1, 0] - problem.target) < 0.01

@@ -1,0 +1,224 @@
+"""Figures: every function writes a PNG, has its panels, and puts its markers where the agents are."""
+
+import numpy as np
+import pytest
+
+from models import (
+    ESCOBEDO_2016, KO_ZUAZUA_2020, FeedbackSchedule, HerdingFeedback, HerdingModel, OffBangOffSchedule,
+    PiecewiseSchedule, Trajectory, simulate,
+)
+from problems import plots
+
+T_ON, T_OFF, T_F = 2.0, 9.256, 13.0421
+TARGET = (-1.0, 1.0)
+
+
+@pytest.fixture(scope="module")
+def single():
+    """simus1: one driver, one evader, off-bang-off."""
+    model = HerdingModel(1, 1)
+    x0 = model.initial_state([[-3, 0]], [[0, 0]])
+    return simulate(model, x0, OffBangOffSchedule(T_ON, T_OFF, 1.0), T_F, samples=601)
+
+
+@pytest.fixture(scope="module")
+def coarse(single):
+    """simus1 on 51 nodes, as an optimal control's solution would be: the figures re-simulate it."""
+    return single.sample(np.linspace(0.0, T_F, 51))
+
+
+@pytest.fixture(scope="module")
+def herd():
+    """feedback3: one driver, 16 evaders, feedback with release."""
+    model = HerdingModel(1, 16)
+    evaders = np.random.default_rng(0).uniform(-0.2, 0.2, (16, 2))
+    x0 = model.initial_state([[-1, 0]], evaders)
+    law = HerdingFeedback((4, 4), release=(0.3, 0.27))
+    return simulate(model, x0, FeedbackSchedule(law), 4.0, samples=601)
+
+
+@pytest.fixture(scope="module")
+def pair():
+    """simus5-like: two drivers, one evader, different controls per driver."""
+    model = HerdingModel(2, 1)
+    x0 = model.initial_state([[-3, 0.5], [-3, -0.5]], [[0, 0]])
+    schedule = PiecewiseSchedule([0, 2, 5, 8], [[1, 1, 1], [1, 0.5, 1]], [[0, 1, 0], [0, -0.5, 0]])
+    return simulate(model, x0, schedule, 8.0, samples=201)
+
+
+def _at(traj, times):
+    """The re-simulated state rows of ``traj`` at ``times``."""
+    exact = traj.sample(times)
+    return exact, [int(np.argmin(np.abs(exact.times - t))) for t in times]
+
+
+def _png(path):
+    if path is None:
+        return
+    assert path.exists() and path.stat().st_size > 1000
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _path(tmp_path, name):
+    """A PNG for the 1x1 and the herd cases; the two-driver case checks the drawing only (saving is slow)."""
+    return None if name == "pair" else tmp_path / f"{name}.png"
+
+
+def _line(ax, gid):
+    found = [line for line in ax.lines if line.get_gid() == gid]
+    assert len(found) == 1, f"expected one line {gid!r}, found {len(found)}"
+    return np.column_stack(found[0].get_data())
+
+
+def _assert_endpoints(ax, traj, start_row=0, end_row=-1, suffix=""):
+    """Start squares and end circles of every agent sit on its first and last positions (to 1e-6: a
+    resampled or interpolated trajectory differs from the original by the integrator's tolerance)."""
+    for role, positions in (("driver", traj.driver_positions()), ("evader", traj.evader_positions())):
+        for k in range(positions.shape[1]):
+            start = _line(ax, f"start:{role}:{k}{suffix}")
+            end = _line(ax, f"end:{role}:{k}{suffix}")
+            np.testing.assert_allclose(start, positions[start_row, k][None, :], atol=1e-6)
+            np.testing.assert_allclose(end, positions[end_row, k][None, :], atol=1e-6)
+            assert next(l for l in ax.lines if l.get_gid() == f"start:{role}:{k}{suffix}").get_marker() == "s"
+            assert next(l for l in ax.lines if l.get_gid() == f"end:{role}:{k}{suffix}").get_marker() == "o"
+
+
+@pytest.mark.parametrize("name", ["single", "herd", "pair"])
+def test_plot_trajectory(name, request, tmp_path):
+    traj = request.getfixturevalue(name)
+    path = _path(tmp_path, name)
+    fig = plots.plot_trajectory(traj, target=TARGET, path=path)
+    _png(path)
+    assert len(fig.axes) == 3
+    plane, kp, kc = fig.axes
+    assert plane.get_aspect() == 1.0
+    _assert_endpoints(plane, traj)
+    np.testing.assert_allclose(_line(plane, "target"), [TARGET])
+    M = traj.model.n_drivers
+    assert [l.get_drawstyle() for l in kc.lines] == ["steps-post"] * M
+    np.testing.assert_allclose(kc.lines[-1].get_ydata(), traj.kappa_c[:, M - 1])
+    assert plane.get_legend() is not None
+
+
+def test_integer_marks(coarse, single):
+    fig = plots.plot_trajectory(coarse, target=TARGET)
+    plane = fig.axes[0]
+    marks = _line(plane, "marks:evader:0")
+    times = np.append(np.arange(14.0), T_F)
+    assert marks.shape == (15, 2)
+    path = np.column_stack(next(l for l in fig.axes[0].lines if l.get_gid() == "path:evader:0").get_data())
+    assert len(path) >= 600  # the coarse trajectory is drawn from a fine re-simulation
+    exact, rows = _at(single, times)
+    np.testing.assert_allclose(marks, exact.evader_positions()[rows, 0], atol=1e-6)
+    # Explicit times (Figure 3 marks t_1, t_2 and t_f) and none at all.
+    fig = plots.plot_trajectory(single, integer_marks=[T_ON, T_OFF, T_F])
+    assert _line(fig.axes[0], "marks:driver:0").shape == (3, 2)
+    fig = plots.plot_trajectory(single, integer_marks=False)
+    assert not [l for l in fig.axes[0].lines if str(l.get_gid()).startswith("marks:")]
+
+
+def test_time_windows(single, tmp_path):
+    windows = [(0.0, 5.0), (5.0, T_F)]
+    path = tmp_path / "windows.png"
+    fig = plots.plot_trajectory(single, time_windows=windows, path=path, driver_linestyle="--")
+    _png(path)
+    assert len(fig.axes) == 4
+    exact, rows = _at(single, [0.0, 5.0, T_F])
+    at = dict(zip((0.0, 5.0, T_F), rows))
+    for ax, (a, b) in zip(fig.axes[:2], windows):
+        _assert_endpoints(ax, exact, start_row=at[a], end_row=at[b])
+        assert next(l for l in ax.lines if l.get_gid() == "path:driver:0").get_linestyle() == "--"
+
+
+def test_no_resample(single):
+    """A trajectory read back from a file (no re-simulation) is interpolated."""
+    bare = Trajectory(single.times, single.states, single.kappa_p, single.kappa_c, single.model)
+    fig = plots.plot_trajectory(bare, integer_marks=True)
+    _assert_endpoints(fig.axes[0], single)
+
+
+@pytest.mark.parametrize("name", ["herd", "single", "pair"])
+def test_plot_herd(name, request, tmp_path):
+    traj = request.getfixturevalue(name)
+    path = _path(tmp_path, name)
+    fig = plots.plot_herd(traj, target=(4, 4), thresholds=(0.3, 0.27), path=path)
+    _png(path)
+    assert len(fig.axes) == 4
+    plane, diameter, distance, controls = fig.axes
+    assert plane.get_aspect() == 1.0
+    _assert_endpoints(plane, traj)
+    if traj.model.n_evaders > 1:
+        np.testing.assert_allclose(_line(plane, "end:barycenter:0"), traj.barycenter()[-1:], atol=1e-6)
+    d = _line(diameter, "diameter")
+    np.testing.assert_allclose(d[[0, -1], 1], traj.herd_diameter()[[0, -1]], atol=1e-6)
+    levels = sorted(l.get_ydata()[0] for l in diameter.lines if l.get_gid() is None)
+    assert levels == [0.27, 0.3]
+    assert len([l for l in distance.lines if str(l.get_gid()).startswith("distance:")]) == traj.model.n_drivers
+    assert len(controls.lines) == 2 * traj.model.n_drivers
+
+
+def test_herd_release_shading(herd):
+    """feedback2 releases the herd (kappa_p = 0) at least once in this run; the diameter panel shades it."""
+    fig = plots.plot_herd(herd, thresholds=0.3)
+    assert np.any(herd.kappa_p == 0)
+    assert len(fig.axes[1].patches) >= 1
+
+
+@pytest.mark.parametrize("kernels, panels", [(KO_ZUAZUA_2020, 1), ([KO_ZUAZUA_2020, ESCOBEDO_2016], 2)])
+def test_plot_kernels(kernels, panels, tmp_path):
+    path = tmp_path / "kernels.png" if panels == 1 else None
+    fig = plots.plot_kernels(kernels, path=path)
+    _png(path)
+    assert len(fig.axes) == panels
+    ax = fig.axes[0]
+    assert ax.get_xlim() == (0.0, 3.0) and ax.get_ylim() == (-10.0, 10.0)
+    f_d, f_e, f = (np.column_stack(l.get_data()) for l in ax.lines[:3])
+    np.testing.assert_allclose(f_d[:, 1], 1.0)
+    np.testing.assert_allclose(f[:, 1], np.where(np.abs(1 - 1 / f[:, 0] ** 2) <= 50, 1 - 1 / f[:, 0] ** 2, np.nan))
+    rp = [l for l in ax.lines if l.get_marker() == "o"]
+    np.testing.assert_allclose(rp[0].get_xdata(), [1.0], atol=1e-3)  # r_p = 1 for the paper's kernels
+
+
+@pytest.mark.parametrize("name", ["single", "herd", "pair"])
+def test_plot_comparison(name, request, tmp_path):
+    traj = request.getfixturevalue(name)
+    shorter = traj.sample(np.linspace(0, traj.final_time * 0.7, 101))
+    shorter = Trajectory(shorter.times, shorter.states, shorter.kappa_p, shorter.kappa_c, shorter.model)
+    path = _path(tmp_path, name)
+    fig = plots.plot_comparison({"running cost": traj, "minimum time": shorter}, target=TARGET, path=path)
+    _png(path)
+    assert len(fig.axes) == 3
+    plane, kp, kc = fig.axes
+    _assert_endpoints(plane, traj, suffix=":0")
+    _assert_endpoints(plane, shorter, suffix=":1")
+    styles = {l.get_linestyle() for l in kc.lines}
+    assert styles == {"-", "--"}
+    assert kp.get_xlim()[1] == pytest.approx(traj.final_time)
+
+
+def test_plot_waypoints(single, herd, tmp_path):
+    waypoints = [(3, 3), (4.5, 5), (6, 1), (9, 3), (7.5, 5), (6, 7)]
+    path = tmp_path / "waypoints.png"
+    fig = plots.plot_waypoints(single, waypoints, path=path)
+    _png(path)
+    assert len(fig.axes) == 2
+    plane = fig.axes[0]
+    np.testing.assert_allclose(_line(plane, "waypoints"), waypoints)
+    _assert_endpoints(plane, single)
+    # Circles at the switching times found in the controls: t_on and t_off.
+    exact, rows = _at(single, [T_ON, T_OFF])
+    np.testing.assert_allclose(_line(plane, "marks:evader:0"), exact.evader_positions()[rows, 0], atol=1e-6)
+    assert [t.get_text() for t in plane.texts] == [str(k) for k in range(1, 7)]
+    fig = plots.plot_waypoints(herd, waypoints[:2], switch_times=[1.0, 2.0], path=tmp_path / "w2.png")
+    _png(tmp_path / "w2.png")
+
+
+def test_plot_all(herd, single, tmp_path):
+    paths = plots.plot_all(herd, "guidance", (4, 4), tmp_path / "run", thresholds=(0.3, 0.27))
+    assert set(paths) == {"trajectory", "herd"}
+    assert paths["herd"] == tmp_path / "run_herd.png"
+    for p in paths.values():
+        _png(p)
+    paths = plots.plot_all(single, "stabilization", (1, 1), str(tmp_path) + "/")
+    assert set(paths) == {"trajectory"} and paths["trajectory"] == tmp_path / "trajectory.png"
+    _png(paths["trajectory"])
