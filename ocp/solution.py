@@ -13,7 +13,7 @@ __all__ = ["Solution", "SUCCESS_STATUSES", "ACCEPTABLE_STATUS"]
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 ACCEPTABLE_STATUS = "Solved_To_Acceptable_Level"
 # Relative distance under which a variable counts as at its bound.
-_ACTIVE_TOL = 1e-6
+_ACTIVE_TOL = 1e-4  # interior-point iterates stop about tol-scaled short of a bound
 
 
 @dataclass
@@ -116,7 +116,7 @@ class Solution:
             if hi - lo <= 0:
                 out[name] = {"fixed": True}
                 continue
-            tol = _ACTIVE_TOL * max(1.0, hi - lo) + 1e-7
+            tol = _ACTIVE_TOL * max(1.0, hi - lo)
             out[name] = {"lower": float(np.mean(values <= lo + tol)), "upper": float(np.mean(values >= hi - tol))}
         return out
 

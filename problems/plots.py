@@ -31,6 +31,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
 from models.kernels import KO_ZUAZUA_2020  # noqa: E402
+from models.simulation import SimulationError  # noqa: E402
 from models.trajectory import Trajectory  # noqa: E402
 
 __all__ = [
@@ -108,7 +109,8 @@ def _dense(traj, extra_times=()):
     A coarse trajectory (an optimal control's nodes) that can re-simulate is
     sampled anew on a fine grid (``traj.sample``).  Otherwise the missing times
     are filled in by cubic Hermite interpolation of the positions with the
-    velocities in the state, accurate to O(h^4) between samples.  Returns
+    velocities in the state, accurate to O(h^4) between samples (also the
+    fallback when a re-simulation fails).  Returns
     ``traj`` itself when nothing is missing.
     """
     t0, tf = float(traj.times[0]), float(traj.final_time)
@@ -116,7 +118,10 @@ def _dense(traj, extra_times=()):
     extra = [t for t in extra_times if t0 <= t <= tf]
     grid = np.union1d(traj.times, np.concatenate([extra, np.linspace(t0, tf, _SMOOTH_SAMPLES) if coarse else []]))
     if coarse and traj.resample_fn is not None:
-        return traj.sample(grid)
+        try:
+            return traj.sample(grid)
+        except SimulationError:  # the re-simulation broke down: draw what the trajectory holds
+            pass
     if grid.size == traj.times.size:
         return traj
     rows = np.clip(np.searchsorted(traj.times, grid, side="right") - 1, 0, len(traj.times) - 1)

@@ -1,0 +1,173 @@
+"""``gbr reproduce``: every experiment of the paper into ``results/<alias>/`` and ``results/README.md``.
+
+The table in results/README.md puts each number the paper reports beside
+ours, with the relative gap; a paragraph per disagreement says why.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from .output import write_json
+
+__all__ = ["reproduce", "NOTES"]
+
+# Why a number differs from the paper (DESIGN.md section 2, and what our runs show).
+NOTES = {
+    "fig3": "The paper fitted t_off and t_f with fmincon on 1000 time steps; we fit the same two numbers (scan, then IPOPT on an RK4 roll-out) and simulate with CVODES. The small gap is the paper's rounding and its coarser integration.",
+    "fig5": "The caption's pair (kappa_c = 1.5662, t_f = 5.1727) does not reach (-1, 1) with the paper's kernels (it ends near (-0.11, 0.50)); it belongs to the escobedo-2016 kernels (see fig5-escobedo). With the paper's kernels the constant control that reaches the target is kappa_c = 0.9094, t_f = 8.555, which matches the paper's text (running cost 7.0682, t_f 8.5467) to within 0.1 %.",
+    "fig5-escobedo": "The caption's pair simulated with the escobedo-2016 kernels (as in the DyCon toolbox) lands on (-1, 1); gbr refits it.",
+    "fig6": "With delta_2 = 0 the final time has no price: a longer horizon allows a smaller kappa_c, so IPOPT drives t_f to its upper bound (12 here, reported as an active bound) and finds a lower running cost than the paper's 4.8546, which is a local solution near its warm start.",
+    "fig8a": "As for fig6: delta_2 = 0, so t_f runs to its upper bound (15) with a far lower running cost than the paper's local solution (t_f 10.1166, running 3.0268).",
+    "fig8b": "A slightly shorter t_f than the paper's at a similar running cost: a lower J than the paper's (at least 0.001 * 5.6042 + 0.01 * 6.9578).",
+    "fig9a": "The paper gives pictures only; the caption's target (0, -3) is used (its text says (-3, 0)); delta_2 = 0 lets t_f run to its bound.",
+    "fig10a": "Pictures only in the paper; the caption's target (2, 0) is used (its text says (0, 0)).",
+    "fig11": "The paper's \"final position error\" is read as |u_e(t_f) - u_f| (our `miss`); its running cost as (1/M) sum int kappa_c^2. Both are local solutions of a non-convex problem over a long horizon.",
+    "fig12": "Read as for fig11.",
+    "fig13": "Read as for fig11.",
+    "fig16a": "DESIGN.md records that the law as printed (feedback1, gain 3) gives a closest approach at t = 7.25 with int kappa_c^2 = 14.35, not the paper's 7.582 / 6.0734; we report what the law gives and did not tune it.",
+    "fig1a": "The paper gives no initial data; gbr puts the driver at (-3, 0) and five evaders on a pentagon of radius 0.1.",
+    "fig17": "The paper gives no initial data for the driver; gbr puts it at (-1, -1). The herd is the seeded uniform draw in [-0.2, 0.2]^2.",
+}
+
+
+def _ours(summary: dict, key: str):
+    if key in ("t_off", "kappa_c") and "fit" in summary:
+        return summary["fit"].get(key)
+    if summary.get("kind") == "feedback" and "closest_approach" in summary:
+        ca = summary["closest_approach"]
+        return {"final_time": ca["time"], "running_unweighted": ca["running_unweighted"]}.get(key, summary.get(key))
+    if key == "final_time" and "fit" in summary:
+        return summary["fit"].get("final_time", summary.get("final_time"))
+    return summary.get(key)
+
+
+def _run_one(alias: str, out: Path, args) -> dict:
+    from . import catalog
+    from .cli import run_solve
+
+    spec = catalog.get(alias)
+    summary, _ = run_solve(spec, args, out / alias)
+    return summary
+
+
+def _kernels_figure(out: Path) -> None:
+    from models import ESCOBEDO_2016, KO_ZUAZUA_2020
+
+    from .plots import plot_kernels
+
+    (out / "fig2").mkdir(parents=True, exist_ok=True)
+    plot_kernels(KO_ZUAZUA_2020, path=out / "fig2" / "kernels.png")
+    plot_kernels([KO_ZUAZUA_2020, ESCOBEDO_2016], path=out / "fig2" / "kernels-both.png")
+
+
+def reproduce(out: Path, only=None, args=None) -> int:
+    """Run the experiments (all, or the aliases in ``only``); write results/README.md. Exit 0, or 3 if a solve failed."""
+    from . import catalog
+    from .catalog import PAPER_NUMBERS
+
+    aliases = catalog.aliases()
+    if only:
+        unknown = [a for a in only if a not in aliases and a != "fig2"]
+        if unknown:
+            from .cli import BadInput
+
+            raise BadInput(f"--only: unknown experiment(s) {', '.join(unknown)}; `gbr list` shows the aliases")
+        aliases = [a for a in aliases if a in only]
+    out.mkdir(parents=True, exist_ok=True)
+    quiet = getattr(args, "quiet", False)
+    if not only or "fig2" in only:
+        _kernels_figure(out)
+    summaries, failed = {}, []
+    previous = _previous_summaries(out)
+    for k, alias in enumerate(aliases, 1):
+        t0 = time.perf_counter()
+        if not quiet:
+            print(f"[{k}/{len(aliases)}] {alias} ...", end=" ", flush=True)
+        try:
+            summary = _run_one(alias, out, args)
+        except Exception as exc:  # noqa: BLE001 - one broken experiment must not hide the others
+            summary = {"name": alias, "success": False, "status": f"error: {exc}"}
+        summaries[alias] = summary
+        if not summary.get("success", False):
+            failed.append(alias)
+        if not quiet:
+            print(f"{summary.get('status')} in {time.perf_counter() - t0:.1f} s", flush=True)
+    merged = previous | summaries
+    write_json(out / "index.json", {a: _brief(s) for a, s in merged.items()})
+    (out / "README.md").write_text(_readme(merged, PAPER_NUMBERS))
+    return 3 if failed else 0
+
+
+def _previous_summaries(out: Path) -> dict:
+    found = {}
+    for path in sorted(out.glob("*/summary.json")):
+        try:
+            found[path.parent.name] = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+    return found
+
+
+def _brief(s: dict) -> dict:
+    keys = ("name", "kind", "size", "success", "status", "final_time", "running_unweighted", "miss", "reached", "iterations", "cost", "seconds", "verification", "fit", "closest_approach", "max_herd_radius", "events")
+    return {k: s[k] for k in keys if k in s}
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+def _readme(summaries: dict, paper: dict) -> str:
+    from . import catalog
+
+    order = [a for a in catalog.aliases() if a in summaries]
+    lines = [
+        "# Results: the paper's experiments reproduced by gbr",
+        "",
+        "Written by `gbr reproduce` (regenerate with `gbr reproduce --out results`). One folder per experiment with",
+        "`trajectory.csv`, `summary.json` and PNG figures; `fig2/` holds the kernels. Every optimum was re-simulated",
+        "by CVODES from its piecewise-constant controls: the gap is `verification.max_position_error`.",
+        "",
+        "## The paper's numbers beside ours",
+        "",
+        "| experiment | quantity | paper | gbr | gap |",
+        "|---|---|---|---|---|",
+    ]
+    for alias in order:
+        s = summaries[alias]
+        for key, value in paper.get(alias, {}).items():
+            ours = _ours(s, key)
+            gap = "–" if ours is None else f"{100 * (ours - value) / value:+.2f} %"
+            lines.append(f"| {alias} | {key} | {value:g} | {_fmt(ours)} | {gap} |")
+    lines += [
+        "",
+        "`final_time` is the paper's control time t_f; `running_unweighted` its running cost (1/M) Σ∫κc² dt; `miss` its",
+        "final position error, read as the largest evader distance to the target at t_f. For fig16a the paper's",
+        "numbers are compared with the feedback run's closest approach (time, ∫κc² up to then).",
+        "",
+        "## Every experiment",
+        "",
+        "| experiment | size | kind | status | J | t_f | running (unweighted) | miss | iterations | seconds | re-simulation gap |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for alias in order:
+        s = summaries[alias]
+        J = s.get("cost", {}).get("total") if isinstance(s.get("cost"), dict) else None
+        secs = sum(s.get("seconds", {}).values()) if isinstance(s.get("seconds"), dict) else None
+        gap = s.get("verification", {}).get("max_position_error") if isinstance(s.get("verification"), dict) else None
+        lines.append(
+            f"| {alias} | {s.get('size', '–')} | {s.get('kind', '–')} | {s.get('status')} | {_fmt(J)} | {_fmt(s.get('final_time'))} | "
+            f"{_fmt(s.get('running_unweighted'))} | {_fmt(s.get('miss'))} | {_fmt(s.get('iterations'))} | {_fmt(secs)} | {_fmt(gap)} |"
+        )
+    lines += ["", "## Where we differ from the paper, and why", ""]
+    for alias in order:
+        if alias in NOTES:
+            lines += [f"**{alias}.** {NOTES[alias]}", ""]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,116 @@
+"""The command line: contracts of DESIGN.md section 3, exit codes, round trips."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from problems import catalog
+from problems.cli import main
+from problems.spec import parse
+
+SUMMARY_KEYS = {
+    "name", "success", "status", "method", "final_time", "cost", "running_unweighted", "miss", "reached",
+    "reach_tolerance", "iterations", "seconds", "evaders_final", "drivers_final", "verification",
+}
+
+
+@pytest.mark.parametrize("alias", catalog.aliases())
+def test_show_parses_back_into_the_same_problem(alias, capsys):
+    assert main(["show", alias]) == 0
+    text = capsys.readouterr().out
+    assert parse(text) == catalog.get(alias)
+
+
+@pytest.fixture(scope="module")
+def fig7_out(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fig7")
+    assert main(["solve", "fig7", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_solve_writes_the_contracted_files(fig7_out):
+    header = (fig7_out / "trajectory.csv").read_text().splitlines()[0]
+    assert header == "t,driver1_x,driver1_y,driver1_vx,driver1_vy,evader1_x,evader1_y,evader1_vx,evader1_vy,kappa_p1,kappa_c1"
+    summary = json.loads((fig7_out / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(summary)
+    assert set(summary["cost"]) == {"total", "terminal", "running", "time"}
+    assert summary["method"]["transcription"] == "collocation" and {"intervals", "degree", "scheme"} <= set(summary["method"])
+    assert set(summary["seconds"]) >= {"build", "solve"}
+    assert list(summary) == sorted(summary)  # stable, sorted keys
+    assert (fig7_out / "trajectory.png").stat().st_size > 10_000
+
+
+def test_csv_last_row_and_cost_recomputed_from_it(fig7_out):
+    data = np.genfromtxt(fig7_out / "trajectory.csv", delimiter=",", names=True)
+    summary = json.loads((fig7_out / "summary.json").read_text())
+    assert len(data) == summary["method"]["intervals"] + 1
+    last = data[-1]
+    assert [last["evader1_x"], last["evader1_y"]] == pytest.approx(summary["evaders_final"][0], abs=1e-12)
+    t, kc = data["t"], data["kappa_c1"]
+    running = np.sum(np.diff(t) * kc[:-1] ** 2)
+    terminal = (last["evader1_x"] + 1.0) ** 2 + (last["evader1_y"] - 1.0) ** 2
+    J = terminal + 0.001 * running + 0.01 * t[-1]
+    assert J == pytest.approx(summary["cost"]["total"], rel=1e-9)
+    assert summary["verification"]["max_position_error"] < 1e-4
+
+
+def test_csv_reads_with_pandas_when_installed(fig7_out):
+    pd = pytest.importorskip("pandas")
+    frame = pd.read_csv(fig7_out / "trajectory.csv")
+    assert list(frame.columns)[0] == "t" and len(frame) == 101
+
+
+def test_exit_2_for_unknown_problem_and_bad_file(tmp_path, capsys):
+    assert main(["solve", "fig77"]) == 2
+    assert "fig7" in capsys.readouterr().err  # did you mean
+    assert main(["solve", "fig8"]) == 2
+    assert "fig8a" in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"
+    main(["show", "fig7"])
+    text = capsys.readouterr().out.replace("delta_time =", "delta_tme =")
+    bad.write_text(text)
+    assert main(["solve", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "delta_tme" in err and "delta_time" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_exit_3_when_the_solver_does_not_converge(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["solve", "fig7", "--max-iter", "1", "--out", str(out), "--no-plot", "--quiet"]) == 3
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["success"] is False
+    assert summary["status"] == "Maximum_Iterations_Exceeded"
+    assert (out / "trajectory.csv").exists()
+    assert "did not converge" in capsys.readouterr().err
+
+
+def test_simulate_fig3_lands_on_the_target(tmp_path):
+    out = tmp_path / "fig3"
+    assert main(["simulate", "fig3", "--out", str(out), "--no-plot", "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert np.linalg.norm(np.array(summary["evaders_final"][0]) - [-1.0, 1.0]) < 0.01
+    data = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True)
+    assert 2.0 in data["t"] and 9.256 in data["t"]  # switching times are rows
+
+
+def test_compare_fig8_orders_the_variants(tmp_path):
+    out = tmp_path / "cmp"
+    assert main(["compare", "fig8", "--out", str(out), "--no-plot", "--quiet", "--method", "multiple-shooting"]) == 0
+    result = json.loads((out / "comparison.json").read_text())
+    running, timed = result["variants"]
+    assert running["variant"] == "running cost" and timed["variant"] == "minimum time"
+    assert timed["final_time"] < running["final_time"]
+    assert running["running_unweighted"] < timed["running_unweighted"]
+    assert (out / "comparison.csv").read_text().startswith("variant,success,status,J")
+
+
+def test_analyze_prints_the_section_2_radii(capsys):
+    assert main(["analyze", "--kappa-c", "1", "--nu", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "1.1547" in out and "1.58424" in out and "0.840168" in out
+    assert main(["analyze", "--kappa-c", "3", "--nu", "1"]) == 0
+    assert "bound" in capsys.readouterr().out
