@@ -220,14 +220,17 @@ def _evaders_at(traj, t_star) -> np.ndarray:
 def _running_at(traj, t_star) -> float:
     """(1/M) sum_j int_0^t* kappa_c_j^2 dt from the exact cumulative integral at the rows.
 
-    Between rows a quadratic matches the two cumulative values and the
-    integrand at the left row: exact for piecewise-constant controls (then it
-    is linear), third order for a feedback (the rows hold the control at t_k).
+    Between two rows: linear where the row's control was held (piecewise-constant
+    controls, recognised by the cumulative integral growing exactly at the row's
+    rate), otherwise (a feedback: the rows hold the control at t_k) the cubic
+    Hermite interpolant of the cumulative integral with the integrand at both
+    rows as its slopes.
     """
     t = traj.times
     M = traj.model.n_drivers
+    rate = np.sum(traj.kappa_c**2, axis=1) / M
     if traj.running_integral is None:
-        q = np.concatenate([[0.0], np.cumsum(np.diff(t) * np.sum(traj.kappa_c[:-1] ** 2, axis=1) / M)])
+        q = np.concatenate([[0.0], np.cumsum(np.diff(t) * rate[:-1])])
     else:
         q = np.asarray(traj.running_integral, float)
     if t_star >= t[-1]:
@@ -237,9 +240,10 @@ def _running_at(traj, t_star) -> float:
     s = t_star - t[k]
     if h <= 0:
         return float(q[k])
-    g = float(np.sum(traj.kappa_c[k] ** 2) / M)
-    a = (q[k + 1] - q[k] - g * h) / h**2
-    return float(q[k] + g * s + a * s**2)
+    dq = q[k + 1] - q[k]
+    if abs(dq - rate[k] * h) <= 1e-9 * max(abs(dq), 1e-300):
+        return float(q[k] + rate[k] * s)
+    return float(_hermite(q[k], q[k + 1], rate[k], rate[k + 1], h, s))
 
 
 def _release_count(traj, until=np.inf) -> int:

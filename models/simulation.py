@@ -49,7 +49,7 @@ class Simulator:
         self._model = weakref.ref(model)
         self.options = {"reltol": float(rtol), "abstol": float(atol), "max_num_steps": int(max_steps)}
         self._constant = None
-        self._feedback: dict[tuple[int, int], _Step] = {}
+        self._feedback: dict[tuple[object, int], _Step] = {}
 
     @property
     def model(self) -> HerdingModel:
@@ -71,7 +71,9 @@ class Simulator:
         return self._constant
 
     def feedback_step(self, law, mode: int) -> ca.Function:
-        key = (id(law), mode)
+        # Keyed on the law itself (laws are frozen and hashable), not its id: an id
+        # can be reused by a new law once the old one is collected.
+        key = (law, mode)
         if key not in self._feedback:
             x = ca.SX.sym("x", self.model.n_states)
             kp, kc = law.controls(self.model, x, mode)

@@ -273,6 +273,8 @@ def fit_off_bang_off(model, x0, target, t_on, kappa_c, kappa_p=1.0, final_time_b
         return ca.sumsqr(_barycenter(model, X3[:, -1]) - target)
 
     d2, d3 = _fit(miss, [t_off0 - t_on, tf0 - t_off0], [0.0, 0.0], [t_hi - t_on, t_hi - t_on])
+    # IPOPT may relax the zero bounds by ~1e-8; a negative duration is no schedule.
+    d2, d3 = max(d2, 0.0), max(d3, 0.0)
     t_off, tf = t_on + d2, t_on + d2 + d3
     if tf < t_lo or tf > t_hi:
         t_off, tf = t_off0, tf0
@@ -321,10 +323,19 @@ class FeedbackWarmStart(WarmStart):
         elif not problem.horizon.free:
             tf = problem.horizon.final_time
         else:
-            traj = simulate(problem.model, problem.x0, FeedbackSchedule(law), hi, samples=int(50 * hi) + 1)
+            traj = simulate(problem.model, problem.x0, FeedbackSchedule(law), hi, samples=int(100 * hi) + 1)
             dist = np.linalg.norm(traj.barycenter() - problem.target, axis=1)
             dist[traj.times < lo] = np.inf
-            tf = float(traj.times[int(np.argmin(dist))])
+            # The first pass that comes within the reach tolerance (later passes, after
+            # more turns, cost far more), else the closest point of the run.
+            near = np.flatnonzero(dist <= problem.reach_tolerance)
+            if near.size:
+                k0 = near[0]
+                k_end = k0 + (np.flatnonzero(dist[k0:] > problem.reach_tolerance)[:1].tolist() or [len(dist) - k0])[0]
+                k = int(k0 + np.argmin(dist[k0:k_end]))
+            else:
+                k = int(np.argmin(dist))
+            tf = float(traj.times[k])
         return _final_time_in_bounds(problem, tf, "feedback warm start"), FeedbackSchedule(law)
 
 
@@ -379,7 +390,7 @@ def interval_averages(schedule, model, x0, final_time: float, intervals: int) ->
     """Average of each control over each of K equal intervals: arrays (M, K).
 
     Exact for constant, off-bang-off and piecewise schedules; for feedback, the
-    controls are simulated and averaged by the trapezoid rule.
+    controls are simulated on a 20-times finer grid and averaged per interval.
     """
     M, K = model.n_drivers, int(intervals)
     grid = np.linspace(0.0, final_time, K + 1)

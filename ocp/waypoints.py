@@ -20,7 +20,8 @@ Two ways to pass the evaders' barycenter through ``w_1, ..., w_P``:
   warm-started from the concatenated off-bang-off control and verified by
   re-simulating its controls with :func:`models.simulate`.
 
-:func:`compare_waypoint_methods` puts the two side by side;
+:func:`compare_waypoint_methods` puts the two side by side and
+:func:`compare_waypoints` runs both on the same data;
 :func:`figure4_scenario` is the paper's setting (its initial data are not
 given; Figure 3's are assumed: driver (-3, 0), evader (0, 0), at rest).
 """
@@ -45,6 +46,7 @@ __all__ = [
     "concatenated_off_bang_off",
     "multiphase_waypoints",
     "compare_waypoint_methods",
+    "compare_waypoints",
     "figure4",
 ]
 
@@ -379,7 +381,7 @@ def concatenated_off_bang_off(
             t_on, d_on0 = labels[c]
             d_off0 = k_off * scan_step
             d_on, d_off = _fit_segment(model, x_seg, w, kappa_p, s * kappa_c, t_on, max(d_on0, scan_step), max(d_off0, scan_step), fit_step)
-            seg_pieces = _segment_pieces(t0, t_on, d_on, d_off, s * kappa_c)
+            seg_pieces = _segment_pieces(t0, t_on, d_on, d_off, s * kappa_c) or [(t0, t0 + 1e-6, 0.0)]  # already there
             rel = [(a - t0, b - t0, v) for a, b, v in seg_pieces]
             sched = _pieces_schedule(rel, M, kappa_p)
             dur = rel[-1][1]
@@ -549,10 +551,12 @@ def multiphase_waypoints(
 
     t0 = time.perf_counter()
     arrival = phase_times[1:]
-    traj = simulate(model, x0, schedule, float(phase_times[-1]), times=node_times)
+    tf = float(phase_times[-1])
+    traj = simulate(model, x0, schedule, tf, times=np.unique(np.concatenate([node_times, np.linspace(0.0, tf, int(20 * tf) + 1)])))
+    nodes = np.searchsorted(traj.times, node_times)
     L = model.layout
     own_pos = np.concatenate([L.driver_positions(own_states), L.evader_positions(own_states)], axis=1)
-    sim_pos = np.concatenate([traj.driver_positions(), traj.evader_positions()], axis=1)
+    sim_pos = np.concatenate([traj.driver_positions()[nodes], traj.evader_positions()[nodes]], axis=1)
     gap = float(np.max(np.linalg.norm(own_pos - sim_pos, axis=-1)))
     idx = [int(np.argmin(np.abs(traj.times - t))) for t in arrival]
     misses = np.linalg.norm(traj.barycenter()[idx] - waypoints, axis=1)
@@ -588,9 +592,33 @@ def compare_waypoint_methods(a: WaypointTrajectory, b: WaypointTrajectory) -> di
     return out
 
 
-def figure4(intervals_per_phase: int = 30, **multiphase_options) -> dict:
-    """Figure 4 both ways: the concatenated off-bang-off control and the multi-phase OCP warm-started from it."""
-    model, x0, waypoints = figure4_scenario()
-    a = concatenated_off_bang_off(model, x0, waypoints)
+def compare_waypoints(model, x0, waypoints, intervals_per_phase: int = 30, kappa_c: float = 1.0, **multiphase_options) -> dict:
+    """Both methods on the same data: the off-bang-off control, the multi-phase OCP warm-started from it.
+
+    Returns
+    -------
+    dict
+        ``off_bang_off`` and ``multiphase`` (WaypointTrajectory), ``comparison``
+        (:func:`compare_waypoint_methods`), ``summary`` (the comparison plus
+        which trajectory is ``chosen``) and ``trajectory``: the multi-phase
+        re-simulation when it converged and passes every waypoint, else the
+        off-bang-off one.
+    """
+    a = concatenated_off_bang_off(model, x0, waypoints, kappa_c=kappa_c)
     b = multiphase_waypoints(model, x0, waypoints, intervals_per_phase=intervals_per_phase, warm_start=a, **multiphase_options)
-    return {"off_bang_off": a, "multiphase": b, "comparison": compare_waypoint_methods(a, b)}
+    comparison = compare_waypoint_methods(a, b)
+    tol = multiphase_options.get("reach_tolerance", 0.05)
+    chosen = b if b.success and np.all(b.misses <= tol) else a
+    return {
+        "off_bang_off": a,
+        "multiphase": b,
+        "comparison": comparison,
+        "summary": comparison | {"chosen": chosen.method},
+        "trajectory": chosen.trajectory,
+    }
+
+
+def figure4(intervals_per_phase: int = 30, **multiphase_options) -> dict:
+    """Figure 4 both ways (:func:`compare_waypoints` on :func:`figure4_scenario`)."""
+    model, x0, waypoints = figure4_scenario()
+    return compare_waypoints(model, x0, waypoints, intervals_per_phase=intervals_per_phase, **multiphase_options)

@@ -291,7 +291,7 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import main as bench_main
+    from .benchmark import main as bench_main
 
     return bench_main(args)
 

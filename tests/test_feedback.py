@@ -1,0 +1,186 @@
+"""The feedback laws of Section 5: the formula, its guards, the hysteresis, the named runs, and the comparison with the OCP."""
+
+import gc
+
+import numpy as np
+import pytest
+
+from models import ConstantSchedule, FeedbackSchedule, HerdingModel, simulate
+from models.feedback import HerdingFeedback, _running_at, feedback_report, feedback_scenario
+from models.simulation import Simulator
+
+
+def _law_numpy(model, x, target, gain):
+    """feedback1 as printed in the paper, in numpy."""
+    L = model.layout
+    c = L.evader_positions(x).mean(axis=0)
+    a = np.asarray(target) - c
+    out = []
+    for w in L.driver_positions(x) - c:
+        w_perp = np.array([-w[1], w[0]])
+        out.append(-gain * a @ w_perp / (np.linalg.norm(a) * np.linalg.norm(w)))
+    return np.array(out)
+
+
+def test_law_is_feedback1_for_any_number_of_drivers():
+    rng = np.random.default_rng(1)
+    model = HerdingModel(3, 4)
+    law = HerdingFeedback((2.0, -1.0), gain=2.5)
+    for _ in range(20):
+        x = rng.normal(size=model.n_states)
+        kp, kc = law.evaluate(model, x)
+        np.testing.assert_allclose(kc, _law_numpy(model, x, (2.0, -1.0), 2.5), rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(kp, np.ones(3))
+        assert np.all(np.abs(kc) <= 2.5)
+
+
+def test_driver_left_of_target_turns_counterclockwise():
+    # The paper: a driver on the left of the target (seen from the barycenter) gets kappa_c > 0.
+    model = HerdingModel(1, 1)
+    x = model.layout.pack([[0.0, 1.0]], [[0.0, 0.0]])
+    _, kc = HerdingFeedback((1.0, 0.0), gain=3.0).evaluate(model, x)
+    assert kc[0] == pytest.approx(3.0)
+
+
+def test_guards_where_the_law_is_undefined():
+    law = HerdingFeedback((-1.0, 1.0), gain=3.0)
+    model = HerdingModel(2, 1)
+    # Barycenter exactly on the target.
+    x = model.layout.pack([[-3.0, 0.0], [0.5, 2.0]], [[-1.0, 1.0]])
+    _, kc = law.evaluate(model, x)
+    assert np.all(np.isfinite(kc)) and np.all(kc == 0.0)
+    # A driver exactly on the barycenter (two evaders on either side of it).
+    model = HerdingModel(1, 2)
+    x = model.layout.pack([[0.0, 0.0]], [[-0.5, 0.0], [0.5, 0.0]])
+    _, kc = law.evaluate(model, x)
+    assert np.all(np.isfinite(kc)) and np.all(kc == 0.0)
+    traj = simulate(model, model.initial_state([[0.0, 0.0]], [[-0.5, 0.0], [0.5, 0.0]]), FeedbackSchedule(law), 1.0, samples=11)
+    assert np.all(np.isfinite(traj.states)) and np.all(np.isfinite(traj.kappa_c))
+
+
+def test_bad_laws_are_refused():
+    with pytest.raises(ValueError, match="gain"):
+        HerdingFeedback((0.0, 0.0), gain=-1.0)
+    with pytest.raises(ValueError, match="lower < upper"):
+        HerdingFeedback((0.0, 0.0), release=(0.27, 0.3))
+    with pytest.raises(ValueError, match="target"):
+        HerdingFeedback((0.0, np.nan))
+    with pytest.raises(ValueError, match="unknown feedback scenario"):
+        feedback_scenario("fig99")
+
+
+def test_laws_are_never_confused_by_the_simulator_cache():
+    # The simulator caches integrators under id(law); a collected law's id is reused by the next one.
+    model = HerdingModel(1, 1)
+    x0 = model.initial_state([[-3.0, 0.0]], [[0.0, 0.0]])
+    fresh = {t: Simulator(model).run(x0, FeedbackSchedule(HerdingFeedback(t)), 1.0, samples=3).final_state for t in ((-1.0, 1.0), (4.0, 4.0))}
+    for k in range(30):
+        target = (-1.0, 1.0) if k % 2 == 0 else (4.0, 4.0)
+        law = HerdingFeedback(target)
+        xf = simulate(model, x0, FeedbackSchedule(law), 1.0, samples=3).final_state
+        np.testing.assert_allclose(xf, fresh[target], atol=1e-9)
+        del law
+        gc.collect()
+
+
+def test_running_cost_between_rows_is_exact_for_constant_controls():
+    model = HerdingModel(1, 1)
+    traj = simulate(model, model.initial_state([[-3.0, 0.0]], [[0.0, 0.0]]), ConstantSchedule(1.0, 0.7), 3.0, samples=7)
+    for t in (0.0, 0.3, 1.234, 2.99, 3.0):
+        assert _running_at(traj, t) == pytest.approx(0.49 * t, abs=1e-12)
+
+
+def test_fig16a_regression():
+    """feedback1 as printed, gain 3: the paper reports control time 7.582 and cost 6.0734; the law gives these."""
+    scenario = feedback_scenario("fig16a")
+    rep = scenario.report()
+    assert rep["first_pass"] and rep["reached"]
+    assert rep["distance"] < 0.05
+    assert rep["t_closest"] == pytest.approx(7.2525, abs=2e-3)
+    assert rep["distance"] == pytest.approx(0.01355, abs=2e-4)
+    assert rep["running"] == pytest.approx(14.3506, abs=5e-3)
+    assert rep["max_abs_kappa_c"] <= 3.0
+    # The closest approach hardly depends on the sample grid (Hermite refinement between rows); the
+    # running cost less so: kappa_c swings within ~0.03 time units as the barycenter passes the target.
+    coarse = scenario.report(scenario.simulate(samples_per_time=20))
+    assert coarse["t_closest"] == pytest.approx(rep["t_closest"], abs=1e-6)
+    assert coarse["distance"] == pytest.approx(rep["distance"], abs=1e-8)
+    assert coarse["running"] == pytest.approx(rep["running"], abs=2e-3)
+
+
+def test_fig16b_regression():
+    rep = feedback_scenario("fig16b").report()
+    assert rep["distance"] < 0.05
+    assert rep["t_closest"] == pytest.approx(7.1050, abs=2e-3)
+    assert rep["distance"] == pytest.approx(0.02405, abs=2e-4)
+    assert rep["running"] == pytest.approx(14.556, abs=5e-3)
+
+
+@pytest.fixture(scope="module")
+def herd_runs():
+    fig17 = feedback_scenario("fig17", final_time=15.0)
+    fig18 = feedback_scenario("fig18", final_time=15.0)
+    return fig17, fig17.simulate(), fig18, fig18.simulate()
+
+
+def test_release_holds_the_herd_and_changes_nothing_before_the_first_event(herd_runs):
+    fig17, t17, fig18, t18 = herd_runs
+    assert t18.events, "the release never triggered"
+    assert t18.herd_diameter().max() < t17.herd_diameter().max()
+    assert fig18.report(t18)["max_herd_radius_run"] < 0.5
+    t_event = t18.events[0][0]
+    before17 = t17.times < t_event
+    common = np.intersect1d(t17.times[before17], t18.times)
+    i17 = np.searchsorted(t17.times, common)
+    i18 = np.searchsorted(t18.times, common)
+    assert common.size > 10
+    assert np.max(np.abs(t17.states[i17] - t18.states[i18])) < 1e-8
+
+
+def test_hysteresis_switches_only_at_the_thresholds(herd_runs):
+    _, _, fig18, t18 = herd_runs
+    upper, lower = fig18.law.release
+    radius = t18.herd_diameter()
+    modes = [0]
+    for t_event, mode in t18.events:
+        assert mode == 1 - modes[-1], "modes must alternate"
+        modes.append(mode)
+        k = int(np.argmin(np.abs(t18.times - t_event)))
+        assert t18.times[k] == pytest.approx(t_event, abs=1e-12)
+        assert radius[k] == pytest.approx(upper if mode == 1 else lower, abs=1e-6)
+    times = [t for t, _ in t18.events]
+    assert np.all(np.diff(times) > 0.1), "chattering"
+    # Between events: pursuing below the upper threshold, releasing above the lower one.
+    mode_at = np.zeros(len(t18.times), dtype=int)
+    for t_event, mode in t18.events:
+        mode_at[t18.times >= t_event] = mode
+    np.testing.assert_array_equal(t18.kappa_p[:, 0], np.where(mode_at == 1, 0.0, 1.0))
+    assert np.all(radius[mode_at == 0] <= upper + 1e-6)
+    assert np.all(radius[mode_at == 1] >= lower - 1e-6)
+    rep = fig18.report(t18)
+    assert rep["releases_run"] == sum(1 for _, m in t18.events if m == 1)
+
+
+def test_three_drivers_with_release_run():
+    scenario = feedback_scenario("fig19", final_time=8.0)
+    rep = scenario.report(scenario.simulate(samples_per_time=50))
+    assert rep["releases_run"] >= 1
+    assert rep["first_radius_exceeds"] == pytest.approx(rep["events"][0][0], abs=1e-3)
+
+
+def test_feedback_against_the_optimal_control():
+    from ocp import GuidanceProblem, Horizon, MultipleShooting
+    from ocp.feedback_compare import compare_feedback_optimal
+
+    scenario = feedback_scenario("fig16a")
+    problem = GuidanceProblem(scenario.model, scenario.x0, scenario.target, delta_running=1e-3, delta_time=1e-2, horizon=Horizon(bounds=(0.5, 12.0)))
+    out = compare_feedback_optimal(problem, MultipleShooting(intervals=40, substeps=4), gain=3.0)
+    fb, opt = out["feedback"], out["optimal"]
+    assert fb["final_time"] == pytest.approx(7.2525, abs=2e-3)
+    assert fb["running_unweighted"] == pytest.approx(14.3506, abs=5e-3)
+    assert set(fb["cost"]) == set(opt["cost"]) >= {"total", "terminal", "running", "time"}
+    assert opt["success"], opt["status"]
+    assert opt["verification"]["max_position_error"] < 1e-3
+    assert opt["cost"]["total"] <= fb["cost"]["total"]
+    assert opt["final_time"] < fb["final_time"]
+    assert opt["running_unweighted"] < fb["running_unweighted"]
