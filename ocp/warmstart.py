@@ -179,7 +179,8 @@ class ConstantWarmStart(WarmStart):
         lower = [lo_c if self.kappa_c is None else kc0, t_lo]
         upper = [hi_c if self.kappa_c is None else kc0, t_hi]
         kc_fit, t_fit = _fit(miss, [kc0, t0], lower, upper)
-        return float(kc_fit), float(t_fit)
+        # IPOPT may relax a bound by ~1e-8; the fit is a guess, so keep it inside.
+        return float(np.clip(kc_fit, lower[0], upper[0])), float(np.clip(t_fit, t_lo, t_hi))
 
     def initial(self, problem):
         model = problem.model

@@ -160,7 +160,10 @@ def run_waypoints(spec, args, out: Path):
     if not args.no_plot:
         from .plots import plot_waypoints
 
-        plot_waypoints(traj, spec.waypoints, path=out / "waypoints.png", title=spec.name)
+        chosen = result["summary"].get("chosen")
+        arrivals = result["summary"].get(chosen, {}).get("arrival_times") if chosen else None
+        # Mark the arrivals at the waypoints, not every interval boundary of the piecewise control.
+        plot_waypoints(traj, spec.waypoints, switch_times=arrivals, path=out / "waypoints.png", title=f"{spec.figure} {spec.name} ({chosen})")
     return summary, traj
 
 

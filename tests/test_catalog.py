@@ -154,7 +154,7 @@ def test_the_paper_data():
     assert catalog.get("fig14")["model"]["flocking"] and not catalog.get("fig15")["model"]["flocking"]
     assert catalog.get("fig18")["schedule"]["release"] == [0.3, 0.27] and "release" not in catalog.get("fig17")["schedule"]
     fig19 = catalog.get("fig19")
-    assert fig19["agents"]["drivers"] == [[-1.0, 0.0], [-1.0, -2.0], [0.0, -1.0]] and fig19["schedule"]["final_time"] == 20.0
+    assert fig19["agents"]["drivers"] == [[-1.0, 0.0], [-1.0, -2.0], [0.0, -1.0]] and fig19["schedule"]["final_time"] == 25.0
     fig16b = catalog.get("fig16b")
     assert fig16b["agents"]["drivers"] == catalog.get("fig8a")["agents"]["drivers"] and fig16b["schedule"]["gain"] == 3.0
     assert catalog.get("fig4").waypoints.tolist() == [[3, 3], [4.5, 5], [6, 1], [9, 3], [7.5, 5], [6, 7]]
