@@ -23,7 +23,8 @@ NOTES = {
     "fig8a": "As for fig6: delta_2 = 0, so t_f runs to its upper bound (15) with a far lower running cost than the paper's local solution (t_f 10.1166, running 3.0268).",
     "fig8b": "A slightly shorter t_f than the paper's at a similar running cost: a lower J than the paper's (at least 0.001 * 5.6042 + 0.01 * 6.9578).",
     "fig9a": "The paper gives pictures only; the caption's target (0, -3) is used (its text says (-3, 0)); delta_2 = 0 lets t_f run to its bound.",
-    "fig10a": "Pictures only in the paper; the caption's target (2, 0) is used (its text says (0, 0)).",
+    "fig10a": "Pictures only in the paper; the caption's target (2, 0) is used (its text says (0, 0)). NOT CONVERGED in the committed run: Radau collocation (K = 100) stopped at IPOPT's 3000-iteration limit after 312 s (its last iterate is in fig10a/, success = false, re-simulation gap 6.9: the iterate is not a trajectory). Multiple shooting had not converged either after 300 s. This 2x2 problem with delta_2 = 0 is an open performance and robustness issue.",
+    "fig10b": "Solved by multiple shooting (`gbr solve fig10b --method multiple-shooting`): Solve_Succeeded after 367 iterations but in 240 s, far from the 5 s target; the two evaders cannot both sit on the target, so the miss is 0.106 (reached = false at the 0.05 tolerance).",
     "fig11": "The paper's \"final position error\" is read as |u_e(t_f) - u_f| (our `miss`); its running cost as (1/M) sum int kappa_c^2. Both are local solutions of a non-convex problem over a long horizon.",
     "fig12": "Read as for fig11.",
     "fig13": "Read as for fig11.",
@@ -166,6 +167,9 @@ def _readme(summaries: dict, paper: dict) -> str:
             f"| {alias} | {s.get('size', '–')} | {s.get('kind', '–')} | {s.get('status')} | {_fmt(J)} | {_fmt(s.get('final_time'))} | "
             f"{_fmt(s.get('running_unweighted'))} | {_fmt(s.get('miss'))} | {_fmt(s.get('iterations'))} | {_fmt(secs)} | {_fmt(gap)} |"
         )
+    missing = [a for a in catalog.aliases() if a not in summaries]
+    if missing:
+        lines += ["", f"Not in this run (no results folder yet): {', '.join(missing)}."]
     lines += ["", "## Where we differ from the paper, and why", ""]
     for alias in order:
         if alias in NOTES:
