@@ -27,7 +27,7 @@ NOTES = {
     "fig10b": "Solved by multiple shooting (`gbr solve fig10b --method multiple-shooting`): Solve_Succeeded after 367 iterations but in 240 s, far from the 5 s target; the two evaders cannot both sit on the target, so the miss is 0.106 (reached = false at the 0.05 tolerance).",
     "fig11": "The paper's \"final position error\" is read as |u_e(t_f) - u_f| (our `miss`); its running cost as (1/M) sum int kappa_c^2. Both are local solutions of a non-convex problem over a long horizon.",
     "fig12": "Read as for fig11.",
-    "fig13": "Read as for fig11.",
+    "fig13": "Read as for fig11. Our committed run (multiple shooting, K = 200, constant warm start kappa_c = 0) converged in 22 iterations but ends at a worse local solution than the paper's: final error 0.00896 against 0.001306 and running cost 28.58 against 13.94. The stabilisation work (issue 5) is unfinished.",
     "fig16a": "DESIGN.md records that the law as printed (feedback1, gain 3) gives a closest approach at t = 7.25 with int kappa_c^2 = 14.35, not the paper's 7.582 / 6.0734; we report what the law gives and did not tune it.",
     "fig1a": "The paper gives no initial data; gbr puts the driver at (-3, 0) and five evaders on a pentagon of radius 0.1.",
     "fig17": "The paper gives no initial data for the driver; gbr puts it at (-1, -1). The herd is the seeded uniform draw in [-0.2, 0.2]^2.",
