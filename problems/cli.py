@@ -222,12 +222,7 @@ def cmd_show(args) -> int:
 
 
 def cmd_solve(args) -> int:
-    from . import catalog
-
-    try:
-        spec = load_spec(args.problem, _method_overrides(args))
-    except catalog.UnknownProblemError:
-        raise
+    spec = load_spec(args.problem, _method_overrides(args))
     for w in spec.warnings:
         print(f"gbr: warning: {w}", file=sys.stderr)
     out = Path(args.out or Path("out") / (spec.figure or spec.name))
