@@ -6,26 +6,41 @@ paper, ``t = t_f s`` with ``s`` in [0, 1]) and piecewise-constant controls, one
 value per interval and driver.  A method object is stateless: ``transcribe``
 builds and returns a new :class:`Transcription` each time.
 
+Every NLP is a sum of *stages*: one small function per interval (or one for the
+terminal cost), mapped over the K intervals, each reading its own slice of the
+NLP vector (:class:`Stage`).  Its constraints are stacked and its cost terms
+summed.  :mod:`ocp.performance` differentiates one stage symbolically and
+assembles the sparse Jacobian and Hessian of the whole NLP from the K mapped
+copies, which is what makes large herds affordable.
+
 Which to pick
 -------------
-* ``DirectCollocation(scheme="radau")`` (default): Radau IIA points are
-  stiffly accurate (the last point is the interval end) and L-stable.  When a
-  driver passes close to an evader, f_e ~ 1/r^2 makes the dynamics locally very
-  stiff; Radau damps the resulting fast modes and IPOPT converges in tens of
-  iterations.
+* ``DirectCollocation(scheme="radau")`` (default for guidance): Radau IIA
+  points are stiffly accurate (the last point is the interval end) and
+  L-stable.  When a driver passes close to an evader, f_e ~ 1/r^2 makes the
+  dynamics locally very stiff; Radau damps the resulting fast modes and IPOPT
+  converges in tens of iterations.  Its derivatives are cheap (the model's, at
+  the collocation points), but each interval adds ``(d + 1) n_x`` variables
+  with dense blocks, so the linear algebra grows like ``K (d n_x)^3``.
 * ``DirectCollocation(scheme="legendre")``: Gauss--Legendre points have a higher
   order (2d at the nodes instead of 2d - 1) but are only A-stable: the stiff
   modes are not damped (the stability function tends to +-1), the interval end
   is an extrapolation of the collocation polynomial, and the NLP is much harder
   for IPOPT.  Use it on smooth, non-stiff problems, or warm-started from a
   Radau solution.
+* ``DirectCollocation(form="second-order")``: the same Radau solution with the
+  velocities at the collocation points eliminated (the model is
+  ``position' = velocity``), half the collocation variables and a KKT system
+  several times cheaper to factor; see :mod:`ocp.performance` for numbers.
 * ``MultipleShooting(substeps=m)``: RK4 substeps per interval; fewer variables,
-  denser blocks; robust from a simulated warm start.
+  a cheap KKT system, but the derivatives of an RK4 step are dense in the
+  state, so each Jacobian and Hessian costs ``O(n_x)`` sweeps through
+  ``4 m`` model evaluations: fine for a few agents, slow for a herd.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -35,7 +50,13 @@ from models import PiecewiseSchedule, simulate
 from .problem import GuidanceProblem, StabilizationProblem
 from .variables import VariableBlocks
 
-__all__ = ["MultipleShooting", "DirectCollocation", "Transcription", "stage_cost_function", "METHODS"]
+__all__ = ["MultipleShooting", "DirectCollocation", "Transcription", "Stage", "stage_cost_function", "METHODS", "TERM_NAMES"]
+
+# Cost terms of each problem kind, as they enter J, plus the paper's unweighted running cost.
+TERM_NAMES = {
+    "stabilization": ("evaders", "state", "running", "running_unweighted"),
+    "guidance": ("terminal", "running", "time", "running_unweighted"),
+}
 
 
 def stage_cost_function(problem) -> ca.Function:
@@ -57,6 +78,46 @@ def _quadrature_integrand(problem):
     return ca.Function("stage_cost", [x], [ca.DM.zeros(2)], ["x"], ["l"])
 
 
+def _kind(problem) -> str:
+    return "stabilization" if isinstance(problem, StabilizationProblem) else "guidance"
+
+
+@dataclass
+class Stage:
+    """One block of the NLP, repeated ``count`` times (once per interval, or once).
+
+    Attributes
+    ----------
+    name : str
+    fun : casadi.Function
+        ``(v, c) -> (r, terms)``: ``v`` the stage's own variables (a column),
+        ``c`` constant data of the column (e.g. the length of a collocation
+        element as a fraction of h), ``r`` its constraint residuals (``r = 0``),
+        ``terms`` its contribution to each cost term (``TERM_NAMES[kind]``).
+        SX where possible.
+    inputs : int array (n_v, count)
+        Where column ``k`` of ``v`` sits in the NLP vector.
+    params : float array (n_c, count)
+        Column ``k`` of ``c``.
+    rows : int array (n_r, count)
+        Where column ``k`` of ``r`` sits in the constraint vector (set by the assembly).
+    """
+
+    name: str
+    fun: ca.Function
+    inputs: np.ndarray
+    params: np.ndarray
+    rows: np.ndarray = field(default=None)
+
+    @property
+    def count(self) -> int:
+        return int(self.inputs.shape[1])
+
+    @property
+    def n_residuals(self) -> int:
+        return int(self.fun.size1_out(0))
+
+
 @dataclass
 class Transcription:
     """An NLP built from a problem by a method, with named access to its variables.
@@ -68,6 +129,8 @@ class Transcription:
         ``t_f`` (1, 1), and method-specific blocks)
     lbg, ubg : constraint bounds
     cost_terms : Function ``w -> named cost terms`` (as they enter J)
+    stages : list of :class:`Stage`, the blocks the NLP is the sum of
+    term_weights : (n_terms,) weight of each term of ``TERM_NAMES[kind]`` in J
     """
 
     problem: object
@@ -78,6 +141,19 @@ class Transcription:
     ubg: np.ndarray
     cost_terms: ca.Function
     fill_states: object  # (states_at, node_times) -> dict of state blocks
+    stages: list = field(default_factory=list)
+    term_weights: np.ndarray = field(default=None)
+    start_grading: int = 0
+    extra_times: object = None  # final_time -> more times at which fill_states reads states
+
+
+    @property
+    def kind(self) -> str:
+        return _kind(self.problem)
+
+    @property
+    def term_names(self) -> tuple:
+        return TERM_NAMES[self.kind]
 
     def initial_guess(self, final_time: float, kappa_p: np.ndarray, kappa_c: np.ndarray) -> np.ndarray:
         """NLP vector for piecewise-constant controls (M, K) and ``final_time``: states by simulating them."""
@@ -86,7 +162,10 @@ class Transcription:
         grid = np.linspace(0.0, final_time, K + 1)
         schedule = PiecewiseSchedule(grid, kappa_p, kappa_c)
         times = self.method.state_times(final_time)
+        if self.extra_times is not None:
+            times = np.concatenate([times, self.extra_times(final_time)])
         traj = simulate(model, self.problem.x0, schedule, final_time, times=np.unique(np.concatenate([times, grid])))
+
         def states_at(ts):
             ts = np.ravel(ts)
             idx = np.clip(np.searchsorted(traj.times, ts - 1e-9), 0, len(traj.times) - 1)
@@ -95,6 +174,9 @@ class Transcription:
         values = {"kappa_p": kappa_p, "kappa_c": kappa_c, "t_f": final_time}
         values.update(self.fill_states(states_at, grid))
         return self.variables.pack(values)
+
+
+# --------------------------------------------------------------------------- building blocks
 
 
 def _control_blocks(problem, variables: VariableBlocks, K: int):
@@ -109,22 +191,125 @@ def _control_blocks(problem, variables: VariableBlocks, K: int):
     return kp, kc, tf
 
 
-def _objective(problem, X, kc, tf, quad, K):
-    """Cost terms (as they enter J) as MX expressions."""
+def _positions(variables: VariableBlocks) -> dict:
+    """Each block's entries' positions in the NLP vector (int arrays of the block's shape)."""
+    n = variables.vector.numel()
+    return {name: np.rint(block).astype(np.int64) for name, block in variables.unpack(np.arange(n, dtype=float)).items()}
+
+
+def _interval_terms(problem, q, kc, h):
+    """Cost terms of one interval (SX): quadrature ``q`` (2,) of the stage cost, controls ``kc`` (M,), length ``h``."""
+    M = problem.model.n_drivers
+    kc2 = ca.sumsqr(kc) / M
+    if isinstance(problem, StabilizationProblem):
+        return ca.vertcat(q[0], q[1], problem.delta_running * h * kc2, h * kc2)
+    return ca.vertcat(0, problem.delta_running * h * kc2, 0, h * kc2)
+
+
+def _terminal_stage(problem, pos, K) -> Stage | None:
+    """Guidance: the terminal miss and the price of time, on ``(X[:, K], t_f)``."""
+    if not isinstance(problem, GuidanceProblem):
+        return None
     model = problem.model
-    M, N, L = model.n_drivers, model.n_evaders, model.layout
-    h = tf / K
-    running = problem.delta_running * h * ca.sum1(ca.sum2(kc**2)) / M
-    running_unweighted = h * ca.sum1(ca.sum2(kc**2)) / M
-    if isinstance(problem, GuidanceProblem):
-        xf = X[:, -1]
-        target = ca.DM(problem.target)
-        terminal = sum(ca.sumsqr(xf[L.evader_position(i)] - target) for i in range(N)) / N
-        terms = {"terminal": terminal, "running": running, "time": problem.delta_time * tf}
+    L, N = model.layout, model.n_evaders
+    xf = ca.SX.sym("x_f", model.n_states)
+    tf = ca.SX.sym("t_f")
+    target = ca.DM(problem.target)
+    terminal = sum(ca.sumsqr(xf[L.evader_position(i)] - target) for i in range(N)) / N
+    terms = ca.vertcat(terminal, 0, problem.delta_time * tf, 0)
+    v = ca.vertcat(xf, tf)
+    fun = ca.Function("terminal", [v, ca.SX.sym("c", 0)], [ca.SX(0, 1), terms], ["v", "c"], ["r", "terms"])
+    inputs = np.concatenate([pos["X"][:, K], pos["t_f"].ravel()])[:, None]
+    return Stage("terminal", fun, inputs, np.zeros((0, 1)))
+
+
+def initial_stiffness(problem) -> float:
+    """Rate of the fastest position mode at the initial state, 1/s: ``sqrt(rho(d acc / d pos))``.
+
+    The model is ``pos' = vel``, ``vel' = acc(pos, u) - nu vel``: the friction
+    modes are linear and harmless to an L-stable scheme; the position modes
+    grow or oscillate at ``sqrt(rho)``.  Large when two agents start close: the
+    flocking repulsion ``psi_e ~ 1/r^4`` (or ``f_e ~ 1/r^2``) then drives a
+    transient of a few milliseconds.  Figure 14's seeded herd has two evaders
+    0.006 apart: about 370 1/s; Figure 13 about 1.4.  (kappa_p at its upper
+    bound, kappa_c = 0.)
+    """
+    model = problem.model
+    n = model.layout.n_agents
+    pos = [4 * a + i for a in range(n) for i in (0, 1)]
+    x, kp, kc = model.symbols()
+    acc = model.function()(x, kp, kc)[[p + 2 for p in pos]]
+    jac = ca.Function("dacc_dpos", [x, kp, kc], [ca.jacobian(acc, x)[:, pos]])
+    A = np.asarray(jac(problem.x0, np.full(model.n_drivers, problem.controls.pursuit[1]), np.zeros(model.n_drivers)))
+    return float(np.sqrt(np.max(np.abs(np.linalg.eigvals(A)))))
+
+
+def start_fractions(grading: int) -> np.ndarray:
+    """Lengths (fractions of h) of the pieces of a geometrically graded first interval: ``2^-g, 2^-g, 2^-(g-1), ..., 1/2``."""
+    g = int(grading)
+    return np.array([2.0**-g] + [2.0 ** -(g - i) for i in range(g)]) if g > 0 else np.ones(1)
+
+
+def _element_layout(pos: dict, K: int, g: int):
+    """Columns of the interval stage: the first interval's ``g + 1`` graded elements, then intervals 1..K-1.
+
+    Returns ``(starts, ends, control, fraction)``: per column, the NLP positions of its start and end state,
+    the control interval it belongs to and its length as a fraction of h.
+    """
+    fr = start_fractions(g)
+    X = pos["X"]
+    if g > 0:
+        Xs = pos["X_start"]
+        starts = np.hstack([X[:, :1], Xs, X[:, 1:-1]])
+        ends = np.hstack([Xs, X[:, 1:]])
     else:
-        terms = {"evaders": ca.sum2(quad[0, :]), "state": ca.sum2(quad[1, :]), "running": running}
-    total = sum(terms.values())
-    return total, {"total": total, **terms, "running_unweighted": running_unweighted}
+        starts, ends = X[:, :-1], X[:, 1:]
+    control = np.concatenate([np.zeros(g + 1, dtype=np.int64), np.arange(1, K)])
+    fraction = np.concatenate([fr, np.ones(K - 1)])
+    return starts, ends, control, fraction
+
+
+def _resolve_grading(value, problem, h: float, allowed: float) -> int:
+    """The number of halvings of the first interval: given, or the least that makes ``h 2^-g lambda_0 <= allowed``."""
+    if value is not None:
+        return int(value)
+    ratio = h * initial_stiffness(problem) / allowed
+    return int(min(30, max(0, np.ceil(np.log2(ratio))))) if ratio > 1 else 0
+
+
+def _horizon_length(problem) -> float:
+    """t_f for a fixed horizon; for a free one, its upper bound (the longest intervals)."""
+    h = problem.horizon
+    return float(h.final_time) if h.final_time is not None else float(h.bounds[1])
+
+
+def _assemble(problem, method, variables: VariableBlocks, stages: list, fill) -> Transcription:
+    """The NLP of a list of stages: constraints stacked stage by stage, interval by interval; cost terms summed."""
+    w = variables.vector
+    kind = _kind(problem)
+    weights = np.array([0.0 if name == "running_unweighted" else 1.0 for name in TERM_NAMES[kind]])
+    g_parts, term_sum, offset = [], 0, 0
+    for st in stages:
+        n_v, count = st.inputs.shape
+        V = ca.reshape(w[st.inputs.ravel(order="F").tolist()], n_v, count)
+        R, T = st.fun.map(count)(V, ca.DM(st.params))
+        n_r = st.n_residuals
+        st.rows = offset + np.arange(n_r * count, dtype=np.int64).reshape((n_r, count), order="F")
+        offset += n_r * count
+        if n_r:
+            g_parts.append(ca.vec(R))
+        term_sum = term_sum + ca.sum2(T)
+    g = ca.vertcat(*g_parts) if g_parts else ca.MX(0, 1)
+    total = ca.dot(ca.DM(weights), term_sum)
+    nlp = {"x": w, "f": total, "g": g}
+    names = TERM_NAMES[kind]
+    outs = [total] + [term_sum[i] for i in range(len(names))]
+    cost_terms = ca.Function("cost_terms", [w], outs, ["w"], ["total", *names])
+    zeros = np.zeros(g.numel())
+    return Transcription(problem, method, nlp, variables, zeros, zeros.copy(), cost_terms, fill, stages, weights)
+
+
+# --------------------------------------------------------------------------- multiple shooting
 
 
 @dataclass(frozen=True)
@@ -139,11 +324,19 @@ class MultipleShooting:
         RK4 steps per interval (the integration error falls as ``substeps**-4``).
     integrator : {"rk4", "cvodes"}
         "cvodes" integrates each interval adaptively (slower; for checking).
+    start_grading : int or None
+        g: the first interval is integrated in ``g + 1`` geometrically graded
+        pieces (``h 2^-g, h 2^-g, h 2^-(g-1), ..., h/2``; one control value),
+        each a shooting interval of its own with ``substeps`` RK4 steps, to
+        follow a stiff initial transient (agents that start very close).  None (default): the least g with ``lambda_0 dt <= 0.5`` for
+        the first RK4 step dt and the initial stiffness lambda_0
+        (:func:`initial_stiffness`), 0 for every problem without close agents.
     """
 
     intervals: int = 100
     substeps: int = 4
     integrator: str = "rk4"
+    start_grading: int | None = None
 
     name = "multiple-shooting"
 
@@ -154,9 +347,23 @@ class MultipleShooting:
             raise ValueError(f"substeps = {self.substeps} must be >= 1")
         if self.integrator not in ("rk4", "cvodes"):
             raise ValueError(f"integrator {self.integrator!r}: use 'rk4' or 'cvodes'")
+        if self.start_grading is not None and not 0 <= int(self.start_grading) <= 30:
+            raise ValueError(f"start_grading = {self.start_grading} must be between 0 and 30 (or None: automatic)")
 
     def describe(self) -> dict:
-        return {"transcription": self.name, "intervals": int(self.intervals), "substeps": int(self.substeps), "integrator": self.integrator}
+        out = {"transcription": self.name, "intervals": int(self.intervals), "substeps": int(self.substeps), "integrator": self.integrator}
+        if self.start_grading is not None:
+            out["start_grading"] = int(self.start_grading)
+        return out
+
+    def with_intervals(self, intervals: int) -> "MultipleShooting":
+        return MultipleShooting(int(intervals), self.substeps, self.integrator, self.start_grading)
+
+    def grading(self, problem) -> int:
+        """The resolved ``start_grading`` for ``problem``: the first RK4 step ``dt`` with ``lambda_0 dt <= 0.5``."""
+        if self.integrator == "cvodes":
+            return 0
+        return _resolve_grading(self.start_grading, problem, _horizon_length(problem) / int(self.intervals) / int(self.substeps), 0.5)
 
     def state_times(self, final_time: float) -> np.ndarray:
         return np.linspace(0.0, final_time, self.intervals + 1)
@@ -188,29 +395,75 @@ class MultipleShooting:
             xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return ca.Function("interval", [x, kp, kc, h], [xk, q], ["x", "kappa_p", "kappa_c", "h"], ["x_next", "q"])
 
+    def stage_function(self, problem) -> ca.Function:
+        """One interval (or one piece of a graded first interval) as a stage.
+
+        ``(v, c) -> (x_next - x_{k+1}, terms)`` with ``v = [x_k, x_{k+1}, kappa_p, kappa_c, t_f]`` and ``c`` the
+        piece's length as a fraction of ``h = t_f / K`` (1 for a whole interval).
+        """
+        model = problem.model
+        nx, M, K = model.n_states, model.n_drivers, int(self.intervals)
+        step = self.interval_function(problem)
+        SYM = ca.MX if self.integrator == "cvodes" else ca.SX
+        v, c = SYM.sym("v", 2 * nx + 2 * M + 1), SYM.sym("c", 1)
+        x, x_next = v[:nx], v[nx : 2 * nx]
+        kp, kc, tf = v[2 * nx : 2 * nx + M], v[2 * nx + M : 2 * nx + 2 * M], v[-1]
+        h = c * tf / K
+        xe, q = step(x, kp, kc, h)
+        return ca.Function("interval", [v, c], [xe - x_next, _interval_terms(problem, q, kc, h)], ["v", "c"], ["r", "terms"])
+
     def transcribe(self, problem) -> Transcription:
         K, nx = int(self.intervals), problem.model.n_states
+        g = self.grading(problem)
         v = VariableBlocks()
-        x0 = problem.x0
-        X = v.add("X", (nx, K + 1))
-        v.blocks["X"].lower[:, 0] = x0
-        v.blocks["X"].upper[:, 0] = x0
-        kp, kc, tf = _control_blocks(problem, v, K)
-        step = self.interval_function(problem).map(K)
-        x_next, quad = step(X[:, :-1], kp, kc, tf / K)
-        g = ca.vec(x_next - X[:, 1:])
-        total, terms = _objective(problem, X, kc, tf, quad, K)
-        nlp = {"x": v.vector, "f": total, "g": g}
-        cost_terms = ca.Function("cost_terms", [v.vector], list(terms.values()), ["w"], list(terms.keys()))
+        v.add("X", (nx, K + 1))
+        v.blocks["X"].lower[:, 0] = problem.x0
+        v.blocks["X"].upper[:, 0] = problem.x0
+        if g > 0:
+            v.add("X_start", (nx, g))  # states between the pieces of the graded first interval
+        _control_blocks(problem, v, K)
+        pos = _positions(v)
+        starts, ends, control, fraction = _element_layout(pos, K, g)
+        n = starts.shape[1]
+        inputs = np.vstack([starts, ends, pos["kappa_p"][:, control], pos["kappa_c"][:, control], np.repeat(pos["t_f"], n, axis=1)])
+        stages = [Stage("interval", self.stage_function(problem), inputs, fraction[None, :])]
+        terminal = _terminal_stage(problem, pos, K)
+        if terminal is not None:
+            stages.append(terminal)
+        piece_starts = np.cumsum(start_fractions(g))[:-1]
 
         def fill(states_at, grid):
-            return {"X": states_at(grid).T}
+            out = {"X": states_at(grid).T}
+            if g > 0:
+                out["X_start"] = states_at((grid[1] - grid[0]) * piece_starts).T
+            return out
 
-        return Transcription(problem, self, nlp, v, np.zeros(g.numel()), np.zeros(g.numel()), cost_terms, fill)
+        tr = _assemble(problem, self, v, stages, fill)
+        tr.start_grading = g
+        tr.extra_times = (lambda final_time: final_time / K * piece_starts) if g > 0 else None
+        return tr
+
+
+# --------------------------------------------------------------------------- collocation
 
 
 def _collocation_points(degree: int, scheme: str) -> np.ndarray:
     return np.asarray(ca.collocation_points(degree, scheme))
+
+
+def _second_order_split(model):
+    """Position and velocity rows of the state; checks that the model is ``position' = velocity``."""
+    n = model.layout.n_agents
+    pos = np.array([4 * a + i for a in range(n) for i in (0, 1)])
+    vel = pos + 2
+    f = model.function()
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        x = rng.normal(size=model.n_states)
+        xdot = np.asarray(f(x, rng.uniform(size=model.n_drivers), rng.normal(size=model.n_drivers))).ravel()
+        if not np.allclose(xdot[pos], x[vel], rtol=0, atol=1e-12):
+            raise ValueError("form='second-order' needs a model whose position rows are its velocities; use form='first-order'")
+    return pos, vel
 
 
 @dataclass(frozen=True)
@@ -226,11 +479,28 @@ class DirectCollocation:
     scheme : {"radau", "legendre"}
         Radau IIA (default; order 2d - 1 at the nodes, stiffly accurate) or
         Gauss--Legendre (order 2d, only A-stable); see the module docstring.
+    form : {"first-order", "second-order"}
+        "first-order" (default) collocates the whole state, ``Z`` (n_x, d K);
+        "second-order" keeps only the velocities at the collocation points,
+        ``Z`` (n_x / 2, d K) (x then y of each agent, drivers first), the
+        positions there being the integral of the velocity polynomial.  Both
+        give the same discrete solution.
+    start_grading : int or None
+        g: the first interval is split into ``g + 1`` geometrically graded
+        collocation elements (``h 2^-g, h 2^-g, ..., h/2``; one control value),
+        to resolve a stiff initial transient (agents that start very close).
+        None (default): the least g with ``h 2^-g lambda_0 <= 1`` for the
+        initial stiffness lambda_0 (:func:`initial_stiffness`); 0 for every
+        problem without close agents.  Figure 14's herd gets g = 8 at K = 100,
+        and the gap between its collocation and a CVODES simulation falls from
+        4e-2 to 4e-5.
     """
 
     intervals: int = 100
     degree: int = 3
     scheme: str = "radau"
+    form: str = "first-order"
+    start_grading: int | None = None
 
     name = "collocation"
 
@@ -241,9 +511,25 @@ class DirectCollocation:
             raise ValueError(f"degree = {self.degree} must be between 1 and 9")
         if self.scheme not in ("radau", "legendre"):
             raise ValueError(f"scheme {self.scheme!r}: use 'radau' or 'legendre'")
+        if self.form not in ("first-order", "second-order"):
+            raise ValueError(f"form {self.form!r}: use 'first-order' or 'second-order'")
+        if self.start_grading is not None and not 0 <= int(self.start_grading) <= 30:
+            raise ValueError(f"start_grading = {self.start_grading} must be between 0 and 30 (or None: automatic)")
 
     def describe(self) -> dict:
-        return {"transcription": self.name, "intervals": int(self.intervals), "degree": int(self.degree), "scheme": self.scheme}
+        out = {"transcription": self.name, "intervals": int(self.intervals), "degree": int(self.degree), "scheme": self.scheme}
+        if self.form != "first-order":
+            out["form"] = self.form
+        if self.start_grading is not None:
+            out["start_grading"] = int(self.start_grading)
+        return out
+
+    def with_intervals(self, intervals: int) -> "DirectCollocation":
+        return DirectCollocation(int(intervals), self.degree, self.scheme, self.form, self.start_grading)
+
+    def grading(self, problem) -> int:
+        """The resolved ``start_grading`` for ``problem``."""
+        return _resolve_grading(self.start_grading, problem, _horizon_length(problem) / int(self.intervals), 1.0)
 
     def coefficients(self):
         """Collocation points tau (d,), derivative matrix C (d+1, d), end weights D (d+1,), quadrature B (d+1,)."""
@@ -271,48 +557,125 @@ class DirectCollocation:
         return np.concatenate([k * h + h * tau for k in range(K)] + [[final_time]])
 
     def interval_function(self, problem) -> ca.Function:
-        """``(x, Z, kappa_p, kappa_c, h) -> (defects, x_end, quadrature)`` on one interval."""
+        """``(x, Z, kappa_p, kappa_c, h) -> (defects, x_end, quadrature)`` on one interval.
+
+        ``Z`` is (n_x, d) for the first-order form, (n_x / 2, d) velocities for the second-order form.
+        """
         model = problem.model
         f = model.function()
         l = _quadrature_integrand(problem)
         d, nx = int(self.degree), model.n_states
         tau, C, D, B = self.coefficients()
         x, kp, kc = model.symbols()
-        Z = ca.SX.sym("Z", nx, d)
         h = ca.SX.sym("h")
-        pts = [x] + [Z[:, j] for j in range(d)]
-        defects, q = [], ca.DM.zeros(2)
-        for j in range(1, d + 1):
-            slope = sum(C[r, j] * pts[r] for r in range(d + 1))
-            defects.append(slope - h * f(pts[j], kp, kc))
-            q = q + B[j] * h * l(pts[j])
-        x_end = sum(D[r] * pts[r] for r in range(d + 1))
+        if self.form == "second-order":
+            # Velocities V_j at the collocation points are the variables; the position polynomial
+            # through p_k with these slopes gives P_j = p_k + h (A V)_j, A = inverse of C[1:, 1:]^T.
+            # (Positions as the variables give the same solution, but their velocities (C P)/h make
+            # the KKT system badly scaled on short elements.)
+            pos, vel = _second_order_split(model)
+            pos_l, vel_l = pos.tolist(), vel.tolist()
+            A = np.linalg.inv(C[1:, 1:].T)
+            Z = ca.SX.sym("Z", len(pos), d)
+            pv = [x[vel_l]] + [Z[:, j] for j in range(d)]
+            pp = [x[pos_l]] + [x[pos_l] + h * sum(A[j, r] * Z[:, r] for r in range(d)) for j in range(d)]
+            defects, q = [], ca.DM.zeros(2)
+            for j in range(1, d + 1):
+                xj = ca.SX.zeros(nx)
+                xj[pos_l], xj[vel_l] = pp[j], pv[j]
+                defects.append(sum(C[r, j] * pv[r] for r in range(d + 1)) - h * f(xj, kp, kc)[vel_l])
+                q = q + B[j] * h * l(xj)
+            x_end = ca.SX.zeros(nx)
+            x_end[pos_l] = sum(D[r] * pp[r] for r in range(d + 1))
+            x_end[vel_l] = sum(D[r] * pv[r] for r in range(d + 1))
+        else:
+            Z = ca.SX.sym("Z", nx, d)
+            pts = [x] + [Z[:, j] for j in range(d)]
+            defects, q = [], ca.DM.zeros(2)
+            for j in range(1, d + 1):
+                slope = sum(C[r, j] * pts[r] for r in range(d + 1))
+                defects.append(slope - h * f(pts[j], kp, kc))
+                q = q + B[j] * h * l(pts[j])
+            x_end = sum(D[r] * pts[r] for r in range(d + 1))
         return ca.Function(
             "interval", [x, Z, kp, kc, h], [ca.vertcat(*defects), x_end, q], ["x", "Z", "kappa_p", "kappa_c", "h"], ["defects", "x_end", "q"]
         )
 
+    def stage_function(self, problem) -> ca.Function:
+        """One interval (or one element of a graded first interval) as a stage.
+
+        ``(v, c) -> ([defects; x_end - x_{k+1}], terms)`` with ``v = [x_k, vec(Z_k), x_{k+1}, kappa_p, kappa_c, t_f]``
+        and ``c`` the element's length as a fraction of ``h = t_f / K`` (1 for a whole interval).
+        """
+        model = problem.model
+        nx, M, K, d = model.n_states, model.n_drivers, int(self.intervals), int(self.degree)
+        rows = nx // 2 if self.form == "second-order" else nx
+        nz = rows * d
+        step = self.interval_function(problem)
+        v, c = ca.SX.sym("v", 2 * nx + nz + 2 * M + 1), ca.SX.sym("c", 1)
+        x, Z, x_next = v[:nx], ca.reshape(v[nx : nx + nz], rows, d), v[nx + nz : 2 * nx + nz]
+        o = 2 * nx + nz
+        kp, kc, tf = v[o : o + M], v[o + M : o + 2 * M], v[-1]
+        h = c * tf / K
+        defects, x_end, q = step(x, Z, kp, kc, h)
+        return ca.Function("interval", [v, c], [ca.vertcat(defects, x_end - x_next), _interval_terms(problem, q, kc, h)], ["v", "c"], ["r", "terms"])
+
     def transcribe(self, problem) -> Transcription:
         K, d, nx = int(self.intervals), int(self.degree), problem.model.n_states
+        g = self.grading(problem)
         v = VariableBlocks()
-        X = v.add("X", (nx, K + 1))
+        v.add("X", (nx, K + 1))
         v.blocks["X"].lower[:, 0] = problem.x0
         v.blocks["X"].upper[:, 0] = problem.x0
-        Z = v.add("Z", (nx, d * K))
-        kp, kc, tf = _control_blocks(problem, v, K)
-        step = self.interval_function(problem).map(K)
-        defects, x_end, quad = step(X[:, :-1], Z, kp, kc, tf / K)
-        g = ca.veccat(defects, x_end - X[:, 1:])
-        total, terms = _objective(problem, X, kc, tf, quad, K)
-        nlp = {"x": v.vector, "f": total, "g": g}
-        cost_terms = ca.Function("cost_terms", [v.vector], list(terms.values()), ["w"], list(terms.keys()))
+        second = self.form == "second-order"
+        if second:
+            _, vel_rows = _second_order_split(problem.model)
+        rows = nx // 2 if second else nx
+        v.add("Z", (rows, d * K))
+        if g > 0:
+            v.add("Z_start", (rows, d * g))  # collocation points of elements 1..g of the graded first interval
+            v.add("X_start", (nx, g))  # states between its elements
+        _control_blocks(problem, v, K)
+        pos = _positions(v)
+
+        def columns(block, count):  # (rows, d * count) -> (rows * d, count): vec of each element's d columns
+            return block.reshape(block.shape[0], count, d).transpose(0, 2, 1).reshape(-1, count, order="F")
+
+        Zcols = columns(pos["Z"], K)
+        if g > 0:
+            Zcols = np.hstack([Zcols[:, :1], columns(pos["Z_start"], g), Zcols[:, 1:]])
+        starts, ends, control, fraction = _element_layout(pos, K, g)
+        n = starts.shape[1]
+        inputs = np.vstack([starts, Zcols, ends, pos["kappa_p"][:, control], pos["kappa_c"][:, control], np.repeat(pos["t_f"], n, axis=1)])
+        stages = [Stage("interval", self.stage_function(problem), inputs, fraction[None, :])]
+        terminal = _terminal_stage(problem, pos, K)
+        if terminal is not None:
+            stages.append(terminal)
         tau = self.coefficients()[0]
+        fr = start_fractions(g)
+        el_starts = np.concatenate([[0.0], np.cumsum(fr)[:-1]])
+
+        def start_times(final_time):  # times inside the graded first interval, for the warm start
+            h = final_time / K
+            return np.concatenate([h * (el_starts[e] + fr[e] * tau[1:]) for e in range(g + 1)] + [h * el_starts[1:]])
 
         def fill(states_at, grid):
             h = grid[1] - grid[0]
-            colloc = states_at(np.concatenate([grid[k] + h * tau[1:] for k in range(K)])).T
-            return {"X": states_at(grid).T, "Z": colloc}
+            times = np.concatenate([grid[k] + h * tau[1:] for k in range(K)])
+            if g > 0:  # the first interval's first element
+                times[:d] = h * fr[0] * tau[1:]
+            colloc = states_at(times).T
+            out = {"X": states_at(grid).T, "Z": colloc[vel_rows] if second else colloc}
+            if g > 0:
+                zs = states_at(np.concatenate([h * (el_starts[e] + fr[e] * tau[1:]) for e in range(1, g + 1)])).T
+                out["Z_start"] = zs[vel_rows] if second else zs
+                out["X_start"] = states_at(h * el_starts[1:]).T
+            return out
 
-        return Transcription(problem, self, nlp, v, np.zeros(g.numel()), np.zeros(g.numel()), cost_terms, fill)
+        tr = _assemble(problem, self, v, stages, fill)
+        tr.start_grading = g
+        tr.extra_times = start_times if g > 0 else None
+        return tr
 
 
 METHODS = {"multiple-shooting": MultipleShooting, "collocation": DirectCollocation}

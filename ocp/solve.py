@@ -4,24 +4,24 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
 
 from models import SimulationError
 
-from .methods import DirectCollocation
+from .performance import jit_available, nlp_derivatives, recommended
 from .problem import GuidanceProblem
 from .solution import ACCEPTABLE_STATUS, Solution
-from .warmstart import ConstantWarmStart, interval_averages
+from .warmstart import SolutionWarmStart, interval_averages
 
-__all__ = ["SolverOptions", "solve", "default_warm_start"]
+__all__ = ["SolverOptions", "solve", "default_warm_start", "build_solver"]
 
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """IPOPT settings.
+    """IPOPT settings, and how the NLP's derivatives are evaluated.
 
     Parameters
     ----------
@@ -29,14 +29,28 @@ class SolverOptions:
     tol : float
     options : dict
         Passed to IPOPT as they are (``{"mu_strategy": "adaptive"}``, ...); keys
-        without a prefix get ``ipopt.``.
+        without a prefix get ``ipopt.``; keys with one (``"print_time"``,
+        ``"ipopt.xyz"``) go to ``nlpsol`` as they are.  They override gbr's own
+        defaults (``mumps_pivot_order`` by size, see :func:`mumps_ordering`).
     verbose : bool
         Print IPOPT's iteration log.
     expand : bool
-        Expand the NLP's MX graph to SX.  Off by default: the per-interval
-        functions are already SX, and expanding the mapped graph costs seconds
-        of construction (4.3 s against 0.09 s for Figure 7 by multiple shooting)
-        for a small gain per evaluation.
+        Expand the NLP's MX graph to SX (only with ``derivatives="casadi"``).
+        Off by default: the per-interval functions are already SX, and
+        expanding the mapped graph costs seconds of construction (4.3 s against
+        0.09 s for Figure 7 by multiple shooting) for a small gain per evaluation.
+    hessian : {"exact", "limited-memory"}
+        The exact Hessian of the Lagrangian, or IPOPT's L-BFGS approximation.
+    derivatives : {"structured", "casadi"}
+        "structured" (default): differentiate one interval symbolically and
+        assemble the NLP's Jacobian and Hessian from the mapped copies
+        (:func:`ocp.performance.nlp_derivatives`); "casadi": CasADi's AD on the
+        whole NLP graph (the old behaviour, much slower for herds).
+    parallel : int
+        Threads for the per-interval derivative evaluations (structured only).
+    jit : bool
+        JIT-compile the per-interval derivative functions with the system C
+        compiler (structured only; ignored, with a warning, without a compiler).
     """
 
     max_iter: int = 3000
@@ -44,12 +58,26 @@ class SolverOptions:
     options: dict = field(default_factory=dict)
     verbose: bool = False
     expand: bool = False
+    hessian: str = "exact"
+    derivatives: str = "structured"
+    parallel: int = 1
+    jit: bool = False
 
     def __post_init__(self):
         if int(self.max_iter) < 0:
             raise ValueError(f"max_iter = {self.max_iter} must be >= 0")
         if not (np.isfinite(self.tol) and self.tol > 0):
             raise ValueError(f"tol = {self.tol} must be > 0")
+        if self.hessian not in ("exact", "limited-memory"):
+            raise ValueError(f"hessian = {self.hessian!r}: use 'exact' or 'limited-memory'")
+        if self.derivatives not in ("structured", "casadi"):
+            raise ValueError(f"derivatives = {self.derivatives!r}: use 'structured' or 'casadi'")
+        if int(self.parallel) < 1:
+            raise ValueError(f"parallel = {self.parallel} must be >= 1 (threads)")
+
+    def describe(self) -> dict:
+        return {"hessian": self.hessian, "derivatives": self.derivatives, "parallel": int(self.parallel), "jit": bool(self.jit),
+                "max_iter": int(self.max_iter), "tol": float(self.tol), "options": dict(self.options)}
 
     def nlpsol_options(self, n_states: int) -> dict:
         opts = {
@@ -58,27 +86,46 @@ class SolverOptions:
             "ipopt.print_level": 5 if self.verbose else 0,
             "ipopt.sb": "yes",
             "print_time": bool(self.verbose),
-            "expand": bool(self.expand),
+            "expand": bool(self.expand) and self.derivatives == "casadi",
         }
+        if self.hessian == "limited-memory":
+            opts["ipopt.hessian_approximation"] = "limited-memory"
         for key, value in self.options.items():
-            opts[key if "." in key else f"ipopt.{key}"] = value
+            opts[key if "." in key or key in _NLPSOL_KEYS else f"ipopt.{key}"] = value
         return opts
 
 
+# Options of nlpsol itself (not IPOPT's) that may be given without a prefix.
+_NLPSOL_KEYS = {"print_time", "expand", "record_time", "error_on_fail", "verbose_init", "bound_consistency", "calc_lam_x", "calc_lam_p"}
+
+
 def default_warm_start(problem):
-    """The constant-control fit (guidance); for stabilisation, the same fit capped at the fixed horizon."""
-    return ConstantWarmStart()
+    """The default warm start (see :func:`ocp.performance.recommended`).
+
+    Guidance: the constant-control fit.  Stabilisation: kappa_p = 1, kappa_c = 0
+    over the whole horizon for one evader (the fit reaches a worse local
+    solution of Figure 13, J = 27.59 against 23.29); for a herd, the optimal
+    controls of the herd's barycenter (:class:`ocp.performance.BarycenterWarmStart`).
+    """
+    return recommended(problem)[2]
 
 
-def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = None) -> Solution:
+def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = None, continuation=None) -> Solution:
     """Transcribe ``problem`` with ``method``, solve it with IPOPT from ``warm_start``, and verify the result.
 
     Parameters
     ----------
     problem : GuidanceProblem or StabilizationProblem
-    method : MultipleShooting or DirectCollocation (default: Radau collocation, K = 100, d = 3)
-    warm_start : a warm start of :mod:`ocp.warmstart` (default: the constant-control fit)
-    solver : SolverOptions
+    method : MultipleShooting or DirectCollocation
+        Default: :func:`ocp.performance.recommended` (guidance: Radau
+        collocation, K = 100, d = 3; stabilisation: the same in second-order form).
+    warm_start : a warm start of :mod:`ocp.warmstart` (default: :func:`default_warm_start`)
+    solver : SolverOptions (default: :func:`ocp.performance.recommended`)
+    continuation : None, int or sequence of int
+        Grid continuation: solve first on coarser grids and warm-start each
+        finer one from the last solution.  An int ``c`` solves on ``K // c``
+        first; a sequence gives the coarse K's, coarsest first.  The coarse
+        solves' seconds are added to ``seconds["continuation"]``.
 
     Returns
     -------
@@ -86,14 +133,27 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
         Always returned, converged or not: ``solution.success`` and
         ``solution.status`` say which.  The last iterate is kept on failure.
     """
-    method = method or DirectCollocation()
-    warm_start = warm_start or default_warm_start(problem)
-    solver = solver or SolverOptions()
+    rec = None
+    if method is None or solver is None or warm_start is None:
+        rec = recommended(problem)
+    method = method or rec[0]
+    solver = solver or rec[1]
+    warm_start = warm_start or rec[2]
     seconds = {}
+    coarse = _continuation_grids(method, continuation)
+    if coarse:
+        t0 = time.perf_counter()
+        steps = []
+        for K in coarse:
+            sol = solve(problem, method.with_intervals(K), warm_start, solver)
+            steps.append({"intervals": K, "status": sol.status, "iterations": sol.iterations, "seconds": sum(sol.seconds.values())})
+            warm_start = _ContinuationWarmStart(sol, steps)
+        solver = _refining(solver)
+        seconds["continuation"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     tr = method.transcribe(problem)
-    nlp_solver = ca.nlpsol("gbr", "ipopt", tr.nlp, solver.nlpsol_options(problem.model.n_states))
+    nlp_solver = build_solver(tr, solver)
     seconds["build"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -108,6 +168,8 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
     seconds["solve"] = time.perf_counter() - t0
     stats = nlp_solver.stats()
     status = str(stats.get("return_status", "unknown"))
+    timing = {k[len("t_wall_"):]: float(v) for k, v in stats.items() if k.startswith("t_wall_nlp_")}
+    timing["ipopt_other"] = max(0.0, seconds["solve"] - sum(timing.values()))
     w = np.asarray(result["x"]).ravel()
 
     blocks = tr.variables.unpack(w)
@@ -137,7 +199,8 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
         seconds=seconds,
         warnings=notes,
         warm_start=warm_start.describe() | {"final_time_used": float(tf0)},
-        raw={"w": w, "lam_g": np.asarray(result["lam_g"]).ravel(), "lam_x": np.asarray(result["lam_x"]).ravel()},
+        raw={"w": w, "lam_g": np.asarray(result["lam_g"]).ravel(), "lam_x": np.asarray(result["lam_x"]).ravel(), "timing": timing,
+             "solver": solver.describe(), "n_variables": int(w.size), "n_constraints": int(tr.lbg.size)},
     )
     t0 = time.perf_counter()
     sol.verification = verify(sol)
@@ -145,6 +208,68 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
     if isinstance(problem, GuidanceProblem) and sol.active_bounds().get("final_time") in ("lower", "upper"):
         sol.warnings.append(f"t_f = {tf:.6g} is at its {sol.active_bounds()['final_time']} bound {problem.horizon.bounds}")
     return sol
+
+
+# MUMPS's automatic ordering is far worse than METIS (nested dissection) on the
+# banded, block-dense KKT systems of large transcriptions: 138 s against 1.6 s
+# per iteration for Figure 14 by collocation (K = 100), 0.5 s against 0.1 s for
+# Figure 13; on small ones (Figure 7, 3400 variables) METIS is slower (0.19 s
+# against 0.46 s of solve, and two more iterations).
+METIS_ABOVE = 6000
+
+
+def mumps_ordering(n_variables: int) -> int:
+    """MUMPS ``pivot_order``: 5 (METIS) above :data:`METIS_ABOVE` variables, else 7 (MUMPS's automatic choice)."""
+    return 5 if n_variables > METIS_ABOVE else 7
+
+
+def build_solver(tr, solver: SolverOptions) -> ca.Function:
+    """The IPOPT ``nlpsol`` of a transcription, with structured derivatives unless told otherwise."""
+    opts = solver.nlpsol_options(tr.problem.model.n_states)
+    if "ipopt.mumps_pivot_order" not in opts:
+        opts["ipopt.mumps_pivot_order"] = mumps_ordering(tr.nlp["x"].numel())
+    if solver.derivatives == "structured" and tr.stages:
+        jit = bool(solver.jit)
+        if jit and not jit_available():
+            warnings.warn("jit=True but no C compiler (gcc/cc) on the PATH: evaluating without JIT", RuntimeWarning, stacklevel=3)
+            jit = False
+        opts.update(nlp_derivatives(tr, hessian=solver.hessian == "exact", parallel=int(solver.parallel), jit=jit))
+    return ca.nlpsol("gbr", "ipopt", tr.nlp, opts)
+
+
+def _continuation_grids(method, continuation) -> list[int]:
+    if continuation is None or continuation is False:
+        return []
+    K = int(method.intervals)
+    if isinstance(continuation, (int, np.integer)) and not isinstance(continuation, bool):
+        if continuation < 2:
+            return []
+        grids = [max(1, K // int(continuation))]
+    else:
+        grids = [int(k) for k in continuation]
+    if any(k < 1 or k >= K for k in grids) or grids != sorted(grids):
+        raise ValueError(f"continuation grids {grids} must increase and lie below K = {K}")
+    return grids
+
+
+class _ContinuationWarmStart(SolutionWarmStart):
+    """A coarse solution as the warm start of the next grid (describes the whole chain)."""
+
+    def __init__(self, source, steps):
+        object.__setattr__(self, "source", source)
+        object.__setattr__(self, "steps", list(steps))
+
+    kind = "continuation"
+
+    def describe(self):
+        return {"kind": self.kind, "from": list(self.steps)}
+
+
+def _refining(solver: SolverOptions) -> SolverOptions:
+    """Options for a solve that starts near its solution: a small initial barrier (unless given)."""
+    if "mu_init" in solver.options or "ipopt.mu_init" in solver.options:
+        return solver
+    return replace(solver, options={**solver.options, "mu_init": 1e-4})
 
 
 def _initial_vector(tr, warm_start, tf0, kp0, kc0) -> np.ndarray:
