@@ -5,6 +5,7 @@ from .problem import ControlBounds, GuidanceProblem, Horizon, StabilizationProbl
 from .solution import Solution
 from .solve import SolverOptions, solve, verify
 from .warmstart import (
+    BarycenterWarmStart,
     ConstantWarmStart,
     FeedbackWarmStart,
     NoWarmStart,
@@ -23,5 +24,5 @@ __all__ = [
     "MultipleShooting", "DirectCollocation", "Transcription", "METHODS",
     "SolverOptions", "solve", "verify", "Solution",
     "WarmStart", "ConstantWarmStart", "OffBangOffWarmStart", "PiecewiseWarmStart", "FeedbackWarmStart",
-    "SolutionWarmStart", "NoWarmStart", "WarmStartError", "fit_off_bang_off", "interval_averages", "stability_bound",
+    "SolutionWarmStart", "BarycenterWarmStart", "NoWarmStart", "WarmStartError", "fit_off_bang_off", "interval_averages", "stability_bound",
 ]

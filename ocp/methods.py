@@ -28,10 +28,12 @@ Which to pick
   is an extrapolation of the collocation polynomial, and the NLP is much harder
   for IPOPT.  Use it on smooth, non-stiff problems, or warm-started from a
   Radau solution.
-* ``DirectCollocation(form="second-order")``: the same Radau solution with the
-  velocities at the collocation points eliminated (the model is
-  ``position' = velocity``), half the collocation variables and a KKT system
-  several times cheaper to factor; see :mod:`ocp.performance` for numbers.
+* ``form="second-order"`` (the default) or ``"first-order"``: the model is
+  ``position' = velocity``, so the positions at the collocation points are the
+  integral of the velocity polynomial and need not be variables.  The
+  second-order form keeps only the velocities there: the same discrete
+  solution with half the collocation variables and a KKT system several times
+  cheaper to factor (Figure 9b: 38 iterations, 1.1 s against 143, 6.9 s).
 * ``MultipleShooting(substeps=m)``: RK4 substeps per interval; fewer variables,
   a cheap KKT system, but the derivatives of an RK4 step are dense in the
   state, so each Jacobian and Hessian costs ``O(n_x)`` sweeps through
@@ -480,8 +482,8 @@ class DirectCollocation:
         Radau IIA (default; order 2d - 1 at the nodes, stiffly accurate) or
         Gauss--Legendre (order 2d, only A-stable); see the module docstring.
     form : {"first-order", "second-order"}
-        "first-order" (default) collocates the whole state, ``Z`` (n_x, d K);
-        "second-order" keeps only the velocities at the collocation points,
+        "first-order" collocates the whole state, ``Z`` (n_x, d K);
+        "second-order" (default) keeps only the velocities at the collocation points,
         ``Z`` (n_x / 2, d K) (x then y of each agent, drivers first), the
         positions there being the integral of the velocity polynomial.  Both
         give the same discrete solution.
@@ -499,7 +501,7 @@ class DirectCollocation:
     intervals: int = 100
     degree: int = 3
     scheme: str = "radau"
-    form: str = "first-order"
+    form: str = "second-order"
     start_grading: int | None = None
 
     name = "collocation"
@@ -518,8 +520,7 @@ class DirectCollocation:
 
     def describe(self) -> dict:
         out = {"transcription": self.name, "intervals": int(self.intervals), "degree": int(self.degree), "scheme": self.scheme}
-        if self.form != "first-order":
-            out["form"] = self.form
+        out["form"] = self.form
         if self.start_grading is not None:
             out["start_grading"] = int(self.start_grading)
         return out

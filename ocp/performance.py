@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-__all__ = ["nlp_derivatives", "jit_available", "jit_options", "recommended", "StageDerivatives", "BarycenterWarmStart"]
+__all__ = ["nlp_derivatives", "jit_available", "jit_options", "recommended", "StageDerivatives"]
 
 
 # --------------------------------------------------------------------------- JIT compilation
@@ -213,68 +213,6 @@ def nlp_derivatives(tr, hessian: bool = True, parallel: int = 1, jit: bool = Fal
     return out
 
 
-# --------------------------------------------------------------------------- a warm start for herds
-
-
-@dataclass(frozen=True)
-class BarycenterWarmStart:
-    """The optimal controls of the same problem with the herd replaced by one evader at its barycenter.
-
-    A herd of N evaders close together moves much like one evader at its
-    barycenter; that 4 x 1 (or M x 1) problem is cheap (a second or two), and
-    its controls, simulated with the whole herd, give a warm start that already
-    pushes the herd to the target.  From Figure 14's constant-control warm
-    starts (kappa_c = 0 with kappa_p = 1, or both 0) IPOPT stalls for hundreds
-    of iterations; from this one it converges (see :mod:`problems.bench`).
-
-    Parameters
-    ----------
-    intervals : int
-        K of the reduced problem (second-order Radau collocation, d = 3).
-    kappa_c : float
-        The constant kappa_c that warm-starts the reduced problem (kappa_p at its upper bound).
-    """
-
-    intervals: int = 25
-    kappa_c: float = 0.0
-    kind = "barycenter"
-    simulated = True
-
-    def describe(self) -> dict:
-        return {"kind": self.kind, "intervals": int(self.intervals), "kappa_c": float(self.kappa_c)}
-
-    def reduced_problem(self, problem):
-        """The problem with one evader at the herd's barycenter (mean position, velocity and friction)."""
-        from models import HerdingModel
-
-        from .problem import StabilizationProblem
-
-        model = problem.model
-        L = model.layout
-        x0 = problem.x0
-        one = HerdingModel(model.n_drivers, 1, model.kernels, model.driver_friction, float(np.mean(model.evader_friction)), model.flocking)
-        x1 = one.layout.pack(L.driver_positions(x0), L.evader_positions(x0).mean(axis=0, keepdims=True),
-                             L.driver_velocities(x0), L.evader_velocities(x0).mean(axis=0, keepdims=True))
-        if not isinstance(problem, StabilizationProblem):
-            raise TypeError("BarycenterWarmStart is for stabilisation problems")
-        return StabilizationProblem(one, x1, problem.target, problem.final_time, problem.delta_running, problem.delta_state, problem.controls,
-                                    problem.reach_tolerance, problem.name + "-barycenter")
-
-    def initial(self, problem):
-        from models import PiecewiseSchedule
-
-        from .methods import DirectCollocation
-        from .solve import SolverOptions, solve
-        from .warmstart import ConstantWarmStart
-
-        tf = problem.horizon.final_time
-        if problem.model.n_evaders == 1:
-            return ConstantWarmStart(self.kappa_c, tf).initial(problem)
-        reduced = self.reduced_problem(problem)
-        sol = solve(reduced, DirectCollocation(int(self.intervals), form="second-order"), ConstantWarmStart(self.kappa_c, tf), SolverOptions(max_iter=500))
-        return tf, PiecewiseSchedule(sol.times, sol.kappa_p[:-1].T, sol.kappa_c[:-1].T)
-
-
 # --------------------------------------------------------------------------- recommended settings
 
 
@@ -293,7 +231,7 @@ def recommended(problem):
     from .methods import DirectCollocation
     from .problem import StabilizationProblem
     from .solve import SolverOptions
-    from .warmstart import ConstantWarmStart
+    from .warmstart import BarycenterWarmStart, ConstantWarmStart
 
     if not isinstance(problem, StabilizationProblem):
         return DirectCollocation(), SolverOptions(), ConstantWarmStart()

@@ -31,7 +31,7 @@ class SolverOptions:
         Passed to IPOPT as they are (``{"mu_strategy": "adaptive"}``, ...); keys
         without a prefix get ``ipopt.``; keys with one (``"print_time"``,
         ``"ipopt.xyz"``) go to ``nlpsol`` as they are.  They override gbr's own
-        defaults (``mumps_pivot_order`` by size, see :func:`mumps_ordering`).
+        defaults (``mumps_pivot_order`` by size, see :func:`mumps_ordering`; no MUMPS scaling, :data:`MUMPS_DEFAULTS`).
     verbose : bool
         Print IPOPT's iteration log.
     expand : bool
@@ -218,6 +218,15 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
 METIS_ABOVE = 6000
 
 
+# MUMPS's scaling of the KKT matrix (MC64 permutation and row/column scaling) is
+# recomputed at every factorisation and, on these transcriptions, makes IPOPT's
+# steps worse rather than better.  Second-order Radau, K = 100, IPOPT iterations
+# and seconds with scaling / without: Figure 8a 366 (Acceptable) / 127, 17.7 / 5.2 s;
+# 8b 39 / 36; 9a 400 (Acceptable) / 278; 9b 38 / 37, 1.40 / 0.76 s; Figures 6, 7 and
+# 13 the same iterations.  Given in SolverOptions.options, the user's value wins.
+MUMPS_DEFAULTS = {"mumps_permuting_scaling": 0, "mumps_scaling": 0}
+
+
 def mumps_ordering(n_variables: int) -> int:
     """MUMPS ``pivot_order``: 5 (METIS) above :data:`METIS_ABOVE` variables, else 7 (MUMPS's automatic choice)."""
     return 5 if n_variables > METIS_ABOVE else 7
@@ -228,6 +237,8 @@ def build_solver(tr, solver: SolverOptions) -> ca.Function:
     opts = solver.nlpsol_options(tr.problem.model.n_states)
     if "ipopt.mumps_pivot_order" not in opts:
         opts["ipopt.mumps_pivot_order"] = mumps_ordering(tr.nlp["x"].numel())
+    for key, value in MUMPS_DEFAULTS.items():
+        opts.setdefault(f"ipopt.{key}", value)
     if solver.derivatives == "structured" and tr.stages:
         jit = bool(solver.jit)
         if jit and not jit_available():

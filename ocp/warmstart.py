@@ -21,13 +21,13 @@ is feasible up to the integration error.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import casadi as ca
 import numpy as np
 
-from models import ConstantSchedule, FeedbackSchedule, HerdingFeedback, OffBangOffSchedule, PiecewiseSchedule, read_trajectory_csv, simulate
+from models import ConstantSchedule, FeedbackSchedule, HerdingFeedback, HerdingModel, OffBangOffSchedule, PiecewiseSchedule, read_trajectory_csv, simulate
 
 __all__ = [
     "WarmStart",
@@ -338,6 +338,60 @@ class FeedbackWarmStart(WarmStart):
                 k = int(np.argmin(dist))
             tf = float(traj.times[k])
         return _final_time_in_bounds(problem, tf, "feedback warm start"), FeedbackSchedule(law)
+
+
+@dataclass(frozen=True)
+class BarycenterWarmStart(WarmStart):
+    """The optimal controls of the same problem with the herd replaced by one evader at its barycenter.
+
+    A herd of N evaders close together moves much like one evader at its
+    barycenter; that M x 1 problem is cheap (a second or two), and its
+    controls, simulated with the whole herd, give a warm start that already
+    pushes the herd to the target.  From Figure 14's constant-control warm
+    starts (kappa_c = 0 with kappa_p = 1, or both 0) IPOPT stalls for hundreds
+    of iterations; from this one it converges in 36.
+
+    Parameters
+    ----------
+    intervals : int
+        K of the reduced problem (second-order Radau collocation, d = 3).
+    kappa_c : float
+        The constant kappa_c that warm-starts the reduced problem (kappa_p at its upper bound).
+    """
+
+    intervals: int = 25
+    kappa_c: float = 0.0
+    kind = "barycenter"
+
+    def __post_init__(self):
+        if int(self.intervals) < 1:
+            raise WarmStartError(f"barycenter warm start: intervals = {self.intervals} must be >= 1")
+
+    def describe(self) -> dict:
+        return {"kind": self.kind, "intervals": int(self.intervals), "kappa_c": float(self.kappa_c)}
+
+    def reduced_problem(self, problem):
+        """The problem with one evader at the herd's barycenter (mean position, velocity and friction)."""
+        model = problem.model
+        L = model.layout
+        x0 = problem.x0
+        one = HerdingModel(model.n_drivers, 1, model.kernels, model.driver_friction, float(np.mean(model.evader_friction)), model.flocking)
+        x1 = one.layout.pack(L.driver_positions(x0), L.evader_positions(x0).mean(axis=0, keepdims=True),
+                             L.driver_velocities(x0), L.evader_velocities(x0).mean(axis=0, keepdims=True))
+        return replace(problem, model=one, x0=x1, name=problem.name + "-barycenter")
+
+    def initial(self, problem):
+        from .methods import DirectCollocation
+        from .solve import SolverOptions, solve
+
+        free = problem.horizon.free
+        if problem.model.n_evaders == 1:
+            return ConstantWarmStart(self.kappa_c, None if free else problem.horizon.final_time).initial(problem)
+        reduced = self.reduced_problem(problem)
+        start = ConstantWarmStart(self.kappa_c, None if free else problem.horizon.final_time)
+        sol = solve(reduced, DirectCollocation(int(self.intervals)), start, SolverOptions(max_iter=500))
+        schedule = PiecewiseSchedule(sol.times, sol.kappa_p[:-1].T, sol.kappa_c[:-1].T)
+        return _final_time_in_bounds(problem, float(sol.times[-1]), "barycenter warm start"), schedule
 
 
 @dataclass(frozen=True)

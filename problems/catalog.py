@@ -20,9 +20,11 @@ problem's description):
   it brings the evader within 3e-4 of (0, -3).
 * ``fig10a``/``fig10b``: the warm start is pure pursuit (kappa_c = 0, t_f fitted);
   the set-up is symmetric about the x axis and the target lies straight ahead.
-* ``fig11``...``fig15``: the warm start is constant, kappa_p = 1, kappa_c = 0 over
+* ``fig11``...``fig13``: the warm start is constant, kappa_p = 1, kappa_c = 0 over
   the whole horizon (the paper: "constant controls which steer the evader in the
-  direction toward (1,1)").
+  direction toward (1,1)").  ``fig14``, ``fig15``: the optimal controls of the
+  same problem with the herd replaced by one evader at its barycenter (from the
+  same constant start), simulated with the whole herd.
 * ``fig14``, ``fig15``, ``fig17``...``fig19``: the 16 evaders are the seeded
   uniform herd ``{ uniform = [[-0.2, 0.2], [-0.2, 0.2]], count = 16, seed = 0 }``.
 * ``fig17``/``fig18``: the driver at (-1, -1).
@@ -87,12 +89,17 @@ def _guidance(target, delta_running, delta_time, bounds):
     }
 
 
-def _stabilization(target, delta, final_time):
+def _stabilization(target, delta, final_time, herd=False):
+    # The settings of ocp.performance.recommended: second-order Radau collocation (K = 100) and
+    # theta_max_fact = 10 (without it IPOPT accepts first steps that multiply the infeasibility by
+    # 1e4 and then crawls); one evader starts from kappa_c = 0, a herd from its barycenter's solution.
+    warm = {"kind": "barycenter", "intervals": 25, "kappa_c": 0.0} if herd else {"kind": "constant", "kappa_c": 0.0, "final_time": final_time}
     return {
         "objective": {"kind": "stabilization", "target": target, "delta_running": delta, "delta_state": delta},
         "horizon": {"final_time": final_time},
-        "warm_start": {"kind": "constant", "kappa_c": 0.0, "final_time": final_time},
-        "method": {"transcription": "multiple-shooting", "intervals": 200, "substeps": 4},
+        "warm_start": warm,
+        "method": {"transcription": "collocation", "intervals": 100, "degree": 3, "form": "second-order"},
+        "solver": {"options": {"theta_max_fact": 10.0}},
     }
 
 
@@ -249,14 +256,14 @@ def _fig13():
 def _fig14():
     d = _doc("stabilize-herd", "fig14",
              "simus9: stabilisation at (1, 1), 4x16, drivers as simus8, 16 evaders uniform in [-0.2, 0.2]^2 (seed 0), "
-             "friction 10, delta_1 = delta_3 = 0.1, t_f = 40; pictures only", FOUR_DRIVERS, HERD16, friction=10.0)
-    return d | _stabilization([1.0, 1.0], 0.1, 40.0)
+             "friction 10, delta_1 = delta_3 = 0.1, t_f = 40; warm start: the barycenter's 4x1 solution; pictures only", FOUR_DRIVERS, HERD16, friction=10.0)
+    return d | _stabilization([1.0, 1.0], 0.1, 40.0, herd=True)
 
 
 def _fig15():
     d = _doc("stabilize-herd-no-flocking", "fig15",
              "simus10: as simus9 (fig14) without flocking (psi_e = 0); pictures only", FOUR_DRIVERS, HERD16, friction=10.0, flocking=False)
-    return d | _stabilization([1.0, 1.0], 0.1, 40.0)
+    return d | _stabilization([1.0, 1.0], 0.1, 40.0, herd=True)
 
 
 def _fig16(variant):

@@ -55,7 +55,7 @@ def load_spec(ref: str, method_overrides: dict | None = None):
 
 def _method_overrides(args) -> dict:
     out = {}
-    for key in ("transcription", "intervals", "degree", "substeps", "scheme"):
+    for key in ("transcription", "intervals", "degree", "substeps", "scheme", "form"):
         value = getattr(args, key, None)
         if value is not None:
             out[key] = value
@@ -309,6 +309,7 @@ def _common(p, solver=True):
         p.add_argument("--degree", type=int, metavar="d", help="collocation degree")
         p.add_argument("--substeps", type=int, metavar="m", help="RK4 steps per interval (multiple shooting)")
         p.add_argument("--scheme", choices=["radau", "legendre"], help="collocation points")
+        p.add_argument("--form", choices=["second-order", "first-order"], help="collocation variables: velocities only (default) or the whole state")
         p.add_argument("--max-iter", type=int, metavar="N", help="IPOPT iteration limit")
         p.add_argument("--verbose", action="store_true", help="IPOPT's iteration log")
 

@@ -75,7 +75,7 @@ Top level (before any table)::
 
 ``[warm_start]`` (optional, only with an ``[objective]``; default: kind "constant", fitted)::
 
-    kind = "constant"            # default; "off-bang-off", "piecewise", "feedback", "solution", "none"
+    kind = "constant"            # default; "off-bang-off", "piecewise", "feedback", "solution", "barycenter", "none"
     # constant:     kappa_c (one number or one per driver), final_time -- each optional: what is not
     #               given is fitted so that the barycenter lands on the target
     # off-bang-off: t_on = 2.0 (>= 0), kappa_c = 1.0 (the value while on), t_off, final_time
@@ -85,6 +85,9 @@ Top level (before any table)::
     # feedback:     gain = 3.0 (>= 0), release = [upper, lower] (optional, 0 < lower < upper),
     #               final_time (optional: else the closest approach of the barycenter to the target)
     # solution:     path = "dir/trajectory.csv" (a previous solution; relative to the problem file's folder)
+    # barycenter:   intervals = 25, kappa_c = 0.0: solve the problem with the herd replaced by one evader
+    #               at its barycenter (K = intervals, from constant kappa_c), simulate its controls
+    #               with the whole herd (the default for herds in stabilisation)
     # none:         no parameters (states held at x0, kappa_c = 0; for comparison only)
 
   With a free horizon a given final time (``final_time``, or the last of
@@ -100,13 +103,22 @@ Top level (before any table)::
     intervals = 100              # K >= 1
     degree = 3                   # collocation: d, 1..9
     scheme = "radau"             # collocation: "radau" or "legendre"
+    form = "second-order"        # collocation: "second-order" (velocities only at the collocation
+                                 #   points; the same solution, faster) or "first-order" (the whole state)
     substeps = 4                 # multiple shooting: RK4 steps per interval, >= 1
     integrator = "rk4"           # multiple shooting: "rk4" or "cvodes"
+    start_grading = "auto"       # or 0..30: halvings of the first interval (a geometrically graded
+                                 #   start for agents that start very close); "auto" picks it from
+                                 #   the initial stiffness, 0 for every problem without close agents
 
 ``[solver]`` (optional; defaults shown)::
 
     max_iter = 3000              # integer >= 0
     tol = 1e-8                   # > 0
+    hessian = "exact"            # or "limited-memory" (IPOPT's L-BFGS)
+    derivatives = "structured"   # per-interval symbolic derivatives; "casadi": AD of the whole NLP graph
+    parallel = 1                 # threads for the per-interval derivative evaluations, >= 1
+    jit = false                  # JIT-compile the per-interval derivatives with the system C compiler
     options = { }                # passed to IPOPT as they are: name = string, integer, number or boolean
 
 ``[schedule]`` (a given control for ``gbr simulate``, no optimisation)::
@@ -160,8 +172,9 @@ DEFAULT_PURSUIT = [0.0, 1.0]
 DEFAULT_CIRCUMVENTION = [-5.0, 5.0]
 DEFAULT_BOUNDS = [0.5, 30.0]
 DEFAULT_REACH_TOLERANCE = 0.05
-DEFAULT_METHOD = {"transcription": "collocation", "intervals": 100, "degree": 3, "scheme": "radau", "substeps": 4, "integrator": "rk4"}
-DEFAULT_SOLVER = {"max_iter": 3000, "tol": 1e-8}
+DEFAULT_METHOD = {"transcription": "collocation", "intervals": 100, "degree": 3, "scheme": "radau", "form": "second-order",
+                  "substeps": 4, "integrator": "rk4", "start_grading": "auto"}
+DEFAULT_SOLVER = {"max_iter": 3000, "tol": 1e-8, "hessian": "exact", "derivatives": "structured", "parallel": 1, "jit": False}
 
 TABLES = ("model", "agents", "objective", "horizon", "controls", "warm_start", "method", "solver", "schedule")
 TOP_KEYS = ("name", "description", "figure") + TABLES
@@ -182,10 +195,11 @@ WARM_START_KEYS = {
     "piecewise": ("kind", "times", "kappa_p", "kappa_c"),
     "feedback": ("kind", "gain", "release", "final_time"),
     "solution": ("kind", "path"),
+    "barycenter": ("kind", "intervals", "kappa_c"),
     "none": ("kind",),
 }
-METHOD_KEYS = ("transcription", "intervals", "degree", "scheme", "substeps", "integrator")
-SOLVER_KEYS = ("max_iter", "tol", "options")
+METHOD_KEYS = ("transcription", "intervals", "degree", "scheme", "form", "substeps", "integrator", "start_grading")
+SOLVER_KEYS = ("max_iter", "tol", "hessian", "derivatives", "parallel", "jit", "options")
 SCHEDULE_KEYS = {
     "constant": ("kind", "final_time", "kappa_p", "kappa_c"),
     "off-bang-off": ("kind", "final_time", "kappa_p", "kappa_c", "t_on", "t_off"),
@@ -194,6 +208,9 @@ SCHEDULE_KEYS = {
 }
 TRANSCRIPTIONS = ("collocation", "multiple-shooting")
 SCHEMES = ("radau", "legendre")
+FORMS = ("second-order", "first-order")
+HESSIANS = ("exact", "limited-memory")
+DERIVATIVES = ("structured", "casadi")
 INTEGRATORS = ("rk4", "cvodes")
 # Keys that people put in the wrong place: a hint instead of a bare refusal.
 _HINTS = {
@@ -669,6 +686,10 @@ def _check_warm_start(raw, n_drivers, bounds, model, controls, warnings) -> dict
             _check_in_bounds(out["final_time"], "warm_start.final_time", bounds)
     elif kind == "solution":
         out["path"] = _str(_required(raw, "path", "warm_start", 'give path = "results/fig7/trajectory.csv"'), "warm_start.path")
+    elif kind == "barycenter":
+        out["intervals"] = _int(raw.get("intervals", 25), "warm_start.intervals", 1)
+        out["kappa_c"] = _num(raw.get("kappa_c", 0.0), "warm_start.kappa_c")
+        _stability_warning("warm_start.kappa_c", out["kappa_c"], model, controls, warnings)
     return out
 
 
@@ -681,9 +702,19 @@ def _check_method(raw) -> dict:
         "intervals": _int(merged["intervals"], "method.intervals", 1),
         "degree": _int(merged["degree"], "method.degree", 1, 9),
         "scheme": _choice(merged["scheme"], "method.scheme", SCHEMES),
+        "form": _choice(merged["form"], "method.form", FORMS),
         "substeps": _int(merged["substeps"], "method.substeps", 1),
         "integrator": _choice(merged["integrator"], "method.integrator", INTEGRATORS),
+        "start_grading": _grading(merged["start_grading"]),
     }
+
+
+def _grading(value):
+    if value == "auto":
+        return value
+    if isinstance(value, str):
+        _fail("method.start_grading", 'is a string other than "auto"; give "auto" or an integer 0..30 (halvings of the first interval)', value)
+    return _int(value, "method.start_grading", 0, 30)
 
 
 def _check_solver(raw) -> dict:
@@ -692,6 +723,10 @@ def _check_solver(raw) -> dict:
     out = {
         "max_iter": _int(raw.get("max_iter", DEFAULT_SOLVER["max_iter"]), "solver.max_iter", 0),
         "tol": _positive(raw.get("tol", DEFAULT_SOLVER["tol"]), "solver.tol"),
+        "hessian": _choice(raw.get("hessian", DEFAULT_SOLVER["hessian"]), "solver.hessian", HESSIANS),
+        "derivatives": _choice(raw.get("derivatives", DEFAULT_SOLVER["derivatives"]), "solver.derivatives", DERIVATIVES),
+        "parallel": _int(raw.get("parallel", DEFAULT_SOLVER["parallel"]), "solver.parallel", 1),
+        "jit": _bool(raw.get("jit", DEFAULT_SOLVER["jit"]), "solver.jit"),
     }
     options = raw.get("options", {})
     if not isinstance(options, dict):
@@ -941,7 +976,7 @@ class ProblemSpec:
                 raise
             raise self._error("objective", f"objective: {exc}") from None
 
-    def method(self, transcription=None, intervals=None, degree=None, substeps=None, scheme=None, integrator=None):
+    def method(self, transcription=None, intervals=None, degree=None, substeps=None, scheme=None, integrator=None, form=None):
         """The transcription of ``[method]``, with optional overrides (e.g. from the command line).
 
         Returns :class:`ocp.DirectCollocation` or :class:`ocp.MultipleShooting`.
@@ -950,7 +985,7 @@ class ProblemSpec:
 
         raw = dict(self.tables["method"])
         for key, value in (("transcription", transcription), ("intervals", intervals), ("degree", degree),
-                           ("substeps", substeps), ("scheme", scheme), ("integrator", integrator)):
+                           ("substeps", substeps), ("scheme", scheme), ("integrator", integrator), ("form", form)):
             if value is not None:
                 raw[key] = value
         try:
@@ -958,15 +993,17 @@ class ProblemSpec:
         except _Invalid as exc:
             raise self._error(exc.key, exc.message) from None
         try:
+            grading = None if m["start_grading"] == "auto" else m["start_grading"]
             if m["transcription"] == "multiple-shooting":
-                return MultipleShooting(m["intervals"], m["substeps"], m["integrator"])
-            return DirectCollocation(m["intervals"], m["degree"], m["scheme"])
+                return MultipleShooting(m["intervals"], m["substeps"], m["integrator"], grading)
+            return DirectCollocation(m["intervals"], m["degree"], m["scheme"], m["form"], grading)
         except ValueError as exc:
             raise self._error("method", f"method: {exc}") from None
 
     def warm_start(self):
         """The warm start of ``[warm_start]`` (:mod:`ocp.warmstart`); without the table, the constant-control fit."""
-        from ocp import ConstantWarmStart, FeedbackWarmStart, NoWarmStart, OffBangOffWarmStart, PiecewiseWarmStart, SolutionWarmStart
+        from ocp import (BarycenterWarmStart, ConstantWarmStart, FeedbackWarmStart, NoWarmStart, OffBangOffWarmStart, PiecewiseWarmStart,
+                         SolutionWarmStart)
 
         w = self.tables["warm_start"]
         if w is None:
@@ -989,6 +1026,8 @@ class ProblemSpec:
             if not path.is_file():
                 raise self._error("warm_start.path", f'warm_start.path = "{w["path"]}": no such file {path}; solve the source problem first or fix the path')
             return SolutionWarmStart(path)
+        if kind == "barycenter":
+            return BarycenterWarmStart(w["intervals"], w["kappa_c"])
         return NoWarmStart()
 
     def solver(self, max_iter=None, verbose=False):
@@ -1002,7 +1041,8 @@ class ProblemSpec:
             except _Invalid as exc:
                 raise self._error(exc.key, exc.message) from None
         try:
-            return SolverOptions(s["max_iter"] if max_iter is None else max_iter, s["tol"], dict(s["options"]), bool(verbose))
+            return SolverOptions(s["max_iter"] if max_iter is None else max_iter, s["tol"], dict(s["options"]), bool(verbose),
+                                 hessian=s["hessian"], derivatives=s["derivatives"], parallel=s["parallel"], jit=s["jit"])
         except ValueError as exc:
             raise self._error("solver", f"solver: {exc}") from None
 

@@ -187,8 +187,9 @@ def test_rk4_substeps_converge_at_order_four():
     assert _slope(hs, errs) == pytest.approx(4.0, abs=0.4)
 
 
+@pytest.mark.parametrize("form", ["second-order", "first-order"])
 @pytest.mark.parametrize("degree", [2, 3])
-def test_radau_collocation_converges_at_order_2d_minus_1(degree):
+def test_radau_collocation_converges_at_order_2d_minus_1(degree, form):
     tf = 4.0
     ref_K = 48
     kp, kc = np.ones((1, 1)), np.full((1, 1), 0.7)  # constant control: the order is not limited by jumps
@@ -196,15 +197,17 @@ def test_radau_collocation_converges_at_order_2d_minus_1(degree):
     p = fig7()
     errs, hs = [], []
     for K in (12, 16, 24, 32, ref_K) if degree == 2 else (8, 12, 16, 24):
-        method = DirectCollocation(intervals=K, degree=degree)
+        method = DirectCollocation(intervals=K, degree=degree, form=form)
+        rows = ONE.n_states // 2 if form == "second-order" else ONE.n_states
+        guess_rows = [2, 3, 6, 7] if form == "second-order" else slice(None)  # velocities, or the whole state
         step = method.interval_function(p)
         x = X0
         for _ in range(K):
-            z = ca.MX.sym("z", ONE.n_states * degree)
-            Z = ca.reshape(z, ONE.n_states, degree)
+            z = ca.MX.sym("z", rows * degree)
+            Z = ca.reshape(z, rows, degree)
             defects, x_end, _q = step(x, Z, kp[:, 0], kc[:, 0], tf / K)
             root = ca.rootfinder("r", "newton", ca.Function("g", [z], [defects]), {"abstol": 1e-14})
-            zs = root(np.tile(np.asarray(x).ravel(), degree))
+            zs = root(np.tile(np.asarray(x).ravel()[guess_rows], degree))
             x = np.asarray(ca.Function("end", [z], [x_end])(zs)).ravel()
         errs.append(np.max(np.abs(x - ref)))
         hs.append(tf / K)

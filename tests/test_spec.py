@@ -12,6 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ocp import (
+    BarycenterWarmStart,
     ConstantWarmStart,
     DirectCollocation,
     FeedbackWarmStart,
@@ -151,6 +152,14 @@ BAD = [
     (with_(base(), "method.degree", 12), r"method\.degree = 12 must be an integer <= 9"),
     (with_(base(), "solver.tol", 0.0), r"solver\.tol = 0\.0 must be > 0"),
     (with_(base(), "solver.max_iter", -1), r"solver\.max_iter = -1"),
+    (with_(base(), "method.form", "second"), r"method\.form = \"second\" is unknown; did you mean \"second-order\""),
+    (with_(base(), "method.start_grading", "automatic"), r"method\.start_grading = \"automatic\".*give \"auto\" or an integer"),
+    (with_(base(), "method.start_grading", 31), r"method\.start_grading = 31 must be an integer <= 30"),
+    (with_(base(), "solver.hessian", "lbfgs"), r"solver\.hessian = \"lbfgs\" is unknown"),
+    (with_(base(), "solver.derivatives", "ad"), r"solver\.derivatives = \"ad\" is unknown"),
+    (with_(base(), "solver.parallel", 0), r"solver\.parallel = 0 must be an integer >= 1"),
+    (with_(base(), "solver.jit", 1), r"solver\.jit = 1 is a number; give true or false"),
+    (with_(base(), "warm_start", {"kind": "barycenter", "intervals": 0}), r"warm_start\.intervals = 0 must be an integer >= 1"),
     (with_(base(), "warm_start", {"kind": "feedback", "release": [0.27, 0.3]}), r"warm_start\.release = \[0\.27, 0\.3\] must be \[upper, lower\]"),
     (with_(base(), "warm_start", {"kind": "piecewise", "times": [0.0, 5.0], "kappa_p": [1.0, 1.0], "kappa_c": [0.0]}), r"warm_start\.kappa_p = \[1\.0, 1\.0\] has 2 values; give 1"),
     (with_(base(), "warm_start", {"kind": "piecewise", "times": [1.0, 5.0], "kappa_p": [1.0], "kappa_c": [0.0]}), r"warm_start\.times.*must start at 0"),
@@ -237,8 +246,10 @@ def test_stability_bound_is_a_warning_not_an_error():
 def test_defaults_as_in_the_design():
     spec = parse(MINIMAL)
     assert spec.kind == "guidance" and spec.size == "1x1"
-    assert spec["method"] == {"transcription": "collocation", "intervals": 100, "degree": 3, "scheme": "radau", "substeps": 4, "integrator": "rk4"}
-    assert spec["solver"] == {"max_iter": 3000, "tol": 1e-8, "options": {}}
+    assert spec["method"] == {"transcription": "collocation", "intervals": 100, "degree": 3, "scheme": "radau", "form": "second-order",
+                              "substeps": 4, "integrator": "rk4", "start_grading": "auto"}
+    assert spec["solver"] == {"max_iter": 3000, "tol": 1e-8, "hessian": "exact", "derivatives": "structured", "parallel": 1, "jit": False,
+                              "options": {}}
     assert spec["controls"] == {"pursuit": [0.0, 1.0], "circumvention": [-5.0, 5.0]}
     assert spec["model"] == {"kernels": "ko-zuazua-2020", "friction": 2.0, "flocking": True}
     assert spec["objective"] == {"kind": "guidance", "target": [-1.0, 1.0], "delta_running": 0.001, "delta_time": 0.01, "reach_tolerance": 0.05}
@@ -266,6 +277,24 @@ def test_stabilisation_spelling_and_problem():
     assert spec.kind == "stabilization" and spec["objective"]["delta_state"] == 0.1 and spec["horizon"] == {"final_time": 60.0}
     problem = spec.problem()
     assert isinstance(problem, StabilizationProblem) and problem.final_time == 60.0
+
+
+def test_new_method_and_solver_keys_reach_the_builders():
+    doc = with_(with_(with_(base(), "method.form", "first-order"), "method.start_grading", 3), "solver.hessian", "limited-memory")
+    doc = with_(with_(doc, "solver.parallel", 2), "warm_start", {"kind": "barycenter", "intervals": 10, "kappa_c": 0.5})
+    spec = from_dict(doc)
+    m = spec.method()
+    assert m.form == "first-order" and m.start_grading == 3
+    ms = spec.method(transcription="multiple-shooting")
+    assert ms.start_grading == 3
+    assert spec.method(form="second-order").form == "second-order"
+    s = spec.solver()
+    assert s.hessian == "limited-memory" and s.parallel == 2 and s.derivatives == "structured" and s.jit is False
+    w = spec.warm_start()
+    assert isinstance(w, BarycenterWarmStart) and w.intervals == 10 and w.kappa_c == 0.5
+    assert parse(dumps(spec)) == spec
+    # "auto" is stored as such and means None (chosen from the initial stiffness)
+    assert from_dict(base()).method().start_grading is None
 
 
 def test_method_and_solver_overrides():
