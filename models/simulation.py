@@ -19,7 +19,7 @@ from .herding import HerdingModel
 from .schedules import Schedule, Segment
 from .trajectory import Trajectory
 
-__all__ = ["simulate", "Simulator", "SimulationError", "DEFAULT_RTOL", "DEFAULT_ATOL"]
+__all__ = ["simulate", "simulate_intervals", "Simulator", "SimulationError", "DEFAULT_RTOL", "DEFAULT_ATOL"]
 
 DEFAULT_RTOL = 1e-10
 DEFAULT_ATOL = 1e-10
@@ -241,3 +241,34 @@ def simulate(
         the control at ``t_k``.
     """
     return _simulator(model, float(rtol), float(atol)).run(x0, schedule, float(t_final), times=times, samples=samples)
+
+
+def simulate_intervals(model: HerdingModel, starts, times, kappa_p, kappa_c, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL) -> np.ndarray:
+    """Each interval ``[times[k], times[k+1]]`` integrated on its own from ``starts[k]`` with constant controls.
+
+    Parameters
+    ----------
+    starts : (K, n_x) states at the start of each interval
+    times : (K + 1,) grid
+    kappa_p, kappa_c : (K, M) the controls on each interval
+
+    Returns
+    -------
+    (K, n_x) array: the states at the interval ends.  Used to measure a
+    transcription's local error apart from any instability of the trajectory.
+    """
+    starts = np.atleast_2d(np.asarray(starts, float))
+    K = starts.shape[0]
+    h = np.diff(np.asarray(times, float))
+    if h.shape != (K,) or np.any(h <= 0):
+        raise ValueError(f"times must be {K + 1} increasing values for {K} intervals")
+    params = np.vstack([h[None, :], np.asarray(kappa_p, float).reshape(K, -1).T, np.asarray(kappa_c, float).reshape(K, -1).T])
+    step = _simulator(model, rtol, atol).constant_step()
+    try:
+        ends = np.asarray(step.map(K)(x0=starts.T, p=params)["xf"]).T
+    except RuntimeError as exc:
+        raise SimulationError(f"integrator failed: {exc}") from None
+    if not np.all(np.isfinite(ends)):
+        raise SimulationError("the state became non-finite (agents collided?)")
+    return ends
+

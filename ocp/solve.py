@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from models import SimulationError
+from models import SimulationError, simulate_intervals
 
 from .performance import jit_available, nlp_derivatives, recommended
 from .problem import GuidanceProblem
@@ -298,14 +298,36 @@ def _initial_vector(tr, warm_start, tf0, kp0, kc0) -> np.ndarray:
 
 
 def verify(sol: Solution) -> dict:
-    """Re-simulate the optimal controls by CVODES; the largest gap of any agent's position at the nodes."""
+    """Re-simulate the optimal controls by CVODES and measure how far the NLP's states are from it.
+
+    ``max_position_error``: the largest gap of any agent's position at the nodes
+    between the NLP's states and one simulation of the whole horizon from x0.
+    ``max_interval_error``: the same gap when each interval is simulated from
+    the NLP's own state at its start -- the transcription's local error alone.
+    The two differ when the optimal trajectory is unstable: an open-loop
+    re-simulation then drifts away from it however fine the grid (Figure 12's
+    drivers pin the evader at the target from both sides, an unstable balance).
+    """
     try:
         traj = sol.sample(sol.times)
     except SimulationError as exc:
-        return {"max_position_error": float("inf"), "error": str(exc)}
+        return {"max_position_error": float("inf"), "max_interval_error": float("inf"), "error": str(exc)}
     L = sol.layout
     own = np.concatenate([L.driver_positions(sol.states), L.evader_positions(sol.states)], axis=1)
     sim = np.concatenate([traj.driver_positions(), traj.evader_positions()], axis=1)
     gap = float(np.max(np.linalg.norm(own - sim, axis=-1)))
     final_gap = float(np.max(np.linalg.norm(own[-1] - sim[-1], axis=-1)))
-    return {"max_position_error": gap, "final_position_error": final_gap, "integrator": "cvodes"}
+    return {"max_position_error": gap, "final_position_error": final_gap, "max_interval_error": _interval_error(sol), "integrator": "cvodes"}
+
+
+def _interval_error(sol: Solution) -> float:
+    """Largest position gap at the end of any interval simulated from the NLP's state at its start."""
+    X = np.asarray(sol.states, float)
+    try:
+        ends = simulate_intervals(sol.model, X[:-1], sol.times, np.asarray(sol.kappa_p)[:-1], np.asarray(sol.kappa_c)[:-1])
+    except SimulationError:
+        return float("inf")
+    L = sol.layout
+    own = np.concatenate([L.driver_positions(X[1:]), L.evader_positions(X[1:])], axis=1)
+    sim = np.concatenate([L.driver_positions(ends), L.evader_positions(ends)], axis=1)
+    return float(np.max(np.linalg.norm(own - sim, axis=-1)))

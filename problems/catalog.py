@@ -89,16 +89,18 @@ def _guidance(target, delta_running, delta_time, bounds):
     }
 
 
-def _stabilization(target, delta, final_time, herd=False):
+def _stabilization(target, delta, final_time, herd=False, intervals=100):
     # The settings of ocp.performance.recommended: second-order Radau collocation (K = 100) and
     # theta_max_fact = 10 (without it IPOPT accepts first steps that multiply the infeasibility by
     # 1e4 and then crawls); one evader starts from kappa_c = 0, a herd from its barycenter's solution.
+    # The 60-s horizons of Figures 11 and 12 take K = 200 (h = 0.3): at K = 100 the largest local
+    # error of an interval is 2e-3 on Figure 12, at K = 200 3.3e-4.
     warm = {"kind": "barycenter", "intervals": 25, "kappa_c": 0.0} if herd else {"kind": "constant", "kappa_c": 0.0, "final_time": final_time}
     return {
         "objective": {"kind": "stabilization", "target": target, "delta_running": delta, "delta_state": delta},
         "horizon": {"final_time": final_time},
         "warm_start": warm,
-        "method": {"transcription": "collocation", "intervals": 100, "degree": 3, "form": "second-order"},
+        "method": {"transcription": "collocation", "intervals": intervals, "degree": 3, "form": "second-order"},
         "solver": {"options": {"theta_max_fact": 10.0}},
     }
 
@@ -232,7 +234,7 @@ def _fig11():
     d = _doc("stabilize-one-driver", "fig11",
              "simus8-0: stabilisation at (1, 1), 1x1, u_d = (-1, 0), u_e = (0, 0), friction 10, delta_1 = delta_3 = 0.01, "
              "t_f = 60; paper: final error 0.12362, running 229.0", [[-1.0, 0.0]], ORIGIN, friction=10.0)
-    return d | _stabilization([1.0, 1.0], 0.01, 60.0)
+    return d | _stabilization([1.0, 1.0], 0.01, 60.0, intervals=200)
 
 
 def _fig12():
@@ -240,7 +242,7 @@ def _fig12():
              "simus8-1: stabilisation at (1, 1), 2x1, u_d = (-1, 1), (1, -1), u_e = (0, 0), friction 10, "
              "delta_1 = delta_3 = 0.01, t_f = 60; paper: final error 0.01340, running 187.7",
              [[-1.0, 1.0], [1.0, -1.0]], ORIGIN, friction=10.0)
-    return d | _stabilization([1.0, 1.0], 0.01, 60.0)
+    return d | _stabilization([1.0, 1.0], 0.01, 60.0, intervals=200)
 
 
 FOUR_DRIVERS = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]

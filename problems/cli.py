@@ -193,6 +193,8 @@ def _print_summary(args, summary: dict) -> None:
         parts.append("J=" + f"{summary['cost']['total']:.6g}")
     if "verification" in summary:
         parts.append(f"resim_gap={summary['verification'].get('max_position_error', float('nan')):.2g}")
+        if "max_interval_error" in summary["verification"]:
+            parts.append(f"local_gap={summary['verification']['max_interval_error']:.2g}")
     if "seconds" in summary:
         parts.append("seconds=" + "/".join(f"{v:.2f}" for v in summary["seconds"].values()))
     _say(args, "  ".join(parts))

@@ -13,7 +13,7 @@ summary.json keys (sorted on disk; all always present for a solve):
   (miss <= ``reach_tolerance``), ``reach_tolerance``
 * ``iterations``, ``seconds`` {build, warm_start, solve, verify}
 * ``evaders_final``, ``drivers_final`` (lists of [x, y], from the solution's own states)
-* ``verification`` {``max_position_error``, ``final_position_error``, ``integrator``}
+* ``verification`` {``max_position_error``, ``final_position_error``, ``max_interval_error``, ``integrator``}
 * ``active_bounds`` {``final_time``: "lower"/"upper"/null/"fixed", ``kappa_p``/``kappa_c``:
   fraction of intervals at each bound}, ``max_abs_kappa_c``, ``warm_start``
 * ``paper`` (the paper's reported numbers for a named problem, where it gives some)

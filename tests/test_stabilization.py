@@ -1,0 +1,226 @@
+"""Stabilisation and herds: the fast derivatives against CasADi's AD, the transcriptions against each other, the named problems."""
+
+from __future__ import annotations
+
+import warnings
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from models import ConstantSchedule, HerdingModel, simulate, simulate_intervals
+from ocp import (
+    BarycenterWarmStart,
+    ConstantWarmStart,
+    DirectCollocation,
+    MultipleShooting,
+    SolverOptions,
+    StabilizationProblem,
+    solve,
+)
+from ocp.methods import initial_stiffness
+from ocp.performance import jit_available, nlp_derivatives, recommended
+from problems import catalog
+
+# A small herd with flocking: 2 drivers, 3 evaders, friction 10 as in the paper's Section 4.2.
+HERD = HerdingModel(2, 3, driver_friction=10.0, evader_friction=10.0)
+HERD_X0 = HERD.initial_state([[1.0, 0.0], [-1.0, 0.0]], [[0.0, 0.05], [0.05, -0.05], [-0.05, -0.05]])
+PAIR = HerdingModel(2, 1, driver_friction=10.0, evader_friction=10.0)
+PAIR_X0 = PAIR.initial_state([[-1.0, 1.0], [1.0, -1.0]], [[0.0, 0.0]])
+
+
+def herd_problem(final_time=8.0):
+    return StabilizationProblem(HERD, HERD_X0, [0.5, 0.5], final_time, 0.1, 0.1)
+
+
+def pair_problem(final_time=10.0):
+    return StabilizationProblem(PAIR, PAIR_X0, [0.5, 0.5], final_time, 0.01, 0.01)
+
+
+# --------------------------------------------------------------------------- structured derivatives
+
+
+@pytest.mark.parametrize("method", [MultipleShooting(8, 2), DirectCollocation(6, 3), DirectCollocation(6, 2, form="first-order"),
+                                    DirectCollocation(6, 3, start_grading=2)], ids=["ms", "radau2nd", "radau1st", "graded"])
+def test_structured_derivatives_equal_casadis_ad(method):
+    """The per-interval symbolic Jacobian, gradient and Hessian, scattered into the NLP's, are CasADi's AD of the whole NLP."""
+    tr = method.transcribe(herd_problem())
+    rng = np.random.default_rng(3)
+    K = method.intervals
+    w = tr.initial_guess(8.0, np.full((2, K), 0.8), rng.uniform(-1, 1, (2, K)))
+    w = w + 1e-3 * rng.standard_normal(w.size)
+    lam_g = rng.standard_normal(tr.nlp["g"].numel())
+    sigma = 0.7
+    fast = nlp_derivatives(tr)
+    x = tr.nlp["x"]
+    f, g = tr.nlp["f"], tr.nlp["g"]
+    lam = ca.MX.sym("lam", g.numel())
+    ref_jac = ca.Function("J", [x], [ca.jacobian(g, x)])
+    ref_grad = ca.Function("G", [x], [ca.gradient(f, x)])
+    ref_hess = ca.Function("H", [x, lam], [ca.triu(ca.hessian(sigma * f + ca.dot(lam, g), x)[0])])
+    p = np.zeros(0)
+    f_fast, grad_fast = fast["grad_f"](w, p)
+    g_fast, jac_fast = fast["jac_g"](w, p)
+    hess_fast = fast["hess_lag"](w, p, sigma, lam_g)
+    assert float(f_fast) == pytest.approx(float(ca.Function("f", [x], [f])(w)), rel=1e-12)
+    np.testing.assert_allclose(np.asarray(g_fast).ravel(), np.asarray(ca.Function("g", [x], [g])(w)).ravel(), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(grad_fast).ravel(), np.asarray(ref_grad(w)).ravel(), rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(ca.DM(jac_fast).full(), ref_jac(w).full(), rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(ca.DM(hess_fast).full(), ref_hess(w, lam_g).full(), rtol=1e-8, atol=1e-9)
+
+
+def test_structured_and_casadi_derivatives_reach_the_same_optimum():
+    p = pair_problem()
+    a = solve(p, DirectCollocation(20), ConstantWarmStart(0.0, 10.0), SolverOptions())
+    b = solve(p, DirectCollocation(20), ConstantWarmStart(0.0, 10.0), SolverOptions(derivatives="casadi"))
+    assert a.success and b.success
+    assert a.cost["total"] == pytest.approx(b.cost["total"], rel=1e-7)
+
+
+# --------------------------------------------------------------------------- transcriptions agree
+
+
+@pytest.fixture(scope="module")
+def pair_solutions():
+    p = pair_problem()
+    warm = ConstantWarmStart(0.0, 10.0)
+    return {
+        "second-order": solve(p, DirectCollocation(40), warm),
+        "first-order": solve(p, DirectCollocation(40, form="first-order"), warm),
+        "multiple-shooting": solve(p, MultipleShooting(80, 4), warm),
+    }
+
+
+def test_second_and_first_order_collocation_are_the_same_discretisation(pair_solutions):
+    a, b = pair_solutions["second-order"], pair_solutions["first-order"]
+    assert a.success and b.success
+    assert a.cost["total"] == pytest.approx(b.cost["total"], rel=1e-6)
+    np.testing.assert_allclose(a.states, b.states, atol=1e-5)
+    # half the collocation variables
+    assert a.raw["n_variables"] < b.raw["n_variables"]
+
+
+def test_collocation_and_multiple_shooting_agree_on_a_stabilisation(pair_solutions):
+    a, b = pair_solutions["second-order"], pair_solutions["multiple-shooting"]
+    assert b.success
+    assert abs(a.cost["total"] - b.cost["total"]) / b.cost["total"] < 0.01
+    for sol in (a, b):
+        assert sol.verification["max_position_error"] < 1e-3
+        assert sol.verification["max_interval_error"] <= sol.verification["max_position_error"] + 1e-9
+
+
+def test_cost_terms_add_up_and_match_a_resimulation(pair_solutions):
+    sol = pair_solutions["second-order"]
+    c = sol.cost
+    assert c["total"] == pytest.approx(c["evaders"] + c["state"] + c["running"], rel=1e-12)
+    # the running cost by quadrature of the re-simulated controls: (1/M) sum int kappa_c^2
+    traj = sol.sample(np.linspace(0.0, 10.0, 401))
+    assert traj.running_cost() == pytest.approx(sol.running_unweighted, rel=1e-6)
+    assert c["running"] == pytest.approx(0.01 * sol.running_unweighted, rel=1e-9)
+
+
+# --------------------------------------------------------------------------- verification
+
+
+def test_interval_simulation_reproduces_a_simulated_trajectory():
+    sched = ConstantSchedule(1.0, 0.7)
+    times = np.linspace(0.0, 5.0, 21)
+    traj = simulate(PAIR, PAIR_X0, sched, 5.0, times=times)
+    ends = simulate_intervals(PAIR, traj.states[:-1], times, np.ones((20, 2)), np.full((20, 2), 0.7))
+    np.testing.assert_allclose(ends, traj.states[1:], atol=1e-8)
+    with pytest.raises(ValueError, match="increasing"):
+        simulate_intervals(PAIR, traj.states[:-1], times[::-1], np.ones((20, 2)), np.zeros((20, 2)))
+
+
+def test_fig12_is_an_unstable_balance_that_the_local_gap_separates_from_discretisation_error():
+    """Figure 12's optimum pins the evader between the two drivers: an open-loop re-simulation drifts, the local error stays small."""
+    spec = catalog.get("fig12")
+    sol = solve(spec.problem(), spec.method(), spec.warm_start(), spec.solver())
+    assert sol.success
+    v = sol.verification
+    assert v["max_interval_error"] < 1e-3
+    assert v["max_position_error"] > 20 * v["max_interval_error"]
+    # the gap grows over time (instability), it is not spread evenly (discretisation)
+    traj = sol.sample(sol.times)
+    gap = np.linalg.norm(sol.layout.evader_positions(sol.states) - traj.evader_positions(), axis=-1).max(axis=1)
+    half = len(gap) // 2
+    assert gap[half] < 1e-3 < gap[-1]
+
+
+# --------------------------------------------------------------------------- named problems, warm starts, options
+
+
+def test_fig13_with_the_recommended_settings():
+    spec = catalog.get("fig13")
+    problem = spec.problem()
+    method, solver, warm = recommended(problem)
+    assert spec.method() == method and isinstance(spec.warm_start(), ConstantWarmStart)
+    sol = solve(problem, spec.method(), spec.warm_start(), spec.solver())
+    assert sol.success and sol.iterations < 60
+    assert sol.verification["max_position_error"] < 1e-3
+    assert sol.reached and sol.miss < 0.02
+    assert set(sol.cost) == {"total", "evaders", "state", "running"}
+
+
+def test_barycenter_warm_start_reduces_the_herd_to_one_evader():
+    problem = herd_problem()
+    reduced = BarycenterWarmStart().reduced_problem(problem)
+    L, L1 = HERD.layout, reduced.model.layout
+    assert reduced.model.n_evaders == 1 and reduced.model.n_drivers == 2
+    np.testing.assert_allclose(L1.evader_positions(reduced.x0)[0], L.evader_positions(HERD_X0).mean(axis=0))
+    np.testing.assert_allclose(L1.driver_positions(reduced.x0), L.driver_positions(HERD_X0))
+    assert reduced.final_time == problem.final_time and reduced.delta_state == problem.delta_state
+
+
+def test_a_herd_solves_from_the_barycenter_warm_start():
+    problem = herd_problem()
+    sol = solve(problem, DirectCollocation(30), BarycenterWarmStart(intervals=15), SolverOptions(options={"theta_max_fact": 10.0}))
+    assert sol.success
+    assert sol.warm_start["kind"] == "barycenter"
+    assert sol.verification["max_position_error"] < 1e-3
+
+
+def test_grading_follows_the_initial_stiffness():
+    fig13, fig14 = catalog.get("fig13").problem(), catalog.get("fig14").problem()
+    # fig14's seeded herd has two evaders 0.006 apart; fig13 has no close agents
+    assert initial_stiffness(fig14) > 100 * initial_stiffness(fig13)
+    assert DirectCollocation().grading(fig13) == 0 and MultipleShooting().grading(fig13) == 0
+    assert DirectCollocation().grading(fig14) >= 6
+    assert DirectCollocation(start_grading=2).grading(fig14) == 2
+
+
+def test_continuation_and_limited_memory_reach_the_same_optimum(pair_solutions):
+    ref = pair_solutions["second-order"]
+    p = pair_problem()
+    warm = ConstantWarmStart(0.0, 10.0)
+    cont = solve(p, DirectCollocation(40), warm, continuation=4)
+    assert cont.success and cont.warm_start["kind"] == "continuation" and cont.warm_start["from"][0]["intervals"] == 10
+    assert "continuation" in cont.seconds
+    assert cont.cost["total"] == pytest.approx(ref.cost["total"], rel=1e-5)
+    lbfgs = solve(p, DirectCollocation(40), warm, SolverOptions(hessian="limited-memory", tol=1e-6, max_iter=1000))
+    assert lbfgs.status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    assert lbfgs.cost["total"] == pytest.approx(ref.cost["total"], rel=1e-3)
+    with pytest.raises(ValueError, match="continuation grids"):
+        solve(p, DirectCollocation(40), warm, continuation=[50])
+
+
+def test_threads_give_the_same_optimum(pair_solutions):
+    sol = solve(pair_problem(), DirectCollocation(40), ConstantWarmStart(0.0, 10.0), SolverOptions(parallel=2))
+    assert sol.cost["total"] == pytest.approx(pair_solutions["second-order"].cost["total"], rel=1e-9)
+
+
+@pytest.mark.skipif(not jit_available(), reason="no C compiler on the PATH")
+def test_jit_gives_the_same_optimum(pair_solutions):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a failed compilation falls back with a warning: that must not happen here
+        sol = solve(pair_problem(), DirectCollocation(40), ConstantWarmStart(0.0, 10.0), SolverOptions(jit=True))
+    assert sol.cost["total"] == pytest.approx(pair_solutions["second-order"].cost["total"], rel=1e-9)
+
+
+def test_bad_solver_options_are_refused():
+    with pytest.raises(ValueError, match="hessian"):
+        SolverOptions(hessian="bfgs")
+    with pytest.raises(ValueError, match="derivatives"):
+        SolverOptions(derivatives="numeric")
+    with pytest.raises(ValueError, match="parallel"):
+        SolverOptions(parallel=0)
