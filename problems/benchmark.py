@@ -1,82 +1,297 @@
-"""``gbr bench``: build and solve times of the named problems (median of several runs), results/bench.json.
+"""``gbr bench``: build and solve times of the named problems (medians of several runs), and the herd scale study.
 
-Targets (issue 3, 2 cores): Figure 7 build + solve <= 1 s with either
-transcription, Figures 8-9 <= 2 s, Figure 10 <= 5 s.  (A side-by-side rockit
-timing, the optional ``peer`` extra, is not implemented yet.)
+``gbr bench`` times every guidance problem with both transcriptions and every
+stabilisation problem with its own settings, and writes ``results/bench.json``.
+``gbr bench --scale`` solves the Figure 14 set-up (4 drivers, a seeded uniform
+herd in [-0.2, 0.2]^2, stabilisation at (1, 1), t_f = 40) for N = 4 ... 64
+evaders and writes ``results/scaling.csv``, ``results/scaling.json`` and
+``results/scaling.png`` (log-log time and peak memory against N, with fitted
+exponents).
+
+Each solve runs in a child process, so that its peak memory (the child's
+maximum resident set size) is its own, and so that one solve's caches do not
+speed up the next.  A solve slower than ``SLOW_SECONDS`` is not repeated (the
+row says how many runs its median is of).
+
+Targets (2 cores): issue 3 -- Figure 7 build + solve <= 1 s with either
+transcription, Figures 8-9 <= 2 s, Figure 10 <= 5 s; issue 5 -- Figure 13 <= 5 s,
+Figures 14 and 15 <= 60 s, 4 x 64 <= 10 minutes and 8 GB.
 """
 
 from __future__ import annotations
 
+import math
+import multiprocessing
 import statistics
 import time
 from pathlib import Path
 
 from .output import write_json
 
-__all__ = ["main", "bench_guidance", "GUIDANCE_TARGETS"]
+__all__ = ["main", "bench_guidance", "bench_stabilization", "run_scale", "GUIDANCE_TARGETS", "STABILIZATION_TARGETS", "SCALE_SIZES"]
 
 GUIDANCE_TARGETS = {"fig7": 1.0, "fig8a": 2.0, "fig8b": 2.0, "fig9a": 2.0, "fig9b": 2.0, "fig10a": 5.0, "fig10b": 5.0}
+STABILIZATION_TARGETS = {"fig11": None, "fig12": None, "fig13": 5.0, "fig14": 60.0, "fig15": 60.0}
 TRANSCRIPTIONS = ("collocation", "multiple-shooting")
+SCALE_SIZES = (4, 8, 16, 32, 64)
+SCALE_TARGET = {"N": 64, "seconds": 600.0, "peak_gb": 8.0}
+SLOW_SECONDS = 30.0
+# A solve of the benchmark stops here (IPOPT's max_wall_time), so one bad case cannot hold up the rest.
+WALL_LIMIT = 900.0
 
 
-def bench_guidance(aliases, repeats: int = 5, quiet: bool = False) -> list[dict]:
+# --------------------------------------------------------------------------- one solve, in a child process
+
+
+def _solve_once(spec_dict: dict, wall_limit: float) -> dict:
+    """Build, warm-start, solve and verify one problem; the child's own peak memory with it."""
+    import resource
+    from dataclasses import replace
+
     from ocp import solve
 
+    from .spec import from_dict
+
+    spec = from_dict(spec_dict)
+    solver = spec.solver()
+    solver = replace(solver, options={**solver.options, "max_wall_time": float(wall_limit)})
+    sol = solve(spec.problem(), spec.method(), spec.warm_start(), solver)
+    v = sol.verification
+    return {
+        "status": sol.status,
+        "success": bool(sol.success),
+        "iterations": int(sol.iterations),
+        "seconds": dict(sol.seconds),
+        "timing": dict(sol.raw.get("timing", {})),
+        "n_variables": int(sol.raw.get("n_variables", 0)),
+        "n_constraints": int(sol.raw.get("n_constraints", 0)),
+        "cost": dict(sol.cost),
+        "running_unweighted": float(sol.running_unweighted),
+        "final_time": float(sol.final_time),
+        "miss": float(sol.miss),
+        "max_position_error": float(v.get("max_position_error", math.inf)),
+        "max_interval_error": float(v.get("max_interval_error", math.inf)),
+        "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,  # Linux: kilobytes
+        "method": sol.method.describe(),
+    }
+
+
+def _child(queue, spec_dict, wall_limit):
+    try:
+        queue.put(_solve_once(spec_dict, wall_limit))
+    except BaseException as exc:  # report, do not hang the parent
+        queue.put({"error": f"{type(exc).__name__}: {exc}"})
+
+
+def run_isolated(spec_dict: dict, wall_limit: float = WALL_LIMIT) -> dict:
+    """:func:`_solve_once` in a fresh process (spawned: nothing inherited but the problem)."""
+    ctx = multiprocessing.get_context("spawn")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_child, args=(queue, spec_dict, wall_limit))
+    proc.start()
+    try:
+        result = queue.get(timeout=wall_limit + 600.0)
+    except Exception:
+        proc.kill()
+        result = {"error": "no result from the child process (killed after the wall limit)"}
+    proc.join()
+    return result
+
+
+def _timed(spec_dict: dict, repeats: int, wall_limit: float) -> dict:
+    """Median of up to ``repeats`` isolated runs (one only when the first is slower than SLOW_SECONDS)."""
+    runs = []
+    for _ in range(max(1, int(repeats))):
+        r = run_isolated(spec_dict, wall_limit)
+        runs.append(r)
+        if "error" in r or sum(r["seconds"].get(k, 0.0) for k in ("build", "warm_start", "solve")) > SLOW_SECONDS:
+            break
+    ok = [r for r in runs if "error" not in r]
+    if not ok:
+        return {"error": runs[-1]["error"], "runs": len(runs)}
+    last = ok[-1]
+
+    def med(key):
+        return statistics.median(r["seconds"].get(key, 0.0) for r in ok)
+
+    return {
+        **{k: v for k, v in last.items() if k not in ("seconds",)},
+        "build_s": med("build"),
+        "warm_start_s": med("warm_start"),
+        "solve_s": med("solve"),
+        "total_s": statistics.median(sum(r["seconds"].get(k, 0.0) for k in ("build", "warm_start", "solve")) for r in ok),
+        "peak_gb": max(r["peak_gb"] for r in ok),
+        "runs": len(ok),
+    }
+
+
+def _line(row: dict) -> str:
+    if "error" in row:
+        return f"{row['problem']:<8}{row.get('transcription', ''):<19} ERROR {row['error']}"
+    target = row.get("target_s")
+    met = "" if target is None else (" met" if row["met"] else " NOT met")
+    return (f"{row['problem']:<8}{row.get('transcription', ''):<19} build {row['build_s']:6.2f} s  warm {row['warm_start_s']:6.2f} s  "
+            f"solve {row['solve_s']:7.2f} s  total {row['total_s']:7.2f} s (target {target} s{met}, median of {row['runs']})  "
+            f"{row['iterations']:4d} it  {row['peak_gb']:.2f} GB  {row['status']}")
+
+
+# --------------------------------------------------------------------------- the named problems
+
+
+def bench_guidance(aliases, repeats: int = 5, quiet: bool = False, wall_limit: float = WALL_LIMIT) -> list[dict]:
     from . import catalog
 
     rows = []
     for alias in aliases:
         for transcription in TRANSCRIPTIONS:
             spec = catalog.get(alias, {"transcription": transcription})
-            runs = []
-            for _ in range(repeats):
-                sol = solve(spec.problem(), spec.method(), spec.warm_start(), spec.solver())
-                runs.append(sol)
-            build = statistics.median(s.seconds["build"] for s in runs)
-            warm = statistics.median(s.seconds["warm_start"] for s in runs)
-            solve_s = statistics.median(s.seconds["solve"] for s in runs)
-            total = statistics.median(s.seconds["build"] + s.seconds["warm_start"] + s.seconds["solve"] for s in runs)
-            last = runs[-1]
-            row = {
-                "problem": alias,
-                "transcription": transcription,
-                "build_s": build,
-                "warm_start_s": warm,
-                "solve_s": solve_s,
-                "total_s": total,
-                "target_s": GUIDANCE_TARGETS.get(alias),
-                "met": total <= GUIDANCE_TARGETS.get(alias, float("inf")),
-                "iterations": last.iterations,
-                "status": last.status,
-                "J": last.cost["total"],
-                "final_time": last.final_time,
-                "repeats": repeats,
-            }
+            row = {"problem": alias, "transcription": transcription, **_timed(spec.to_dict(), repeats, wall_limit)}
+            target = GUIDANCE_TARGETS.get(alias)
+            row["target_s"] = target
+            row["met"] = "error" not in row and row["success"] and row["total_s"] <= (target or math.inf)
             rows.append(row)
             if not quiet:
-                print(f"{alias:<8}{transcription:<19} build {build:6.3f} s  warm {warm:6.3f} s  solve {solve_s:6.3f} s  "
-                      f"total {total:6.3f} s (target {row['target_s']} s)  {last.iterations:4d} it  {last.status}", flush=True)
+                print(_line(row), flush=True)
     return rows
+
+
+def bench_stabilization(aliases, repeats: int = 3, quiet: bool = False, wall_limit: float = WALL_LIMIT) -> list[dict]:
+    from . import catalog
+
+    rows = []
+    for alias in aliases:
+        spec = catalog.get(alias)
+        row = {"problem": alias, "transcription": spec.method().name, **_timed(spec.to_dict(), repeats, wall_limit)}
+        target = STABILIZATION_TARGETS.get(alias)
+        row["target_s"] = target
+        row["met"] = "error" not in row and row["success"] and row["total_s"] <= (target or math.inf) and row["max_interval_error"] <= 1e-3
+        rows.append(row)
+        if not quiet:
+            print(_line(row), flush=True)
+    return rows
+
+
+# --------------------------------------------------------------------------- the scale study
+
+
+def scale_spec(n_evaders: int) -> dict:
+    """Figure 14's problem with ``n_evaders`` evaders (the same seeded uniform herd in [-0.2, 0.2]^2)."""
+    from . import catalog
+
+    d = catalog.get("fig14").to_dict()
+    d["name"] = f"stabilize-herd-{n_evaders}"
+    d.pop("figure", None)
+    d["description"] = f"the scale study: Figure 14's set-up with {n_evaders} evaders"
+    d["agents"]["evaders"]["count"] = int(n_evaders)
+    return d
+
+
+def fit_exponent(ns, values) -> float:
+    """Least-squares slope of log(value) against log(N)."""
+    xs = [math.log(n) for n in ns]
+    ys = [math.log(v) for v in values]
+    mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
+    sxx = sum((x - mx) ** 2 for x in xs)
+    return sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sxx if sxx > 0 else math.nan
+
+
+SCALE_COLUMNS = ("N", "n_variables", "n_constraints", "status", "iterations", "build_s", "warm_start_s", "solve_s", "total_s",
+                 "seconds_per_iteration", "peak_gb", "J", "miss", "max_position_error", "max_interval_error")
+
+
+def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_limit: float = WALL_LIMIT, plot: bool = True) -> dict:
+    """Solve :func:`scale_spec` for each N once (isolated), write scaling.csv/.json/.png; return the study."""
+    from models.trajectory import atomic_write_text
+
+    out = Path(out_dir)
+    rows = []
+    for n in sizes:
+        t0 = time.perf_counter()
+        r = run_isolated(scale_spec(n), wall_limit)
+        if "error" in r:
+            row = {"N": n, "status": "error", "error": r["error"]}
+        else:
+            s = r["seconds"]
+            total = s.get("build", 0.0) + s.get("warm_start", 0.0) + s.get("solve", 0.0)
+            row = {"N": n, "n_variables": r["n_variables"], "n_constraints": r["n_constraints"], "status": r["status"],
+                   "iterations": r["iterations"], "build_s": s.get("build", 0.0), "warm_start_s": s.get("warm_start", 0.0),
+                   "solve_s": s.get("solve", 0.0), "total_s": total, "seconds_per_iteration": s.get("solve", 0.0) / max(1, r["iterations"]),
+                   "peak_gb": r["peak_gb"], "J": r["cost"]["total"], "miss": r["miss"], "max_position_error": r["max_position_error"],
+                   "max_interval_error": r["max_interval_error"], "success": r["success"], "timing": r["timing"]}
+        rows.append(row)
+        if not quiet:
+            if "error" in row:
+                print(f"N = {n:3d}: ERROR {row['error']}", flush=True)
+            else:
+                print(f"N = {n:3d}: {row['status']}, {row['iterations']} it, total {row['total_s']:.1f} s "
+                      f"({row['seconds_per_iteration']:.2f} s/it), peak {row['peak_gb']:.2f} GB, J {row['J']:.4f}, "
+                      f"local gap {row['max_interval_error']:.1e}  [{time.perf_counter() - t0:.0f} s wall]", flush=True)
+    good = [r for r in rows if r.get("success")]
+    study = {"rows": rows, "target": SCALE_TARGET, "set_up": "fig14 with N evaders (seeded uniform herd in [-0.2, 0.2]^2), 4 drivers"}
+    if len(good) >= 2:
+        study["time_exponent"] = fit_exponent([r["N"] for r in good], [r["total_s"] for r in good])
+        study["memory_exponent"] = fit_exponent([r["N"] for r in good], [r["peak_gb"] for r in good])
+        study["iteration_time_exponent"] = fit_exponent([r["N"] for r in good], [r["seconds_per_iteration"] for r in good])
+    big = next((r for r in rows if r["N"] == SCALE_TARGET["N"]), None)
+    if big is not None and "error" not in big:
+        study["target_met"] = bool(big["success"] and big["total_s"] <= SCALE_TARGET["seconds"] and big["peak_gb"] <= SCALE_TARGET["peak_gb"])
+    lines = [",".join(SCALE_COLUMNS)]
+    for r in rows:
+        lines.append(",".join(_csv_cell(r.get(c, "")) for c in SCALE_COLUMNS))
+    atomic_write_text(out / "scaling.csv", "\n".join(lines) + "\n")
+    write_json(out / "scaling.json", study)
+    if plot and len(good) >= 1:
+        from .plots import plot_scaling
+
+        plot_scaling(study, out / "scaling.png")
+    if not quiet:
+        exps = ", ".join(f"{k} {study[k]:.2f}" for k in ("time_exponent", "memory_exponent", "iteration_time_exponent") if k in study)
+        print(f"wrote {out / 'scaling.csv'} ({exps})")
+    return study
+
+
+def _csv_cell(v) -> str:
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+# --------------------------------------------------------------------------- command
 
 
 def main(args) -> int:
     out = Path(getattr(args, "out", "results"))
     repeats = int(getattr(args, "repeats", 5))
+    wall = float(getattr(args, "wall_limit", WALL_LIMIT))
+    if not wall > 0:
+        raise ValueError(f"--wall-limit {wall}: give a positive number of seconds")
     if getattr(args, "scale", False):
-        from .bench import run_scale
-
-        run_scale(out_dir=out)
+        try:
+            sizes = [int(s) for s in args.sizes.split(",")] if getattr(args, "sizes", None) else SCALE_SIZES
+        except ValueError:
+            raise ValueError(f"--sizes {args.sizes}: give evader counts separated by commas, e.g. 4,8,16") from None
+        if any(n < 1 for n in sizes):
+            raise ValueError(f"--sizes {args.sizes}: every evader count must be >= 1")
+        run_scale(sizes, out_dir=out, wall_limit=wall)
         return 0
-    only = [s.strip() for s in args.only.split(",")] if getattr(args, "only", None) else list(GUIDANCE_TARGETS)
+    only = [s.strip() for s in args.only.split(",")] if getattr(args, "only", None) else list(GUIDANCE_TARGETS) + list(STABILIZATION_TARGETS)
+    unknown = [a for a in only if a not in GUIDANCE_TARGETS and a not in STABILIZATION_TARGETS]
+    if unknown:
+        raise ValueError(f"gbr bench --only {','.join(unknown)}: not a benchmarked problem; choose from {', '.join([*GUIDANCE_TARGETS, *STABILIZATION_TARGETS])}")
     t0 = time.perf_counter()
-    rows = bench_guidance(only, repeats)
-    result = {"guidance": rows, "repeats": repeats, "wall_s": time.perf_counter() - t0}
-    try:
-        from .bench import bench_stabilization
+    result = {"repeats": repeats, "slow_seconds": SLOW_SECONDS, "wall_limit_s": WALL_LIMIT}
+    result["wall_limit_s"] = wall
+    result["guidance"] = bench_guidance([a for a in only if a in GUIDANCE_TARGETS], repeats, wall_limit=wall)
+    result["stabilization"] = bench_stabilization([a for a in only if a in STABILIZATION_TARGETS], repeats, wall_limit=wall)
+    result["wall_s"] = time.perf_counter() - t0
+    path = out / "bench.json"
+    if path.exists() and getattr(args, "only", None):  # a partial run updates the rows it ran
+        import json
 
-        result["stabilization"] = bench_stabilization(["fig11", "fig12", "fig13", "fig14", "fig15"], repeats=1)
-    except ImportError:
-        pass
-    write_json(out / "bench.json", result)
-    print(f"wrote {out / 'bench.json'}")
+        old = json.loads(path.read_text())
+        for key in ("guidance", "stabilization"):
+            ran = {(r["problem"], r.get("transcription")) for r in result[key]}
+            result[key] = [r for r in old.get(key, []) if (r["problem"], r.get("transcription")) not in ran] + result[key]
+    write_json(path, result)
+    print(f"wrote {path}")
     return 0

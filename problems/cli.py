@@ -360,6 +360,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("bench", "time build and solve (median of runs) and write results/bench.json", cmd_bench)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--scale", action="store_true", help="the 4-driver scale study N = 4 ... 64 (results/scaling.csv)")
+    p.add_argument("--sizes", metavar="N,...", help="evader counts of the scale study (default 4,8,16,32,64)")
+    p.add_argument("--wall-limit", type=float, default=900.0, metavar="S", help="stop any one solve after S seconds (IPOPT max_wall_time; default 900)")
     p.add_argument("--only", metavar="figN,...")
     p.add_argument("--out", default="results")
     p.add_argument("--debug", action="store_true")

@@ -29,13 +29,14 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.ticker import NullFormatter  # noqa: E402
 
 from models.kernels import KO_ZUAZUA_2020  # noqa: E402
 from models.simulation import SimulationError  # noqa: E402
 from models.trajectory import Trajectory  # noqa: E402
 
 __all__ = [
-    "plot_trajectory", "plot_herd", "plot_kernels", "plot_comparison", "plot_waypoints", "plot_all",
+    "plot_trajectory", "plot_herd", "plot_kernels", "plot_comparison", "plot_waypoints", "plot_all", "plot_scaling",
     "draw_agents", "draw_controls", "mark_times", "DPI",
 ]
 
@@ -542,3 +543,37 @@ def plot_all(traj, kind="guidance", target=None, path_prefix="", thresholds=None
         paths["herd"] = name_of("herd")
         plot_herd(traj, target=target, thresholds=thresholds, path=paths["herd"], title=title)
     return paths
+
+
+def plot_scaling(study: dict, path=None):
+    """The scale study: solve time and peak memory against the number of evaders, log-log, with fitted exponents."""
+    rows = [r for r in study["rows"] if r.get("success")]
+    failed = [r for r in study["rows"] if not r.get("success") and "total_s" in r]
+    fig = Figure(figsize=(10, 4.2))
+    axes = fig.subplots(1, 2)
+    target = study.get("target", {})
+    for ax, key, label, exp_key, limit in (
+        (axes[0], "total_s", "build + warm start + solve [s]", "time_exponent", target.get("seconds")),
+        (axes[1], "peak_gb", "peak memory (max RSS) [GB]", "memory_exponent", target.get("peak_gb")),
+    ):
+        ns = np.array([r["N"] for r in rows], float)
+        ys = np.array([r[key] for r in rows], float)
+        ax.loglog(ns, ys, "o-", color=DRIVER_COLORS[0], label="converged")
+        if failed:
+            ax.loglog([r["N"] for r in failed], [r[key] for r in failed], "x", color=EVADER_COLORS[0], ms=9, label="not converged")
+        if exp_key in study and len(ns) >= 2:
+            fit = np.exp(np.polyval(np.polyfit(np.log(ns), np.log(ys), 1), np.log(ns)))
+            ax.loglog(ns, fit, ":", color="gray", label=f"fit: N^{study[exp_key]:.2f}")
+        if limit is not None and target.get("N"):
+            ax.plot([target["N"]], [limit], "v", color=EVADER_COLORS[1], ms=9, label=f"target at N = {target['N']}")
+        ax.set_xlabel("evaders N (4 drivers)")
+        ax.set_ylabel(label)
+        ticks = sorted({int(r["N"]) for r in study["rows"]} | ({int(target["N"])} if target.get("N") else set()))
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.set_xticks(ticks, [str(n) for n in ticks])
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8, loc="upper left")
+    fig.suptitle("Scale study: Figure 14's stabilisation with N evaders (second-order Radau, K = 100)")
+    fig.tight_layout()
+    return _save(fig, path)
+
