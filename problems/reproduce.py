@@ -98,7 +98,7 @@ def reproduce(out: Path, only=None, args=None) -> int:
             print(f"{summary.get('status')} in {time.perf_counter() - t0:.1f} s", flush=True)
     merged = previous | summaries
     write_json(out / "index.json", {a: _brief(s) for a, s in merged.items()})
-    (out / "README.md").write_text(_readme(merged, PAPER_NUMBERS))
+    (out / "README.md").write_text(_readme(merged, PAPER_NUMBERS) + _studies(out))
     return 3 if failed else 0
 
 
@@ -123,6 +123,48 @@ def _fmt(v) -> str:
     if isinstance(v, float):
         return f"{v:.6g}"
     return str(v)
+
+
+def _studies(out: Path) -> str:
+    """The benchmark and scale-study sections, from bench.json and scaling.json when they are there."""
+    import json
+
+    lines = []
+    bench = out / "bench.json"
+    if bench.is_file():
+        data = json.loads(bench.read_text())
+        lines += ["## Timings (`gbr bench`, 2 cores; each solve in its own process)", "",
+                  "| problem | transcription | build + warm start + solve [s] | target [s] | met | iterations | peak memory [GB] | status | runs |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for row in data.get("guidance", []) + data.get("stabilization", []):
+            if "error" in row:
+                lines.append(f"| {row['problem']} | {row.get('transcription', '')} | error: {row['error']} | | | | | | |")
+                continue
+            lines.append(f"| {row['problem']} | {row['transcription']} | {row['total_s']:.2f} | {_fmt(row.get('target_s'))} | "
+                         f"{'yes' if row.get('met') else 'no'} | {row['iterations']} | {row['peak_gb']:.2f} | {row['status']} | {row['runs']} |")
+        lines.append("")
+    scaling = out / "scaling.json"
+    if scaling.is_file():
+        study = json.loads(scaling.read_text())
+        lines += ["## Scale study (`gbr bench --scale`): Figure 14's set-up with N evaders", "",
+                  "![scaling](scaling.png)", "",
+                  "| N | variables | status | iterations | total [s] | s / iteration | peak memory [GB] | J | miss | local gap |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in study["rows"]:
+            if "error" in r:
+                lines.append(f"| {r['N']} | | error: {r['error']} | | | | | | | |")
+                continue
+            lines.append(f"| {r['N']} | {r['n_variables']} | {r['status']} | {r['iterations']} | {r['total_s']:.1f} | "
+                         f"{r['seconds_per_iteration']:.2f} | {r['peak_gb']:.2f} | {r['J']:.4f} | {r['miss']:.4f} | {r['max_interval_error']:.1e} |")
+        exps = [f"{name} N^{study[key]:.2f}" for key, name in (("time_exponent", "total time"), ("iteration_time_exponent", "time per iteration"),
+                                                               ("memory_exponent", "peak memory")) if key in study]
+        if exps:
+            lines += ["", "Fitted over the converged sizes: " + ", ".join(exps) + "."]
+        if "target_met" in study:
+            t = study["target"]
+            lines += ["", f"Target (N = {t['N']}: <= {t['seconds']:.0f} s and <= {t['peak_gb']:.0f} GB): {'met' if study['target_met'] else 'NOT met'}."]
+        lines.append("")
+    return "\n".join(lines) + ("\n" if lines else "")
 
 
 def _readme(summaries: dict, paper: dict) -> str:
@@ -153,19 +195,24 @@ def _readme(summaries: dict, paper: dict) -> str:
         "final position error, read as the largest evader distance to the target at t_f. For fig16a the paper's",
         "numbers are compared with the feedback run's closest approach (time, ∫κc² up to then).",
         "",
+        "The re-simulation gap is the largest position gap between a solution and one CVODES simulation of its controls",
+        "from x0; the local gap simulates every interval from the solution's own state at its start (the",
+        "transcription's error alone). They differ when the optimal trajectory is unstable (fig12).",
+        "",
         "## Every experiment",
         "",
-        "| experiment | size | kind | status | J | t_f | running (unweighted) | miss | iterations | seconds | re-simulation gap |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| experiment | size | kind | status | J | t_f | running (unweighted) | miss | iterations | seconds | re-simulation gap | local gap |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for alias in order:
         s = summaries[alias]
         J = s.get("cost", {}).get("total") if isinstance(s.get("cost"), dict) else None
         secs = sum(s.get("seconds", {}).values()) if isinstance(s.get("seconds"), dict) else None
-        gap = s.get("verification", {}).get("max_position_error") if isinstance(s.get("verification"), dict) else None
+        verification = s.get("verification") if isinstance(s.get("verification"), dict) else {}
+        gap, local = verification.get("max_position_error"), verification.get("max_interval_error")
         lines.append(
             f"| {alias} | {s.get('size', '–')} | {s.get('kind', '–')} | {s.get('status')} | {_fmt(J)} | {_fmt(s.get('final_time'))} | "
-            f"{_fmt(s.get('running_unweighted'))} | {_fmt(s.get('miss'))} | {_fmt(s.get('iterations'))} | {_fmt(secs)} | {_fmt(gap)} |"
+            f"{_fmt(s.get('running_unweighted'))} | {_fmt(s.get('miss'))} | {_fmt(s.get('iterations'))} | {_fmt(secs)} | {_fmt(gap)} | {_fmt(local)} |"
         )
     missing = [a for a in catalog.aliases() if a not in summaries]
     if missing:
