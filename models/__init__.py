@@ -4,7 +4,7 @@ from .herding import HerdingModel, StateLayout
 from .kernels import ESCOBEDO_2016, KERNEL_SETS, KO_ZUAZUA_2020, KernelSet, kernel_set
 from .schedules import ConstantSchedule, FeedbackSchedule, OffBangOffSchedule, PiecewiseSchedule, Schedule, Segment
 from .feedback import FeedbackLaw, HerdingFeedback, herd_radius
-from .simulation import SimulationError, Simulator, simulate, simulate_intervals
+from .simulation import SimulationError, Simulator, advance, simulate, simulate_intervals
 from .analysis import CircumventionOrbit, analyze, circumvention_orbit, circumvention_radius, pursuit_radius, pursuit_velocity, stability_bound
 from .trajectory import Trajectory, csv_header, read_trajectory_csv, write_trajectory_csv
 
@@ -12,7 +12,7 @@ __all__ = [
     "HerdingModel", "StateLayout", "KernelSet", "KERNEL_SETS", "KO_ZUAZUA_2020", "ESCOBEDO_2016", "kernel_set",
     "Schedule", "Segment", "ConstantSchedule", "OffBangOffSchedule", "PiecewiseSchedule", "FeedbackSchedule",
     "FeedbackLaw", "HerdingFeedback", "herd_radius",
-    "simulate", "simulate_intervals", "Simulator", "SimulationError",
+    "simulate", "simulate_intervals", "advance", "Simulator", "SimulationError",
     "analyze", "pursuit_radius", "stability_bound", "circumvention_radius", "circumvention_orbit", "CircumventionOrbit", "pursuit_velocity",
     "Trajectory", "csv_header", "write_trajectory_csv", "read_trajectory_csv",
 ]

@@ -19,7 +19,7 @@ from .herding import HerdingModel
 from .schedules import Schedule, Segment
 from .trajectory import Trajectory
 
-__all__ = ["simulate", "simulate_intervals", "Simulator", "SimulationError", "DEFAULT_RTOL", "DEFAULT_ATOL"]
+__all__ = ["simulate", "simulate_intervals", "advance", "Simulator", "SimulationError", "DEFAULT_RTOL", "DEFAULT_ATOL"]
 
 DEFAULT_RTOL = 1e-10
 DEFAULT_ATOL = 1e-10
@@ -262,13 +262,26 @@ def simulate_intervals(model: HerdingModel, starts, times, kappa_p, kappa_c, rto
     h = np.diff(np.asarray(times, float))
     if h.shape != (K,) or np.any(h <= 0):
         raise ValueError(f"times must be {K + 1} increasing values for {K} intervals")
-    params = np.vstack([h[None, :], np.asarray(kappa_p, float).reshape(K, -1).T, np.asarray(kappa_c, float).reshape(K, -1).T])
+    return advance(model, starts, h, kappa_p, kappa_c, rtol, atol)
+
+
+def advance(model: HerdingModel, starts, steps, kappa_p, kappa_c, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL) -> np.ndarray:
+    """Row by row: the state ``steps[k] >= 0`` after ``starts[k]`` under the constant controls of row k; (K, n_x)."""
+    starts = np.atleast_2d(np.asarray(starts, float))
+    K = starts.shape[0]
+    steps = np.asarray(steps, float).ravel()
+    if steps.shape != (K,) or np.any(steps < 0):
+        raise ValueError(f"steps must be {K} values >= 0")
+    params = np.vstack([steps[None, :], np.asarray(kappa_p, float).reshape(K, -1).T, np.asarray(kappa_c, float).reshape(K, -1).T])
     step = _simulator(model, rtol, atol).constant_step()
-    try:
-        ends = np.asarray(step.map(K)(x0=starts.T, p=params)["xf"]).T
-    except RuntimeError as exc:
-        raise SimulationError(f"integrator failed: {exc}") from None
+    moving = steps > 0
+    ends = starts.copy()
+    if moving.any():
+        try:
+            out = np.asarray(step.map(int(moving.sum()))(x0=starts[moving].T, p=params[:, moving])["xf"]).T
+        except RuntimeError as exc:
+            raise SimulationError(f"integrator failed: {exc}") from None
+        ends[moving] = out
     if not np.all(np.isfinite(ends)):
         raise SimulationError("the state became non-finite (agents collided?)")
     return ends
-

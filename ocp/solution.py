@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from models import PiecewiseSchedule, Trajectory, simulate
+from models import PiecewiseSchedule, Trajectory, advance, simulate
 
 __all__ = ["Solution", "SUCCESS_STATUSES", "ACCEPTABLE_STATUS"]
 
@@ -72,8 +72,23 @@ class Solution:
         return PiecewiseSchedule(self.times, self.kappa_p[:-1].T, self.kappa_c[:-1].T)
 
     def trajectory(self) -> Trajectory:
-        """The solution's own states and controls at the nodes."""
-        return Trajectory(self.times, self.states, self.kappa_p, self.kappa_c, self.model, resample_fn=self.sample)
+        """The solution's own states and controls at the nodes; on a finer grid, :meth:`dense`."""
+        return Trajectory(self.times, self.states, self.kappa_p, self.kappa_c, self.model, resample_fn=self.dense)
+
+    def dense(self, times) -> Trajectory:
+        """The solution between its nodes: each time reached by simulating from the node before it.
+
+        Unlike :meth:`sample` (one simulation from x0), this follows the
+        solution's own states even where the optimal trajectory is unstable and
+        an open-loop re-simulation drifts away from it (Figure 12).
+        """
+        times = np.asarray(times, float)
+        k = np.clip(np.searchsorted(self.times, times, side="right") - 1, 0, len(self.times) - 2)
+        states = advance(self.model, self.states[k], times - self.times[k], self.kappa_p[k], self.kappa_c[k])
+        at_node = np.isclose(times, self.times[k], rtol=0, atol=1e-12)
+        states[at_node] = self.states[k[at_node]]
+        rows = np.clip(np.searchsorted(self.times, times, side="right") - 1, 0, len(self.times) - 1)
+        return Trajectory(times, states, self.kappa_p[rows], self.kappa_c[rows], self.model)
 
     def sample(self, times) -> Trajectory:
         """Re-simulate the optimal controls with the adaptive integrator on any grid in [0, t_f]."""

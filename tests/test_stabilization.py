@@ -145,6 +145,11 @@ def test_fig12_is_an_unstable_balance_that_the_local_gap_separates_from_discreti
     gap = np.linalg.norm(sol.layout.evader_positions(sol.states) - traj.evader_positions(), axis=-1).max(axis=1)
     half = len(gap) // 2
     assert gap[half] < 1e-3 < gap[-1]
+    # the solution's own dense output (each time simulated from the node before it) stays on its states
+    fine = np.linspace(0.0, sol.final_time, 1201)
+    dense = sol.dense(fine)
+    np.testing.assert_allclose(dense.states[::6], sol.states, atol=1e-3)
+    assert np.max(np.abs(sol.trajectory().sample(fine).states - dense.states)) == 0.0
 
 
 # --------------------------------------------------------------------------- named problems, warm starts, options
