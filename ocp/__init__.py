@@ -1,5 +1,15 @@
 """Optimal control of the herding model: problems, transcriptions, warm starts, IPOPT solves."""
 
+import os
+
+# IPOPT's MUMPS calls the OpenBLAS bundled with casadi, which starts one thread per core.
+# Its idle threads spin: on these KKT systems (many small dense fronts) two threads were
+# never faster than one and, with another process on the second core, twice as slow
+# (Figure 15: 50 s against 22 s of solve).  OpenBLAS reads the variable when IPOPT's plugin
+# is first loaded, which happens at the first nlpsol (after this import); a value the user set is kept.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
 from .methods import METHODS, DirectCollocation, MultipleShooting, Transcription
 from .problem import ControlBounds, GuidanceProblem, Horizon, StabilizationProblem
 from .solution import Solution
