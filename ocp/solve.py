@@ -205,9 +205,19 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
     t0 = time.perf_counter()
     sol.verification = verify(sol)
     seconds["verify"] = time.perf_counter() - t0
+    local = sol.verification.get("max_interval_error", 0.0)
+    if not local <= LOCAL_ERROR_WARNING:
+        sol.warnings.append(f"the transcription's local error is {local:.2g} (> {LOCAL_ERROR_WARNING:g}): the solution is not a trajectory "
+                            f"of the model between its nodes (a driver passing an evader faster than the grid resolves?); "
+                            f"refine the grid (--intervals) and check verification")
     if isinstance(problem, GuidanceProblem) and sol.active_bounds().get("final_time") in ("lower", "upper"):
         sol.warnings.append(f"t_f = {tf:.6g} is at its {sol.active_bounds()['final_time']} bound {problem.horizon.bounds}")
     return sol
+
+
+# Above this local re-simulation error (largest position gap at an interval's end) a solve
+# says that its states are not a trajectory of the model.
+LOCAL_ERROR_WARNING = 1e-3
 
 
 # MUMPS's automatic ordering is far worse than METIS (nested dissection) on the

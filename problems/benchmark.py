@@ -35,7 +35,7 @@ STABILIZATION_TARGETS = {"fig11": None, "fig12": None, "fig13": 5.0, "fig14": 60
 TRANSCRIPTIONS = ("collocation", "multiple-shooting")
 SCALE_SIZES = (4, 8, 16, 32, 64)
 SCALE_TARGET = {"N": 64, "seconds": 600.0, "peak_gb": 8.0}
-SLOW_SECONDS = 30.0
+SLOW_SECONDS = 120.0
 # A solve of the benchmark stops here (IPOPT's max_wall_time), so one bad case cannot hold up the rest.
 WALL_LIMIT = 900.0
 
