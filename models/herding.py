@@ -92,6 +92,18 @@ class StateLayout:
     def evader_velocities(self, x: np.ndarray) -> np.ndarray:
         return self._agents(x)[..., self.n_drivers :, 2:4]
 
+    def positions(self, x: np.ndarray) -> np.ndarray:
+        """Every agent's position, drivers first: (..., M + N, 2)."""
+        return self._agents(x)[..., :, 0:2]
+
+    def position_rows(self) -> np.ndarray:
+        """Indices of the position entries in the state, agent by agent (x then y)."""
+        return np.concatenate([np.arange(self.n_states)[self.position(a)] for a in range(self.n_agents)])
+
+    def velocity_rows(self) -> np.ndarray:
+        """Indices of the velocity entries in the state, agent by agent (x then y)."""
+        return np.concatenate([np.arange(self.n_states)[self.velocity(a)] for a in range(self.n_agents)])
+
     def _agents(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         return x.reshape(x.shape[:-1] + (self.n_agents, 4))

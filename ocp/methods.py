@@ -119,6 +119,11 @@ class Stage:
     def n_residuals(self) -> int:
         return int(self.fun.size1_out(0))
 
+    def columns(self, w):
+        """The stage's inputs read from the NLP vector ``w``: (n_v, count), column k for copy k."""
+        n_v, count = self.inputs.shape
+        return ca.reshape(w[self.inputs.ravel(order="F").tolist()], n_v, count)
+
 
 @dataclass
 class Transcription:
@@ -237,10 +242,9 @@ def initial_stiffness(problem) -> float:
     bound, kappa_c = 0.)
     """
     model = problem.model
-    n = model.layout.n_agents
-    pos = [4 * a + i for a in range(n) for i in (0, 1)]
+    pos = model.layout.position_rows().tolist()
     x, kp, kc = model.symbols()
-    acc = model.function()(x, kp, kc)[[p + 2 for p in pos]]
+    acc = model.function()(x, kp, kc)[model.layout.velocity_rows().tolist()]
     jac = ca.Function("dacc_dpos", [x, kp, kc], [ca.jacobian(acc, x)[:, pos]])
     A = np.asarray(jac(problem.x0, np.full(model.n_drivers, problem.controls.pursuit[1]), np.zeros(model.n_drivers)))
     return float(np.sqrt(np.max(np.abs(np.linalg.eigvals(A)))))
@@ -292,9 +296,8 @@ def _assemble(problem, method, variables: VariableBlocks, stages: list, fill) ->
     weights = np.array([0.0 if name == "running_unweighted" else 1.0 for name in TERM_NAMES[kind]])
     g_parts, term_sum, offset = [], 0, 0
     for st in stages:
-        n_v, count = st.inputs.shape
-        V = ca.reshape(w[st.inputs.ravel(order="F").tolist()], n_v, count)
-        R, T = st.fun.map(count)(V, ca.DM(st.params))
+        count = st.count
+        R, T = st.fun.map(count)(st.columns(w), ca.DM(st.params))
         n_r = st.n_residuals
         st.rows = offset + np.arange(n_r * count, dtype=np.int64).reshape((n_r, count), order="F")
         offset += n_r * count
@@ -455,9 +458,7 @@ def _collocation_points(degree: int, scheme: str) -> np.ndarray:
 
 def _second_order_split(model):
     """Position and velocity rows of the state; checks that the model is ``position' = velocity``."""
-    n = model.layout.n_agents
-    pos = np.array([4 * a + i for a in range(n) for i in (0, 1)])
-    vel = pos + 2
+    pos, vel = model.layout.position_rows(), model.layout.velocity_rows()
     f = model.function()
     rng = np.random.default_rng(1)
     for _ in range(3):

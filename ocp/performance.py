@@ -53,9 +53,14 @@ _JIT_DIR: list[str] = []
 _JIT_COUNT = itertools.count()
 
 
+def _compiler() -> str | None:
+    """The system C compiler: ``gcc``, else ``cc``, else None."""
+    return next((name for name in ("gcc", "cc") if shutil.which(name)), None)
+
+
 def jit_available() -> bool:
-    """A C compiler CasADi's "shell" JIT can call (``gcc`` or ``cc`` on the PATH)."""
-    return shutil.which("gcc") is not None or shutil.which("cc") is not None
+    """A C compiler :func:`compile_function` can call (``gcc`` or ``cc`` on the PATH)."""
+    return _compiler() is not None
 
 
 def _jit_dir() -> str:
@@ -74,7 +79,7 @@ def compile_function(fun: ca.Function, flags=("-O1",)) -> ca.Function:
     working directory; generating and compiling here keeps them out of it.)
     """
     directory = _jit_dir()
-    compiler = "gcc" if shutil.which("gcc") else "cc"
+    compiler = _compiler() or "cc"  # none found: the call fails and nlp_derivatives falls back with a warning
     base = f"{fun.name()}_{next(_JIT_COUNT)}"
     source = os.path.join(directory, base + ".c")
     library = os.path.join(directory, base + ".so")
@@ -175,10 +180,8 @@ def nlp_derivatives(tr, hessian: bool = True, parallel: int = 1, jit: bool = Fal
     f_sum, g_rows, g_vals = 0, [], []
     h_rows, h_cols, h_vals = [], [], []
     for st, D in zip(tr.stages, derivs):
-        n_v, count = st.inputs.shape
-        n_r = st.n_residuals
-        V = ca.reshape(w[st.inputs.ravel(order="F").tolist()], n_v, count)
-        C = ca.DM(st.params)
+        count, n_r = st.count, st.n_residuals
+        V, C = st.columns(w), ca.DM(st.params)
         R, Jnz = _mapped(D.jac, count, parallel)(V, C)
         if n_r:
             g_parts.append(ca.vec(R))

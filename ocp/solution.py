@@ -83,11 +83,11 @@ class Solution:
         an open-loop re-simulation drifts away from it (Figure 12).
         """
         times = np.asarray(times, float)
-        k = np.clip(np.searchsorted(self.times, times, side="right") - 1, 0, len(self.times) - 2)
+        rows = np.clip(np.searchsorted(self.times, times, side="right") - 1, 0, len(self.times) - 1)  # the control row at each time
+        k = np.minimum(rows, len(self.times) - 2)  # the interval to simulate from (t_f: the last one, to its end)
         states = advance(self.model, self.states[k], times - self.times[k], self.kappa_p[k], self.kappa_c[k])
         at_node = np.isclose(times, self.times[k], rtol=0, atol=1e-12)
         states[at_node] = self.states[k[at_node]]
-        rows = np.clip(np.searchsorted(self.times, times, side="right") - 1, 0, len(self.times) - 1)
         return Trajectory(times, states, self.kappa_p[rows], self.kappa_c[rows], self.model)
 
     def sample(self, times) -> Trajectory:

@@ -105,7 +105,7 @@ def default_warm_start(problem):
     Guidance: the constant-control fit.  Stabilisation: kappa_p = 1, kappa_c = 0
     over the whole horizon for one evader (the fit reaches a worse local
     solution of Figure 13, J = 27.59 against 23.29); for a herd, the optimal
-    controls of the herd's barycenter (:class:`ocp.performance.BarycenterWarmStart`).
+    controls of the herd's barycenter (:class:`ocp.warmstart.BarycenterWarmStart`).
     """
     return recommended(problem)[2]
 
@@ -147,7 +147,7 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
         for K in coarse:
             sol = solve(problem, method.with_intervals(K), warm_start, solver)
             steps.append({"intervals": K, "status": sol.status, "iterations": sol.iterations, "seconds": sum(sol.seconds.values())})
-            warm_start = _ContinuationWarmStart(sol, steps)
+            warm_start = _ContinuationWarmStart(sol, tuple(steps))
         solver = _refining(solver)
         seconds["continuation"] = time.perf_counter() - t0
 
@@ -273,13 +273,11 @@ def _continuation_grids(method, continuation) -> list[int]:
     return grids
 
 
+@dataclass(frozen=True)
 class _ContinuationWarmStart(SolutionWarmStart):
     """A coarse solution as the warm start of the next grid (describes the whole chain)."""
 
-    def __init__(self, source, steps):
-        object.__setattr__(self, "source", source)
-        object.__setattr__(self, "steps", list(steps))
-
+    steps: tuple = ()
     kind = "continuation"
 
     def describe(self):
@@ -323,11 +321,13 @@ def verify(sol: Solution) -> dict:
     except SimulationError as exc:
         return {"max_position_error": float("inf"), "max_interval_error": float("inf"), "error": str(exc)}
     L = sol.layout
-    own = np.concatenate([L.driver_positions(sol.states), L.evader_positions(sol.states)], axis=1)
-    sim = np.concatenate([traj.driver_positions(), traj.evader_positions()], axis=1)
-    gap = float(np.max(np.linalg.norm(own - sim, axis=-1)))
-    final_gap = float(np.max(np.linalg.norm(own[-1] - sim[-1], axis=-1)))
-    return {"max_position_error": gap, "final_position_error": final_gap, "max_interval_error": _interval_error(sol), "integrator": "cvodes"}
+    return {"max_position_error": _position_gap(L, sol.states, traj.states), "final_position_error": _position_gap(L, sol.states[-1], traj.states[-1]),
+            "max_interval_error": _interval_error(sol), "integrator": "cvodes"}
+
+
+def _position_gap(layout, a, b) -> float:
+    """Largest distance between any agent's position in states ``a`` and in states ``b``."""
+    return float(np.max(np.linalg.norm(layout.positions(a) - layout.positions(b), axis=-1)))
 
 
 def _interval_error(sol: Solution) -> float:
@@ -337,7 +337,4 @@ def _interval_error(sol: Solution) -> float:
         ends = simulate_intervals(sol.model, X[:-1], sol.times, np.asarray(sol.kappa_p)[:-1], np.asarray(sol.kappa_c)[:-1])
     except SimulationError:
         return float("inf")
-    L = sol.layout
-    own = np.concatenate([L.driver_positions(X[1:]), L.evader_positions(X[1:])], axis=1)
-    sim = np.concatenate([L.driver_positions(ends), L.evader_positions(ends)], axis=1)
-    return float(np.max(np.linalg.norm(own - sim, axis=-1)))
+    return _position_gap(sol.layout, X[1:], ends)

@@ -384,12 +384,10 @@ class BarycenterWarmStart(WarmStart):
         from .methods import DirectCollocation
         from .solve import SolverOptions, solve
 
-        free = problem.horizon.free
+        start = ConstantWarmStart(self.kappa_c, None if problem.horizon.free else problem.horizon.final_time)
         if problem.model.n_evaders == 1:
-            return ConstantWarmStart(self.kappa_c, None if free else problem.horizon.final_time).initial(problem)
-        reduced = self.reduced_problem(problem)
-        start = ConstantWarmStart(self.kappa_c, None if free else problem.horizon.final_time)
-        sol = solve(reduced, DirectCollocation(int(self.intervals)), start, SolverOptions(max_iter=500))
+            return start.initial(problem)
+        sol = solve(self.reduced_problem(problem), DirectCollocation(int(self.intervals)), start, SolverOptions(max_iter=500))
         schedule = PiecewiseSchedule(sol.times, sol.kappa_p[:-1].T, sol.kappa_c[:-1].T)
         return _final_time_in_bounds(problem, float(sol.times[-1]), "barycenter warm start"), schedule
 

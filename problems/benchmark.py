@@ -98,13 +98,18 @@ def run_isolated(spec_dict: dict, wall_limit: float = WALL_LIMIT) -> dict:
     return result
 
 
+def _work_seconds(seconds: dict) -> float:
+    """What a user waits for: build + warm start + solve (verification not included)."""
+    return sum(seconds.get(k, 0.0) for k in ("build", "warm_start", "solve"))
+
+
 def _timed(spec_dict: dict, repeats: int, wall_limit: float) -> dict:
     """Median of up to ``repeats`` isolated runs (one only when the first is slower than SLOW_SECONDS)."""
     runs = []
     for _ in range(max(1, int(repeats))):
         r = run_isolated(spec_dict, wall_limit)
         runs.append(r)
-        if "error" in r or sum(r["seconds"].get(k, 0.0) for k in ("build", "warm_start", "solve")) > SLOW_SECONDS:
+        if "error" in r or _work_seconds(r["seconds"]) > SLOW_SECONDS:
             break
     ok = [r for r in runs if "error" not in r]
     if not ok:
@@ -119,7 +124,7 @@ def _timed(spec_dict: dict, repeats: int, wall_limit: float) -> dict:
         "build_s": med("build"),
         "warm_start_s": med("warm_start"),
         "solve_s": med("solve"),
-        "total_s": statistics.median(sum(r["seconds"].get(k, 0.0) for k in ("build", "warm_start", "solve")) for r in ok),
+        "total_s": statistics.median(_work_seconds(r["seconds"]) for r in ok),
         "peak_gb": max(r["peak_gb"] for r in ok),
         "runs": len(ok),
     }
@@ -212,7 +217,7 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
             row = {"N": n, "status": "error", "error": r["error"]}
         else:
             s = r["seconds"]
-            total = s.get("build", 0.0) + s.get("warm_start", 0.0) + s.get("solve", 0.0)
+            total = _work_seconds(s)
             row = {"N": n, "n_variables": r["n_variables"], "n_constraints": r["n_constraints"], "status": r["status"],
                    "iterations": r["iterations"], "build_s": s.get("build", 0.0), "warm_start_s": s.get("warm_start", 0.0),
                    "solve_s": s.get("solve", 0.0), "total_s": total, "seconds_per_iteration": s.get("solve", 0.0) / max(1, r["iterations"]),
