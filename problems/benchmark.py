@@ -2,6 +2,10 @@
 
 ``gbr bench`` times every guidance problem with both transcriptions and every
 stabilisation problem with its own settings, and writes ``results/bench.json``.
+Where rockit is installed (the ``peer`` extra), Figure 7 is also timed in rockit
+with both transcriptions, the same way (:mod:`problems.peer`); bench.json's
+``peer`` section has those rows and each one's ``rockit_over_gbr`` (the ratio of
+the totals).
 ``gbr bench --scale`` solves the Figure 14 set-up (4 drivers, a seeded uniform
 herd in [-0.2, 0.2]^2, stabilisation at (1, 1), t_f = 40) for N = 4 ... 64
 evaders and writes ``results/scaling.csv``, ``results/scaling.json`` and
@@ -28,7 +32,7 @@ from pathlib import Path
 
 from .output import write_json
 
-__all__ = ["main", "bench_guidance", "bench_stabilization", "run_scale", "GUIDANCE_TARGETS", "STABILIZATION_TARGETS", "SCALE_SIZES"]
+__all__ = ["main", "bench_guidance", "bench_stabilization", "bench_peer", "run_scale", "GUIDANCE_TARGETS", "STABILIZATION_TARGETS", "SCALE_SIZES"]
 
 GUIDANCE_TARGETS = {"fig7": 1.0, "fig8a": 2.0, "fig8b": 2.0, "fig9a": 2.0, "fig9b": 2.0, "fig10a": 5.0, "fig10b": 5.0}
 STABILIZATION_TARGETS = {"fig11": None, "fig12": None, "fig13": 5.0, "fig14": 60.0, "fig15": 60.0}
@@ -36,6 +40,8 @@ TRANSCRIPTIONS = ("collocation", "multiple-shooting")
 SCALE_SIZES = (4, 8, 16, 32, 64)
 SCALE_TARGET = {"N": 64, "seconds": 600.0, "peak_gb": 8.0}
 SLOW_SECONDS = 120.0
+# The problem also timed in a peer tool (rockit, when installed): issue 3's comparison.
+PEER_PROBLEM = "fig7"
 # A solve of the benchmark stops here (IPOPT's max_wall_time), so one bad case cannot hold up the rest.
 WALL_LIMIT = 900.0
 
@@ -76,18 +82,35 @@ def _solve_once(spec_dict: dict, wall_limit: float) -> dict:
     }
 
 
-def _child(queue, spec_dict, wall_limit):
+def _solve_peer_once(spec_dict: dict, transcription: str, wall_limit: float) -> dict:
+    """The same problem in rockit (:func:`problems.peer.solve_fig7_rockit`), in :func:`_solve_once`'s shape."""
+    import resource
+
+    from .peer import solve_fig7_rockit
+    from .spec import from_dict
+
+    r = solve_fig7_rockit(transcription, spec=from_dict(spec_dict), ipopt_options={"ipopt.max_wall_time": float(wall_limit)})
+    out = {k: v for k, v in r.items() if not k.endswith("_s")}
+    out["seconds"] = {"build": r["build_s"], "warm_start": r["warm_start_s"], "solve": r["solve_s"]}
+    out["peak_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
+    return out
+
+
+def _child(queue, spec_dict, wall_limit, peer=None):
     try:
-        queue.put(_solve_once(spec_dict, wall_limit))
+        queue.put(_solve_once(spec_dict, wall_limit) if peer is None else _solve_peer_once(spec_dict, peer, wall_limit))
     except BaseException as exc:  # report, do not hang the parent
         queue.put({"error": f"{type(exc).__name__}: {exc}"})
 
 
-def run_isolated(spec_dict: dict, wall_limit: float = WALL_LIMIT) -> dict:
-    """:func:`_solve_once` in a fresh process (spawned: nothing inherited but the problem)."""
+def run_isolated(spec_dict: dict, wall_limit: float = WALL_LIMIT, peer: str | None = None) -> dict:
+    """:func:`_solve_once` in a fresh process (spawned: nothing inherited but the problem).
+
+    ``peer`` (a transcription name): solve the problem in rockit instead, with that transcription.
+    """
     ctx = multiprocessing.get_context("spawn")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_child, args=(queue, spec_dict, wall_limit))
+    proc = ctx.Process(target=_child, args=(queue, spec_dict, wall_limit, peer))
     proc.start()
     try:
         result = queue.get(timeout=wall_limit + 600.0)
@@ -103,11 +126,11 @@ def _work_seconds(seconds: dict) -> float:
     return sum(seconds.get(k, 0.0) for k in ("build", "warm_start", "solve"))
 
 
-def _timed(spec_dict: dict, repeats: int, wall_limit: float) -> dict:
+def _timed(spec_dict: dict, repeats: int, wall_limit: float, peer: str | None = None) -> dict:
     """Median of up to ``repeats`` isolated runs (one only when the first is slower than SLOW_SECONDS)."""
     runs = []
     for _ in range(max(1, int(repeats))):
-        r = run_isolated(spec_dict, wall_limit)
+        r = run_isolated(spec_dict, wall_limit, peer)
         runs.append(r)
         if "error" in r or _work_seconds(r["seconds"]) > SLOW_SECONDS:
             break
@@ -158,6 +181,46 @@ def bench_guidance(aliases, repeats: int = 5, quiet: bool = False, wall_limit: f
             if not quiet:
                 print(_line(row), flush=True)
     return rows
+
+
+def bench_peer(gbr_rows, repeats: int = 5, quiet: bool = False, wall_limit: float = WALL_LIMIT) -> dict:
+    """Figure 7 in rockit with both transcriptions, timed as gbr's rows are; the ratio of the totals to gbr's.
+
+    Returns bench.json's ``peer`` section: ``{"tool": "rockit", "rows": [...]}``, or ``{"tool": "rockit",
+    "skipped": why}`` when rockit is not installed (the ``peer`` extra).
+    """
+    from . import catalog
+    from .peer import INSTALL_HINT, PEER_TRANSCRIPTIONS, rockit_available
+
+    if not rockit_available():
+        why = f"rockit is not installed ({INSTALL_HINT} to time Figure 7 in rockit too)"
+        if not quiet:
+            print(f"peer comparison skipped: {why}", flush=True)
+        return {"tool": "rockit", "skipped": why}
+    ours = {r.get("transcription"): r for r in gbr_rows if r["problem"] == PEER_PROBLEM}
+    rows = []
+    for transcription in PEER_TRANSCRIPTIONS:
+        spec = catalog.get(PEER_PROBLEM, {"transcription": transcription})
+        row = {"problem": PEER_PROBLEM, "transcription": transcription, "tool": "rockit",
+               **_timed(spec.to_dict(), repeats, wall_limit, peer=transcription)}
+        gbr = ours.get(transcription, {})
+        if "error" not in row and "total_s" in gbr:
+            row["gbr_total_s"] = gbr["total_s"]
+            row["gbr_J"] = gbr["cost"]["total"]
+            row["rockit_over_gbr"] = row["total_s"] / gbr["total_s"]
+        rows.append(row)
+        if not quiet:
+            print(_peer_line(row), flush=True)
+    return {"tool": "rockit", "rows": rows}
+
+
+def _peer_line(row: dict) -> str:
+    head = f"{row['problem']:<8}{row['transcription']:<19} rockit"
+    if "error" in row:
+        return f"{head} ERROR {row['error']}"
+    ratio = f"  {row['rockit_over_gbr']:.1f} x gbr's {row['gbr_total_s']:.2f} s (gbr J {row['gbr_J']:.7g})" if "rockit_over_gbr" in row else ""
+    return (f"{head} build {row['build_s']:6.2f} s  warm {row['warm_start_s']:6.2f} s  solve {row['solve_s']:7.2f} s  "
+            f"total {row['total_s']:7.2f} s (median of {row['runs']})  {row['iterations']:4d} it  {row['status']}  J {row['J']:.7g}{ratio}")
 
 
 def bench_stabilization(aliases, repeats: int = 3, quiet: bool = False, wall_limit: float = WALL_LIMIT) -> list[dict]:
@@ -288,6 +351,8 @@ def main(args) -> int:
     result["wall_limit_s"] = wall
     result["guidance"] = bench_guidance([a for a in only if a in GUIDANCE_TARGETS], repeats, wall_limit=wall)
     result["stabilization"] = bench_stabilization([a for a in only if a in STABILIZATION_TARGETS], repeats, wall_limit=wall)
+    if PEER_PROBLEM in only:
+        result["peer"] = bench_peer(result["guidance"], repeats, wall_limit=wall)
     result["wall_s"] = time.perf_counter() - t0
     path = out / "bench.json"
     if path.exists() and getattr(args, "only", None):  # a partial run updates the rows it ran
@@ -297,6 +362,8 @@ def main(args) -> int:
         for key in ("guidance", "stabilization"):
             ran = {(r["problem"], r.get("transcription")) for r in result[key]}
             result[key] = [r for r in old.get(key, []) if (r["problem"], r.get("transcription")) not in ran] + result[key]
+        if "peer" not in result and "peer" in old:  # fig7 not run this time: its comparison stands
+            result["peer"] = old["peer"]
     write_json(path, result)
     print(f"wrote {path}")
     return 0

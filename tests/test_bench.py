@@ -48,3 +48,54 @@ def test_bad_bench_arguments_exit_2(argv, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("gbr: error:") and len(err.strip().splitlines()) == 1
+
+
+# --------------------------------------------------------------------------- the peer comparison (rockit)
+
+
+@pytest.mark.parametrize("transcription", ["collocation", "multiple-shooting"])
+def test_rockit_fig7_reaches_gbrs_optimum(transcription):
+    pytest.importorskip("rockit")
+    from ocp import solve
+    from problems import catalog
+    from problems.peer import solve_fig7_rockit
+
+    # K = 50 keeps the test short; both tools solve the same spec.
+    spec = catalog.get("fig7", {"transcription": transcription, "intervals": 50})
+    ours = solve(spec.problem(), spec.method(), spec.warm_start(), spec.solver())
+    r = solve_fig7_rockit(transcription, spec=spec)
+    assert ours.success and r["success"] and r["status"] == "Solve_Succeeded"
+    assert r["J"] == pytest.approx(ours.cost["total"], rel=1e-2)
+    assert r["t_f"] == pytest.approx(ours.final_time, rel=1e-2)
+    assert r["method"]["intervals"] == 50 and r["tool"] == "rockit"
+    assert r["total_s"] == pytest.approx(r["build_s"] + r["warm_start_s"] + r["solve_s"]) and min(r["build_s"], r["solve_s"]) > 0
+
+
+def _fake_timed(spec_dict, repeats, wall_limit, peer=None):
+    """A row of _timed's shape without solving: rockit 'takes' 3 s, gbr 0.5 s."""
+    total = 0.5 if peer is None else 3.0
+    return {"status": "Solve_Succeeded", "success": True, "iterations": 18, "cost": {"total": 0.077}, "J": 0.077,
+            "build_s": total / 2, "warm_start_s": 0.0, "solve_s": total / 2, "total_s": total, "peak_gb": 0.1, "runs": 1}
+
+
+@pytest.mark.parametrize("available", [True, False])
+def test_bench_fig7_peer_section(available, tmp_path, monkeypatch, capsys):
+    import problems.benchmark as bench
+    import problems.peer as peer
+
+    monkeypatch.setattr(bench, "_timed", _fake_timed)
+    monkeypatch.setattr(peer, "rockit_available", lambda: available)
+    assert main(["bench", "--only", "fig7", "--repeats", "1", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    data = json.loads((tmp_path / "bench.json").read_text())
+    # gbr's own rows keep their shape
+    assert [(r["problem"], r["transcription"]) for r in data["guidance"]] == [("fig7", "collocation"), ("fig7", "multiple-shooting")]
+    assert all("tool" not in r and "rockit_over_gbr" not in r for r in data["guidance"])
+    if available:
+        rows = data["peer"]["rows"]
+        assert [(r["tool"], r["transcription"]) for r in rows] == [("rockit", "collocation"), ("rockit", "multiple-shooting")]
+        assert all(r["rockit_over_gbr"] == pytest.approx(6.0) for r in rows)
+        assert out.count(" rockit ") == 2
+    else:
+        assert "rows" not in data["peer"] and "not installed" in data["peer"]["skipped"]
+        assert 'peer comparison skipped' in out and 'pip install -e ".[peer]"' in out
