@@ -231,14 +231,15 @@ def nlp_derivatives(tr, hessian: bool = True, parallel: int = 1, jit: bool = Fal
 def recommended(problem):
     """``(method, SolverOptions, warm_start)``: the fastest reliable settings found for this kind and size of problem.
 
-    * Guidance: Radau collocation (K = 100, d = 3), IPOPT's defaults, the
-      constant-control fit (unchanged: Figure 7 builds and solves in ~0.4 s).
+    * Guidance: Radau collocation (K = 100, d = 3), the constant-control fit
+      (Figure 7 builds and solves in ~0.4 s).
     * Stabilisation: Radau collocation in second-order form (K = 100, d = 3,
       the first interval graded when agents start close), structured exact
-      derivatives, METIS ordering, ``theta_max_fact = 10`` (IPOPT otherwise
-      accepts first steps that multiply the infeasibility by 1e4 and then
-      crawls), and the constant warm start kappa_c = 0 (one evader) or the
-      barycenter warm start (a herd).
+      derivatives, METIS ordering, and the constant warm start kappa_c = 0
+      (one evader) or the barycenter warm start (a herd).
+
+    IPOPT options that depend on the kind of problem come with every solve
+    (:func:`ocp.solve.problem_defaults`), whatever the settings.
     """
     from .methods import DirectCollocation
     from .problem import StabilizationProblem
@@ -247,8 +248,7 @@ def recommended(problem):
 
     if not isinstance(problem, StabilizationProblem):
         return DirectCollocation(), SolverOptions(), ConstantWarmStart()
-    method = DirectCollocation(100, 3, "radau", "second-order")
-    solver = SolverOptions(options={"theta_max_fact": 10.0})
+    method, solver = DirectCollocation(), SolverOptions()
     if problem.model.n_evaders == 1:
         warm = ConstantWarmStart(0.0, problem.final_time)
     else:

@@ -12,7 +12,7 @@ import numpy as np
 from models import SimulationError, simulate_intervals
 
 from .performance import jit_available, nlp_derivatives, recommended
-from .problem import GuidanceProblem
+from .problem import GuidanceProblem, StabilizationProblem
 from .solution import ACCEPTABLE_STATUS, Solution
 from .warmstart import SolutionWarmStart, interval_averages
 
@@ -242,12 +242,42 @@ def mumps_ordering(n_variables: int) -> int:
     return 5 if n_variables > METIS_ABOVE else 7
 
 
+# The filter's ceiling on infeasibility, theta_max = theta_max_fact * max(1, theta_0): IPOPT's
+# default 1e4 lets the first steps multiply the infeasibility by 1e4 (a driver or an evader
+# pushed through another agent, where the kernels are singular), after which the iterates
+# wander.  Guidance, second-order Radau K = 100 (collocation / multiple shooting iterations,
+# default -> 1): fig9b 37 / 441 -> 37 / 33, fig9a 117 / 592 (a spurious optimum) -> 69 / 82,
+# fig10b > 1000 (or spurious) -> 55 / 35, the others unchanged or fewer.  Stabilisation: 10
+# (1 makes Figure 14's first steps too short).
+THETA_MAX_FACT = {"guidance": 1.0, "stabilization": 10.0}
+
+
+def problem_defaults(problem) -> dict:
+    """IPOPT options gbr sets for this kind of problem (``SolverOptions.options`` override them).
+
+    ``theta_max_fact`` (:data:`THETA_MAX_FACT`); for running-cost guidance (delta_2 = 0), whose
+    optima have J ~ 1e-3, ``obj_scaling_factor`` :data:`RUNNING_COST_OBJECTIVE_SCALE`.
+    """
+    kind = "stabilization" if isinstance(problem, StabilizationProblem) else "guidance"
+    out = {"theta_max_fact": THETA_MAX_FACT[kind]}
+    if kind == "guidance" and getattr(problem, "delta_time", None) == 0:
+        out["obj_scaling_factor"] = RUNNING_COST_OBJECTIVE_SCALE
+    return out
+
+
+# Running-cost optima (delta_2 = 0) have J ~ 1e-3 (0.0017 for Figure 10a): IPOPT's Hessian
+# regularisation (~1e-4.5 per iteration there) swamps the objective's curvature and the iterates
+# creep along a flat valley.  Scaled by 100: fig8a 127 -> 64 iterations, fig9a 278 -> 117,
+# fig10a 211 (Acceptable) -> 37, each to a slightly lower J; by 1000 fig9a ends in a spurious optimum.
+RUNNING_COST_OBJECTIVE_SCALE = 100.0
+
+
 def build_solver(tr, solver: SolverOptions) -> ca.Function:
     """The IPOPT ``nlpsol`` of a transcription, with structured derivatives unless told otherwise."""
     opts = solver.nlpsol_options(tr.problem.model.n_states)
     if "ipopt.mumps_pivot_order" not in opts:
         opts["ipopt.mumps_pivot_order"] = mumps_ordering(tr.nlp["x"].numel())
-    for key, value in MUMPS_DEFAULTS.items():
+    for key, value in {**MUMPS_DEFAULTS, **problem_defaults(tr.problem)}.items():
         opts.setdefault(f"ipopt.{key}", value)
     if solver.derivatives == "structured" and tr.stages:
         jit = bool(solver.jit)

@@ -122,17 +122,45 @@ class ConstantWarmStart(WarmStart):
     kappa_c : float or sequence (one per driver), optional
         When None, found with ``final_time`` by the barycenter fit.
     final_time : float, optional
+    signs : sequence of +1 / -1 (one per driver), optional
+        With a fitted ``kappa_c``: driver j gets ``signs[j] * kappa_c``.  For
+        mirror-symmetric set-ups (Figure 10: one driver above the herd, one
+        below), where the drivers must turn opposite ways; one common
+        ``kappa_c`` turns both the same way and pushes the herd apart.
     """
 
     kappa_c: float | Sequence[float] | None = None
     final_time: float | None = None
+    signs: Sequence[float] | None = None
     kind = "constant"
 
+    def __post_init__(self):
+        if self.signs is not None:
+            if self.kappa_c is not None:
+                raise ValueError("constant warm start: signs apply to a fitted kappa_c; give either kappa_c or signs")
+            if not all(s in (1, -1) for s in self.signs):
+                raise ValueError(f"constant warm start: signs = {list(self.signs)} must each be +1 or -1")
+            object.__setattr__(self, "signs", tuple(int(s) for s in self.signs))
+
     def describe(self):
-        return {"kind": self.kind, "kappa_c": self.kappa_c, "final_time": self.final_time}
+        out = {"kind": self.kind, "kappa_c": self.kappa_c, "final_time": self.final_time}
+        if self.signs is not None:
+            out["signs"] = list(self.signs)
+        return out
+
+    def _pattern(self, model) -> np.ndarray:
+        """Per-driver multipliers of the fitted kappa_c."""
+        if self.signs is None:
+            return np.ones(model.n_drivers)
+        if len(self.signs) != model.n_drivers:
+            raise WarmStartError(f"constant warm start: signs has {len(self.signs)} entries for {model.n_drivers} driver(s); give one per driver")
+        return np.asarray(self.signs, float)
 
     def fit(self, problem) -> tuple[float, float]:
-        """``(kappa_c, t_f)`` that put the barycenter on the target with kappa_p fixed (scan, then IPOPT)."""
+        """``(kappa_c, t_f)`` that put the barycenter on the target with kappa_p fixed (scan, then IPOPT).
+
+        With ``signs``, ``kappa_c`` is the common value c (driver j turns with ``signs[j] * c``).
+        """
         model, x0 = problem.model, problem.x0
         kp_val = problem.controls.pursuit[1]
         lo_c, hi_c = problem.controls.circumvention
@@ -150,8 +178,9 @@ class ConstantWarmStart(WarmStart):
         candidates = np.linspace(lo_c, hi_c, 61) if self.kappa_c is None else [None]
         passes = []  # (distance, time, kappa_c) of each candidate's closest pass
         close = 0.05 * max(1.0, float(np.linalg.norm(target - np.asarray(_barycenter(model, x0[:, None])).ravel())))
+        pattern = self._pattern(model)
         for kc in candidates:
-            kcv = np.full(model.n_drivers, kc) if kc is not None else np.broadcast_to(np.asarray(self.kappa_c, float), (model.n_drivers,))
+            kcv = pattern * kc if kc is not None else np.broadcast_to(np.asarray(self.kappa_c, float), (model.n_drivers,))
             X = np.asarray(roll(x0, kp, kcv, t_hi))
             if not np.all(np.isfinite(X)):
                 continue
@@ -161,7 +190,7 @@ class ConstantWarmStart(WarmStart):
             # that is the short, cheap solution the paper starts from.
             near = np.flatnonzero(dist < close)
             k = int(near[0] + np.argmin(dist[near[0] : near[0] + max(1, n // 20)])) if near.size else int(np.argmin(dist))
-            passes.append((dist[k], times[k], kcv[0]))
+            passes.append((dist[k], times[k], kcv[0] if kc is None else kc))
         near_passes = [p for p in passes if p[0] < close]
         best = min(near_passes, key=lambda p: p[1]) if near_passes else min(passes, default=(np.inf, None, None))
         best = (best[0], best[2], best[1])
@@ -172,7 +201,7 @@ class ConstantWarmStart(WarmStart):
         roll_m = _rollout(model, m)
 
         def miss(p):
-            kcv = ca.repmat(p[0], model.n_drivers, 1) if self.kappa_c is None else ca.DM(np.broadcast_to(np.asarray(self.kappa_c, float), (model.n_drivers,)))
+            kcv = ca.DM(pattern) * p[0] if self.kappa_c is None else ca.DM(np.broadcast_to(np.asarray(self.kappa_c, float), (model.n_drivers,)))
             X = roll_m(x0, kp, kcv, p[1])
             return ca.sumsqr(_barycenter(model, X[:, -1]) - target)
 
@@ -193,6 +222,8 @@ class ConstantWarmStart(WarmStart):
             kc, tf = self.fit(problem)
         if self.final_time is not None:
             tf = float(self.final_time)
+        if self.signs is not None:
+            kc = tuple(float(v) for v in self._pattern(model) * kc)
         return _final_time_in_bounds(problem, tf, "constant warm start"), ConstantSchedule(kp_val, kc)
 
 

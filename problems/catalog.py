@@ -18,8 +18,9 @@ problem's description):
 * ``fig9a``/``fig9b``: the warm start is a hand guess, kappa_c = -1.5 (driver 1)
   and +1.5 (driver 2) on [0, 4], then 0 until t = 10.58, kappa_p = 1; simulated,
   it brings the evader within 3e-4 of (0, -3).
-* ``fig10a``/``fig10b``: the warm start is pure pursuit (kappa_c = 0, t_f fitted);
-  the set-up is symmetric about the x axis and the target lies straight ahead.
+* ``fig10a``/``fig10b``: the warm start is a mirrored constant kappa_c (``signs = [1, -1]``:
+  -c for the upper driver, +c for the lower, c and t_f fitted); the set-up is symmetric about
+  the x axis and the target lies straight ahead.
 * ``fig11``...``fig13``: the warm start is constant, kappa_p = 1, kappa_c = 0 over
   the whole horizon (the paper: "constant controls which steer the evader in the
   direction toward (1,1)").  ``fig14``, ``fig15``: the optimal controls of the
@@ -90,9 +91,9 @@ def _guidance(target, delta_running, delta_time, bounds):
 
 
 def _stabilization(target, delta, final_time, herd=False, intervals=100):
-    # The settings of ocp.performance.recommended: second-order Radau collocation (K = 100) and
-    # theta_max_fact = 10 (without it IPOPT accepts first steps that multiply the infeasibility by
-    # 1e4 and then crawls); one evader starts from kappa_c = 0, a herd from its barycenter's solution.
+    # The settings of ocp.performance.recommended (IPOPT's theta_max_fact = 10 comes with every
+    # stabilisation solve, ocp.solve.problem_defaults): second-order Radau collocation (K = 100);
+    # one evader starts from kappa_c = 0, a herd from its barycenter's solution.
     # The 60-s horizons of Figures 11 and 12 take K = 200 (h = 0.3): at K = 100 the largest local
     # error of an interval is 2e-3 on Figure 12, at K = 200 3.3e-4.
     warm = {"kind": "barycenter", "intervals": 25, "kappa_c": 0.0} if herd else {"kind": "constant", "kappa_c": 0.0, "final_time": final_time}
@@ -101,7 +102,6 @@ def _stabilization(target, delta, final_time, herd=False, intervals=100):
         "horizon": {"final_time": final_time},
         "warm_start": warm,
         "method": {"transcription": "collocation", "intervals": intervals, "degree": 3, "form": "second-order"},
-        "solver": {"options": {"theta_max_fact": 10.0}},
     }
 
 
@@ -223,10 +223,17 @@ def _two_by_two(variant):
     what = ("running cost", "(0.01, 0)", "running-cost") if variant == "a" else ("minimum time", "(0.01, 0.1)", "min-time")
     d = _doc(f"two-by-two-{what[2]}", alias,
              f"simus7 ({what[0]}): 2x2, u_d = (-4, +-3), u_e = (-2, +-0.5), target (2, 0) (the caption's; the text says (0, 0)), "
-             f"delta = {what[1]}, t_f free in [0.5, 15]; warm start pure pursuit (kappa_c = 0, t_f fitted); pictures only",
+             f"delta = {what[1]}, t_f free in [0.5, 15]; warm start: mirrored constant kappa_c (-c for the upper driver, +c for the "
+             f"lower, c and t_f fitted); pictures only",
              [[-4.0, 3.0], [-4.0, -3.0]], [[-2.0, 0.5], [-2.0, -0.5]])
     d |= _guidance([2.0, 0.0], 0.01, 0.0 if variant == "a" else 0.1, [0.5, 15.0])
-    d["warm_start"] = {"kind": "constant", "kappa_c": 0.0}
+    # Pure pursuit (kappa_c = 0) puts the drivers between the evaders and splits the herd (its
+    # barycenter stops at x = 0.63); a common kappa_c turns both drivers the same way.  Mirrored
+    # kappa_c = -c, +c (c = 0.18, t_f = 10.85 by the fit) gathers the evaders and lands them on the target.
+    d["warm_start"] = {"kind": "constant", "signs": [1, -1]}
+    # (The evaders merge, 1.0 apart -> a bounce at 0.06 -> 0.1, where the short-range repulsion
+    # ~ 1/r^3 is singular: IPOPT's default theta_max_fact let it wander for > 1000 iterations; gbr's
+    # guidance default, ocp.solve.THETA_MAX_FACT, keeps it near the dynamics.)
     return d
 
 

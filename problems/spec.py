@@ -77,7 +77,8 @@ Top level (before any table)::
 
     kind = "constant"            # default; "off-bang-off", "piecewise", "feedback", "solution", "barycenter", "none"
     # constant:     kappa_c (one number or one per driver), final_time -- each optional: what is not
-    #               given is fitted so that the barycenter lands on the target
+    #               given is fitted so that the barycenter lands on the target; signs = [1, -1] (one
+    #               +1/-1 per driver, with a fitted kappa_c): driver j gets signs[j] * kappa_c
     # off-bang-off: t_on = 2.0 (>= 0), kappa_c = 1.0 (the value while on), t_off, final_time
     #               (t_on <= t_off <= final_time; t_off and final_time fitted when not given)
     # piecewise:    times = [0, t1, ..., tK] (K+1 increasing values from 0; the final time is tK),
@@ -190,7 +191,7 @@ OBJECTIVE_KEYS = {
 HORIZON_KEYS = ("final_time", "bounds")
 CONTROL_KEYS = ("pursuit", "circumvention")
 WARM_START_KEYS = {
-    "constant": ("kind", "kappa_c", "final_time"),
+    "constant": ("kind", "kappa_c", "final_time", "signs"),
     "off-bang-off": ("kind", "t_on", "kappa_c", "t_off", "final_time"),
     "piecewise": ("kind", "times", "kappa_p", "kappa_c"),
     "feedback": ("kind", "gain", "release", "final_time"),
@@ -654,6 +655,13 @@ def _check_warm_start(raw, n_drivers, bounds, model, controls, warnings) -> dict
         if "final_time" in raw:
             out["final_time"] = _positive(raw["final_time"], "warm_start.final_time")
             _check_in_bounds(out["final_time"], "warm_start.final_time", bounds)
+        if "signs" in raw:
+            if "kappa_c" in raw:
+                raise _Invalid("warm_start.signs", "warm_start.signs multiply a fitted kappa_c; remove kappa_c (or signs)")
+            signs = _list(raw["signs"], "warm_start.signs", f"[{n_drivers} values of +1 or -1] (one per driver)")
+            if len(signs) != n_drivers or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and x in (1, -1) for x in signs):
+                _fail("warm_start.signs", f"give {n_drivers} values of +1 or -1 (one per driver)", raw["signs"])
+            out["signs"] = [int(x) for x in signs]
     elif kind == "off-bang-off":
         out["t_on"] = _nonneg(raw.get("t_on", 2.0), "warm_start.t_on")
         out["kappa_c"] = _num(raw.get("kappa_c", 1.0), "warm_start.kappa_c")
@@ -1011,7 +1019,8 @@ class ProblemSpec:
         kind = w["kind"]
         if kind == "constant":
             kc = w.get("kappa_c")
-            return ConstantWarmStart(tuple(kc) if isinstance(kc, list) else kc, w.get("final_time"))
+            signs = w.get("signs")
+            return ConstantWarmStart(tuple(kc) if isinstance(kc, list) else kc, w.get("final_time"), None if signs is None else tuple(signs))
         if kind == "off-bang-off":
             return OffBangOffWarmStart(w["t_on"], w["kappa_c"], w.get("t_off"), w.get("final_time"))
         if kind == "piecewise":

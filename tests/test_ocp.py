@@ -92,7 +92,56 @@ def test_fig8b_two_drivers_minimum_time():
     assert sol.verification["max_position_error"] < 1e-4
 
 
+def test_fig10_two_by_two_converges_with_both_transcriptions():
+    # Two evaders that merge (a bounce at ~0.06 against the 1/r^3 short-range repulsion): from the
+    # mirrored constant warm start and gbr's guidance default theta_max_fact = 1 both transcriptions
+    # converge, to a solution the adaptive integrator reproduces, and agree on J.
+    from problems import catalog
+
+    sols = {}
+    for transcription in ("collocation", "multiple-shooting"):
+        spec = catalog.get("fig10b", {"transcription": transcription})
+        sol = solve(spec.problem(), spec.method(), spec.warm_start(), spec.solver(max_iter=300))
+        assert sol.status == "Solve_Succeeded", transcription
+        assert sol.verification["max_position_error"] < 1e-4 and sol.verification["max_interval_error"] < 1e-4
+        assert sol.warm_start["signs"] == [1, -1]
+        sols[transcription] = sol
+    a, b = sols["collocation"].cost["total"], sols["multiple-shooting"].cost["total"]
+    assert abs(a - b) / b < 0.01
+    assert 0.5 < sols["collocation"].final_time < 15.0  # minimum time: not at a bound
+
+
+def test_problem_defaults_by_kind():
+    from ocp.solve import RUNNING_COST_OBJECTIVE_SCALE, THETA_MAX_FACT, problem_defaults
+    from ocp import StabilizationProblem
+
+    assert problem_defaults(fig7()) == {"theta_max_fact": THETA_MAX_FACT["guidance"]}
+    running = GuidanceProblem(ONE, X0, [-1.0, 1.0], 0.001, 0.0, Horizon(None, (0.5, 12.0)))
+    assert problem_defaults(running)["obj_scaling_factor"] == RUNNING_COST_OBJECTIVE_SCALE
+    stab = StabilizationProblem(ONE, X0, [1.0, 1.0], 10.0, 0.01, 0.01)
+    assert problem_defaults(stab) == {"theta_max_fact": THETA_MAX_FACT["stabilization"]}
+
+
 # --------------------------------------------------------------------------- warm starts
+
+
+def test_mirrored_constant_warm_start_lands_the_barycenter():
+    from problems import catalog
+
+    p = catalog.get("fig10b").problem()
+    tf, schedule = ConstantWarmStart(signs=(1, -1)).initial(p)
+    kc = np.asarray(schedule.kappa_c)
+    assert kc[0] == -kc[1] and kc[0] != 0
+    tr = simulate(p.model, p.x0, schedule, tf)
+    assert np.linalg.norm(tr.barycenter()[-1] - p.target) < 1e-3
+    with pytest.raises(ValueError, match="signs apply to a fitted kappa_c"):
+        ConstantWarmStart(kappa_c=0.1, signs=(1, -1))
+    with pytest.raises(ValueError, match="must each be"):
+        ConstantWarmStart(signs=(1, 0))
+    from ocp.warmstart import WarmStartError
+
+    with pytest.raises(WarmStartError, match="one per driver"):
+        ConstantWarmStart(signs=(1,)).fit(p)
 
 
 def test_constant_warm_start_fit_matches_the_paper():

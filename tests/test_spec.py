@@ -165,6 +165,9 @@ BAD = [
     (with_(base(), "warm_start", {"kind": "piecewise", "times": [1.0, 5.0], "kappa_p": [1.0], "kappa_c": [0.0]}), r"warm_start\.times.*must start at 0"),
     (with_(base(), "warm_start", {"kind": "piecewise", "times": [0.0, 5.0, 5.0], "kappa_p": [1.0, 1.0], "kappa_c": [0.0, 0.0]}), r"warm_start\.times.*strictly increasing"),
     (with_(base(), "warm_start.kappa_c", [1.0, 2.0]), r"warm_start\.kappa_c = \[1\.0, 2\.0\] has 2 values; give one number or 1"),
+    (with_(base(), "warm_start", {"kind": "constant", "signs": [1, -1]}), r"warm_start\.signs = \[1, -1\] give 1 values of \+1 or -1"),
+    (with_(base(), "warm_start", {"kind": "constant", "signs": [0.5]}), r"warm_start\.signs = \[0\.5\] give 1 values of \+1 or -1"),
+    (with_(base(), "warm_start", {"kind": "constant", "signs": [1], "kappa_c": 0.5}), r"warm_start\.signs multiply a fitted kappa_c; remove kappa_c"),
     (with_(base(), "schedule", dict(SCHEDULE, t_off=1.0)), r"schedule\.t_off = 1\.0 is before schedule\.t_on"),
     (with_(base(), "schedule", dict(SCHEDULE, t_off=20.0)), r"schedule\.t_off = 20\.0 is after schedule\.final_time"),
     (with_(base(), "schedule", {"kind": "constant"}), r"schedule\.final_time is missing"),
@@ -324,6 +327,8 @@ def test_warm_start_kinds(tmp_path):
     for table, cls in kinds.values():
         ws = from_dict(with_(doc, "warm_start", table)).warm_start()
         assert isinstance(ws, cls)
+    ws = from_dict(with_(doc, "warm_start", {"kind": "constant", "signs": [-1]})).warm_start()
+    assert isinstance(ws, ConstantWarmStart) and ws.signs == (-1,) and ws.kappa_c is None
     ws = from_dict(with_(doc, "warm_start", kinds["feedback"][0])).warm_start()
     assert ws.release == (0.3, 0.27) and ws.gain == 2.0
     obo = from_dict(with_(doc, "warm_start", {"kind": "off-bang-off"})).warm_start()
