@@ -200,7 +200,7 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
         warnings=notes,
         warm_start=warm_start.describe() | {"final_time_used": float(tf0)},
         raw={"w": w, "lam_g": np.asarray(result["lam_g"]).ravel(), "lam_x": np.asarray(result["lam_x"]).ravel(), "timing": timing,
-             "solver": solver.describe(), "n_variables": int(w.size), "n_constraints": int(tr.lbg.size)},
+             "solver": solver.describe() | {"ipopt_defaults": problem_defaults(problem)}, "n_variables": int(w.size), "n_constraints": int(tr.lbg.size)},
     )
     t0 = time.perf_counter()
     sol.verification = verify(sol)

@@ -69,6 +69,7 @@ def solution_summary(sol, name: str, paper: dict | None = None) -> dict:
         "success": bool(sol.success),
         "status": sol.status,
         "method": sol.method.describe(),
+        "solver": sol.raw.get("solver", {}),
         "final_time": sol.final_time,
         "cost": dict(sol.cost),
         "running_unweighted": sol.running_unweighted,
