@@ -169,6 +169,8 @@ class ConstantWarmStart(WarmStart):
         t_lo, t_hi = problem.horizon.bounds
         if not problem.horizon.free:
             t_lo = t_hi = problem.horizon.final_time
+        if self.final_time is not None:  # kappa_c for this final time, not the first pass's
+            t_lo = t_hi = float(self.final_time)
         n = max(50, int(_STEPS_PER_TIME * t_hi))
         roll = _rollout(model, n)
         kp = np.full(model.n_drivers, kp_val)
@@ -216,8 +218,8 @@ class ConstantWarmStart(WarmStart):
         kp_val = problem.controls.pursuit[1]
         if self.kappa_c is not None and self.final_time is not None:
             kc, tf = self.kappa_c, float(self.final_time)
-        elif self.kappa_c is None and self.final_time is not None and not problem.horizon.free:
-            kc, tf = self.fit(problem)[0], problem.horizon.final_time
+        elif self.kappa_c is None and self.final_time is not None:
+            kc, tf = self.fit(problem)[0], float(self.final_time)
         else:
             kc, tf = self.fit(problem)
         if self.final_time is not None:

@@ -77,7 +77,8 @@ Top level (before any table)::
 
     kind = "constant"            # default; "off-bang-off", "piecewise", "feedback", "solution", "barycenter", "none"
     # constant:     kappa_c (one number or one per driver), final_time -- each optional: what is not
-    #               given is fitted so that the barycenter lands on the target; signs = [1, -1] (one
+    #               given is fitted so that the barycenter lands on the target (with final_time given:
+    #               the kappa_c that brings it closest at that time); signs = [1, -1] (one
     #               +1/-1 per driver, with a fitted kappa_c): driver j gets signs[j] * kappa_c
     # off-bang-off: t_on = 2.0 (>= 0), kappa_c = 1.0 (the value while on), t_off, final_time
     #               (t_on <= t_off <= final_time; t_off and final_time fitted when not given)

@@ -125,6 +125,23 @@ def test_problem_defaults_by_kind():
 # --------------------------------------------------------------------------- warm starts
 
 
+def test_constant_warm_start_fits_kappa_c_for_a_given_final_time():
+    # A free horizon with the final time given: kappa_c is fitted for that time (the least miss at
+    # t = 10; one constant cannot land a 2-D target at a given time), not taken from the first pass.
+    p = fig7()
+    tf, schedule = ConstantWarmStart(final_time=10.0).initial(p)
+    assert tf == 10.0
+    first_pass_kc, first_pass_tf = ConstantWarmStart().fit(p)
+    assert abs(first_pass_tf - 8.555) < 0.01 and abs(schedule.kappa_c - first_pass_kc) > 0.05
+
+    def miss_at_10(kc):
+        tr = simulate(p.model, p.x0, PiecewiseSchedule([0.0, 10.0], [[1.0]], [[kc]]), 10.0)
+        return np.linalg.norm(tr.barycenter()[-1] - p.target)
+
+    assert miss_at_10(schedule.kappa_c) < 0.9 * miss_at_10(first_pass_kc)
+    assert miss_at_10(schedule.kappa_c) <= min(miss_at_10(schedule.kappa_c + d) for d in (-0.02, 0.02))
+
+
 def test_mirrored_constant_warm_start_lands_the_barycenter():
     from problems import catalog
 
