@@ -152,6 +152,7 @@ class Transcription:
     term_weights: np.ndarray = field(default=None)
     start_grading: int = 0
     extra_times: object = None  # final_time -> more times at which fill_states reads states
+    ipopt_added: dict = field(default_factory=dict)  # the IPOPT options gbr added (set by ocp.solve.build_solver)
 
 
     @property

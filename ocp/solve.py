@@ -200,7 +200,7 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
         warnings=notes,
         warm_start=warm_start.describe() | {"final_time_used": float(tf0)},
         raw={"w": w, "lam_g": np.asarray(result["lam_g"]).ravel(), "lam_x": np.asarray(result["lam_x"]).ravel(), "timing": timing,
-             "solver": solver.describe() | {"ipopt_defaults": problem_defaults(problem)}, "n_variables": int(w.size), "n_constraints": int(tr.lbg.size)},
+             "solver": solver.describe() | {"ipopt_defaults": dict(tr.ipopt_added)}, "n_variables": int(w.size), "n_constraints": int(tr.lbg.size)},
     )
     t0 = time.perf_counter()
     sol.verification = verify(sol)
@@ -246,9 +246,12 @@ def mumps_ordering(n_variables: int) -> int:
 # default 1e4 lets the first steps multiply the infeasibility by 1e4 (a driver or an evader
 # pushed through another agent, where the kernels are singular), after which the iterates
 # wander.  Guidance, second-order Radau K = 100 (collocation / multiple shooting iterations,
-# default -> 1): fig9b 37 / 441 -> 37 / 33, fig9a 117 / 592 (a spurious optimum) -> 69 / 82,
-# fig10b > 1000 (or spurious) -> 55 / 35, the others unchanged or fewer.  Stabilisation: 10
-# (1 makes Figure 14's first steps too short).
+# default -> 1, with the objective scaling below): fig9b 37 / 441 -> 37 / 33, fig9a 117 / 592
+# (a spurious optimum) -> 69 / 82, fig10b > 1000 (or spurious) -> 55 / 35, fig7 18 / 17 -> 15 / 17,
+# fig8b 36 / 27 -> 41 / 31; but fig8a 64 / 63 -> 133 / 116 (to a J lower by 3e-4 relative; with
+# theta_max_fact = 10: 70 / 63, but fig10a then stops at an acceptable level and fig9b by multiple
+# shooting takes 66).  Kept at 1: with it every guidance problem of the paper ends in
+# Solve_Succeeded.  Stabilisation: 10 (1 makes Figure 14's first steps too short).
 THETA_MAX_FACT = {"guidance": 1.0, "stabilization": 10.0}
 
 
@@ -267,18 +270,28 @@ def problem_defaults(problem) -> dict:
 
 # Running-cost optima (delta_2 = 0) have J ~ 1e-3 (0.0017 for Figure 10a): IPOPT's Hessian
 # regularisation (~1e-4.5 per iteration there) swamps the objective's curvature and the iterates
-# creep along a flat valley.  Scaled by 100: fig8a 127 -> 64 iterations, fig9a 278 -> 117,
-# fig10a 211 (Acceptable) -> 37, each to a slightly lower J; by 1000 fig9a ends in a spurious optimum.
+# creep along a flat valley.  Scaled by 100 (with IPOPT's default theta_max_fact): fig8a 127 -> 64 iterations,
+# fig9a 278 -> 117, each to a slightly lower J; with theta_max_fact = 1 fig10a 211 (Acceptable) -> 37.
+# By 1000 fig9a ends in a spurious optimum.
 RUNNING_COST_OBJECTIVE_SCALE = 100.0
 
 
+def solver_options(problem, n_variables: int, solver: SolverOptions) -> tuple[dict, dict]:
+    """``(nlpsol options, the IPOPT options gbr added)``: ``solver``'s own, then gbr's defaults where
+    ``solver.options`` gives none (the MUMPS ordering by size, :data:`MUMPS_DEFAULTS`, :func:`problem_defaults`)."""
+    opts = solver.nlpsol_options(problem.model.n_states)
+    defaults = {"mumps_pivot_order": mumps_ordering(n_variables), **MUMPS_DEFAULTS, **problem_defaults(problem)}
+    added = {key: value for key, value in defaults.items() if f"ipopt.{key}" not in opts}
+    opts.update({f"ipopt.{key}": value for key, value in added.items()})
+    return opts, added
+
+
 def build_solver(tr, solver: SolverOptions) -> ca.Function:
-    """The IPOPT ``nlpsol`` of a transcription, with structured derivatives unless told otherwise."""
-    opts = solver.nlpsol_options(tr.problem.model.n_states)
-    if "ipopt.mumps_pivot_order" not in opts:
-        opts["ipopt.mumps_pivot_order"] = mumps_ordering(tr.nlp["x"].numel())
-    for key, value in {**MUMPS_DEFAULTS, **problem_defaults(tr.problem)}.items():
-        opts.setdefault(f"ipopt.{key}", value)
+    """The IPOPT ``nlpsol`` of a transcription, with structured derivatives unless told otherwise.
+
+    The IPOPT options gbr added are kept in ``tr.ipopt_added`` (summary.json's ``solver.ipopt_defaults``).
+    """
+    opts, tr.ipopt_added = solver_options(tr.problem, tr.nlp["x"].numel(), solver)
     if solver.derivatives == "structured" and tr.stages:
         jit = bool(solver.jit)
         if jit and not jit_available():

@@ -166,10 +166,16 @@ class ConstantWarmStart(WarmStart):
         lo_c, hi_c = problem.controls.circumvention
         bound = 0.98 * stability_bound(model, kp_val)
         lo_c, hi_c = max(lo_c, -bound), min(hi_c, bound)
+        if self.kappa_c is None and -1 in self._pattern(model):
+            # Driver j gets signs[j] * c: every one of them must lie within the bounds.
+            lo_c, hi_c = max(lo_c, -hi_c), min(hi_c, -lo_c)  # [-a, a]
+            if hi_c <= 0:
+                raise WarmStartError("constant warm start: with signs of both kinds, c and -c must both lie within "
+                                     f"controls.circumvention {list(problem.controls.circumvention)}; widen the bounds about 0 or drop signs")
         t_lo, t_hi = problem.horizon.bounds
         if not problem.horizon.free:
             t_lo = t_hi = problem.horizon.final_time
-        if self.final_time is not None:  # kappa_c for this final time, not the first pass's
+        if self.final_time is not None and problem.horizon.free:  # kappa_c for this final time, not the first pass's
             t_lo = t_hi = float(self.final_time)
         n = max(50, int(_STEPS_PER_TIME * t_hi))
         roll = _rollout(model, n)
@@ -219,7 +225,7 @@ class ConstantWarmStart(WarmStart):
         if self.kappa_c is not None and self.final_time is not None:
             kc, tf = self.kappa_c, float(self.final_time)
         elif self.kappa_c is None and self.final_time is not None:
-            kc, tf = self.fit(problem)[0], float(self.final_time)
+            kc, tf = self.fit(problem)[0], float(self.final_time)  # a fixed horizon's own t_f wins below
         else:
             kc, tf = self.fit(problem)
         if self.final_time is not None:

@@ -362,7 +362,8 @@ def main(args) -> int:
         for key in ("guidance", "stabilization"):
             ran = {(r["problem"], r.get("transcription")) for r in result[key]}
             result[key] = [r for r in old.get(key, []) if (r["problem"], r.get("transcription")) not in ran] + result[key]
-        if "peer" not in result and "peer" in old:  # fig7 not run this time: its comparison stands
+        # fig7 not run this time, or rockit not installed now: an earlier measured comparison stands.
+        if "peer" in old and "rows" in old["peer"] and "rows" not in result.get("peer", {}):
             result["peer"] = old["peer"]
     write_json(path, result)
     print(f"wrote {path}")

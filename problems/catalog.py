@@ -18,7 +18,7 @@ problem's description):
 * ``fig9a``/``fig9b``: the warm start is a hand guess, kappa_c = -1.5 (driver 1)
   and +1.5 (driver 2) on [0, 4], then 0 until t = 10.58, kappa_p = 1; simulated,
   it brings the evader within 3e-4 of (0, -3).
-* ``fig10a``/``fig10b``: the warm start is a mirrored constant kappa_c (``signs = [1, -1]``:
+* ``fig10a``/``fig10b``: the warm start is a mirrored constant kappa_c (``signs = [-1, 1]``:
   -c for the upper driver, +c for the lower, c and t_f fitted); the set-up is symmetric about
   the x axis and the target lies straight ahead.
 * ``fig11``...``fig13``: the warm start is constant, kappa_p = 1, kappa_c = 0 over
@@ -230,7 +230,7 @@ def _two_by_two(variant):
     # Pure pursuit (kappa_c = 0) puts the drivers between the evaders and splits the herd (its
     # barycenter stops at x = 0.63); a common kappa_c turns both drivers the same way.  Mirrored
     # kappa_c = -c, +c (c = 0.18, t_f = 10.85 by the fit) gathers the evaders and lands them on the target.
-    d["warm_start"] = {"kind": "constant", "signs": [1, -1]}
+    d["warm_start"] = {"kind": "constant", "signs": [-1, 1]}
     # (The evaders merge, 1.0 apart -> a bounce at 0.06 -> 0.1, where the short-range repulsion
     # ~ 1/r^3 is singular: IPOPT's default theta_max_fact let it wander for > 1000 iterations; gbr's
     # guidance default, ocp.solve.THETA_MAX_FACT, keeps it near the dynamics.)

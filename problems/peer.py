@@ -13,7 +13,7 @@ dynamics are the same expression; the transcriptions are rockit's
 ``DirectCollocation`` (Radau, the spec's degree and K, rockit's first-order form,
 which has the same discrete solution as gbr's second-order one) and
 ``MultipleShooting`` (``intg='rk'``, rockit's RK4, with the spec's substeps as ``M``).
-IPOPT gets gbr's options (tol, max_iter, quiet, gbr's MUMPS settings).
+IPOPT gets gbr's options (tol, max_iter, quiet, gbr's MUMPS settings and theta_max_fact).
 
 The initial guess is gbr's own warm start (:class:`ocp.warmstart.ConstantWarmStart`:
 kappa_p at its upper bound, the fitted constant kappa_c and t_f), its states
@@ -47,20 +47,17 @@ def rockit_available() -> bool:
 
 
 def _ipopt_options(spec, n_variables: int) -> dict:
-    """The IPOPT options gbr's own fig7 solve uses: tol, max_iter, quiet, and gbr's MUMPS settings.
+    """The IPOPT options gbr's own fig7 solve uses (:func:`ocp.solve.solver_options`: tol, max_iter,
+    quiet, the MUMPS settings, ``theta_max_fact``), so that both tools run the same IPOPT.
 
     The MUMPS settings matter more to rockit than to gbr: with IPOPT's own MUMPS scaling,
-    rockit's collocation took 313 iterations (13.6 s of solve) instead of 19; its multiple
-    shooting the same 17.
+    rockit's collocation took 313 iterations (13.6 s of solve) instead of 19.
     """
-    from ocp.solve import MUMPS_DEFAULTS, mumps_ordering
+    from ocp.solve import solver_options
 
-    opts = spec.solver().nlpsol_options(spec.problem().model.n_states)
+    opts = solver_options(spec.problem(), n_variables, spec.solver())[0]
     opts.pop("expand", None)  # gbr's expand flag is for its own graph; rockit's default is kept
     opts["record_time"] = True  # the nlpsol call's own wall time (t_wall_total), to time the solve apart from the build
-    opts["ipopt.mumps_pivot_order"] = mumps_ordering(n_variables)
-    for key, value in MUMPS_DEFAULTS.items():
-        opts[f"ipopt.{key}"] = value
     return opts
 
 

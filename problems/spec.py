@@ -660,8 +660,10 @@ def _check_warm_start(raw, n_drivers, bounds, model, controls, warnings) -> dict
             if "kappa_c" in raw:
                 raise _Invalid("warm_start.signs", "warm_start.signs multiply a fitted kappa_c; remove kappa_c (or signs)")
             signs = _list(raw["signs"], "warm_start.signs", f"[{n_drivers} values of +1 or -1] (one per driver)")
-            if len(signs) != n_drivers or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and x in (1, -1) for x in signs):
-                _fail("warm_start.signs", f"give {n_drivers} values of +1 or -1 (one per driver)", raw["signs"])
+            if len(signs) != n_drivers:
+                _fail("warm_start.signs", f"has {len(signs)} values; give {n_drivers} (+1 or -1, one per driver)", raw["signs"])
+            if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and x in (1, -1) for x in signs):
+                _fail("warm_start.signs", "must each be +1 or -1 (one per driver)", raw["signs"])
             out["signs"] = [int(x) for x in signs]
     elif kind == "off-bang-off":
         out["t_on"] = _nonneg(raw.get("t_on", 2.0), "warm_start.t_on")

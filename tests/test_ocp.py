@@ -104,11 +104,24 @@ def test_fig10_two_by_two_converges_with_both_transcriptions():
         sol = solve(spec.problem(), spec.method(), spec.warm_start(), spec.solver(max_iter=300))
         assert sol.status == "Solve_Succeeded", transcription
         assert sol.verification["max_position_error"] < 1e-4 and sol.verification["max_interval_error"] < 1e-4
-        assert sol.warm_start["signs"] == [1, -1]
+        assert sol.warm_start["signs"] == [-1, 1]
         sols[transcription] = sol
     a, b = sols["collocation"].cost["total"], sols["multiple-shooting"].cost["total"]
     assert abs(a - b) / b < 0.01
     assert 0.5 < sols["collocation"].final_time < 15.0  # minimum time: not at a bound
+
+
+def test_the_users_ipopt_options_override_gbrs_defaults():
+    from ocp.solve import solver_options
+
+    opts, added = solver_options(fig7(), 3000, SolverOptions())
+    assert opts["ipopt.theta_max_fact"] == 1.0 and added["theta_max_fact"] == 1.0 and added["mumps_scaling"] == 0
+    opts, added = solver_options(fig7(), 3000, SolverOptions(options={"theta_max_fact": 1e4, "ipopt.mumps_scaling": 77}))
+    assert opts["ipopt.theta_max_fact"] == 1e4 and opts["ipopt.mumps_scaling"] == 77
+    assert "theta_max_fact" not in added and "mumps_scaling" not in added and added["mumps_pivot_order"] == 7
+    # What summary.json records is what the solve used.
+    sol = solve(fig7(), DirectCollocation(20), solver=SolverOptions(max_iter=2, options={"theta_max_fact": 1e4}))
+    assert "theta_max_fact" not in sol.raw["solver"]["ipopt_defaults"] and sol.raw["solver"]["options"] == {"theta_max_fact": 1e4}
 
 
 def test_problem_defaults_by_kind():
@@ -143,20 +156,33 @@ def test_constant_warm_start_fits_kappa_c_for_a_given_final_time():
 
 
 def test_mirrored_constant_warm_start_lands_the_barycenter():
+    from ocp.warmstart import WarmStartError
     from problems import catalog
 
     p = catalog.get("fig10b").problem()
-    tf, schedule = ConstantWarmStart(signs=(1, -1)).initial(p)
+    tf, schedule = ConstantWarmStart(signs=(-1, 1)).initial(p)
     kc = np.asarray(schedule.kappa_c)
-    assert kc[0] == -kc[1] and kc[0] != 0
+    assert kc[0] == -kc[1] and kc[0] < 0  # the upper driver turns clockwise, the lower one anticlockwise
     tr = simulate(p.model, p.x0, schedule, tf)
     assert np.linalg.norm(tr.barycenter()[-1] - p.target) < 1e-3
+    # The other spelling of the same pattern gives the same controls.
+    tf2, schedule2 = ConstantWarmStart(signs=(1, -1)).initial(p)
+    assert tf2 == pytest.approx(tf) and np.allclose(schedule2.kappa_c, kc)
+    # Asymmetric bounds: every driver's signs[j] * c stays within them.
+    from dataclasses import replace
+
+    from ocp.problem import ControlBounds
+
+    narrow = replace(p, controls=ControlBounds(circumvention=(-1.0, 0.15)))
+    kc_n = np.asarray(ConstantWarmStart(signs=(-1, 1)).initial(narrow)[1].kappa_c)
+    assert np.all(kc_n >= -1.0) and np.all(kc_n <= 0.15)
+    one_sided = replace(p, controls=ControlBounds(circumvention=(0.0, 5.0)))
+    with pytest.raises(WarmStartError, match="c and -c must both lie within controls.circumvention"):
+        ConstantWarmStart(signs=(-1, 1)).initial(one_sided)
     with pytest.raises(ValueError, match="signs apply to a fitted kappa_c"):
         ConstantWarmStart(kappa_c=0.1, signs=(1, -1))
     with pytest.raises(ValueError, match="must each be"):
         ConstantWarmStart(signs=(1, 0))
-    from ocp.warmstart import WarmStartError
-
     with pytest.raises(WarmStartError, match="one per driver"):
         ConstantWarmStart(signs=(1,)).fit(p)
 
