@@ -96,6 +96,10 @@ class StateLayout:
         """Every agent's position, drivers first: (..., M + N, 2)."""
         return self._agents(x)[..., :, 0:2]
 
+    def position_gap(self, a: np.ndarray, b: np.ndarray) -> float:
+        """Largest distance between any agent's position in states ``a`` and in states ``b``."""
+        return float(np.max(np.linalg.norm(self.positions(a) - self.positions(b), axis=-1)))
+
     def position_rows(self) -> np.ndarray:
         """Indices of the position entries in the state, agent by agent (x then y)."""
         return np.concatenate([np.arange(self.n_states)[self.position(a)] for a in range(self.n_agents)])

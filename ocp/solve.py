@@ -12,7 +12,7 @@ import numpy as np
 from models import SimulationError, simulate_intervals
 
 from .performance import jit_available, nlp_derivatives, recommended
-from .problem import GuidanceProblem, StabilizationProblem
+from .problem import GuidanceProblem
 from .solution import ACCEPTABLE_STATUS, Solution
 from .warmstart import SolutionWarmStart, interval_averages
 
@@ -261,9 +261,8 @@ def problem_defaults(problem) -> dict:
     ``theta_max_fact`` (:data:`THETA_MAX_FACT`); for running-cost guidance (delta_2 = 0), whose
     optima have J ~ 1e-3, ``obj_scaling_factor`` :data:`RUNNING_COST_OBJECTIVE_SCALE`.
     """
-    kind = "stabilization" if isinstance(problem, StabilizationProblem) else "guidance"
-    out = {"theta_max_fact": THETA_MAX_FACT[kind]}
-    if kind == "guidance" and getattr(problem, "delta_time", None) == 0:
+    out = {"theta_max_fact": THETA_MAX_FACT[problem.kind]}
+    if problem.kind == "guidance" and problem.delta_time == 0:
         out["obj_scaling_factor"] = RUNNING_COST_OBJECTIVE_SCALE
     return out
 
@@ -364,13 +363,8 @@ def verify(sol: Solution) -> dict:
     except SimulationError as exc:
         return {"max_position_error": float("inf"), "max_interval_error": float("inf"), "error": str(exc)}
     L = sol.layout
-    return {"max_position_error": _position_gap(L, sol.states, traj.states), "final_position_error": _position_gap(L, sol.states[-1], traj.states[-1]),
+    return {"max_position_error": L.position_gap(sol.states, traj.states), "final_position_error": L.position_gap(sol.states[-1], traj.states[-1]),
             "max_interval_error": _interval_error(sol), "integrator": "cvodes"}
-
-
-def _position_gap(layout, a, b) -> float:
-    """Largest distance between any agent's position in states ``a`` and in states ``b``."""
-    return float(np.max(np.linalg.norm(layout.positions(a) - layout.positions(b), axis=-1)))
 
 
 def _interval_error(sol: Solution) -> float:
@@ -380,4 +374,4 @@ def _interval_error(sol: Solution) -> float:
         ends = simulate_intervals(sol.model, X[:-1], sol.times, np.asarray(sol.kappa_p)[:-1], np.asarray(sol.kappa_c)[:-1])
     except SimulationError:
         return float("inf")
-    return _position_gap(sol.layout, X[1:], ends)
+    return sol.layout.position_gap(X[1:], ends)

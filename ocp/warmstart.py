@@ -166,7 +166,8 @@ class ConstantWarmStart(WarmStart):
         lo_c, hi_c = problem.controls.circumvention
         bound = 0.98 * stability_bound(model, kp_val)
         lo_c, hi_c = max(lo_c, -bound), min(hi_c, bound)
-        if self.kappa_c is None and -1 in self._pattern(model):
+        pattern = self._pattern(model)
+        if self.kappa_c is None and -1 in pattern:
             # Driver j gets signs[j] * c: every one of them must lie within the bounds.
             lo_c, hi_c = max(lo_c, -hi_c), min(hi_c, -lo_c)  # [-a, a]
             if hi_c <= 0:
@@ -186,7 +187,6 @@ class ConstantWarmStart(WarmStart):
         candidates = np.linspace(lo_c, hi_c, 61) if self.kappa_c is None else [None]
         passes = []  # (distance, time, kappa_c) of each candidate's closest pass
         close = 0.05 * max(1.0, float(np.linalg.norm(target - np.asarray(_barycenter(model, x0[:, None])).ravel())))
-        pattern = self._pattern(model)
         for kc in candidates:
             kcv = pattern * kc if kc is not None else np.broadcast_to(np.asarray(self.kappa_c, float), (model.n_drivers,))
             X = np.asarray(roll(x0, kp, kcv, t_hi))
@@ -222,14 +222,11 @@ class ConstantWarmStart(WarmStart):
     def initial(self, problem):
         model = problem.model
         kp_val = problem.controls.pursuit[1]
-        if self.kappa_c is not None and self.final_time is not None:
-            kc, tf = self.kappa_c, float(self.final_time)
-        elif self.kappa_c is None and self.final_time is not None:
-            kc, tf = self.fit(problem)[0], float(self.final_time)  # a fixed horizon's own t_f wins below
-        else:
+        if self.final_time is None:
             kc, tf = self.fit(problem)
-        if self.final_time is not None:
+        else:  # (a fixed horizon's own t_f wins in _final_time_in_bounds)
             tf = float(self.final_time)
+            kc = self.kappa_c if self.kappa_c is not None else self.fit(problem)[0]
         if self.signs is not None:
             kc = tuple(float(v) for v in self._pattern(model) * kc)
         return _final_time_in_bounds(problem, tf, "constant warm start"), ConstantSchedule(kp_val, kc)

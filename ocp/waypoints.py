@@ -555,7 +555,7 @@ def multiphase_waypoints(
     traj = simulate(model, x0, schedule, tf, times=np.unique(np.concatenate([node_times, np.linspace(0.0, tf, int(20 * tf) + 1)])))
     nodes = np.searchsorted(traj.times, node_times)
     L = model.layout
-    gap = float(np.max(np.linalg.norm(L.positions(own_states) - L.positions(traj.states[nodes]), axis=-1)))
+    gap = L.position_gap(own_states, traj.states[nodes])
     idx = [int(np.argmin(np.abs(traj.times - t))) for t in arrival]
     misses = np.linalg.norm(traj.barycenter()[idx] - waypoints, axis=1)
     seconds["verify"] = time.perf_counter() - t0

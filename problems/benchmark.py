@@ -49,9 +49,15 @@ WALL_LIMIT = 900.0
 # --------------------------------------------------------------------------- one solve, in a child process
 
 
+def _peak_gb() -> float:
+    """This process's peak resident memory so far (Linux reports kilobytes)."""
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
+
+
 def _solve_once(spec_dict: dict, wall_limit: float) -> dict:
     """Build, warm-start, solve and verify one problem; the child's own peak memory with it."""
-    import resource
     from dataclasses import replace
 
     from ocp import solve
@@ -77,22 +83,20 @@ def _solve_once(spec_dict: dict, wall_limit: float) -> dict:
         "miss": float(sol.miss),
         "max_position_error": float(v.get("max_position_error", math.inf)),
         "max_interval_error": float(v.get("max_interval_error", math.inf)),
-        "peak_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,  # Linux: kilobytes
+        "peak_gb": _peak_gb(),
         "method": sol.method.describe(),
     }
 
 
 def _solve_peer_once(spec_dict: dict, transcription: str, wall_limit: float) -> dict:
     """The same problem in rockit (:func:`problems.peer.solve_fig7_rockit`), in :func:`_solve_once`'s shape."""
-    import resource
-
     from .peer import solve_fig7_rockit
     from .spec import from_dict
 
     r = solve_fig7_rockit(transcription, spec=from_dict(spec_dict), ipopt_options={"ipopt.max_wall_time": float(wall_limit)})
     out = {k: v for k, v in r.items() if not k.endswith("_s")}
     out["seconds"] = {"build": r["build_s"], "warm_start": r["warm_start_s"], "solve": r["solve_s"]}
-    out["peak_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
+    out["peak_gb"] = _peak_gb()
     return out
 
 
