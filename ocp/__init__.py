@@ -9,6 +9,11 @@ import os
 # is first loaded, which happens at the first nlpsol (after this import); a value the user set is kept.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+# Before anything loads IPOPT: MUMPS's BLAS calls go to numpy's optimised OpenBLAS (ocp/blas.py).
+from . import blas as _blas  # noqa: E402
+
+_blas.activate()
+
 
 from .methods import METHODS, DirectCollocation, MultipleShooting, Transcription
 from .problem import ControlBounds, GuidanceProblem, Horizon, StabilizationProblem

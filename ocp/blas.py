@@ -1,0 +1,249 @@
+"""IPOPT's MUMPS on an optimised BLAS: numpy's OpenBLAS under the name of casadi's.
+
+Why
+---
+casadi's wheel links MUMPS (and IPOPT) against its own OpenBLAS,
+``libcasadi-tp-openblas.so.0``, built for the generic ``CORE2`` target: SSE2
+kernels only (``openblas_get_corename()`` says so).  Its dgemm runs at about
+16 GFlop/s on one core of this machine, numpy's OpenBLAS (runtime-dispatched
+Haswell / SkylakeX kernels) at about 60.  Worse, that OpenBLAS's ``dgemmt``
+(the triangular matrix product MUMPS uses for every symmetric Schur update) is
+a loop of matrix-vector products: on the 4 x 32 herd it took 11.7 s of a 39-s,
+three-iteration solve, all of it memory-bound ``dgemv``.
+
+What
+----
+:func:`activate` compiles (once, into a cache directory) a small shared library
+whose *soname* is ``libcasadi-tp-openblas.so.0`` and loads it before IPOPT's
+plugin is loaded.  When the plugin's dependencies are resolved, the dynamic
+loader finds a library of that soname already loaded and uses it (glibc
+matches DT_NEEDED entries against the sonames of loaded objects), so MUMPS's
+and IPOPT's BLAS calls land in this library:
+
+* ``dgemm_``, ``dtrsm_``, ``dsyrk_``, ``dgemv_``: 32-bit-integer wrappers over
+  numpy's 64-bit-integer ``scipy_*_64_`` routines;
+* ``dgemmt_``: computed by blocks of dgemm (one rectangular product per block of
+  columns, the diagonal block through a scratch copy);
+* every other symbol of casadi's OpenBLAS (LAPACK's ``dsyev_``, ``dpotrf_`` ...):
+  a one-instruction jump to the real library, loaded privately by path.
+
+Measured (4 drivers, collocation K = 100, d = 3; seconds of IPOPT's search
+directions): 4 x 64 herd 45.8 -> 25 s per iteration, 4 x 32 three iterations
+42 -> 31 s, Figure 14 56.5 -> 44.4 s of solve (same iterations, same J).
+
+When it stays off
+-----------------
+It needs Linux on x86-64, a C compiler and ``nm`` on the PATH, numpy's bundled
+``scipy_openblas64_`` library, and must run before anything loads IPOPT in the
+process (``import ocp`` does it first).  ``GBR_BLAS=casadi`` in the environment
+turns it off.  Whatever happens, :func:`status` says whether it is on and why
+not; a failure never stops a solve, it only leaves casadi's BLAS in place.
+"""
+
+from __future__ import annotations
+
+import glob
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+
+__all__ = ["activate", "status", "fast_calls", "shim_source"]
+
+SONAME = "libcasadi-tp-openblas.so.0"
+_STATE: dict = {}
+
+# LP64 -> ILP64 wrappers: (Fortran arguments, the call with int64 copies, the int64 routine's prototype).
+_WRAPPED = {
+    "dgemm_": ("const char*ta,const char*tb,const int*m,const int*n,const int*k,const double*al,const double*a,const int*lda,"
+               "const double*b,const int*ldb,const double*be,double*c,const int*ldc",
+               "L M=*m,N=*n,K=*k,A=*lda,B=*ldb,C=*ldc; f(ta,tb,&M,&N,&K,al,a,&A,b,&B,be,c,&C,1,1);",
+               "const char*,const char*,const L*,const L*,const L*,const double*,const double*,const L*,const double*,const L*,"
+               "const double*,double*,const L*,size_t,size_t"),
+    "dtrsm_": ("const char*s,const char*u,const char*t,const char*d,const int*m,const int*n,const double*al,const double*a,"
+               "const int*lda,double*b,const int*ldb",
+               "L M=*m,N=*n,A=*lda,B=*ldb; f(s,u,t,d,&M,&N,al,a,&A,b,&B,1,1,1,1);",
+               "const char*,const char*,const char*,const char*,const L*,const L*,const double*,const double*,const L*,double*,"
+               "const L*,size_t,size_t,size_t,size_t"),
+    "dsyrk_": ("const char*up,const char*t,const int*n,const int*k,const double*al,const double*a,const int*lda,const double*be,"
+               "double*c,const int*ldc",
+               "L N=*n,K=*k,A=*lda,C=*ldc; f(up,t,&N,&K,al,a,&A,be,c,&C,1,1);",
+               "const char*,const char*,const L*,const L*,const double*,const double*,const L*,const double*,double*,const L*,"
+               "size_t,size_t"),
+    "dgemv_": ("const char*t,const int*m,const int*n,const double*al,const double*a,const int*lda,const double*x,const int*ix,"
+               "const double*be,double*y,const int*iy",
+               "L M=*m,N=*n,A=*lda,X=*ix,Y=*iy; f(t,&M,&N,al,a,&A,x,&X,be,y,&Y,1);",
+               "const char*,const L*,const L*,const double*,const double*,const L*,const double*,const L*,const double*,double*,"
+               "const L*,size_t"),
+}
+
+_GEMMT_ARGS = ("const char* uplo,const char* ta,const char* tb,const int* n_,const int* k_,const double* alpha,const double* a,"
+               "const int* lda_,const double* b,const int* ldb_,const double* beta,double* c,const int* ldc_", None, None)
+
+# C = alpha op(A) op(B) + beta C on one triangle, by column blocks of dgemm.
+_GEMMT = r"""
+#define GBR_NB 96
+static __thread double gbr_scratch[GBR_NB * GBR_NB];
+static int gbr_is(const char* c, char u) { return *c == u || *c == u + 32; }
+static void gbr_fast_dgemmt_(const char* uplo, const char* ta, const char* tb, const int* n_, const int* k_, const double* alpha,
+             const double* a, const int* lda_, const double* b, const int* ldb_, const double* beta, double* c, const int* ldc_) {
+    L n = *n_, k = *k_, lda = *lda_, ldb = *ldb_, ldc = *ldc_;
+    int lower = gbr_is(uplo, 'L'), an = gbr_is(ta, 'N'), bn = gbr_is(tb, 'N');
+    const double zero = 0.0;
+    for (L c0 = 0; c0 < n; c0 += GBR_NB) {
+        L w = n - c0 < GBR_NB ? n - c0 : GBR_NB, c1 = c0 + w, ldt = w;
+        const double* bcol = bn ? b + c0 * ldb : b + c0;                 /* op(B)[:, c0:c1] */
+#define GBR_AROW(r) (an ? a + (r) : a + (r) * lda)                       /* op(A)[r:, :] */
+        fast_dgemm_(ta, tb, &w, &w, &k, alpha, GBR_AROW(c0), &lda, bcol, &ldb, &zero, gbr_scratch, &ldt, 1, 1);
+        for (L j = 0; j < w; j++) {                                        /* the diagonal block's triangle only */
+            L i0 = lower ? j : 0, i1 = lower ? w : j + 1;
+            double* cc = c + c0 + (c0 + j) * ldc;
+            const double* tt = gbr_scratch + j * w;
+            if (*beta == 0.0) for (L i = i0; i < i1; i++) cc[i] = tt[i];   /* beta = 0: C is not read */
+            else for (L i = i0; i < i1; i++) cc[i] = *beta * cc[i] + tt[i];
+        }
+        if (lower && c1 < n) { L m = n - c1; fast_dgemm_(ta, tb, &m, &w, &k, alpha, GBR_AROW(c1), &lda, bcol, &ldb, beta, c + c1 + c0 * ldc, &ldc, 1, 1); }
+        if (!lower && c0 > 0) { L m = c0; fast_dgemm_(ta, tb, &m, &w, &k, alpha, GBR_AROW(0), &lda, bcol, &ldb, beta, c + c0 * ldc, &ldc, 1, 1); }
+#undef GBR_AROW
+    }
+}
+"""
+
+
+def _paths():
+    import casadi
+    import numpy
+
+    real = os.path.join(os.path.dirname(casadi.__file__), SONAME)
+    fast = sorted(glob.glob(os.path.join(os.path.dirname(numpy.__file__) + ".libs", "libscipy_openblas64_*.so")))
+    return real, (fast[0] if fast else None)
+
+
+def _exported(library: str) -> list[str]:
+    out = subprocess.run(["nm", "-D", "--defined-only", library], capture_output=True, text=True, check=True).stdout
+    return sorted(parts[2] for parts in (line.split() for line in out.splitlines()) if len(parts) == 3 and parts[1] in "TW")
+
+
+def shim_source(real: str, fast: str, names) -> str:
+    """C source of the shim: wrappers for the hot routines, jumps to ``real`` for every other name."""
+    own = set(_WRAPPED) | {"dgemmt_"}
+    src = ["#define _GNU_SOURCE", "#include <dlfcn.h>", "#include <stdint.h>", "#include <stddef.h>", "#include <stdio.h>",
+           "typedef int64_t L;"]
+    for n in names:
+        if n not in own:
+            src.append(f'__attribute__((visibility("hidden"))) void* gbr_real_{n};')
+            src.append(f'__asm__(".globl {n}\\n.type {n},@function\\n{n}:\\n jmp *gbr_real_{n}(%rip)\\n");')
+    src.append("int gbr_shim_ready = 0;")
+    src.append("unsigned long gbr_shim_calls = 0;  /* calls that took the fast path: tests read it */")
+    # Each wrapper falls back to casadi's own routine unless every fast one was found.
+    for n, (args, body, proto) in {**_WRAPPED, "dgemmt_": _GEMMT_ARGS}.items():
+        names_ = [a.split("*")[-1].strip() for a in args.split(",")]
+        if n in _WRAPPED:
+            src.append(f"static void (*fast_{n})({proto});")
+        src.append(f'__attribute__((visibility("hidden"))) void* gbr_real_{n};')
+        src.append(f"static void gbr_fast_{n}({args});")
+        src.append(f"void {n}({args}) {{ if (!gbr_shim_ready) {{ ((void (*)({args}))gbr_real_{n})({', '.join(names_)}); return; }} "
+                   f"gbr_shim_calls++; gbr_fast_{n}({', '.join(names_)}); }}")
+        if n in _WRAPPED:
+            src.append(f"static void gbr_fast_{n}({args}) {{ void (*f)({proto}) = fast_{n}; {body} }}")
+    src.append(_GEMMT)
+    src.append("__attribute__((constructor)) static void gbr_shim_init(void) {")
+    src.append(f'  void* r = dlopen("{real}", RTLD_NOW | RTLD_LOCAL); void* q = dlopen("{fast}", RTLD_NOW | RTLD_LOCAL);')
+    src.append('  if (!r || !q) { fprintf(stderr, "gbr BLAS shim: %s\\n", dlerror()); return; }')
+    src += [f'  gbr_real_{n} = dlsym(r, "{n}");' for n in sorted(set(names) | own)]
+    src += [f'  fast_{n} = dlsym(q, "scipy_{n}64_");' for n in _WRAPPED]
+    src.append("  gbr_shim_ready = " + " && ".join(f"fast_{n}" for n in _WRAPPED) + ";")
+    src.append("}")
+    return "\n".join(src) + "\n"
+
+
+def _cache_dir() -> str:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    path = os.path.join(base, "gbr")
+    try:
+        os.makedirs(path, exist_ok=True)
+        if os.access(path, os.W_OK):
+            return path
+    except OSError:
+        pass
+    return tempfile.gettempdir()
+
+
+def _build(real: str, fast: str) -> str:
+    names = _exported(real)
+    source = shim_source(real, fast, names)
+    key = hashlib.sha256((source + str(os.stat(real).st_mtime_ns)).encode()).hexdigest()[:16]
+    library = os.path.join(_cache_dir(), f"blas-shim-{key}.so")
+    if not os.path.exists(library):
+        compiler = next((c for c in ("gcc", "cc") if shutil.which(c)), None)
+        if compiler is None:
+            raise RuntimeError("no C compiler (gcc or cc) on the PATH")
+        with tempfile.TemporaryDirectory(prefix="gbr-blas-") as tmp:
+            c_file, so_file = os.path.join(tmp, "shim.c"), os.path.join(tmp, "shim.so")
+            with open(c_file, "w") as fh:
+                fh.write(source)
+            subprocess.run([compiler, "-O2", "-shared", "-fPIC", c_file, "-o", so_file, f"-Wl,-soname,{SONAME}", "-ldl"],
+                           check=True, capture_output=True)
+            shutil.move(so_file, library + ".part")
+            os.replace(library + ".part", library)  # atomic: a concurrent process sees all or nothing
+    return library
+
+
+def _loaded(path: str) -> bool:
+    try:
+        with open("/proc/self/maps") as fh:
+            return any(line.rstrip().endswith(path) for line in fh)
+    except OSError:
+        return False
+
+
+def activate() -> dict:
+    """Load the shim if it can be used here; return :func:`status`.  Idempotent, never raises."""
+    if _STATE:
+        return status()
+    _STATE.update(active=False, reason="", library=None)
+    try:
+        if os.environ.get("GBR_BLAS", "").lower() == "casadi":
+            _STATE["reason"] = "GBR_BLAS=casadi"
+        elif not (sys.platform.startswith("linux") and platform.machine() == "x86_64"):
+            _STATE["reason"] = f"needs Linux on x86-64 (this is {sys.platform} on {platform.machine()})"
+        else:
+            real, fast = _paths()
+            if not os.path.exists(real):
+                _STATE["reason"] = f"casadi has no {SONAME}"
+            elif fast is None:
+                _STATE["reason"] = "numpy has no bundled scipy_openblas64_ library"
+            elif _loaded(real):
+                _STATE["reason"] = "IPOPT was loaded before gbr (import ocp first)"
+            elif shutil.which("nm") is None:
+                _STATE["reason"] = "no nm on the PATH (binutils)"
+            else:
+                import ctypes
+
+                library = _build(real, fast)
+                handle = ctypes.CDLL(library, mode=ctypes.RTLD_GLOBAL)
+                if ctypes.c_int.in_dll(handle, "gbr_shim_ready").value:
+                    _STATE.update(active=True, library=library, fast=fast, reason="numpy's OpenBLAS for dgemm, dgemmt, dtrsm, dsyrk, dgemv")
+                else:
+                    _STATE["reason"] = "the shim loaded but did not find numpy's routines"
+    except (OSError, RuntimeError, subprocess.CalledProcessError, ValueError) as exc:
+        detail = exc.stderr.decode(errors="replace").strip().splitlines()[-1:] if isinstance(exc, subprocess.CalledProcessError) and exc.stderr else [str(exc)]
+        _STATE["reason"] = f"not built: {' '.join(detail)}"
+    return status()
+
+
+def fast_calls() -> int:
+    """How many BLAS calls took the shim's fast path in this process (0 when it is off)."""
+    if not _STATE.get("active"):
+        return 0
+    import ctypes
+
+    return ctypes.c_ulong.in_dll(ctypes.CDLL(_STATE["library"]), "gbr_shim_calls").value
+
+
+def status() -> dict:
+    """``{"active": bool, "reason": str}`` (and the shim's path when active)."""
+    return {k: v for k, v in _STATE.items() if v is not None} if _STATE else {"active": False, "reason": "not activated"}

@@ -1,0 +1,141 @@
+"""The BLAS shim (ocp/blas.py): its routines against casadi's own, and that MUMPS really calls it."""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import platform
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ocp import blas
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# Where the shim can be built it must be on: a failure to build is a failure, not a skip.
+CAN_BUILD = (sys.platform.startswith("linux") and platform.machine() == "x86_64" and shutil.which("nm")
+             and (shutil.which("gcc") or shutil.which("cc")) and os.environ.get("GBR_BLAS", "").lower() != "casadi")
+needs_shim = pytest.mark.skipif(not CAN_BUILD, reason="the shim needs Linux x86-64, a C compiler and nm")
+
+
+@needs_shim
+def test_the_shim_is_active_where_it_can_be_built():
+    assert blas.status()["active"], blas.status()
+
+
+def _libs():
+    real, _ = blas._paths()
+    return ctypes.CDLL(blas.status()["library"]), ctypes.CDLL(real)
+
+
+def _p(a):
+    return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+
+def _i(v):
+    return ctypes.byref(ctypes.c_int(v))
+
+
+def _d(v):
+    return ctypes.byref(ctypes.c_double(v))
+
+
+def _s(c):
+    return ctypes.c_char_p(c.encode())
+
+
+@needs_shim
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(1, 230), k=st.integers(0, 140), uplo=st.sampled_from("LUlu"), ta=st.sampled_from("NTnt"),
+       tb=st.sampled_from("NTnt"), beta=st.sampled_from([0.0, 1.0, -0.5]), seed=st.integers(0, 2**16))
+def test_dgemmt_by_blocks_matches_casadis_and_leaves_the_other_triangle(n, k, uplo, ta, tb, beta, seed):
+    shim, real = _libs()
+    rng = np.random.default_rng(seed)
+    lda = (n if ta in "Nn" else k) + 2
+    ldb = (k if tb in "Nn" else n) + 1
+    ldc = n + 3
+    A = np.asfortranarray(rng.standard_normal((max(lda, 1), max(k if ta in "Nn" else n, 1))))
+    B = np.asfortranarray(rng.standard_normal((max(ldb, 1), max(n if tb in "Nn" else k, 1))))
+    C0 = np.asfortranarray(rng.standard_normal((ldc, n)))
+    tri = np.tril_indices(n) if uplo in "Ll" else np.triu_indices(n)
+    if beta == 0.0:
+        C0[tri] = np.nan  # beta = 0: C must not be read
+    out = []
+    for lib in (shim, real):
+        C = C0.copy(order="F")
+        lib.dgemmt_(_s(uplo), _s(ta), _s(tb), _i(n), _i(k), _d(1.3), _p(A), _i(lda), _p(B), _i(ldb), _d(beta), _p(C), _i(ldc))
+        out.append(C)
+    opA = A[: (n if ta in "Nn" else k), : (k if ta in "Nn" else n)]
+    opA = opA if ta in "Nn" else opA.T
+    opB = B[: (k if tb in "Nn" else n), : (n if tb in "Nn" else k)]
+    opB = opB if tb in "Nn" else opB.T
+    expect = C0.copy()
+    full = 1.3 * (opA @ opB) + (0.0 if beta == 0.0 else beta * np.nan_to_num(C0[:n, :n]))
+    expect[tri] = full[tri]
+    np.testing.assert_allclose(out[0], out[1], rtol=1e-12, atol=1e-12, equal_nan=True)
+    np.testing.assert_allclose(out[0], expect, rtol=1e-10, atol=1e-10, equal_nan=True)
+
+
+@needs_shim
+def test_the_wrapped_level_2_and_3_routines_match_numpy():
+    shim, _ = _libs()
+    rng = np.random.default_rng(1)
+    m, n, k = 37, 29, 41
+    A = np.asfortranarray(rng.standard_normal((m, k)))
+    B = np.asfortranarray(rng.standard_normal((k, n)))
+    C = np.asfortranarray(rng.standard_normal((m, n)))
+    expect = 0.7 * A @ B - 2.0 * C
+    shim.dgemm_(_s("N"), _s("N"), _i(m), _i(n), _i(k), _d(0.7), _p(A), _i(m), _p(B), _i(k), _d(-2.0), _p(C), _i(m))
+    np.testing.assert_allclose(C, expect, rtol=1e-12)
+
+    T = np.asfortranarray(np.triu(rng.standard_normal((m, m))) + 5 * np.eye(m))
+    X = np.asfortranarray(rng.standard_normal((m, n)))
+    expect = np.linalg.solve(T, 2.0 * X)
+    shim.dtrsm_(_s("L"), _s("U"), _s("N"), _s("N"), _i(m), _i(n), _d(2.0), _p(T), _i(m), _p(X), _i(m))
+    np.testing.assert_allclose(X, expect, rtol=1e-10)
+
+    x, y = rng.standard_normal(k), rng.standard_normal(m)
+    expect = 1.5 * A @ x + 0.5 * y
+    shim.dgemv_(_s("N"), _i(m), _i(k), _d(1.5), _p(A), _i(m), _p(x), _i(1), _d(0.5), _p(y), _i(1))
+    np.testing.assert_allclose(y, expect, rtol=1e-12)
+
+    S = np.asfortranarray(rng.standard_normal((m, m)))
+    expect = np.tril(0.3 * A @ A.T + S)
+    shim.dsyrk_(_s("L"), _s("N"), _i(m), _i(k), _d(0.3), _p(A), _i(m), _d(1.0), _p(S), _i(m))
+    np.testing.assert_allclose(np.tril(S), expect, rtol=1e-12)
+
+
+def _run(code: str, **env) -> str:
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300,
+                          env={**os.environ, **env})
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout.strip()
+
+
+SOLVE_FIG13 = """
+import ocp
+from problems import catalog
+spec = catalog.get("fig13")
+sol = ocp.solve(spec.problem(), spec.method(intervals=40), spec.warm_start(), spec.solver())
+print(ocp.blas.status()["active"], ocp.blas.fast_calls(), sol.status, sol.iterations, repr(sol.cost["total"]))
+"""
+
+
+@needs_shim
+def test_mumps_calls_the_shim_and_solves_as_with_casadis_blas():
+    fast = _run(SOLVE_FIG13).split()
+    plain = _run(SOLVE_FIG13, GBR_BLAS="casadi").split()
+    assert fast[0] == "True" and int(fast[1]) > 0  # MUMPS's BLAS calls took the fast path
+    assert plain[0] == "False" and int(plain[1]) == 0
+    assert fast[2] == plain[2] == "Solve_Succeeded"
+    assert abs(float(fast[4]) - float(plain[4])) <= 1e-6 * abs(float(plain[4]))
+
+
+def test_status_says_why_it_is_off():
+    out = _run("import ocp; s = ocp.blas.status(); print(s['active'], s['reason'])", GBR_BLAS="casadi")
+    assert out == "False GBR_BLAS=casadi"
