@@ -27,9 +27,11 @@ and IPOPT's BLAS calls land in this library:
 * every other symbol of casadi's OpenBLAS (LAPACK's ``dsyev_``, ``dpotrf_`` ...):
   a one-instruction jump to the real library, loaded privately by path.
 
-Measured (4 drivers, collocation K = 100, d = 3; seconds of IPOPT's search
-directions): 4 x 64 herd 45.8 -> 25 s per iteration, 4 x 32 three iterations
-42 -> 31 s, Figure 14 56.5 -> 44.4 s of solve (same iterations, same J).
+Measured (4 drivers, collocation K = 100, d = 3): the 4 x 64 herd 45.8 -> 25 s
+per iteration (29.5 s over a 62-iteration run), the 4 x 32 herd's first three
+iterations 42 -> 31 s, Figure 14 65.4 -> 45.9 s in all (``gbr bench``, 35
+iterations, the same J), Figure 15 25.1 -> 21.5 s.  Two OpenBLAS threads were no
+faster than one (MUMPS's fronts are a few hundred wide), so gbr keeps one.
 
 When it stays off
 -----------------

@@ -11,6 +11,7 @@ import numpy as np
 
 from models import SimulationError, simulate_intervals
 
+from . import blas
 from .performance import jit_available, nlp_derivatives, recommended
 from .problem import GuidanceProblem
 from .solution import ACCEPTABLE_STATUS, Solution
@@ -200,7 +201,7 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
         warnings=notes,
         warm_start=warm_start.describe() | {"final_time_used": float(tf0)},
         raw={"w": w, "lam_g": np.asarray(result["lam_g"]).ravel(), "lam_x": np.asarray(result["lam_x"]).ravel(), "timing": timing,
-             "solver": solver.describe() | {"ipopt_defaults": dict(tr.ipopt_added)}, "n_variables": int(w.size), "n_constraints": int(tr.lbg.size)},
+             "solver": solver.describe() | {"ipopt_defaults": dict(tr.ipopt_added), "blas": blas.status()["active"]}, "n_variables": int(w.size), "n_constraints": int(tr.lbg.size)},
     )
     t0 = time.perf_counter()
     sol.verification = verify(sol)

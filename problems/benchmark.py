@@ -28,6 +28,7 @@ import math
 import multiprocessing
 import statistics
 import time
+from datetime import datetime, timezone
 from pathlib import Path
 
 from .output import write_json
@@ -212,6 +213,7 @@ def bench_peer(gbr_rows, repeats: int = 5, quiet: bool = False, wall_limit: floa
             row["gbr_total_s"] = gbr["total_s"]
             row["gbr_J"] = gbr["cost"]["total"]
             row["rockit_over_gbr"] = row["total_s"] / gbr["total_s"]
+        row["measured"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
         rows.append(row)
         if not quiet:
             print(_peer_line(row), flush=True)
@@ -237,6 +239,7 @@ def bench_stabilization(aliases, repeats: int = 3, quiet: bool = False, wall_lim
         target = STABILIZATION_TARGETS.get(alias)
         row["target_s"] = target
         row["met"] = "error" not in row and row["success"] and row["total_s"] <= (target or math.inf) and row["max_interval_error"] <= 1e-3
+        row["measured"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
         rows.append(row)
         if not quiet:
             print(_line(row), flush=True)
@@ -268,11 +271,15 @@ def fit_exponent(ns, values) -> float:
 
 
 SCALE_COLUMNS = ("N", "n_variables", "n_constraints", "status", "iterations", "build_s", "warm_start_s", "solve_s", "total_s",
-                 "seconds_per_iteration", "peak_gb", "J", "miss", "max_position_error", "max_interval_error")
+                 "seconds_per_iteration", "peak_gb", "J", "miss", "max_position_error", "max_interval_error", "measured")
 
 
 def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_limit: float = WALL_LIMIT, plot: bool = True) -> dict:
-    """Solve :func:`scale_spec` for each N once (isolated), write scaling.csv/.json/.png; return the study."""
+    """Solve :func:`scale_spec` for each N once (isolated), write scaling.csv/.json/.png; return the study.
+
+    Rows of other sizes already in ``out_dir/scaling.json`` are kept (each row says when it was
+    ``measured``), so ``--sizes 64`` re-measures one size without re-running the others.
+    """
     from models.trajectory import atomic_write_text
 
     out = Path(out_dir)
@@ -290,6 +297,7 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
                    "solve_s": s.get("solve", 0.0), "total_s": total, "seconds_per_iteration": s.get("solve", 0.0) / max(1, r["iterations"]),
                    "peak_gb": r["peak_gb"], "J": r["cost"]["total"], "miss": r["miss"], "max_position_error": r["max_position_error"],
                    "max_interval_error": r["max_interval_error"], "success": r["success"], "timing": r["timing"]}
+        row["measured"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
         rows.append(row)
         if not quiet:
             if "error" in row:
@@ -298,6 +306,13 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
                 print(f"N = {n:3d}: {row['status']}, {row['iterations']} it, total {row['total_s']:.1f} s "
                       f"({row['seconds_per_iteration']:.2f} s/it), peak {row['peak_gb']:.2f} GB, J {row['J']:.4f}, "
                       f"local gap {row['max_interval_error']:.1e}  [{time.perf_counter() - t0:.0f} s wall]", flush=True)
+    previous = out / "scaling.json"
+    if previous.exists():  # a partial run (--sizes) replaces the rows it ran and keeps the others
+        import json
+
+        ran = {r["N"] for r in rows}
+        kept = [r for r in json.loads(previous.read_text()).get("rows", []) if r.get("N") not in ran]
+        rows = sorted(kept + rows, key=lambda r: r["N"])
     good = [r for r in rows if r.get("success")]
     study = {"rows": rows, "target": SCALE_TARGET, "set_up": "fig14 with N evaders (seeded uniform herd in [-0.2, 0.2]^2), 4 drivers"}
     if len(good) >= 2:

@@ -42,6 +42,16 @@ def test_run_scale_writes_csv_json_and_plot(tmp_path):
     assert study["rows"][0]["N"] == 1
 
 
+def test_a_partial_scale_run_keeps_the_other_sizes(tmp_path):
+    first = run_scale((2,), out_dir=tmp_path, quiet=True, plot=False)["rows"][0]
+    study = run_scale((1,), out_dir=tmp_path, quiet=True, plot=False)
+    assert [r["N"] for r in study["rows"]] == [1, 2]
+    assert study["rows"][1]["measured"] == first["measured"] and study["rows"][1]["J"] == first["J"]
+    rows = list(csv.DictReader((tmp_path / "scaling.csv").open()))
+    assert [r["N"] for r in rows] == ["1", "2"] and rows[1]["measured"] == first["measured"]
+    assert "time_exponent" in study  # fitted over both
+
+
 @pytest.mark.parametrize("argv", [["bench", "--scale", "--sizes", "0"], ["bench", "--scale", "--sizes", "4,x"],
                                   ["bench", "--only", "fig99"], ["bench", "--wall-limit", "0"]])
 def test_bad_bench_arguments_exit_2(argv, capsys):

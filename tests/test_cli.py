@@ -40,6 +40,9 @@ def test_solve_writes_the_contracted_files(fig7_out):
     assert summary["method"]["transcription"] == "collocation" and {"intervals", "degree", "scheme"} <= set(summary["method"])
     assert set(summary["seconds"]) >= {"build", "solve"}
     assert summary["solver"]["ipopt_defaults"]["theta_max_fact"] == 1.0 and summary["solver"]["tol"] == 1e-8
+    from ocp import blas
+
+    assert summary["solver"]["blas"] is blas.status()["active"]  # the CLI ran in this process
     assert list(summary) == sorted(summary)  # stable, sorted keys
     assert (fig7_out / "trajectory.png").stat().st_size > 10_000
 
