@@ -214,6 +214,7 @@ def bench_peer(gbr_rows, repeats: int = 5, quiet: bool = False, wall_limit: floa
             row["gbr_J"] = gbr["cost"]["total"]
             row["rockit_over_gbr"] = row["total_s"] / gbr["total_s"]
         row["measured"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        row["wall_limit_s"] = float(wall_limit)
         rows.append(row)
         if not quiet:
             print(_peer_line(row), flush=True)
@@ -240,6 +241,7 @@ def bench_stabilization(aliases, repeats: int = 3, quiet: bool = False, wall_lim
         row["target_s"] = target
         row["met"] = "error" not in row and row["success"] and row["total_s"] <= (target or math.inf) and row["max_interval_error"] <= 1e-3
         row["measured"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        row["wall_limit_s"] = float(wall_limit)
         rows.append(row)
         if not quiet:
             print(_line(row), flush=True)
@@ -298,6 +300,7 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
                    "peak_gb": r["peak_gb"], "J": r["cost"]["total"], "miss": r["miss"], "max_position_error": r["max_position_error"],
                    "max_interval_error": r["max_interval_error"], "success": r["success"], "timing": r["timing"]}
         row["measured"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        row["wall_limit_s"] = float(wall_limit)
         rows.append(row)
         if not quiet:
             if "error" in row:

@@ -150,14 +150,15 @@ def _studies(out: Path) -> str:
         study = json.loads(scaling.read_text())
         lines += ["## Scale study (`gbr bench --scale`): Figure 14's set-up with N evaders", "",
                   "![scaling](scaling.png)", "",
-                  "| N | variables | status | iterations | total [s] | s / iteration | peak memory [GB] | J | miss | local gap |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "| N | variables | status | iterations | total [s] | s / iteration | peak memory [GB] | J | miss | local gap | measured (UTC) |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in study["rows"]:
             if "error" in r:
-                lines.append(f"| {r['N']} | | error: {r['error']} | | | | | | | |")
+                lines.append(f"| {r['N']} | | error: {r['error']} | | | | | | | | |")
                 continue
             lines.append(f"| {r['N']} | {r['n_variables']} | {r['status']} | {r['iterations']} | {r['total_s']:.1f} | "
-                         f"{r['seconds_per_iteration']:.2f} | {r['peak_gb']:.2f} | {r['J']:.4f} | {r['miss']:.4f} | {r['max_interval_error']:.1e} |")
+                         f"{r['seconds_per_iteration']:.2f} | {r['peak_gb']:.2f} | {r['J']:.4f} | {r['miss']:.4f} | {r['max_interval_error']:.1e} | "
+                         f"{r.get('measured', '–')}{_wall_note(r)} |")
         exps = [f"{name} N^{study[key]:.2f}" for key, name in (("time_exponent", "total time"), ("iteration_time_exponent", "time per iteration"),
                                                                ("memory_exponent", "peak memory")) if key in study]
         if exps:
@@ -167,6 +168,11 @@ def _studies(out: Path) -> str:
             lines += ["", f"Target (N = {t['N']}: <= {t['seconds']:.0f} s and <= {t['peak_gb']:.0f} GB): {'met' if study['target_met'] else 'NOT met'}."]
         lines.append("")
     return "\n".join(lines) + ("\n" if lines else "")
+
+
+def _wall_note(row: dict) -> str:
+    """A run stopped by its wall-clock limit says which limit."""
+    return f" (stopped at the {row['wall_limit_s']:.0f}-s limit)" if row.get("status") == "Maximum_WallTime_Exceeded" and "wall_limit_s" in row else ""
 
 
 def _readme(summaries: dict, paper: dict) -> str:
