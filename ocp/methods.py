@@ -80,10 +80,6 @@ def _quadrature_integrand(problem):
     return ca.Function("stage_cost", [x], [ca.DM.zeros(2)], ["x"], ["l"])
 
 
-def _kind(problem) -> str:
-    return "stabilization" if isinstance(problem, StabilizationProblem) else "guidance"
-
-
 @dataclass
 class Stage:
     """One block of the NLP, repeated ``count`` times (once per interval, or once).
@@ -157,7 +153,7 @@ class Transcription:
 
     @property
     def kind(self) -> str:
-        return _kind(self.problem)
+        return self.problem.kind
 
     @property
     def term_names(self) -> tuple:
@@ -293,7 +289,7 @@ def _horizon_length(problem) -> float:
 def _assemble(problem, method, variables: VariableBlocks, stages: list, fill) -> Transcription:
     """The NLP of a list of stages: constraints stacked stage by stage, interval by interval; cost terms summed."""
     w = variables.vector
-    kind = _kind(problem)
+    kind = problem.kind
     weights = np.array([0.0 if name == "running_unweighted" else 1.0 for name in TERM_NAMES[kind]])
     g_parts, term_sum, offset = [], 0, 0
     for st in stages:

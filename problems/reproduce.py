@@ -143,7 +143,7 @@ def _studies(out: Path) -> str:
                 lines.append(f"| {row['problem']} | {row.get('transcription', '')} | error: {row['error']} | | | | | | |")
                 continue
             lines.append(f"| {row['problem']} | {row['transcription']} | {row['total_s']:.2f} | {_fmt(row.get('target_s'))} | "
-                         f"{'yes' if row.get('met') else 'no'} | {row['iterations']} | {row['peak_gb']:.2f} | {row['status']} | {row['runs']} |")
+                         f"{'–' if row.get('target_s') is None else ('yes' if row.get('met') else 'no')} | {row['iterations']} | {row['peak_gb']:.2f} | {row['status']} | {row['runs']} |")
         lines.append("")
     scaling = out / "scaling.json"
     if scaling.is_file():
