@@ -24,8 +24,16 @@ and IPOPT's BLAS calls land in this library:
   numpy's 64-bit-integer ``scipy_*_64_`` routines;
 * ``dgemmt_``: computed by blocks of dgemm (one rectangular product per block of
   columns, the diagonal block through a scratch copy);
-* every other symbol of casadi's OpenBLAS (LAPACK's ``dsyev_``, ``dpotrf_`` ...):
-  a one-instruction jump to the real library, loaded privately by path.
+* every other function of casadi's OpenBLAS (LAPACK's ``dsyev_``, ``dpotrf_`` ...):
+  a one-instruction jump to the real library, loaded privately by path.  If
+  casadi's libraries import anything else from it (a data symbol), the shim is
+  not built.
+
+The cache is ``$XDG_CACHE_HOME/gbr`` (``~/.cache/gbr``), used only when it is
+this user's and not writable by others (else the library is built into a
+private temporary directory for the process); its key covers both BLAS files
+and this module, and a new build removes the stale ones.  numpy's OpenBLAS gets
+``OPENBLAS_NUM_THREADS`` threads (gbr's default 1, see ``ocp/__init__.py``).
 
 Measured (4 drivers, collocation K = 100, d = 3): the 4 x 64 herd 45.8 -> 25 s
 per iteration (29.5 s over a 62-iteration run), the 4 x 32 herd's first three
@@ -53,7 +61,7 @@ import subprocess
 import sys
 import tempfile
 
-__all__ = ["activate", "status", "fast_calls", "shim_source"]
+__all__ = ["activate", "status", "fast_calls", "threads", "shim_source"]
 
 SONAME = "libcasadi-tp-openblas.so.0"
 _STATE: dict = {}
@@ -124,9 +132,29 @@ def _paths():
     return real, (fast[0] if fast else None)
 
 
+def _nm(*args) -> list[list[str]]:
+    out = subprocess.run(["nm", "-D", *args], capture_output=True, text=True, check=True, timeout=60).stdout
+    return [line.split() for line in out.splitlines()]
+
+
 def _exported(library: str) -> list[str]:
-    out = subprocess.run(["nm", "-D", "--defined-only", library], capture_output=True, text=True, check=True).stdout
-    return sorted(parts[2] for parts in (line.split() for line in out.splitlines()) if len(parts) == 3 and parts[1] in "TW")
+    """The functions of ``library`` the shim forwards (text, weak and IFUNC symbols)."""
+    return sorted(parts[2] for parts in _nm("--defined-only", library) if len(parts) == 3 and parts[1] in "TWi")
+
+
+def _unprovided(real: str, names) -> list[str]:
+    """Symbols casadi's libraries import from ``real`` that the shim would not define (its data symbols, say)."""
+    provided, defined = set(names), {parts[2] for parts in _nm("--defined-only", real) if len(parts) == 3}
+    directory, missing = os.path.dirname(real), set()
+    for path in glob.glob(os.path.join(directory, "*.so*")):
+        if os.path.realpath(path) == os.path.realpath(real) or os.path.islink(path):
+            continue
+        try:
+            needed = {parts[1] for parts in _nm("--undefined-only", path) if len(parts) == 2}
+        except subprocess.CalledProcessError:
+            continue
+        missing |= (needed & defined) - provided
+    return sorted(missing)
 
 
 def shim_source(real: str, fast: str, names) -> str:
@@ -148,7 +176,7 @@ def shim_source(real: str, fast: str, names) -> str:
         src.append(f'__attribute__((visibility("hidden"))) void* gbr_real_{n};')
         src.append(f"static void gbr_fast_{n}({args});")
         src.append(f"void {n}({args}) {{ if (!gbr_shim_ready) {{ ((void (*)({args}))gbr_real_{n})({', '.join(names_)}); return; }} "
-                   f"gbr_shim_calls++; gbr_fast_{n}({', '.join(names_)}); }}")
+                   f"__atomic_fetch_add(&gbr_shim_calls, 1, __ATOMIC_RELAXED); gbr_fast_{n}({', '.join(names_)}); }}")
         if n in _WRAPPED:
             src.append(f"static void gbr_fast_{n}({args}) {{ void (*f)({proto}) = fast_{n}; {body} }}")
     src.append(_GEMMT)
@@ -162,42 +190,66 @@ def shim_source(real: str, fast: str, names) -> str:
     return "\n".join(src) + "\n"
 
 
-def _cache_dir() -> str:
+def _cache_dir() -> str | None:
+    """``$XDG_CACHE_HOME/gbr`` (or ``~/.cache/gbr``), owned by this user and not writable by others; else None."""
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     path = os.path.join(base, "gbr")
     try:
-        os.makedirs(path, exist_ok=True)
-        if os.access(path, os.W_OK):
+        os.makedirs(path, mode=0o700, exist_ok=True)
+        st = os.stat(path)
+        if st.st_uid == os.getuid() and not st.st_mode & 0o022 and os.access(path, os.W_OK):
             return path
     except OSError:
         pass
-    return tempfile.gettempdir()
+    return None
+
+
+def _key(real: str, fast: str) -> str:
+    """What the cached library depends on: both BLAS files and this module's own text."""
+    parts = [real, str(os.stat(real).st_mtime_ns), fast, str(os.stat(fast).st_mtime_ns)]
+    with open(__file__, "rb") as fh:
+        parts.append(hashlib.sha256(fh.read()).hexdigest())
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
 
 
 def _build(real: str, fast: str) -> str:
+    cache = _cache_dir()
+    # No private cache: build into this process's own temporary directory (never a shared, guessable path).
+    directory = cache or tempfile.mkdtemp(prefix="gbr-blas-")
+    library = os.path.join(directory, f"blas-shim-{_key(real, fast)}.so")
+    if os.path.exists(library):
+        return library
     names = _exported(real)
-    source = shim_source(real, fast, names)
-    key = hashlib.sha256((source + str(os.stat(real).st_mtime_ns)).encode()).hexdigest()[:16]
-    library = os.path.join(_cache_dir(), f"blas-shim-{key}.so")
-    if not os.path.exists(library):
-        compiler = next((c for c in ("gcc", "cc") if shutil.which(c)), None)
-        if compiler is None:
-            raise RuntimeError("no C compiler (gcc or cc) on the PATH")
-        with tempfile.TemporaryDirectory(prefix="gbr-blas-") as tmp:
-            c_file, so_file = os.path.join(tmp, "shim.c"), os.path.join(tmp, "shim.so")
+    missing = _unprovided(real, names)
+    if missing:
+        raise RuntimeError(f"casadi's libraries import {', '.join(missing[:5])} from {SONAME}, which the shim does not forward")
+    compiler = next((c for c in ("gcc", "cc") if shutil.which(c)), None)
+    if compiler is None:
+        raise RuntimeError("no C compiler (gcc or cc) on the PATH")
+    fd, part = tempfile.mkstemp(dir=directory, prefix="blas-shim-", suffix=".part")  # unique per process
+    os.close(fd)
+    try:
+        with tempfile.TemporaryDirectory(prefix="gbr-blas-src-") as tmp:
+            c_file = os.path.join(tmp, "shim.c")
             with open(c_file, "w") as fh:
-                fh.write(source)
-            subprocess.run([compiler, "-O2", "-shared", "-fPIC", c_file, "-o", so_file, f"-Wl,-soname,{SONAME}", "-ldl"],
-                           check=True, capture_output=True)
-            shutil.move(so_file, library + ".part")
-            os.replace(library + ".part", library)  # atomic: a concurrent process sees all or nothing
+                fh.write(shim_source(real, fast, names))
+            subprocess.run([compiler, "-O2", "-shared", "-fPIC", c_file, "-o", part, f"-Wl,-soname,{SONAME}", "-ldl"],
+                           check=True, capture_output=True, timeout=300)
+        os.replace(part, library)  # atomic: a concurrent build sees all of one library or none
+        for stale in glob.glob(os.path.join(directory, "blas-shim-*.so")):
+            if stale != library:  # built for another casadi, numpy or gbr (a process still using one keeps its mapping)
+                os.remove(stale)
+    finally:
+        if os.path.exists(part):
+            os.remove(part)
     return library
 
 
 def _loaded(path: str) -> bool:
     try:
         with open("/proc/self/maps") as fh:
-            return any(line.rstrip().endswith(path) for line in fh)
+            target = os.path.realpath(path)
+            return any(line.rstrip().endswith((path, target)) for line in fh)
     except OSError:
         return False
 
@@ -228,13 +280,41 @@ def activate() -> dict:
                 library = _build(real, fast)
                 handle = ctypes.CDLL(library, mode=ctypes.RTLD_GLOBAL)
                 if ctypes.c_int.in_dll(handle, "gbr_shim_ready").value:
+                    _set_threads(ctypes.CDLL(fast))
                     _STATE.update(active=True, library=library, fast=fast, reason="numpy's OpenBLAS for dgemm, dgemmt, dtrsm, dsyrk, dgemv")
                 else:
+                    # Unloaded before IPOPT can bind to it (its jumps may not be filled in).
+                    import _ctypes
+
+                    _ctypes.dlclose(handle._handle)
                     _STATE["reason"] = "the shim loaded but did not find numpy's routines"
     except (OSError, RuntimeError, subprocess.CalledProcessError, ValueError) as exc:
         detail = exc.stderr.decode(errors="replace").strip().splitlines()[-1:] if isinstance(exc, subprocess.CalledProcessError) and exc.stderr else [str(exc)]
         _STATE["reason"] = f"not built: {' '.join(detail)}"
     return status()
+
+
+def _set_threads(numpy_blas) -> None:
+    """numpy's OpenBLAS now runs MUMPS's products: give it ``OPENBLAS_NUM_THREADS`` threads.
+
+    numpy reads the variable once, when it is imported; ``problems.cli`` imports numpy before
+    ``ocp`` sets it, so without this the CLI's MUMPS ran on two threads.
+    """
+    try:
+        threads = int(os.environ.get("OPENBLAS_NUM_THREADS", "1"))
+    except ValueError:
+        return
+    if threads >= 1:
+        numpy_blas.scipy_openblas_set_num_threads64_(threads)
+
+
+def threads() -> int:
+    """Threads of the OpenBLAS that runs MUMPS's products (numpy's when the shim is on; 0 when off)."""
+    if not _STATE.get("active"):
+        return 0
+    import ctypes
+
+    return int(ctypes.CDLL(_STATE["fast"]).scipy_openblas_get_num_threads64_())
 
 
 def fast_calls() -> int:

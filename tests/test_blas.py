@@ -19,7 +19,8 @@ from ocp import blas
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # Where the shim can be built it must be on: a failure to build is a failure, not a skip.
 CAN_BUILD = (sys.platform.startswith("linux") and platform.machine() == "x86_64" and shutil.which("nm")
-             and (shutil.which("gcc") or shutil.which("cc")) and os.environ.get("GBR_BLAS", "").lower() != "casadi")
+             and (shutil.which("gcc") or shutil.which("cc")) and os.environ.get("GBR_BLAS", "").lower() != "casadi"
+             and blas._paths()[1] is not None)
 needs_shim = pytest.mark.skipif(not CAN_BUILD, reason="the shim needs Linux x86-64, a C compiler and nm")
 
 
@@ -51,11 +52,12 @@ def _s(c):
 
 @needs_shim
 @settings(max_examples=60, deadline=None)
-@given(n=st.integers(1, 230), k=st.integers(0, 140), uplo=st.sampled_from("LUlu"), ta=st.sampled_from("NTnt"),
-       tb=st.sampled_from("NTnt"), beta=st.sampled_from([0.0, 1.0, -0.5]), seed=st.integers(0, 2**16))
+@given(n=st.integers(1, 230), k=st.integers(0, 140), uplo=st.sampled_from("LUlu"), ta=st.sampled_from("NTCnt"),
+       tb=st.sampled_from("NTCnt"), beta=st.sampled_from([0.0, 1.0, -0.5]), seed=st.integers(0, 2**16))
 def test_dgemmt_by_blocks_matches_casadis_and_leaves_the_other_triangle(n, k, uplo, ta, tb, beta, seed):
     shim, real = _libs()
     rng = np.random.default_rng(seed)
+    # 'C' (conjugate transpose) is 'T' for real matrices
     lda = (n if ta in "Nn" else k) + 2
     ldb = (k if tb in "Nn" else n) + 1
     ldc = n + 3
@@ -84,6 +86,7 @@ def test_dgemmt_by_blocks_matches_casadis_and_leaves_the_other_triangle(n, k, up
 @needs_shim
 def test_the_wrapped_level_2_and_3_routines_match_numpy():
     shim, _ = _libs()
+    calls = blas.fast_calls()
     rng = np.random.default_rng(1)
     m, n, k = 37, 29, 41
     A = np.asfortranarray(rng.standard_normal((m, k)))
@@ -108,6 +111,19 @@ def test_the_wrapped_level_2_and_3_routines_match_numpy():
     expect = np.tril(0.3 * A @ A.T + S)
     shim.dsyrk_(_s("L"), _s("N"), _i(m), _i(k), _d(0.3), _p(A), _i(m), _d(1.0), _p(S), _i(m))
     np.testing.assert_allclose(np.tril(S), expect, rtol=1e-12)
+    assert blas.fast_calls() == calls + 4  # each went through numpy's routines, not the fallback
+
+    # a right-side, transposed, unit-diagonal solve and a strided matrix-vector product
+    T = np.asfortranarray(np.tril(rng.standard_normal((n, n)), -1) + np.eye(n))
+    X = np.asfortranarray(rng.standard_normal((m, n)))
+    expect = X @ np.linalg.inv(T.T)
+    shim.dtrsm_(_s("R"), _s("L"), _s("T"), _s("U"), _i(m), _i(n), _d(1.0), _p(T), _i(n), _p(X), _i(m))
+    np.testing.assert_allclose(X, expect, rtol=1e-9, atol=1e-12)
+    xs, ys = rng.standard_normal(2 * m), rng.standard_normal(3 * k)
+    expect = ys.copy()
+    expect[::3] = A.T @ xs[::2] + ys[::3]
+    shim.dgemv_(_s("T"), _i(m), _i(k), _d(1.0), _p(A), _i(m), _p(xs), _i(2), _d(1.0), _p(ys), _i(3))
+    np.testing.assert_allclose(ys, expect, rtol=1e-12)
 
 
 def _run(code: str, **env) -> str:
@@ -134,6 +150,17 @@ def test_mumps_calls_the_shim_and_solves_as_with_casadis_blas():
     assert plain[0] == "False" and int(plain[1]) == 0
     assert fast[2] == plain[2] == "Solve_Succeeded"
     assert abs(float(fast[4]) - float(plain[4])) <= 1e-6 * abs(float(plain[4]))
+
+
+@needs_shim
+def test_mumps_products_run_on_one_thread_even_when_numpy_was_imported_first():
+    # numpy reads OPENBLAS_NUM_THREADS when it is imported, before ocp sets it (the CLI's order).
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    done = subprocess.run([sys.executable, "-c", "import numpy, ocp; print(ocp.blas.threads())"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120, env=env)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "1"
+    assert _run("import numpy, ocp; print(ocp.blas.threads())", OPENBLAS_NUM_THREADS="2") == "2"  # the user's value is kept
 
 
 def test_status_says_why_it_is_off():
