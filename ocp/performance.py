@@ -20,7 +20,8 @@ with one constant sparse matrix product.  The functions are handed to
 Measured on 2 cores (Figure 14, 4 drivers x 16 evaders, collocation K = 100,
 d = 3): CasADi's AD on the mapped graph took 0.76 s per Hessian and 0.19 s per
 Jacobian; the structured ones about 0.12 s and 0.06 s (4.3 s and 2.1 s over the
-37 iterations of a solve), against about 1.3 s per iteration in MUMPS.  Timings
+37 iterations of a solve), against about 1.3 s per iteration in MUMPS (1.1 s on
+numpy's OpenBLAS, :mod:`ocp.blas`).  Timings
 of every named problem: results/README.md, written by :mod:`problems.benchmark`.
 
 Recommended settings
