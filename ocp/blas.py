@@ -137,14 +137,14 @@ def _nm(*args) -> list[list[str]]:
     return [line.split() for line in out.splitlines()]
 
 
-def _exported(library: str) -> list[str]:
-    """The functions of ``library`` the shim forwards (text, weak and IFUNC symbols)."""
-    return sorted(parts[2] for parts in _nm("--defined-only", library) if len(parts) == 3 and parts[1] in "TWi")
+def _exported(defined) -> list[str]:
+    """Of ``nm --defined-only`` lines, the functions the shim forwards (text, weak and IFUNC symbols)."""
+    return sorted(parts[2] for parts in defined if len(parts) == 3 and parts[1] in "TWi")
 
 
-def _unprovided(real: str, names) -> list[str]:
+def _unprovided(real: str, defined, names) -> list[str]:
     """Symbols casadi's libraries import from ``real`` that the shim would not define (its data symbols, say)."""
-    provided, defined = set(names), {parts[2] for parts in _nm("--defined-only", real) if len(parts) == 3}
+    provided, defined = set(names), {parts[2] for parts in defined if len(parts) == 3}
     directory, missing = os.path.dirname(real), set()
     for path in glob.glob(os.path.join(directory, "*.so*")):
         if os.path.realpath(path) == os.path.realpath(real) or os.path.islink(path):
@@ -219,8 +219,9 @@ def _build(real: str, fast: str) -> str:
     library = os.path.join(directory, f"blas-shim-{_key(real, fast)}.so")
     if os.path.exists(library):
         return library
-    names = _exported(real)
-    missing = _unprovided(real, names)
+    defined = _nm("--defined-only", real)
+    names = _exported(defined)
+    missing = _unprovided(real, defined, names)
     if missing:
         raise RuntimeError(f"casadi's libraries import {', '.join(missing[:5])} from {SONAME}, which the shim does not forward")
     compiler = next((c for c in ("gcc", "cc") if shutil.which(c)), None)

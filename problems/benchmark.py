@@ -57,6 +57,12 @@ def _peak_gb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
 
 
+def _stamp(row: dict, wall_limit: float) -> None:
+    """When a row was measured (UTC) and under which wall-clock limit: rows of older runs are kept beside new ones."""
+    row["measured"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    row["wall_limit_s"] = float(wall_limit)
+
+
 def _solve_once(spec_dict: dict, wall_limit: float) -> dict:
     """Build, warm-start, solve and verify one problem; the child's own peak memory with it."""
     from dataclasses import replace
@@ -213,8 +219,7 @@ def bench_peer(gbr_rows, repeats: int = 5, quiet: bool = False, wall_limit: floa
             row["gbr_total_s"] = gbr["total_s"]
             row["gbr_J"] = gbr["cost"]["total"]
             row["rockit_over_gbr"] = row["total_s"] / gbr["total_s"]
-        row["measured"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
-        row["wall_limit_s"] = float(wall_limit)
+        _stamp(row, wall_limit)
         rows.append(row)
         if not quiet:
             print(_peer_line(row), flush=True)
@@ -240,8 +245,7 @@ def bench_stabilization(aliases, repeats: int = 3, quiet: bool = False, wall_lim
         target = STABILIZATION_TARGETS.get(alias)
         row["target_s"] = target
         row["met"] = "error" not in row and row["success"] and row["total_s"] <= (target or math.inf) and row["max_interval_error"] <= 1e-3
-        row["measured"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
-        row["wall_limit_s"] = float(wall_limit)
+        _stamp(row, wall_limit)
         rows.append(row)
         if not quiet:
             print(_line(row), flush=True)
@@ -299,8 +303,7 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
                    "solve_s": s.get("solve", 0.0), "total_s": total, "seconds_per_iteration": s.get("solve", 0.0) / max(1, r["iterations"]),
                    "peak_gb": r["peak_gb"], "J": r["cost"]["total"], "miss": r["miss"], "max_position_error": r["max_position_error"],
                    "max_interval_error": r["max_interval_error"], "success": r["success"], "timing": r["timing"]}
-        row["measured"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
-        row["wall_limit_s"] = float(wall_limit)
+        _stamp(row, wall_limit)
         rows.append(row)
         if not quiet:
             if "error" in row:
