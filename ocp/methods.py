@@ -99,6 +99,13 @@ class Stage:
         Column ``k`` of ``c``.
     rows : int array (n_r, count)
         Where column ``k`` of ``r`` sits in the constraint vector (set by the assembly).
+    lift : (casadi.Function, casadi.Function) or None
+        ``(inner, aux)`` with ``fun(v, c) = inner(v, aux(v, c), c)``: ``aux``
+        cheap (at most bilinear in ``v``), ``inner`` nonlinear in its middle
+        argument only through point-local blocks.  Lets
+        :func:`ocp.performance.nlp_derivatives` differentiate through the
+        chain rule (second-order collocation: ``aux`` gives the positions at
+        the collocation points, which couple all of an interval's velocities).
     """
 
     name: str
@@ -106,6 +113,7 @@ class Stage:
     inputs: np.ndarray
     params: np.ndarray
     rows: np.ndarray = field(default=None)
+    lift: tuple | None = None
 
     @property
     def count(self) -> int:
@@ -568,25 +576,9 @@ class DirectCollocation:
         x, kp, kc = model.symbols()
         h = ca.SX.sym("h")
         if self.form == "second-order":
-            # Velocities V_j at the collocation points are the variables; the position polynomial
-            # through p_k with these slopes gives P_j = p_k + h (A V)_j, A = inverse of C[1:, 1:]^T.
-            # (Positions as the variables give the same solution, but their velocities (C P)/h make
-            # the KKT system badly scaled on short elements.)
-            pos, vel = _second_order_split(model)
-            pos_l, vel_l = pos.tolist(), vel.tolist()
-            A = np.linalg.inv(C[1:, 1:].T)
-            Z = ca.SX.sym("Z", len(pos), d)
-            pv = [x[vel_l]] + [Z[:, j] for j in range(d)]
-            pp = [x[pos_l]] + [x[pos_l] + h * sum(A[j, r] * Z[:, r] for r in range(d)) for j in range(d)]
-            defects, q = [], ca.DM.zeros(2)
-            for j in range(1, d + 1):
-                xj = ca.SX.zeros(nx)
-                xj[pos_l], xj[vel_l] = pp[j], pv[j]
-                defects.append(sum(C[r, j] * pv[r] for r in range(d + 1)) - h * f(xj, kp, kc)[vel_l])
-                q = q + B[j] * h * l(xj)
-            x_end = ca.SX.zeros(nx)
-            x_end[pos_l] = sum(D[r] * pp[r] for r in range(d + 1))
-            x_end[vel_l] = sum(D[r] * pv[r] for r in range(d + 1))
+            Z = ca.SX.sym("Z", nx // 2, d)
+            P = self._collocation_positions(model, x, Z, h)
+            defects, x_end, q = self._second_order_interval(problem, x, Z, kp, kc, h, P)
         else:
             Z = ca.SX.sym("Z", nx, d)
             pts = [x] + [Z[:, j] for j in range(d)]
@@ -596,9 +588,46 @@ class DirectCollocation:
                 defects.append(slope - h * f(pts[j], kp, kc))
                 q = q + B[j] * h * l(pts[j])
             x_end = sum(D[r] * pts[r] for r in range(d + 1))
+            defects = ca.vertcat(*defects)
         return ca.Function(
-            "interval", [x, Z, kp, kc, h], [ca.vertcat(*defects), x_end, q], ["x", "Z", "kappa_p", "kappa_c", "h"], ["defects", "x_end", "q"]
+            "interval", [x, Z, kp, kc, h], [defects, x_end, q], ["x", "Z", "kappa_p", "kappa_c", "h"], ["defects", "x_end", "q"]
         )
+
+    def _collocation_positions(self, model, x, Z, h):
+        """Second-order form: positions at the d collocation points, ``(n_x / 2, d)``.
+
+        Velocities V_j at the collocation points are the variables; the position polynomial
+        through p_k with these slopes gives P_j = p_k + h (A V)_j, A = inverse of C[1:, 1:]^T.
+        (Positions as the variables give the same solution, but their velocities (C P)/h make
+        the KKT system badly scaled on short elements.)
+        """
+        d = int(self.degree)
+        C = self.coefficients()[1]
+        pos, _ = _second_order_split(model)
+        A = np.linalg.inv(C[1:, 1:].T)
+        p = x[pos.tolist()]
+        return ca.horzcat(*[p + h * sum(A[j, r] * Z[:, r] for r in range(d)) for j in range(d)])
+
+    def _second_order_interval(self, problem, x, Z, kp, kc, h, P):
+        """Defects, end state and quadrature of one interval, given the positions ``P`` at its collocation points."""
+        model = problem.model
+        f, l = model.function(), _quadrature_integrand(problem)
+        d, nx = int(self.degree), model.n_states
+        _, C, D, B = self.coefficients()
+        pos, vel = _second_order_split(model)
+        pos_l, vel_l = pos.tolist(), vel.tolist()
+        pv = [x[vel_l]] + [Z[:, j] for j in range(d)]
+        pp = [x[pos_l]] + [P[:, j] for j in range(d)]
+        defects, q = [], ca.DM.zeros(2)
+        for j in range(1, d + 1):
+            xj = ca.SX.zeros(nx)
+            xj[pos_l], xj[vel_l] = pp[j], pv[j]
+            defects.append(sum(C[r, j] * pv[r] for r in range(d + 1)) - h * f(xj, kp, kc)[vel_l])
+            q = q + B[j] * h * l(xj)
+        x_end = ca.SX.zeros(nx)
+        x_end[pos_l] = sum(D[r] * pp[r] for r in range(d + 1))
+        x_end[vel_l] = sum(D[r] * pv[r] for r in range(d + 1))
+        return ca.vertcat(*defects), x_end, q
 
     def stage_function(self, problem) -> ca.Function:
         """One interval (or one element of a graded first interval) as a stage.
@@ -606,18 +635,38 @@ class DirectCollocation:
         ``(v, c) -> ([defects; x_end - x_{k+1}], terms)`` with ``v = [x_k, vec(Z_k), x_{k+1}, kappa_p, kappa_c, t_f]``
         and ``c`` the element's length as a fraction of ``h = t_f / K`` (1 for a whole interval).
         """
+        v, c, parts = self._stage_parts(problem)
+        defects, x_end, q = self.interval_function(problem)(parts["x"], parts["Z"], parts["kp"], parts["kc"], parts["h"])
+        return self._stage(problem, v, c, parts, defects, x_end, q)
+
+    def stage_lift(self, problem):
+        """Second-order form: the stage as ``(inner, aux)`` (see :class:`Stage`), the collocation positions lifted out."""
+        v, c, parts = self._stage_parts(problem)
+        aux = ca.Function("positions", [v, c], [ca.vec(self._collocation_positions(problem.model, parts["x"], parts["Z"], parts["h"]))], ["v", "c"], ["P"])
+        P = ca.SX.sym("P", aux.size1_out(0))
+        Pm = ca.reshape(P, problem.model.n_states // 2, int(self.degree))
+        defects, x_end, q = self._second_order_interval(problem, parts["x"], parts["Z"], parts["kp"], parts["kc"], parts["h"], Pm)
+        r, terms = self._stage(problem, v, c, parts, defects, x_end, q, build=False)
+        inner = ca.Function("interval_lifted", [v, P, c], [r, terms], ["v", "P", "c"], ["r", "terms"])
+        return inner, aux
+
+    def _stage_parts(self, problem):
         model = problem.model
         nx, M, K, d = model.n_states, model.n_drivers, int(self.intervals), int(self.degree)
         rows = nx // 2 if self.form == "second-order" else nx
         nz = rows * d
-        step = self.interval_function(problem)
         v, c = ca.SX.sym("v", 2 * nx + nz + 2 * M + 1), ca.SX.sym("c", 1)
-        x, Z, x_next = v[:nx], ca.reshape(v[nx : nx + nz], rows, d), v[nx + nz : 2 * nx + nz]
         o = 2 * nx + nz
-        kp, kc, tf = v[o : o + M], v[o + M : o + 2 * M], v[-1]
-        h = c * tf / K
-        defects, x_end, q = step(x, Z, kp, kc, h)
-        return ca.Function("interval", [v, c], [ca.vertcat(defects, x_end - x_next), _interval_terms(problem, q, kc, h)], ["v", "c"], ["r", "terms"])
+        parts = {"x": v[:nx], "Z": ca.reshape(v[nx : nx + nz], rows, d), "x_next": v[nx + nz : 2 * nx + nz],
+                 "kp": v[o : o + M], "kc": v[o + M : o + 2 * M], "h": c * v[-1] / K}
+        return v, c, parts
+
+    def _stage(self, problem, v, c, parts, defects, x_end, q, build=True):
+        r = ca.vertcat(defects, x_end - parts["x_next"])
+        terms = _interval_terms(problem, q, parts["kc"], parts["h"])
+        if not build:
+            return r, terms
+        return ca.Function("interval", [v, c], [r, terms], ["v", "c"], ["r", "terms"])
 
     def transcribe(self, problem) -> Transcription:
         K, d, nx = int(self.intervals), int(self.degree), problem.model.n_states
@@ -646,7 +695,8 @@ class DirectCollocation:
         starts, ends, control, fraction = _element_layout(pos, K, g)
         n = starts.shape[1]
         inputs = np.vstack([starts, Zcols, ends, pos["kappa_p"][:, control], pos["kappa_c"][:, control], np.repeat(pos["t_f"], n, axis=1)])
-        stages = [Stage("interval", self.stage_function(problem), inputs, fraction[None, :])]
+        lift = self.stage_lift(problem) if second else None
+        stages = [Stage("interval", self.stage_function(problem), inputs, fraction[None, :], lift=lift)]
         terminal = _terminal_stage(problem, pos, K)
         if terminal is not None:
             stages.append(terminal)
