@@ -188,6 +188,7 @@ def bench_guidance(aliases, repeats: int = 5, quiet: bool = False, wall_limit: f
             target = GUIDANCE_TARGETS.get(alias)
             row["target_s"] = target
             row["met"] = "error" not in row and row["success"] and row["total_s"] <= (target or math.inf)
+            _stamp(row, wall_limit)
             rows.append(row)
             if not quiet:
                 print(_line(row), flush=True)

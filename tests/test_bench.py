@@ -101,6 +101,8 @@ def test_bench_fig7_peer_section(available, tmp_path, monkeypatch, capsys):
     # gbr's own rows keep their shape
     assert [(r["problem"], r["transcription"]) for r in data["guidance"]] == [("fig7", "collocation"), ("fig7", "multiple-shooting")]
     assert all("tool" not in r and "rockit_over_gbr" not in r for r in data["guidance"])
+    # every row says when it was measured and under which wall limit (rows of older runs are merged beside it)
+    assert all(r["measured"].startswith("20") and r["wall_limit_s"] == 900.0 for r in data["guidance"])
     if available:
         rows = data["peer"]["rows"]
         assert [(r["tool"], r["transcription"]) for r in rows] == [("rockit", "collocation"), ("rockit", "multiple-shooting")]
