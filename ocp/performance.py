@@ -21,7 +21,11 @@ Measured on 2 cores (Figure 14, 4 drivers x 16 evaders, collocation K = 100,
 d = 3): CasADi's AD on the mapped graph took 0.76 s per Hessian and 0.19 s per
 Jacobian; the structured ones about 0.12 s and 0.06 s (4.3 s and 2.1 s over the
 37 iterations of a solve), against about 1.3 s per iteration in MUMPS (1.1 s on
-numpy's OpenBLAS, :mod:`ocp.blas`).  Timings
+numpy's OpenBLAS, :mod:`ocp.blas`).  A stage that carries a lifted form
+(:class:`ocp.methods.Stage`, second-order collocation) is differentiated
+through it by the chain rule: Figure 14's Hessian then evaluates in 0.07 s
+instead of 0.16 s (CPU, called from Python) and all its derivatives build in
+2.5 s instead of 5.5 s (CPU; 4 x 64 herd: 47 s instead of ~120 s).  Timings
 of every named problem: results/README.md, written by :mod:`problems.benchmark`.
 
 Recommended settings

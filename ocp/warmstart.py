@@ -21,6 +21,7 @@ is feasible up to the integration error.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, replace
 from typing import Sequence
 
@@ -39,6 +40,7 @@ __all__ = [
     "NoWarmStart",
     "interval_averages",
     "WarmStartError",
+    "herd_clusters",
 ]
 
 # Fixed-step RK4 steps per time unit for the small fitting NLPs (the fit is
@@ -387,45 +389,102 @@ class BarycenterWarmStart(WarmStart):
     starts (kappa_c = 0 with kappa_p = 1, or both 0) IPOPT stalls for hundreds
     of iterations; from this one it converges in 36.
 
+    With ``representatives = n > 1`` the herd is replaced by n evaders instead,
+    one at the mean of each cluster of the initial herd (k-means on the
+    initial positions, :func:`herd_clusters`), and that M x n problem is solved
+    from the barycenter's controls.  Its controls know how the herd spreads:
+    the 4 x 32 herd of the scale study starts at J = 26.3 instead of 32.8 and
+    converges in 55 iterations instead of 63, to the same J, for a warm start
+    of ~15 s instead of ~2 s; Figure 14 (16 evaders, 8 representatives) in 31
+    instead of 35, not enough to pay for the ~10-s warm start.
+
     Parameters
     ----------
     intervals : int
-        K of the reduced problem (second-order Radau collocation, d = 3).
+        K of the reduced problems (second-order Radau collocation, d = 3).
     kappa_c : float
-        The constant kappa_c that warm-starts the reduced problem (kappa_p at its upper bound).
+        The constant kappa_c that warm-starts the one-evader problem (kappa_p at its upper bound).
+    representatives : int
+        n, the evaders of the reduced problem (1: the barycenter); fewer than the herd's N.
     """
 
     intervals: int = 25
     kappa_c: float = 0.0
+    representatives: int = 1
     kind = "barycenter"
 
     def __post_init__(self):
         if int(self.intervals) < 1:
             raise WarmStartError(f"barycenter warm start: intervals = {self.intervals} must be >= 1")
+        if int(self.representatives) < 1:
+            raise WarmStartError(f"barycenter warm start: representatives = {self.representatives} must be >= 1")
 
     def describe(self) -> dict:
-        return {"kind": self.kind, "intervals": int(self.intervals), "kappa_c": float(self.kappa_c)}
+        out = {"kind": self.kind, "intervals": int(self.intervals), "kappa_c": float(self.kappa_c)}
+        if int(self.representatives) > 1:
+            out["representatives"] = int(self.representatives)
+        return out
 
     def reduced_problem(self, problem):
-        """The problem with one evader at the herd's barycenter (mean position, velocity and friction)."""
+        """The problem with the herd replaced by ``representatives`` evaders at its clusters' means (position, velocity, friction)."""
         model = problem.model
         L = model.layout
         x0 = problem.x0
-        one = HerdingModel(model.n_drivers, 1, model.kernels, model.driver_friction, float(np.mean(model.evader_friction)), model.flocking)
-        x1 = one.layout.pack(L.driver_positions(x0), L.evader_positions(x0).mean(axis=0, keepdims=True),
-                             L.driver_velocities(x0), L.evader_velocities(x0).mean(axis=0, keepdims=True))
-        return replace(problem, model=one, x0=x1, name=problem.name + "-barycenter")
+        n = int(self.representatives)
+        if n > 1 and n >= model.n_evaders:
+            raise WarmStartError(f"barycenter warm start: representatives = {n} is not fewer than the herd's {model.n_evaders} evaders; "
+                                 f"use fewer (or the warm start of your choice for the whole herd)")
+        labels = herd_clusters(L.evader_positions(x0), n)
+        n = int(labels.max()) + 1
+        members = [labels == j for j in range(n)]
+        friction = np.asarray(model.evader_friction)
+        reduced = HerdingModel(model.n_drivers, n, model.kernels, model.driver_friction,
+                               tuple(float(friction[m].mean()) for m in members) if n > 1 else float(friction.mean()), model.flocking)
+        P, V = L.evader_positions(x0), L.evader_velocities(x0)
+        x1 = reduced.layout.pack(L.driver_positions(x0), np.array([P[m].mean(axis=0) for m in members]),
+                                 L.driver_velocities(x0), np.array([V[m].mean(axis=0) for m in members]))
+        suffix = "-barycenter" if n == 1 else f"-{n}-representatives"
+        return replace(problem, model=reduced, x0=x1, name=problem.name + suffix)
 
     def initial(self, problem):
         from .methods import DirectCollocation
         from .solve import SolverOptions, solve
 
-        start = ConstantWarmStart(self.kappa_c, None if problem.horizon.free else problem.horizon.final_time)
         if problem.model.n_evaders == 1:
-            return start.initial(problem)
-        sol = solve(self.reduced_problem(problem), DirectCollocation(int(self.intervals)), start, SolverOptions(max_iter=500))
+            return ConstantWarmStart(self.kappa_c, None if problem.horizon.free else problem.horizon.final_time).initial(problem)
+        reduced = self.reduced_problem(problem)
+        # The representatives' problem starts from its own barycenter's controls, the barycenter's from constant ones.
+        start = replace(self, representatives=1)
+        sol = solve(reduced, DirectCollocation(int(self.intervals)), start, SolverOptions(max_iter=500))
+        if not sol.success:
+            warnings.warn(f"barycenter warm start: the reduced {reduced.model.n_drivers} x {reduced.model.n_evaders} problem ended with {sol.status}; "
+                          f"its last iterate is used (more intervals help: K = {self.intervals} now)", RuntimeWarning, stacklevel=2)
         schedule = PiecewiseSchedule(sol.times, sol.kappa_p[:-1].T, sol.kappa_c[:-1].T)
         return _final_time_in_bounds(problem, float(sol.times[-1]), "barycenter warm start"), schedule
+
+
+def herd_clusters(positions: np.ndarray, n: int, max_rounds: int = 100) -> np.ndarray:
+    """Labels 0..m-1 of a k-means partition of ``positions`` (N, 2) into m <= n clusters, the same for the same herd.
+
+    Deterministic: the first centre is the evader nearest the barycenter, each
+    next one the evader farthest from the centres so far; then Lloyd's rounds
+    until no label changes.  A cluster that loses all its evaders is dropped
+    (m < n; rare: it needs ties between centres).
+    """
+    P = np.asarray(positions, float)
+    centres = [int(np.argmin(np.sum((P - P.mean(axis=0)) ** 2, axis=1)))]
+    for _ in range(n - 1):
+        nearest = np.min(np.sum((P[:, None, :] - P[centres][None, :, :]) ** 2, axis=2), axis=1)
+        centres.append(int(np.argmax(nearest)))
+    C = P[centres].copy()
+    labels = np.full(len(P), -1)
+    for _ in range(max_rounds):
+        new = np.argmin(np.sum((P[:, None, :] - C[None, :, :]) ** 2, axis=2), axis=1)
+        if np.array_equal(new, labels):
+            break
+        labels = new
+        C = np.array([P[labels == j].mean(axis=0) if np.any(labels == j) else C[j] for j in range(n)])
+    return np.unique(labels, return_inverse=True)[1]
 
 
 @dataclass(frozen=True)

@@ -89,7 +89,9 @@ Top level (before any table)::
     # solution:     path = "dir/trajectory.csv" (a previous solution; relative to the problem file's folder)
     # barycenter:   intervals = 25, kappa_c = 0.0: solve the problem with the herd replaced by one evader
     #               at its barycenter (K = intervals, from constant kappa_c), simulate its controls
-    #               with the whole herd (the default for herds in stabilisation)
+    #               with the whole herd (the default for herds in stabilisation);
+    #               representatives = n (optional, 1 <= n < N): n evaders at the means of
+    #               n clusters of the herd instead of one, solved from the barycenter's controls
     # none:         no parameters (states held at x0, kappa_c = 0; for comparison only)
 
   With a free horizon a given final time (``final_time``, or the last of
@@ -197,7 +199,7 @@ WARM_START_KEYS = {
     "piecewise": ("kind", "times", "kappa_p", "kappa_c"),
     "feedback": ("kind", "gain", "release", "final_time"),
     "solution": ("kind", "path"),
-    "barycenter": ("kind", "intervals", "kappa_c"),
+    "barycenter": ("kind", "intervals", "kappa_c", "representatives"),
     "none": ("kind",),
 }
 METHOD_KEYS = ("transcription", "intervals", "degree", "scheme", "form", "substeps", "integrator", "start_grading")
@@ -645,7 +647,7 @@ def _stability_warning(key, kappa_c, model, controls, warnings):
         )
 
 
-def _check_warm_start(raw, n_drivers, bounds, model, controls, warnings) -> dict:
+def _check_warm_start(raw, n_drivers, n_evaders, bounds, model, controls, warnings) -> dict:
     kind = _choice(raw.get("kind", "constant"), "warm_start.kind", tuple(WARM_START_KEYS))
     _check_keys(raw, "warm_start", WARM_START_KEYS[kind], kind, WARM_START_KEYS)
     out = {"kind": kind}
@@ -701,6 +703,12 @@ def _check_warm_start(raw, n_drivers, bounds, model, controls, warnings) -> dict
         out["intervals"] = _int(raw.get("intervals", 25), "warm_start.intervals", 1)
         out["kappa_c"] = _num(raw.get("kappa_c", 0.0), "warm_start.kappa_c")
         _stability_warning("warm_start.kappa_c", out["kappa_c"], model, controls, warnings)
+        if "representatives" in raw:
+            n = _int(raw["representatives"], "warm_start.representatives", 1)
+            if n > 1 and n >= n_evaders:
+                raise _Invalid("warm_start.representatives", f"warm_start.representatives = {n} is not fewer than the herd's {n_evaders} evaders; "
+                               f"give fewer (1 is the barycenter)")
+            out["representatives"] = n
     return out
 
 
@@ -825,7 +833,7 @@ def _validate(data, source, base_dir) -> "ProblemSpec":
     horizon = _check_horizon(raw_horizon, objective)
     warnings: list[str] = []
     bounds = _free_bounds(horizon, objective)
-    warm = None if raw_warm is None else _check_warm_start(raw_warm, n_drivers, bounds, model, controls, warnings)
+    warm = None if raw_warm is None else _check_warm_start(raw_warm, n_drivers, n_evaders, bounds, model, controls, warnings)
     method = _check_method(_table(data, "method"))
     solver = _check_solver(_table(data, "solver"))
     schedule = None if raw_schedule is None else _check_schedule(raw_schedule, n_drivers, objective)
@@ -1039,7 +1047,7 @@ class ProblemSpec:
                 raise self._error("warm_start.path", f'warm_start.path = "{w["path"]}": no such file {path}; solve the source problem first or fix the path')
             return SolutionWarmStart(path)
         if kind == "barycenter":
-            return BarycenterWarmStart(w["intervals"], w["kappa_c"])
+            return BarycenterWarmStart(w["intervals"], w["kappa_c"], w.get("representatives", 1))
         return NoWarmStart()
 
     def solver(self, max_iter=None, verbose=False):

@@ -160,6 +160,8 @@ BAD = [
     (with_(base(), "solver.parallel", 0), r"solver\.parallel = 0 must be an integer >= 1"),
     (with_(base(), "solver.jit", 1), r"solver\.jit = 1 is a number; give true or false"),
     (with_(base(), "warm_start", {"kind": "barycenter", "intervals": 0}), r"warm_start\.intervals = 0 must be an integer >= 1"),
+    (with_(base(), "warm_start", {"kind": "barycenter", "representatives": 0}), r"warm_start\.representatives = 0 must be an integer >= 1"),
+    (with_(base(), "warm_start", {"kind": "barycenter", "representatives": 2}), r"warm_start\.representatives = 2 is not fewer than the herd's 1 evaders; give fewer"),
     (with_(base(), "warm_start", {"kind": "feedback", "release": [0.27, 0.3]}), r"warm_start\.release = \[0\.27, 0\.3\] must be \[upper, lower\]"),
     (with_(base(), "warm_start", {"kind": "piecewise", "times": [0.0, 5.0], "kappa_p": [1.0, 1.0], "kappa_c": [0.0]}), r"warm_start\.kappa_p = \[1\.0, 1\.0\] has 2 values; give 1"),
     (with_(base(), "warm_start", {"kind": "piecewise", "times": [1.0, 5.0], "kappa_p": [1.0], "kappa_c": [0.0]}), r"warm_start\.times.*must start at 0"),
@@ -294,8 +296,10 @@ def test_new_method_and_solver_keys_reach_the_builders():
     s = spec.solver()
     assert s.hessian == "limited-memory" and s.parallel == 2 and s.derivatives == "structured" and s.jit is False
     w = spec.warm_start()
-    assert isinstance(w, BarycenterWarmStart) and w.intervals == 10 and w.kappa_c == 0.5
+    assert isinstance(w, BarycenterWarmStart) and w.intervals == 10 and w.kappa_c == 0.5 and w.representatives == 1
     assert parse(dumps(spec)) == spec
+    herd = from_dict(with_(catalog.get("fig14").to_dict(), "warm_start.representatives", 4))
+    assert herd.warm_start().representatives == 4 and parse(dumps(herd)) == herd
     # "auto" is stored as such and means None (chosen from the initial stiffness)
     assert from_dict(base()).method().start_grading is None
 

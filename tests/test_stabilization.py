@@ -19,6 +19,7 @@ from ocp import (
     solve,
 )
 from ocp.methods import initial_stiffness
+from ocp.warmstart import WarmStartError, herd_clusters
 from ocp.performance import jit_available, nlp_derivatives, recommended
 from problems import catalog
 
@@ -175,6 +176,56 @@ def test_barycenter_warm_start_reduces_the_herd_to_one_evader():
     np.testing.assert_allclose(L1.evader_positions(reduced.x0)[0], L.evader_positions(HERD_X0).mean(axis=0))
     np.testing.assert_allclose(L1.driver_positions(reduced.x0), L.driver_positions(HERD_X0))
     assert reduced.final_time == problem.final_time and reduced.delta_state == problem.delta_state
+
+
+def test_herd_clusters_split_separate_groups_the_same_way_every_time():
+    rng = np.random.default_rng(5)
+    blobs = [rng.normal(centre, 0.02, (6, 2)) for centre in ([0.0, 0.0], [1.0, 0.0], [0.0, 1.0])]
+    P = np.vstack(blobs)
+    labels = herd_clusters(P, 3)
+    # each blob is one cluster, whatever its number
+    assert sorted(len(set(labels[6 * b : 6 * b + 6])) for b in range(3)) == [1, 1, 1] and len(set(labels)) == 3
+    np.testing.assert_array_equal(herd_clusters(P, 3), labels)
+    assert set(herd_clusters(P, 1)) == {0}
+
+
+def test_representatives_replace_the_herd_by_its_clusters_means():
+    problem = herd_problem()
+    reduced = BarycenterWarmStart(representatives=2).reduced_problem(problem)
+    L, L2 = HERD.layout, reduced.model.layout
+    labels = herd_clusters(L.evader_positions(HERD_X0), 2)
+    means = np.array([L.evader_positions(HERD_X0)[labels == j].mean(axis=0) for j in range(2)])
+    assert reduced.model.n_evaders == 2 and reduced.model.flocking
+    np.testing.assert_allclose(L2.evader_positions(reduced.x0), means)
+    np.testing.assert_allclose(L2.driver_positions(reduced.x0), L.driver_positions(HERD_X0))
+    assert BarycenterWarmStart(representatives=2).describe()["representatives"] == 2
+    assert "representatives" not in BarycenterWarmStart().describe()
+    with pytest.raises(WarmStartError, match="representatives = 3 is not fewer than the herd's 3 evaders"):
+        BarycenterWarmStart(representatives=3).reduced_problem(problem)
+    with pytest.raises(WarmStartError, match="representatives = 0 must be >= 1"):
+        BarycenterWarmStart(representatives=0)
+
+
+def test_a_herd_solves_from_its_representatives():
+    problem = herd_problem()
+    sol = solve(problem, DirectCollocation(30), BarycenterWarmStart(intervals=15, representatives=2), SolverOptions(options={"theta_max_fact": 10.0}))
+    assert sol.success and sol.warm_start["representatives"] == 2 and sol.warm_start["kind"] == "barycenter"
+    assert sol.verification["max_position_error"] < 1e-3
+
+
+def test_a_reduced_problem_that_does_not_converge_is_reported(monkeypatch):
+    import importlib
+
+    solve_module = importlib.import_module("ocp.solve")  # the module (ocp.solve is also the function)
+    real = solve_module.solve
+    monkeypatch.setattr(solve_module, "solve", lambda p, m, w, s: real(p, m, w, SolverOptions(max_iter=1)))
+    with pytest.warns(RuntimeWarning) as record:
+        final_time, schedule = BarycenterWarmStart(intervals=10, representatives=2).initial(herd_problem())
+    said = [str(w.message) for w in record]
+    # both reduced problems are reported: the barycenter's (2 x 1), then the representatives' (2 x 2)
+    assert [m.split("problem")[0] for m in said] == ["barycenter warm start: the reduced 2 x 1 ", "barycenter warm start: the reduced 2 x 2 "]
+    assert all("ended with Maximum_Iterations_Exceeded; its last iterate is used" in m for m in said)
+    assert final_time == 8.0
 
 
 def test_a_herd_solves_from_the_barycenter_warm_start():
