@@ -392,11 +392,14 @@ class BarycenterWarmStart(WarmStart):
     With ``representatives = n > 1`` the herd is replaced by n evaders instead,
     one at the mean of each cluster of the initial herd (k-means on the
     initial positions, :func:`herd_clusters`), and that M x n problem is solved
-    from the barycenter's controls.  Its controls know how the herd spreads:
-    the 4 x 32 herd of the scale study starts at J = 26.3 instead of 32.8 and
-    converges in 55 iterations instead of 63, to the same J, for a warm start
-    of ~15 s instead of ~2 s; Figure 14 (16 evaders, 8 representatives) in 31
-    instead of 35, not enough to pay for the ~10-s warm start.
+    from the barycenter's controls.  Measured (8 representatives, K = 50; the
+    default warm start in brackets): Figure 14 in 31 iterations (35) after a
+    10.7-s warm start (1 s); the 4 x 32 herd of the scale study in 61 (63), same
+    J, after 27 s (3 s).  Not the default: the iterations saved do not pay for
+    the reduced solve, and the gain is fragile (the same 4 x 32 solve from 8
+    representatives whose own barycenter start used K = 25 took 55).  With
+    K = 25 the 8-representative problem of Figure 14 did not converge in 500
+    iterations (196 s; reported by a RuntimeWarning): give it K >= 50.
 
     Parameters
     ----------
