@@ -91,7 +91,7 @@ _WRAPPED = {
 }
 
 _GEMMT_ARGS = ("const char* uplo,const char* ta,const char* tb,const int* n_,const int* k_,const double* alpha,const double* a,"
-               "const int* lda_,const double* b,const int* ldb_,const double* beta,double* c,const int* ldc_", None, None)
+               "const int* lda_,const double* b,const int* ldb_,const double* beta,double* c,const int* ldc_")
 
 # C = alpha op(A) op(B) + beta C on one triangle, by column blocks of dgemm.
 _GEMMT = r"""
@@ -168,17 +168,11 @@ def shim_source(real: str, fast: str, names) -> str:
             src.append(f'__asm__(".globl {n}\\n.type {n},@function\\n{n}:\\n jmp *gbr_real_{n}(%rip)\\n");')
     src.append("int gbr_shim_ready = 0;")
     src.append("unsigned long gbr_shim_calls = 0;  /* calls that took the fast path: tests read it */")
-    # Each wrapper falls back to casadi's own routine unless every fast one was found.
-    for n, (args, body, proto) in {**_WRAPPED, "dgemmt_": _GEMMT_ARGS}.items():
-        names_ = [a.split("*")[-1].strip() for a in args.split(",")]
-        if n in _WRAPPED:
-            src.append(f"static void (*fast_{n})({proto});")
-        src.append(f'__attribute__((visibility("hidden"))) void* gbr_real_{n};')
-        src.append(f"static void gbr_fast_{n}({args});")
-        src.append(f"void {n}({args}) {{ if (!gbr_shim_ready) {{ ((void (*)({args}))gbr_real_{n})({', '.join(names_)}); return; }} "
-                   f"__atomic_fetch_add(&gbr_shim_calls, 1, __ATOMIC_RELAXED); gbr_fast_{n}({', '.join(names_)}); }}")
-        if n in _WRAPPED:
-            src.append(f"static void gbr_fast_{n}({args}) {{ void (*f)({proto}) = fast_{n}; {body} }}")
+    for n, (args, body, proto) in _WRAPPED.items():
+        src.append(f"static void (*fast_{n})({proto});")
+        src += _entry_point(n, args)
+        src.append(f"static void gbr_fast_{n}({args}) {{ void (*f)({proto}) = fast_{n}; {body} }}")
+    src += _entry_point("dgemmt_", _GEMMT_ARGS)  # its gbr_fast_dgemmt_ is _GEMMT
     src.append(_GEMMT)
     src.append("__attribute__((constructor)) static void gbr_shim_init(void) {")
     src.append(f'  void* r = dlopen("{real}", RTLD_NOW | RTLD_LOCAL); void* q = dlopen("{fast}", RTLD_NOW | RTLD_LOCAL);')
@@ -188,6 +182,15 @@ def shim_source(real: str, fast: str, names) -> str:
     src.append("  gbr_shim_ready = " + " && ".join(f"fast_{n}" for n in _WRAPPED) + ";")
     src.append("}")
     return "\n".join(src) + "\n"
+
+
+def _entry_point(n: str, args: str) -> list[str]:
+    """The exported routine ``n``: casadi's own unless every fast routine was found, else ``gbr_fast_n`` (counted)."""
+    names = ", ".join(a.split("*")[-1].strip() for a in args.split(","))
+    return [f'__attribute__((visibility("hidden"))) void* gbr_real_{n};',
+            f"static void gbr_fast_{n}({args});",
+            f"void {n}({args}) {{ if (!gbr_shim_ready) {{ ((void (*)({args}))gbr_real_{n})({names}); return; }} "
+            f"__atomic_fetch_add(&gbr_shim_calls, 1, __ATOMIC_RELAXED); gbr_fast_{n}({names}); }}"]
 
 
 def _cache_dir() -> str | None:
