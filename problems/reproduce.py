@@ -171,8 +171,9 @@ def _studies(out: Path) -> str:
 
 
 def _wall_note(row: dict) -> str:
-    """A run stopped by its wall-clock limit says which limit."""
-    return f" (stopped at the {row['wall_limit_s']:.0f}-s limit)" if row.get("status") == "Maximum_WallTime_Exceeded" and "wall_limit_s" in row else ""
+    """A run stopped by its wall-clock limit says which limit; a row's ``note`` (conditions of the run, added by hand) follows."""
+    out = f" (stopped at the {row['wall_limit_s']:.0f}-s limit)" if row.get("status") == "Maximum_WallTime_Exceeded" and "wall_limit_s" in row else ""
+    return out + (f"; {row['note']}" if row.get("note") else "")
 
 
 def _readme(summaries: dict, paper: dict) -> str:
