@@ -637,7 +637,7 @@ class DirectCollocation:
         """
         v, c, parts = self._stage_parts(problem)
         defects, x_end, q = self.interval_function(problem)(parts["x"], parts["Z"], parts["kp"], parts["kc"], parts["h"])
-        return self._stage(problem, v, c, parts, defects, x_end, q)
+        return ca.Function("interval", [v, c], list(self._stage_outputs(problem, parts, defects, x_end, q)), ["v", "c"], ["r", "terms"])
 
     def stage_lift(self, problem):
         """Second-order form: the stage as ``(inner, aux)`` (see :class:`Stage`), the collocation positions lifted out."""
@@ -646,8 +646,7 @@ class DirectCollocation:
         P = ca.SX.sym("P", aux.size1_out(0))
         Pm = ca.reshape(P, problem.model.n_states // 2, int(self.degree))
         defects, x_end, q = self._second_order_interval(problem, parts["x"], parts["Z"], parts["kp"], parts["kc"], parts["h"], Pm)
-        r, terms = self._stage(problem, v, c, parts, defects, x_end, q, build=False)
-        inner = ca.Function("interval_lifted", [v, P, c], [r, terms], ["v", "P", "c"], ["r", "terms"])
+        inner = ca.Function("interval_lifted", [v, P, c], list(self._stage_outputs(problem, parts, defects, x_end, q)), ["v", "P", "c"], ["r", "terms"])
         return inner, aux
 
     def _stage_parts(self, problem):
@@ -661,12 +660,10 @@ class DirectCollocation:
                  "kp": v[o : o + M], "kc": v[o + M : o + 2 * M], "h": c * v[-1] / K}
         return v, c, parts
 
-    def _stage(self, problem, v, c, parts, defects, x_end, q, build=True):
-        r = ca.vertcat(defects, x_end - parts["x_next"])
-        terms = _interval_terms(problem, q, parts["kc"], parts["h"])
-        if not build:
-            return r, terms
-        return ca.Function("interval", [v, c], [r, terms], ["v", "c"], ["r", "terms"])
+    @staticmethod
+    def _stage_outputs(problem, parts, defects, x_end, q):
+        """A stage's ``(r, terms)`` from its interval's defects, end state and quadrature."""
+        return ca.vertcat(defects, x_end - parts["x_next"]), _interval_terms(problem, q, parts["kc"], parts["h"])
 
     def transcribe(self, problem) -> Transcription:
         K, d, nx = int(self.intervals), int(self.degree), problem.model.n_states

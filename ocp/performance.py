@@ -14,7 +14,7 @@ evaders, so the colours are as many as an interval has variables.
 seeds are zero), maps the Jacobian, the gradient and the Hessian of the
 Lagrangian over the intervals (optionally on several threads, optionally
 JIT-compiled to C), and scatters their nonzeros into the global sparse matrices
-with one constant sparse matrix product.  The functions are handed to
+by index (summing the few entries that stages share).  The functions are handed to
 ``nlpsol`` as its ``grad_f``, ``jac_g`` and ``hess_lag``.
 
 Measured on 2 cores (Figure 14, 4 drivers x 16 evaders, collocation K = 100,

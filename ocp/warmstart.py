@@ -437,13 +437,13 @@ class BarycenterWarmStart(WarmStart):
         if n > 1 and n >= model.n_evaders:
             raise WarmStartError(f"barycenter warm start: representatives = {n} is not fewer than the herd's {model.n_evaders} evaders; "
                                  f"use fewer (or the warm start of your choice for the whole herd)")
-        labels = herd_clusters(L.evader_positions(x0), n)
+        P, V = L.evader_positions(x0), L.evader_velocities(x0)
+        labels = herd_clusters(P, n)
         n = int(labels.max()) + 1
         members = [labels == j for j in range(n)]
         friction = np.asarray(model.evader_friction)
         reduced = HerdingModel(model.n_drivers, n, model.kernels, model.driver_friction,
                                tuple(float(friction[m].mean()) for m in members) if n > 1 else float(friction.mean()), model.flocking)
-        P, V = L.evader_positions(x0), L.evader_velocities(x0)
         x1 = reduced.layout.pack(L.driver_positions(x0), np.array([P[m].mean(axis=0) for m in members]),
                                  L.driver_velocities(x0), np.array([V[m].mean(axis=0) for m in members]))
         suffix = "-barycenter" if n == 1 else f"-{n}-representatives"

@@ -24,6 +24,7 @@ Figures 14 and 15 <= 60 s, 4 x 64 <= 10 minutes and 8 GB.
 
 from __future__ import annotations
 
+import json
 import math
 import multiprocessing
 import statistics
@@ -315,8 +316,6 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
                       f"local gap {row['max_interval_error']:.1e}  [{time.perf_counter() - t0:.0f} s wall]", flush=True)
     previous = out / "scaling.json"
     if previous.exists():  # a partial run (--sizes) replaces the rows it ran and keeps the others
-        import json
-
         ran = {r["N"] for r in rows}
         kept = [r for r in json.loads(previous.read_text()).get("rows", []) if r.get("N") not in ran]
         rows = sorted(kept + rows, key=lambda r: r["N"])
@@ -382,8 +381,6 @@ def main(args) -> int:
     result["wall_s"] = time.perf_counter() - t0
     path = out / "bench.json"
     if path.exists() and getattr(args, "only", None):  # a partial run updates the rows it ran
-        import json
-
         old = json.loads(path.read_text())
         for key in ("guidance", "stabilization"):
             ran = {(r["problem"], r.get("transcription")) for r in result[key]}

@@ -158,7 +158,7 @@ def _studies(out: Path) -> str:
                 continue
             lines.append(f"| {r['N']} | {r['n_variables']} | {r['status']} | {r['iterations']} | {r['total_s']:.1f} | "
                          f"{r['seconds_per_iteration']:.2f} | {r['peak_gb']:.2f} | {r['J']:.4f} | {r['miss']:.4f} | {r['max_interval_error']:.1e} | "
-                         f"{r.get('measured', '–')}{_wall_note(r)} |")
+                         f"{r.get('measured', '–')}{_run_note(r)} |")
         exps = [f"{name} N^{study[key]:.2f}" for key, name in (("time_exponent", "total time"), ("iteration_time_exponent", "time per iteration"),
                                                                ("memory_exponent", "peak memory")) if key in study]
         if exps:
@@ -170,7 +170,7 @@ def _studies(out: Path) -> str:
     return "\n".join(lines) + ("\n" if lines else "")
 
 
-def _wall_note(row: dict) -> str:
+def _run_note(row: dict) -> str:
     """A run stopped by its wall-clock limit says which limit; a row's ``note`` (conditions of the run, added by hand) follows."""
     out = f" (stopped at the {row['wall_limit_s']:.0f}-s limit)" if row.get("status") == "Maximum_WallTime_Exceeded" and "wall_limit_s" in row else ""
     return out + (f"; {row['note']}" if row.get("note") else "")
