@@ -35,7 +35,7 @@ def feedback_cost_terms(problem, report: dict) -> dict:
     """Guidance cost terms (as they enter J) of a feedback run stopped at its closest approach."""
     evaders = np.asarray(report["evaders_at_closest"], float)
     terminal = float(np.mean(np.sum((evaders - np.asarray(problem.target)) ** 2, axis=1)))
-    running = problem.delta_running * report["running"]
+    running = problem.running_weight * report["running"]
     t_star = report["t_closest"]
     terms = {"terminal": terminal, "running": float(running), "time": float(problem.delta_time * t_star)}
     return {"total": float(sum(terms.values())), **terms}

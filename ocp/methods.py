@@ -62,7 +62,9 @@ TERM_NAMES = {
 
 
 def stage_cost_function(problem) -> ca.Function:
-    """Integrands of the stabilisation cost: ``(x) -> [evaders term, delta_state-weighted term]``."""
+    """Integrands of the stabilisation cost: ``(x) -> [evaders term, delta_state-weighted term]``.
+
+    The drivers' part is their average, times ``problem.driver_factor`` (M when ``driver_terms = "sum"``)."""
     model = problem.model
     L = model.layout
     x = ca.SX.sym("x", model.n_states)
@@ -70,7 +72,7 @@ def stage_cost_function(problem) -> ca.Function:
     ev = sum(ca.sumsqr(x[L.evader_position(i)] - target) for i in range(model.n_evaders)) / model.n_evaders
     ev_speed = sum(ca.sumsqr(x[L.evader_velocity(i)]) for i in range(model.n_evaders)) / model.n_evaders
     drv = sum(ca.sumsqr(x[L.driver_position(j)] - target) + ca.sumsqr(x[L.driver_velocity(j)]) for j in range(model.n_drivers)) / model.n_drivers
-    return ca.Function("stage_cost", [x], [ca.vertcat(ev, problem.delta_state * (ev_speed + drv))], ["x"], ["l"])
+    return ca.Function("stage_cost", [x], [ca.vertcat(ev, problem.delta_state * (ev_speed + problem.driver_factor * drv))], ["x"], ["l"])
 
 
 def _quadrature_integrand(problem):
@@ -214,8 +216,8 @@ def _interval_terms(problem, q, kc, h):
     M = problem.model.n_drivers
     kc2 = ca.sumsqr(kc) / M
     if isinstance(problem, StabilizationProblem):
-        return ca.vertcat(q[0], q[1], problem.delta_running * h * kc2, h * kc2)
-    return ca.vertcat(0, problem.delta_running * h * kc2, 0, h * kc2)
+        return ca.vertcat(q[0], q[1], problem.running_weight * h * kc2, h * kc2)
+    return ca.vertcat(0, problem.running_weight * h * kc2, 0, h * kc2)
 
 
 def _terminal_stage(problem, pos, K) -> Stage | None:

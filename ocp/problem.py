@@ -9,6 +9,11 @@ Stabilisation (Section 4.4), over a fixed horizon::
     J = (1/N) sum_i int |u_ei - u_f|^2 dt + delta_state int (1/N) sum_i |u_ei'|^2 dt
         + delta_state int (1/M) sum_j (|u_dj - u_f|^2 + |u_dj'|^2) dt
         + (delta_running / M) sum_j int kappa_c_j^2 dt
+
+``driver_terms = "sum"`` drops the ``1/M`` of the driver sums (the kappa_c term of both
+kinds, the drivers' state term of stabilisation): each driver's terms then weigh as in a
+one-driver problem.  The default ``"mean"`` is the cost as the paper prints it; the paper's
+Figure 13 numbers are those of the summed cost (results/README.md).
 """
 
 from __future__ import annotations
@@ -19,9 +24,10 @@ import numpy as np
 
 from models import HerdingModel
 
-__all__ = ["Horizon", "ControlBounds", "GuidanceProblem", "StabilizationProblem", "DEFAULT_REACH_TOLERANCE"]
+__all__ = ["Horizon", "ControlBounds", "GuidanceProblem", "StabilizationProblem", "DEFAULT_REACH_TOLERANCE", "DRIVER_TERMS"]
 
 DEFAULT_REACH_TOLERANCE = 0.05
+DRIVER_TERMS = ("mean", "sum")
 
 
 def _pair(name, value) -> tuple[float, float]:
@@ -70,6 +76,20 @@ class ControlBounds:
         object.__setattr__(self, "circumvention", _pair("controls.circumvention", self.circumvention))
 
 
+class _DriverWeights:
+    """The weights of the driver sums, for ``driver_terms`` "mean" or "sum"."""
+
+    @property
+    def driver_factor(self) -> float:
+        """What multiplies a driver average (1/M) sum_j: 1 for "mean", M for "sum"."""
+        return float(self.model.n_drivers) if self.driver_terms == "sum" else 1.0
+
+    @property
+    def running_weight(self) -> float:
+        """The weight of the unweighted running cost (1/M) sum_j int kappa_c_j^2 dt in J."""
+        return self.delta_running * self.driver_factor
+
+
 def _check_common(problem):
     if not isinstance(problem.model, HerdingModel):
         raise TypeError("model must be a models.HerdingModel")
@@ -87,13 +107,15 @@ def _check_common(problem):
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"objective.{name} = {v} must be a finite number >= 0")
             object.__setattr__(problem, name, v)
+    if problem.driver_terms not in DRIVER_TERMS:
+        raise ValueError(f"objective.driver_terms = {problem.driver_terms!r}: give \"mean\" ((1/M) sum_j, the paper's printed cost) or \"sum\" (sum_j)")
     tol = float(problem.reach_tolerance)
     if not np.isfinite(tol) or tol <= 0:
         raise ValueError(f"reach_tolerance = {tol} must be > 0")
 
 
 @dataclass(frozen=True)
-class GuidanceProblem:
+class GuidanceProblem(_DriverWeights):
     """Bring the evaders to ``target`` at the final time (cost OCP0 of the paper)."""
 
     model: HerdingModel
@@ -105,6 +127,7 @@ class GuidanceProblem:
     controls: ControlBounds = field(default_factory=ControlBounds)
     reach_tolerance: float = DEFAULT_REACH_TOLERANCE
     name: str = "guidance"
+    driver_terms: str = "mean"
 
     kind = "guidance"
 
@@ -113,7 +136,7 @@ class GuidanceProblem:
 
 
 @dataclass(frozen=True)
-class StabilizationProblem:
+class StabilizationProblem(_DriverWeights):
     """Hold the herd and the drivers near ``target`` over a fixed horizon (Section 4.4)."""
 
     model: HerdingModel
@@ -125,6 +148,7 @@ class StabilizationProblem:
     controls: ControlBounds = field(default_factory=ControlBounds)
     reach_tolerance: float = DEFAULT_REACH_TOLERANCE
     name: str = "stabilization"
+    driver_terms: str = "mean"
 
     kind = "stabilization"
 

@@ -111,6 +111,12 @@ class Solution:
         return float(np.max(np.linalg.norm(self.evaders_final - self.problem.target, axis=1)))
 
     @property
+    def final_error(self) -> float:
+        """(1/N) sum_i |u_ei(t_f) - u_f|^2, the terminal term of OCP0: the paper's "final position error"
+        (its Figure 11 numbers fit this squared reading, not the distance; results/README.md)."""
+        return float(np.mean(np.sum((self.evaders_final - self.problem.target) ** 2, axis=1)))
+
+    @property
     def reached(self) -> bool:
         return self.miss <= self.problem.reach_tolerance
 

@@ -51,7 +51,9 @@ class UnknownProblemError(ProblemFileError):
 # The paper's reported numbers (DESIGN.md section 2), keyed by figure alias, in
 # the vocabulary of summary.json: final_time (t_f, the paper's "control time"),
 # running_unweighted ((1/M) sum int kappa_c^2 dt, the paper's "running cost"),
-# miss (the final position error), t_off (off-bang-off switch-off time).
+# final_error ((1/N) sum_i |u_ei(t_f) - u_f|^2, the paper's "final position error": Figure 11's
+# pair fits this squared reading to 2.5 %, the distance (miss) is 2.9 times its number),
+# t_off (off-bang-off switch-off time).
 PAPER_NUMBERS: dict[str, dict[str, float]] = {
     "fig3": {"t_off": 9.256, "final_time": 13.0421},
     "fig5": {"running_unweighted": 7.0682, "final_time": 8.5467},
@@ -60,9 +62,11 @@ PAPER_NUMBERS: dict[str, dict[str, float]] = {
     "fig7": {"final_time": 6.9884, "running_unweighted": 6.9923},
     "fig8a": {"final_time": 10.1166, "running_unweighted": 3.0268},
     "fig8b": {"final_time": 6.9578, "running_unweighted": 5.6042},
-    "fig11": {"miss": 0.12362, "running_unweighted": 229.0},
-    "fig12": {"miss": 0.01340, "running_unweighted": 187.7},
-    "fig13": {"miss": 0.001306, "running_unweighted": 13.94},
+    "fig8b-sum": {"final_time": 6.9578, "running_unweighted": 5.6042},
+    "fig11": {"final_error": 0.12362, "running_unweighted": 229.0},
+    "fig12": {"final_error": 0.01340, "running_unweighted": 187.7},
+    "fig13": {"final_error": 0.001306, "running_unweighted": 13.94},
+    "fig13-sum": {"final_error": 0.001306, "running_unweighted": 13.94},
     "fig16a": {"running_unweighted": 6.0734, "final_time": 7.582},
 }
 
@@ -205,6 +209,15 @@ def _two_drivers(variant):
     return d
 
 
+def _fig8b_sum():
+    d = _two_drivers("b")
+    d["name"], d["figure"] = "two-drivers-min-time-summed", "fig8b-sum"
+    d["description"] = ("simus5 (minimum time) as fig8b with the drivers' kappa_c costs summed (driver_terms = \"sum\": "
+                        "delta_1 sum_j int kappa_c_j^2, no 1/M), the reading that fits the paper's Figure 13; paper: t_f 6.9578, running 5.6042")
+    d["objective"]["driver_terms"] = "sum"
+    return d
+
+
 def _opposite_drivers(variant):
     alias = "fig9" + variant
     what = ("running cost", "(0.001, 0)", "running-cost") if variant == "a" else ("minimum time", "(0.001, 0.01)", "min-time")
@@ -260,6 +273,19 @@ def _fig13():
              "simus8: stabilisation at (1, 1), 4x1, u_d = (+-1, 0), (0, +-1), u_e = (0, 0), friction 10, "
              "delta_1 = delta_3 = 0.1, t_f = 40; paper: final error 0.001306, running 13.94", FOUR_DRIVERS, ORIGIN, friction=10.0)
     return d | _stabilization([1.0, 1.0], 0.1, 40.0)
+
+
+def _fig13_sum():
+    # The paper's Figure 13 pair (final error 0.001306, running 13.94) is the optimum of the cost
+    # with the driver sums not divided by M (at K = 200: 0.001310, 13.99); the printed cost's
+    # optimum (fig13) is 8.0e-5, 28.59.  K = 200 as fig11/fig12 (at K = 100: 0.001253, 14.24).
+    d = _doc("stabilize-four-drivers-summed", "fig13-sum",
+             "simus8 as fig13 with the driver sums of the cost not divided by M (driver_terms = \"sum\": delta_1 sum_j int kappa_c_j^2 "
+             "and delta_3 sum_j int |u_dj - u_f|^2 + |u_dj'|^2), K = 200; paper: final error 0.001306, running 13.94",
+             FOUR_DRIVERS, ORIGIN, friction=10.0)
+    d |= _stabilization([1.0, 1.0], 0.1, 40.0, intervals=200)
+    d["objective"]["driver_terms"] = "sum"
+    return d
 
 
 def _fig14():
@@ -339,6 +365,7 @@ _ENTRIES = [
     _Entry("fig7", "simus4", _fig7),
     _Entry("fig8a", "simus5-running", lambda: _two_drivers("a")),
     _Entry("fig8b", "simus5-time", lambda: _two_drivers("b")),
+    _Entry("fig8b-sum", "simus5-time-summed", _fig8b_sum),
     _Entry("fig9a", "simus6-running", lambda: _opposite_drivers("a")),
     _Entry("fig9b", "simus6-time", lambda: _opposite_drivers("b")),
     _Entry("fig10a", "simus7-running", lambda: _two_by_two("a")),
@@ -346,6 +373,7 @@ _ENTRIES = [
     _Entry("fig11", "simus8-0", _fig11),
     _Entry("fig12", "simus8-1", _fig12),
     _Entry("fig13", "simus8", _fig13),
+    _Entry("fig13-sum", "simus8-summed", _fig13_sum),
     _Entry("fig14", "simus9", _fig14),
     _Entry("fig15", "simus10", _fig15),
     _Entry("fig16a", "feedback0-one", lambda: _fig16("a")),

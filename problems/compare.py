@@ -89,8 +89,8 @@ def _feedback_row(spec, out: Path, args) -> tuple[dict, object]:
     summary = {
         "success": True,
         "status": "simulated",
-        "cost": {"total": terminal + problem.delta_running * running_u + problem.delta_time * tf, "terminal": terminal,
-                 "running": problem.delta_running * running_u, "time": problem.delta_time * tf},
+        "cost": {"total": terminal + problem.running_weight * running_u + problem.delta_time * tf, "terminal": terminal,
+                 "running": problem.running_weight * running_u, "time": problem.delta_time * tf},
         "final_time": tf,
         "running_unweighted": running_u,
         "max_abs_kappa_c": float(np.max(np.abs(traj.kappa_c))),

@@ -10,7 +10,9 @@ summary.json keys (sorted on disk; all always present for a solve):
   {total, evaders, state, running}; each term as it enters J),
   ``running_unweighted`` ((1/M) sum_j int kappa_c_j^2 dt, the paper's "running cost")
 * ``miss`` (largest evader distance to the target at t_f), ``reached``
-  (miss <= ``reach_tolerance``), ``reach_tolerance``
+  (miss <= ``reach_tolerance``), ``reach_tolerance``, ``final_error``
+  ((1/N) sum_i |u_ei(t_f) - u_f|^2, the paper's "final position error")
+* ``objective`` {``kind``, ``target``, the weights, ``driver_terms``}: what J is
 * ``iterations``, ``seconds`` {build, warm_start, solve, verify}
 * ``evaders_final``, ``drivers_final`` (lists of [x, y], from the solution's own states)
 * ``verification`` {``max_position_error``, ``final_position_error``, ``max_interval_error``, ``integrator``}
@@ -34,7 +36,7 @@ import numpy as np
 from models import write_trajectory_csv
 from models.trajectory import atomic_write_text
 
-__all__ = ["write_json", "solution_summary", "simulation_summary", "write_solution", "write_simulation", "jsonable"]
+__all__ = ["write_json", "objective_summary", "solution_summary", "simulation_summary", "write_solution", "write_simulation", "jsonable"]
 
 
 def jsonable(value):
@@ -59,6 +61,13 @@ def write_json(path, data: dict) -> None:
     atomic_write_text(path, json.dumps(jsonable(data), indent=2, sort_keys=True) + "\n")
 
 
+def objective_summary(problem) -> dict:
+    """The cost a solution minimised: kind, target, weights and how the driver sums are taken."""
+    weights = ("delta_running", "delta_state") if problem.kind == "stabilization" else ("delta_running", "delta_time")
+    return {"kind": problem.kind, "target": problem.target.tolist(), **{w: getattr(problem, w) for w in weights},
+            "driver_terms": problem.driver_terms}
+
+
 def solution_summary(sol, name: str, paper: dict | None = None) -> dict:
     """summary.json of a solve."""
     L = sol.layout
@@ -74,6 +83,8 @@ def solution_summary(sol, name: str, paper: dict | None = None) -> dict:
         "cost": dict(sol.cost),
         "running_unweighted": sol.running_unweighted,
         "miss": sol.miss,
+        "final_error": sol.final_error,
+        "objective": objective_summary(sol.problem),
         "reached": bool(sol.reached),
         "reach_tolerance": sol.problem.reach_tolerance,
         "iterations": sol.iterations,
@@ -111,12 +122,14 @@ def simulation_summary(traj, name: str, kind: str = "simulation", target=None, r
     }
     if target is not None:
         target = np.asarray(target, float)
-        miss = float(np.max(np.linalg.norm(L.evader_positions(traj.final_state) - target, axis=1)))
+        offsets = L.evader_positions(traj.final_state) - target
+        miss = float(np.max(np.linalg.norm(offsets, axis=1)))
         dist = np.linalg.norm(traj.barycenter() - target, axis=1)
         k = int(np.argmin(dist))
         out.update(
             {
                 "miss": miss,
+                "final_error": float(np.mean(np.sum(offsets**2, axis=1))),
                 "reached": miss <= reach_tolerance,
                 "reach_tolerance": reach_tolerance,
                 "closest_approach": {"time": float(traj.times[k]), "distance": float(dist[k]), "running_unweighted": float(traj.running_integral[k]) if traj.running_integral is not None else None},

@@ -131,7 +131,7 @@ def solve_fig7_rockit(transcription: str = "collocation", intervals: int | None 
     ocp.subject_to(problem.horizon.bounds[0] <= (ocp.T <= problem.horizon.bounds[1]))
     evader = x[model.layout.evader_position(0)]
     ocp.add_objective(ocp.at_tf(ca.sumsqr(evader - ca.DM(problem.target))))
-    ocp.add_objective(problem.delta_running * ocp.integral(kc**2))  # M = 1: (delta_1 / M) sum_j = delta_1
+    ocp.add_objective(problem.running_weight * ocp.integral(kc**2))  # M = 1: mean and sum of the drivers agree
     ocp.add_objective(problem.delta_time * ocp.T)
     n_variables = (K + 1) * nx + 2 * K + 1
     if transcription == "collocation":

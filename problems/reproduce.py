@@ -22,12 +22,14 @@ NOTES = {
     "fig6": "With delta_2 = 0 the final time has no price: a longer horizon allows a smaller kappa_c, so IPOPT drives t_f to its upper bound (12 here, reported as an active bound) and finds a lower running cost than the paper's 4.8546, which is a local solution near its warm start.",
     "fig8a": "As for fig6: delta_2 = 0, so t_f runs to its upper bound (15) with a far lower running cost than the paper's local solution (t_f 10.1166, running 3.0268).",
     "fig8b": "A slightly shorter t_f than the paper's at a similar running cost: a lower J than the paper's (at least 0.001 * 5.6042 + 0.01 * 6.9578).",
+    "fig8b-sum": "fig8b with the drivers' kappa_c costs summed (delta_1 sum_j int kappa_c_j^2, the reading of fig13-sum): t_f 7.030 (paper 6.9578, +1.0 %) and running 5.85 (paper 5.6042, +4.3 %), against fig8b's 6.878 (-1.1 %) and 6.93 (+23.6 %): closer in running cost, as far in t_f. The paper's solution is likely a local one near its warm start, so this is weaker evidence than fig13-sum's.",
     "fig9a": "The paper gives pictures only; the caption's target (0, -3) is used (its text says (-3, 0)); delta_2 = 0 lets t_f run to its bound.",
     "fig10a": "Pictures only in the paper; the caption's target (2, 0) is used (its text says (0, 0)). delta_2 = 0, so t_f runs to its bound 15. The warm start is a mirrored constant control (kappa_c = -c for the upper driver, +c for the lower, c = 0.18 and t_f = 10.85 fitted): pure pursuit (kappa_c = 0) puts the drivers between the evaders and splits the herd, a common kappa_c turns both drivers the same way. The evaders merge on the way (1.0 apart, a bounce at about 0.06 against the 1/r^3 short-range repulsion, then the flocking distance 0.1), which made IPOPT's first steps multiply the infeasibility by 1e4 and wander for hundreds of iterations into spurious optima (local gap 0.64 in an earlier run); gbr's guidance default theta_max_fact = 1 and the objective scaling of running-cost problems (x 100) make it converge in a few dozen iterations with both transcriptions, to the same J. The two evaders end 0.1 apart, so the miss cannot go below about 0.04 (reached at the 0.05 tolerance).",
     "fig10b": "Pictures only in the paper. Warm start and solver defaults as for fig10a. Both transcriptions reach J = 0.97960 at t_f = 8.173 (the price of time, delta_2 = 0.1, is large next to the terminal miss: the optimum stops the herd short, miss 0.106, reached = false at the 0.05 tolerance). An earlier run from pure pursuit with IPOPT's defaults had found a lower J = 0.7953 (t_f 5.61) after 2056 iterations; we did not find it again from the mirrored warm start, so this J is a local optimum, not the best known.",
-    "fig11": "The paper's \"final position error\" is read as |u_e(t_f) - u_f| (our `miss`) and its running cost as (1/M) sum int kappa_c^2, the cost being the integral one of Section 4.2 (velocities in the delta_3 terms). Our optimum (second-order Radau, K = 200, 72 iterations in about 2 s) has a slightly lower running cost (226.5 against 229.0) and a larger final error (0.356 against 0.124). The cost is an integral over 60 s, so the position at t_f weighs little; seven different warm starts (constant kappa_c = 0, +-0.5, 1, feedback with gains 1 and 3) all end at the same J = 17.218, so we take it to be the optimum of this reading of the cost; the paper's solution is a different point whose J we cannot compute (it reports two of the four terms).",
-    "fig12": "Read as for fig11. Ours is far cheaper than the paper's on both reported terms (running 64.8 against 187.7, final error 1e-7 against 0.0134): the two drivers settle symmetrically on either side of the target and pin the evader there with kappa_c = 0 (no rodeo). That balance is unstable: a CVODES re-simulation of the controls from x0 drifts away from it after t = 35 (re-simulation gap 0.22 at t_f), while each interval simulated from the solution's own state agrees with it to 3.3e-4 (the local gap). The paper's rotating drivers are a different, costlier local solution.",
-    "fig13": "Read as for fig11. Our optimum (20 iterations, under 3 s) has J = 23.288 with final error 0.00896 (paper 0.001306) and running cost 28.59 (paper 13.94). Six of seven warm starts (constant kappa_c = 0, +-0.5, alternating +-1, feedback with gains 1 and 3) end at this same J; the seventh (kappa_c = 1) at a worse 27.59. The paper's pair of numbers is not reachable together on our reading of the cost: pricing kappa_c four times higher (delta_1 = 0.4) gives running 12.63 with final error 0.038, and that solution costs J = 25.13 at the paper's weights, more than our 23.29; with delta_1 = 0.2, running 20.25 and final error 0.00043 cost J = 23.63. So either the paper's solution has a larger J than ours, or its cost differs from our reading.",
+    "fig11": "The paper's \"final position error\" is read as (1/N) sum_i |u_ei(t_f) - u_f|^2 (our `final_error`, the terminal term of OCP0) and its running cost as (1/M) sum int kappa_c^2, the cost being the integral one of Section 4.2 (velocities in the delta_3 terms). With one driver nothing else can differ, and our optimum (second-order Radau, K = 200, 72 iterations in about 2 s) is the paper's solution: final error 0.1267 against 0.12362 (+2.5 %), running cost 226.5 against 229.0 (-1.1 %); read as a distance the final error would be 0.356, 2.9 times the paper's. Seven different warm starts (constant kappa_c = 0, +-0.5, 1, feedback with gains 1 and 3) all end at the same J = 17.218; at K = 400 the pair is 0.1267, 227.3.",
+    "fig12": "Read as for fig11. Ours is far cheaper than the paper's on both reported terms (running 64.8 against 187.7, final error 2e-14 against 0.0134): the two drivers settle symmetrically on either side of the target and pin the evader there with kappa_c = 0 (no rodeo). That balance is unstable: a CVODES re-simulation of the controls from x0 drifts away from it after t = 35 (re-simulation gap 0.22 at t_f), while each interval simulated from the solution's own state agrees with it to 3.3e-4 (the local gap). The paper's rotating drivers are a different, costlier local solution; the summed driver terms (as fig13-sum) pin the evader too (running 56.2, from constant kappa_c = 0, 1 and 2).",
+    "fig13": "Read as for fig11, with the cost as the paper prints it (driver sums divided by M). Our optimum (20 iterations, under 3 s) has J = 23.288 with final error 8.0e-5 (paper 0.001306) and running cost 28.59 (paper 13.94): a 16 times smaller final error for twice the running cost. Six of seven warm starts (constant kappa_c = 0, +-0.5, alternating +-1, feedback with gains 1 and 3) end at this same J; the seventh (kappa_c = 1) at a worse 27.59. The paper's pair is the optimum of the cost with the driver sums not divided by M (fig13-sum: 0.001310 and 13.99), whose J at the printed weights is higher than ours.",
+    "fig13-sum": "fig13 with the driver sums of the cost not divided by M (driver_terms = \"sum\": delta_1 sum_j int kappa_c_j^2 and delta_3 sum_j int |u_dj - u_f|^2 + |u_dj'|^2), K = 200. This reproduces the paper's pair: final error 0.001310 against 0.001306 (+0.3 %), running cost 13.99 against 13.94 (+0.3 %), reached from constant kappa_c = 0, +-0.5 and 1 alike; the pair moves with the grid by more than that gap (K = 100: 0.001253, 14.24; K = 400: 0.001283, 14.11). So the paper's code most likely summed the drivers' terms; fig13 keeps the printed cost.",
     "fig14": "Pictures only in the paper. Warm start: the 4 x 1 problem with the herd replaced by its barycenter (solved in about a second), its controls simulated with the whole herd; the seeded herd has two evaders 0.006 apart, so the first interval is graded (8 halvings) to follow their initial repulsion. The drivers surround the herd at about 0.53 from its barycenter, as in the paper's picture; the miss (largest evader distance to the target, 0.14) is the herd's own spread.",
     "fig15": "Pictures only in the paper. As fig14 without flocking: the herd does not hold together as tightly (miss 0.39) and costs more (J 24.88 against 23.35).",
     "fig16a": "DESIGN.md records that the law as printed (feedback1, gain 3) gives a closest approach at t = 7.25 with int kappa_c^2 = 14.35, not the paper's 7.582 / 6.0734; we report what the law gives and did not tune it.",
@@ -115,7 +117,7 @@ def _previous_summaries(out: Path) -> dict:
 
 
 def _brief(s: dict) -> dict:
-    keys = ("name", "kind", "size", "success", "status", "final_time", "running_unweighted", "miss", "reached", "iterations", "cost", "seconds", "verification", "fit", "closest_approach", "max_herd_radius", "events")
+    keys = ("name", "kind", "size", "success", "status", "final_time", "running_unweighted", "miss", "final_error", "reached", "iterations", "cost", "seconds", "verification", "fit", "closest_approach", "max_herd_radius", "events")
     return {k: s[k] for k in keys if k in s}
 
 
@@ -200,9 +202,11 @@ def _readme(summaries: dict, paper: dict) -> str:
             lines.append(f"| {alias} | {key} | {value:g} | {_fmt(ours)} | {gap} |")
     lines += [
         "",
-        "`final_time` is the paper's control time t_f; `running_unweighted` its running cost (1/M) Σ∫κc² dt; `miss` its",
-        "final position error, read as the largest evader distance to the target at t_f. For fig16a the paper's",
-        "numbers are compared with the feedback run's closest approach (time, ∫κc² up to then).",
+        "`final_time` is the paper's control time t_f; `running_unweighted` its running cost (1/M) Σ∫κc² dt; `final_error` its",
+        "final position error, read as (1/N) Σ|u_ei(t_f) − u_f|² (the squared distance: Figure 11's pair fits it, see fig11);",
+        "`miss` is the largest evader distance to the target at t_f. The `-sum` variants sum the drivers' cost terms",
+        "instead of averaging them (fig13-sum). For fig16a the paper's numbers are compared with the feedback run's",
+        "closest approach (time, ∫κc² up to then).",
         "",
         "The re-simulation gap is the largest position gap between a solution and one CVODES simulation of its controls",
         "from x0; the local gap simulates every interval from the solution's own state at its start (the",
@@ -210,8 +214,8 @@ def _readme(summaries: dict, paper: dict) -> str:
         "",
         "## Every experiment",
         "",
-        "| experiment | size | kind | status | J | t_f | running (unweighted) | miss | iterations | seconds | re-simulation gap | local gap |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| experiment | size | kind | status | J | t_f | running (unweighted) | miss | final error | iterations | seconds | re-simulation gap | local gap |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for alias in order:
         s = summaries[alias]
@@ -221,7 +225,7 @@ def _readme(summaries: dict, paper: dict) -> str:
         gap, local = verification.get("max_position_error"), verification.get("max_interval_error")
         lines.append(
             f"| {alias} | {s.get('size', '–')} | {s.get('kind', '–')} | {s.get('status')} | {_fmt(J)} | {_fmt(s.get('final_time'))} | "
-            f"{_fmt(s.get('running_unweighted'))} | {_fmt(s.get('miss'))} | {_fmt(s.get('iterations'))} | {_fmt(secs)} | {_fmt(gap)} | {_fmt(local)} |"
+            f"{_fmt(s.get('running_unweighted'))} | {_fmt(s.get('miss'))} | {_fmt(s.get('final_error'))} | {_fmt(s.get('iterations'))} | {_fmt(secs)} | {_fmt(gap)} | {_fmt(local)} |"
         )
     missing = [a for a in catalog.aliases() if a not in summaries]
     if missing:

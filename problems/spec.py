@@ -56,8 +56,10 @@ Top level (before any table)::
     target = [-1.0, 1.0]         # required
     delta_running = 0.001        # delta_1 >= 0 (default 0.001)
     delta_time = 0.01            # delta_2 >= 0 (default 0.01)
+    driver_terms = "mean"        # the driver sums of the cost: "mean" ((1/M) sum_j, as the paper prints it; default)
+                                 # or "sum" (sum_j: each driver weighs as in a one-driver problem)
     # stabilization (fixed horizon, see ocp.problem):
-    #   target (required), delta_running = 0.1 (delta_1), delta_state = 0.1 (delta_3)
+    #   target (required), delta_running = 0.1 (delta_1), delta_state = 0.1 (delta_3), driver_terms
     # waypoints (the paper's Figure 4: the herd led through points in order, see ocp.waypoints):
     #   waypoints = [[3.0, 3.0], [4.5, 5.0], ...]   (required, at least one point)
     #   delta_running = 0.001, delta_time = 0.01    (weights of a multi-phase OCP through the points)
@@ -187,8 +189,8 @@ FRICTION_KEYS = ("drivers", "evaders")
 AGENT_KEYS = ("drivers", "evaders", "driver_velocities", "evader_velocities")
 UNIFORM_KEYS = ("uniform", "count", "seed")
 OBJECTIVE_KEYS = {
-    "guidance": ("kind", "target", "delta_running", "delta_time", "reach_tolerance"),
-    "stabilization": ("kind", "target", "delta_running", "delta_state", "reach_tolerance"),
+    "guidance": ("kind", "target", "delta_running", "delta_time", "driver_terms", "reach_tolerance"),
+    "stabilization": ("kind", "target", "delta_running", "delta_state", "driver_terms", "reach_tolerance"),
     "waypoints": ("kind", "waypoints", "delta_running", "delta_time", "reach_tolerance"),
 }
 HORIZON_KEYS = ("final_time", "bounds")
@@ -587,6 +589,10 @@ def _check_objective(raw) -> dict:
     else:
         out["delta_running"] = _nonneg(raw.get("delta_running", 0.1), "objective.delta_running", weight)
         out["delta_state"] = _nonneg(raw.get("delta_state", 0.1), "objective.delta_state", weight)
+    if kind != "waypoints":
+        from ocp.problem import DRIVER_TERMS
+
+        out["driver_terms"] = _choice(raw.get("driver_terms", "mean"), "objective.driver_terms", DRIVER_TERMS)
     out["reach_tolerance"] = _positive(raw.get("reach_tolerance", DEFAULT_REACH_TOLERANCE), "objective.reach_tolerance", " (a distance)")
     return out
 
@@ -983,13 +989,13 @@ class ProblemSpec:
         try:
             if obj["kind"] == "stabilization":
                 return StabilizationProblem(model, x0, np.array(obj["target"]), h["final_time"], obj["delta_running"], obj["delta_state"],
-                                            controls, obj["reach_tolerance"], self.name)
+                                            controls, obj["reach_tolerance"], self.name, obj["driver_terms"])
             try:
                 horizon = Horizon(None if h["final_time"] == "free" else h["final_time"], tuple(h.get("bounds", DEFAULT_BOUNDS)))
             except ValueError as exc:
                 raise self._error("horizon", f"horizon: {exc}") from None
             return GuidanceProblem(model, x0, np.array(obj["target"]), obj["delta_running"], obj["delta_time"], horizon, controls,
-                                   obj["reach_tolerance"], self.name)
+                                   obj["reach_tolerance"], self.name, obj["driver_terms"])
         except ValueError as exc:
             if isinstance(exc, ProblemFileError):
                 raise

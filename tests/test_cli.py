@@ -13,7 +13,7 @@ from problems.spec import parse
 
 SUMMARY_KEYS = {
     "name", "success", "status", "method", "final_time", "cost", "running_unweighted", "miss", "reached",
-    "reach_tolerance", "iterations", "seconds", "evaders_final", "drivers_final", "verification",
+    "reach_tolerance", "final_error", "objective", "iterations", "seconds", "evaders_final", "drivers_final", "verification",
 }
 
 
@@ -40,6 +40,11 @@ def test_solve_writes_the_contracted_files(fig7_out):
     assert summary["method"]["transcription"] == "collocation" and {"intervals", "degree", "scheme"} <= set(summary["method"])
     assert set(summary["seconds"]) >= {"build", "solve"}
     assert summary["solver"]["ipopt_defaults"]["theta_max_fact"] == 1.0 and summary["solver"]["tol"] == 1e-8
+    # the paper's "final position error": the terminal term of OCP0, from the evaders' final positions
+    final = np.array(summary["evaders_final"]) - [-1.0, 1.0]
+    assert summary["final_error"] == pytest.approx(np.mean(np.sum(final**2, axis=1)), rel=1e-12)
+    assert summary["final_error"] == pytest.approx(summary["cost"]["terminal"], rel=1e-9)
+    assert summary["objective"] == {"kind": "guidance", "target": [-1.0, 1.0], "delta_running": 0.001, "delta_time": 0.01, "driver_terms": "mean"}
     from ocp import blas
 
     assert summary["solver"]["blas"] is blas.status()["active"]  # the CLI ran in this process

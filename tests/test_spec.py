@@ -129,6 +129,9 @@ BAD = [
     (with_(base(), "objective.delta_running", -0.001), r"objective\.delta_running = -0\.001 is negative"),
     (with_(base(), "objective.delta_time", -1), r"objective\.delta_time = -1 is negative"),
     (with_(base(), "objective.reach_tolerance", 0.0), r"objective\.reach_tolerance = 0\.0 must be > 0"),
+    (with_(base(), "objective.driver_terms", "summed"), r"objective\.driver_terms = \"summed\" is unknown; did you mean \"sum\"\? use one of \"mean\", \"sum\""),
+    (with_(base(), "objective.driver_terms", 1), r"objective\.driver_terms = 1 is a number; give one of \"mean\", \"sum\""),
+    (with_(base(), "objective", {"kind": "waypoints", "waypoints": [[1.0, 1.0]], "driver_terms": "sum"}), r"objective\.driver_terms"),
     # unknown names
     (with_(base(), "model.kernels", "ko-zuazua"), r"model\.kernels = \"ko-zuazua\" is unknown; did you mean \"ko-zuazua-2020\""),
     (with_(base(), "objective.kind", "guidence"), r"objective\.kind = \"guidence\" is unknown; did you mean \"guidance\""),
@@ -257,11 +260,13 @@ def test_defaults_as_in_the_design():
                               "options": {}}
     assert spec["controls"] == {"pursuit": [0.0, 1.0], "circumvention": [-5.0, 5.0]}
     assert spec["model"] == {"kernels": "ko-zuazua-2020", "friction": 2.0, "flocking": True}
-    assert spec["objective"] == {"kind": "guidance", "target": [-1.0, 1.0], "delta_running": 0.001, "delta_time": 0.01, "reach_tolerance": 0.05}
+    assert spec["objective"] == {"kind": "guidance", "target": [-1.0, 1.0], "delta_running": 0.001, "delta_time": 0.01, "driver_terms": "mean",
+                                 "reach_tolerance": 0.05}
     assert spec["horizon"] is None and spec["warm_start"] is None and spec["schedule"] is None
     problem = spec.problem()
     assert isinstance(problem, GuidanceProblem) and problem.horizon.free and problem.horizon.bounds == (0.5, 30.0)
     assert problem.delta_running == 0.001 and problem.delta_time == 0.01 and problem.reach_tolerance == 0.05
+    assert problem.driver_terms == "mean" and problem.driver_factor == 1.0 and problem.running_weight == 0.001
     assert isinstance(spec.method(), DirectCollocation) and spec.method().intervals == 100
     assert isinstance(spec.warm_start(), ConstantWarmStart)
     solver = spec.solver()

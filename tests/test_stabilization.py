@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
@@ -280,3 +281,49 @@ def test_bad_solver_options_are_refused():
         SolverOptions(derivatives="numeric")
     with pytest.raises(ValueError, match="parallel"):
         SolverOptions(parallel=0)
+
+
+# --------------------------------------------------------------------------- the driver sums of the cost
+
+
+def test_summed_driver_terms_of_guidance_are_the_mean_at_M_times_delta_1():
+    # fig8b-sum (delta_1 sum_j) is fig8b (delta_1 / M sum_j) with delta_1 doubled: the same NLP
+    summed = catalog.get("fig8b-sum")
+    plain = catalog.get("fig8b")
+    problem = summed.problem()
+    doubled = replace(plain.problem(), delta_running=2 * plain.problem().delta_running)
+    assert problem.running_weight == doubled.running_weight == 0.002
+    a = solve(problem, summed.method(intervals=40), summed.warm_start(), summed.solver())
+    b = solve(doubled, plain.method(intervals=40), plain.warm_start(), plain.solver())
+    assert a.success and b.success and a.iterations == b.iterations
+    assert a.cost["total"] == pytest.approx(b.cost["total"], rel=1e-10)
+    np.testing.assert_allclose(a.kappa_c, b.kappa_c, atol=1e-8)
+    assert a.cost["running"] == pytest.approx(0.002 * a.running_unweighted, rel=1e-12)
+    assert a.final_error == pytest.approx(a.cost["terminal"], rel=1e-9)
+
+
+def test_fig13_summed_reproduces_the_papers_pair():
+    # The paper's Figure 13: final error 0.001306 (the squared distance), running cost 13.94.
+    spec = catalog.get("fig13-sum")
+    problem = spec.problem()
+    assert problem.driver_terms == "sum" and problem.driver_factor == 4.0
+    sol = solve(problem, spec.method(), spec.warm_start(), spec.solver())
+    assert sol.success and sol.verification["max_position_error"] < 1e-3
+    assert sol.final_error == pytest.approx(0.001306, rel=0.02)
+    assert sol.running_unweighted == pytest.approx(13.94, rel=0.02)
+    # J's terms as they enter: delta_1 sum_j int kappa_c^2 = delta_1 M (running), and the state term
+    # integrated independently of the transcription's quadrature, from the dense solution
+    assert sol.cost["running"] == pytest.approx(0.1 * 4 * sol.running_unweighted, rel=1e-12)
+    t = np.linspace(0.0, problem.final_time, 8001)
+    X = sol.dense(t).states
+    L = problem.model.layout
+    evader_speed = np.sum(X[:, L.evader_velocity(0)] ** 2, axis=1)
+    drivers = sum(np.sum((X[:, L.driver_position(j)] - problem.target) ** 2 + X[:, L.driver_velocity(j)] ** 2, axis=1) for j in range(4))
+    state = 0.1 * np.trapezoid(evader_speed + drivers, t)
+    assert sol.cost["state"] == pytest.approx(state, rel=2e-3)
+
+
+def test_driver_terms_are_checked_where_the_problem_is_made():
+    with pytest.raises(ValueError, match=r'driver_terms = \'summed\': give "mean" .* or "sum"'):
+        StabilizationProblem(PAIR, PAIR_X0, [1.0, 1.0], driver_terms="summed")
+    assert StabilizationProblem(PAIR, PAIR_X0, [1.0, 1.0], delta_running=0.3, driver_terms="sum").running_weight == pytest.approx(0.6)
