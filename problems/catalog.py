@@ -62,7 +62,6 @@ PAPER_NUMBERS: dict[str, dict[str, float]] = {
     "fig7": {"final_time": 6.9884, "running_unweighted": 6.9923},
     "fig8a": {"final_time": 10.1166, "running_unweighted": 3.0268},
     "fig8b": {"final_time": 6.9578, "running_unweighted": 5.6042},
-    "fig8b-sum": {"final_time": 6.9578, "running_unweighted": 5.6042},
     "fig11": {"final_error": 0.12362, "running_unweighted": 229.0},
     "fig12": {"final_error": 0.01340, "running_unweighted": 187.7},
     "fig13": {"final_error": 0.001306, "running_unweighted": 13.94},
@@ -206,15 +205,6 @@ def _two_drivers(variant):
                  "paper: t_f 6.9578, running 5.6042", [[-3.0, 0.5], [-3.0, -0.5]], ORIGIN)
         d |= _guidance([-1.0, 1.0], 0.001, 0.01, [0.5, 15.0])
     d["warm_start"] = {"kind": "constant"}
-    return d
-
-
-def _fig8b_sum():
-    d = _two_drivers("b")
-    d["name"], d["figure"] = "two-drivers-min-time-summed", "fig8b-sum"
-    d["description"] = ("simus5 (minimum time) as fig8b with the drivers' kappa_c costs summed (driver_terms = \"sum\": "
-                        "delta_1 sum_j int kappa_c_j^2, no 1/M), the reading that fits the paper's Figure 13; paper: t_f 6.9578, running 5.6042")
-    d["objective"]["driver_terms"] = "sum"
     return d
 
 
@@ -365,7 +355,6 @@ _ENTRIES = [
     _Entry("fig7", "simus4", _fig7),
     _Entry("fig8a", "simus5-running", lambda: _two_drivers("a")),
     _Entry("fig8b", "simus5-time", lambda: _two_drivers("b")),
-    _Entry("fig8b-sum", "simus5-time-summed", _fig8b_sum),
     _Entry("fig9a", "simus6-running", lambda: _opposite_drivers("a")),
     _Entry("fig9b", "simus6-time", lambda: _opposite_drivers("b")),
     _Entry("fig10a", "simus7-running", lambda: _two_by_two("a")),

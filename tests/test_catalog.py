@@ -16,7 +16,7 @@ ALIASES = catalog.aliases()
 # The paper's label each description must name (DESIGN.md section 2).
 LABELS = {
     "fig1a": "multi", "fig1b": "multi", "fig3": "simus1", "fig4": "multi_target", "fig5": "simus2", "fig5-escobedo": "simus2",
-    "fig6": "simus3", "fig7": "simus4", "fig8a": "simus5", "fig8b": "simus5", "fig8b-sum": "simus5", "fig9a": "simus6", "fig9b": "simus6",
+    "fig6": "simus3", "fig7": "simus4", "fig8a": "simus5", "fig8b": "simus5", "fig9a": "simus6", "fig9b": "simus6",
     "fig10a": "simus7", "fig10b": "simus7", "fig11": "simus8-0", "fig12": "simus8-1", "fig13": "simus8", "fig13-sum": "simus8",
     "fig14": "simus9", "fig15": "simus10", "fig16a": "feedback0", "fig16b": "feedback0", "fig17": "feedback1", "fig18": "feedback3", "fig19": "feedback4",
 }
@@ -26,14 +26,14 @@ KIND = {
     "fig13-sum": "stabilization", "fig14": "stabilization", "fig15": "stabilization", "fig16a": "feedback", "fig16b": "feedback", "fig17": "feedback",
     "fig18": "feedback", "fig19": "feedback",
 }
-SIZE = {"fig1a": "1x5", "fig1b": "1x5", "fig8a": "2x1", "fig8b": "2x1", "fig8b-sum": "2x1", "fig9a": "2x1", "fig9b": "2x1", "fig10a": "2x2",
+SIZE = {"fig1a": "1x5", "fig1b": "1x5", "fig8a": "2x1", "fig8b": "2x1", "fig9a": "2x1", "fig9b": "2x1", "fig10a": "2x2",
         "fig10b": "2x2", "fig12": "2x1", "fig13": "4x1", "fig13-sum": "4x1", "fig14": "4x16", "fig15": "4x16", "fig16b": "2x1", "fig17": "1x16",
         "fig18": "1x16", "fig19": "3x16"}
 
 
 def test_every_figure_of_the_design_is_named():
     expected = {"fig1a", "fig1b", "fig3", "fig4", "fig5", "fig5-escobedo", "fig6", "fig7"} | {f"fig{n}{v}" for n in (8, 9, 10, 16) for v in "ab"}
-    expected |= {f"fig{n}" for n in range(11, 16)} | {"fig17", "fig18", "fig19"} | {"fig8b-sum", "fig13-sum"}
+    expected |= {f"fig{n}" for n in range(11, 16)} | {"fig17", "fig18", "fig19"} | {"fig13-sum"}
     assert set(ALIASES) == expected and set(LABELS) == expected
     assert len(set(catalog.names())) == len(ALIASES)
 
@@ -165,11 +165,11 @@ def test_paper_numbers():
     assert PAPER_NUMBERS["fig7"] == {"final_time": 6.9884, "running_unweighted": 6.9923}
     assert PAPER_NUMBERS["fig3"] == {"t_off": 9.256, "final_time": 13.0421}
     assert PAPER_NUMBERS["fig11"]["final_error"] == 0.12362 and PAPER_NUMBERS["fig16a"]["final_time"] == 7.582
-    assert PAPER_NUMBERS["fig13-sum"] == PAPER_NUMBERS["fig13"] and PAPER_NUMBERS["fig8b-sum"] == PAPER_NUMBERS["fig8b"]
+    assert PAPER_NUMBERS["fig13-sum"] == PAPER_NUMBERS["fig13"]
 
 
 def test_the_summed_variants_differ_from_their_figure_only_in_the_driver_terms():
-    for alias in ("fig8b", "fig13"):
+    for alias in ("fig13",):
         plain, summed = catalog.get(alias), catalog.get(alias + "-sum")
         assert plain["objective"]["driver_terms"] == "mean" and summed["objective"]["driver_terms"] == "sum"
         assert {**summed["objective"], "driver_terms": "mean"} == plain["objective"]

@@ -287,14 +287,14 @@ def test_bad_solver_options_are_refused():
 
 
 def test_summed_driver_terms_of_guidance_are_the_mean_at_M_times_delta_1():
-    # fig8b-sum (delta_1 sum_j) is fig8b (delta_1 / M sum_j) with delta_1 doubled: the same NLP
-    summed = catalog.get("fig8b-sum")
-    plain = catalog.get("fig8b")
-    problem = summed.problem()
-    doubled = replace(plain.problem(), delta_running=2 * plain.problem().delta_running)
-    assert problem.running_weight == doubled.running_weight == 0.002
-    a = solve(problem, summed.method(intervals=40), summed.warm_start(), summed.solver())
-    b = solve(doubled, plain.method(intervals=40), plain.warm_start(), plain.solver())
+    # fig8b with driver_terms = "sum" (delta_1 sum_j) is fig8b (delta_1 / M sum_j) with delta_1 doubled: the same NLP
+    spec = catalog.get("fig8b")
+    plain = spec.problem()
+    summed = replace(plain, driver_terms="sum")
+    doubled = replace(plain, delta_running=2 * plain.delta_running)
+    assert summed.running_weight == doubled.running_weight == 0.002 and plain.running_weight == 0.001
+    a = solve(summed, spec.method(intervals=40), spec.warm_start(), spec.solver())
+    b = solve(doubled, spec.method(intervals=40), spec.warm_start(), spec.solver())
     assert a.success and b.success and a.iterations == b.iterations
     assert a.cost["total"] == pytest.approx(b.cost["total"], rel=1e-10)
     np.testing.assert_allclose(a.kappa_c, b.kappa_c, atol=1e-8)
