@@ -8,6 +8,8 @@ of :mod:`ocp.problem` evaluated there::
 
     J = (1/N) sum_i |u_ei(t*) - u_f|^2 + (delta_running / M) sum_j int_0^t* kappa_c_j^2 dt + delta_time t*
 
+(``sum_j`` without the ``1/M`` for ``driver_terms = "sum"``: ``problem.running_weight``.)
+
 The optimal control is :func:`ocp.solve` warm-started from the same feedback
 run (``FeedbackWarmStart``) with its final time set to ``t*``.  Without that
 final time, ``FeedbackWarmStart`` takes the closest approach over the whole

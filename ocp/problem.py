@@ -108,7 +108,7 @@ def _check_common(problem):
                 raise ValueError(f"objective.{name} = {v} must be a finite number >= 0")
             object.__setattr__(problem, name, v)
     if problem.driver_terms not in DRIVER_TERMS:
-        raise ValueError(f"objective.driver_terms = {problem.driver_terms!r}: give \"mean\" ((1/M) sum_j, the paper's printed cost) or \"sum\" (sum_j)")
+        raise ValueError(f"objective.driver_terms = \"{problem.driver_terms}\": give \"mean\" ((1/M) sum_j, the paper's printed cost) or \"sum\" (sum_j)")
     tol = float(problem.reach_tolerance)
     if not np.isfinite(tol) or tol <= 0:
         raise ValueError(f"reach_tolerance = {tol} must be > 0")

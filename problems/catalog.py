@@ -337,7 +337,7 @@ def _fig19():
 @dataclass(frozen=True)
 class _Entry:
     alias: str
-    label: str  # the paper's own label (simus4, feedback0, ...)
+    label: str  # the paper's own label (simus4, feedback0, ...); a variant of ours adds a suffix (simus2-escobedo, simus8-summed)
     factory: Callable[[], dict]
 
     def document(self) -> dict:

@@ -11,7 +11,8 @@ summary.json keys (sorted on disk; all always present for a solve):
   ``running_unweighted`` ((1/M) sum_j int kappa_c_j^2 dt, the paper's "running cost")
 * ``miss`` (largest evader distance to the target at t_f), ``reached``
   (miss <= ``reach_tolerance``), ``reach_tolerance``, ``final_error``
-  ((1/N) sum_i |u_ei(t_f) - u_f|^2, the paper's "final position error")
+  ((1/N) sum_i |u_ei(t_f) - u_f|^2, the paper's "final position error"; not
+  ``verification.final_position_error``, the re-simulation gap at t_f)
 * ``objective`` {``kind``, ``target``, the weights, ``driver_terms``}: what J is
 * ``iterations``, ``seconds`` {build, warm_start, solve, verify}
 * ``evaders_final``, ``drivers_final`` (lists of [x, y], from the solution's own states)
@@ -20,9 +21,12 @@ summary.json keys (sorted on disk; all always present for a solve):
   fraction of intervals at each bound}, ``max_abs_kappa_c``, ``warm_start``
 * ``paper`` (the paper's reported numbers for a named problem, where it gives some)
 
-``gbr simulate`` writes the same file without solver keys (``status`` is
-"simulated"), plus ``closest_approach`` {time, distance} and ``events`` (mode
-switches of a hysteresis law) where they apply.
+``gbr simulate`` writes ``name``, ``kind``, ``size``, ``success``, ``status`` ("simulated"),
+``final_time``, ``running_unweighted``, ``evaders_final``, ``drivers_final``, ``max_abs_kappa_c``,
+``max_herd_radius``, ``events`` (mode switches of a hysteresis law), ``warnings`` and, when the
+problem has a target, ``miss``, ``final_error``, ``reached``, ``reach_tolerance`` and
+``closest_approach`` {time, distance, running_unweighted}; no solver keys (``method``, ``cost``,
+``objective``, ``iterations``, ``seconds``, ``verification``, ...).
 """
 
 from __future__ import annotations

@@ -57,7 +57,8 @@ Top level (before any table)::
     delta_running = 0.001        # delta_1 >= 0 (default 0.001)
     delta_time = 0.01            # delta_2 >= 0 (default 0.01)
     driver_terms = "mean"        # the driver sums of the cost: "mean" ((1/M) sum_j, as the paper prints it; default)
-                                 # or "sum" (sum_j: each driver weighs as in a one-driver problem)
+                                 # or "sum" (sum_j: each driver weighs as in a one-driver problem); no effect
+                                 # where nothing is optimised (a [schedule] run uses only target, reach_tolerance)
     # stabilization (fixed horizon, see ocp.problem):
     #   target (required), delta_running = 0.1 (delta_1), delta_state = 0.1 (delta_3), driver_terms
     # waypoints (the paper's Figure 4: the herd led through points in order, see ocp.waypoints):
@@ -178,6 +179,7 @@ DEFAULT_PURSUIT = [0.0, 1.0]
 DEFAULT_CIRCUMVENTION = [-5.0, 5.0]
 DEFAULT_BOUNDS = [0.5, 30.0]
 DEFAULT_REACH_TOLERANCE = 0.05
+DRIVER_TERMS = ("mean", "sum")  # ocp.problem's, kept here so that reading a file does not import ocp
 DEFAULT_METHOD = {"transcription": "collocation", "intervals": 100, "degree": 3, "scheme": "radau", "form": "second-order",
                   "substeps": 4, "integrator": "rk4", "start_grading": "auto"}
 DEFAULT_SOLVER = {"max_iter": 3000, "tol": 1e-8, "hessian": "exact", "derivatives": "structured", "parallel": 1, "jit": False}
@@ -590,8 +592,6 @@ def _check_objective(raw) -> dict:
         out["delta_running"] = _nonneg(raw.get("delta_running", 0.1), "objective.delta_running", weight)
         out["delta_state"] = _nonneg(raw.get("delta_state", 0.1), "objective.delta_state", weight)
     if kind != "waypoints":
-        from ocp.problem import DRIVER_TERMS
-
         out["driver_terms"] = _choice(raw.get("driver_terms", "mean"), "objective.driver_terms", DRIVER_TERMS)
     out["reach_tolerance"] = _positive(raw.get("reach_tolerance", DEFAULT_REACH_TOLERANCE), "objective.reach_tolerance", " (a distance)")
     return out

@@ -69,6 +69,7 @@ def test_names_labels_and_aliases_reach_the_same_problem():
     assert catalog.get("min-time") == catalog.get("fig7") == catalog.get("simus4") == catalog.get("FIG7")
     assert catalog.get("multi_target") == catalog.get("fig4")
     assert catalog.get("stabilize-herd-no-flocking").figure == "fig15"
+    assert catalog.get("simus8-summed") == catalog.get("fig13-sum") == catalog.get("stabilize-four-drivers-summed")
 
 
 def test_method_overrides():
@@ -168,12 +169,12 @@ def test_paper_numbers():
     assert PAPER_NUMBERS["fig13-sum"] == PAPER_NUMBERS["fig13"]
 
 
-def test_the_summed_variants_differ_from_their_figure_only_in_the_driver_terms():
-    for alias in ("fig13",):
-        plain, summed = catalog.get(alias), catalog.get(alias + "-sum")
-        assert plain["objective"]["driver_terms"] == "mean" and summed["objective"]["driver_terms"] == "sum"
-        assert {**summed["objective"], "driver_terms": "mean"} == plain["objective"]
-        assert summed["agents"] == plain["agents"] and summed["model"] == plain["model"]
+def test_fig13_sum_is_fig13_with_summed_driver_terms_on_a_finer_grid():
+    plain, summed = catalog.get("fig13"), catalog.get("fig13-sum")
+    assert plain["objective"]["driver_terms"] == "mean" and summed["objective"]["driver_terms"] == "sum"
+    assert {**summed["objective"], "driver_terms": "mean"} == plain["objective"]
+    assert summed["agents"] == plain["agents"] and summed["model"] == plain["model"] and summed["horizon"] == plain["horizon"]
+    assert summed["method"] == {**plain["method"], "intervals": 200} and summed["warm_start"] == plain["warm_start"]
 
 
 def test_fig9_hand_warm_start_is_symmetric_and_plausible():

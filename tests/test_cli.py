@@ -102,6 +102,9 @@ def test_simulate_fig3_lands_on_the_target(tmp_path):
     assert main(["simulate", "fig3", "--out", str(out), "--no-plot", "--quiet"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert np.linalg.norm(np.array(summary["evaders_final"][0]) - [-1.0, 1.0]) < 0.01
+    offset = np.array(summary["evaders_final"][0]) - [-1.0, 1.0]
+    assert summary["final_error"] == pytest.approx(offset @ offset, rel=1e-12) and summary["miss"] == pytest.approx(np.linalg.norm(offset))
+    assert not {"cost", "objective", "method", "iterations"} & set(summary)  # nothing was optimised
     data = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True)
     assert 2.0 in data["t"] and 9.256 in data["t"]  # switching times are rows
 

@@ -26,7 +26,8 @@ from ocp import (
 )
 from models import ConstantSchedule, FeedbackSchedule, OffBangOffSchedule, PiecewiseSchedule
 from problems import catalog
-from problems.spec import ProblemFileError, ProblemSpec, dumps, from_dict, load, parse
+from ocp.problem import DRIVER_TERMS as PROBLEM_DRIVER_TERMS
+from problems.spec import DRIVER_TERMS, ProblemFileError, ProblemSpec, dumps, from_dict, load, parse
 
 MINIMAL = """
 name = "tiny"
@@ -249,6 +250,10 @@ def test_stability_bound_is_a_warning_not_an_error():
 
 
 # --------------------------------------------------------------------------- defaults and builders
+
+
+def test_the_driver_terms_of_files_are_those_of_the_problems():
+    assert DRIVER_TERMS == PROBLEM_DRIVER_TERMS
 
 
 def test_defaults_as_in_the_design():

@@ -23,6 +23,7 @@ from ocp.methods import initial_stiffness
 from ocp.warmstart import WarmStartError, herd_clusters
 from ocp.performance import jit_available, nlp_derivatives, recommended
 from problems import catalog
+from problems.output import solution_summary
 
 # A small herd with flocking: 2 drivers, 3 evaders, friction 10 as in the paper's Section 4.2.
 HERD = HerdingModel(2, 3, driver_friction=10.0, evader_friction=10.0)
@@ -37,6 +38,20 @@ def herd_problem(final_time=8.0):
 
 def pair_problem(final_time=10.0):
     return StabilizationProblem(PAIR, PAIR_X0, [0.5, 0.5], final_time, 0.01, 0.01)
+
+
+def dense_state_term(sol, samples=8001):
+    """delta_3 int (1/N) sum_i |u_ei'|^2 + (factor / M) sum_j (|u_dj - u_f|^2 + |u_dj'|^2) dt by the trapezoidal rule on
+    the dense solution: independent of the transcription's quadrature; factor = M for driver_terms = "sum"."""
+    problem = sol.problem
+    model, L = problem.model, problem.model.layout
+    t = np.linspace(0.0, problem.final_time, samples)
+    X = sol.dense(t).states
+    evaders = sum(np.sum(X[:, L.evader_velocity(i)] ** 2, axis=1) for i in range(model.n_evaders)) / model.n_evaders
+    drivers = sum(np.sum((X[:, L.driver_position(j)] - problem.target) ** 2 + X[:, L.driver_velocity(j)] ** 2, axis=1)
+                  for j in range(model.n_drivers)) / model.n_drivers
+    factor = model.n_drivers if problem.driver_terms == "sum" else 1
+    return problem.delta_state * np.trapezoid(evaders + factor * drivers, t)
 
 
 # --------------------------------------------------------------------------- structured derivatives
@@ -119,6 +134,8 @@ def test_cost_terms_add_up_and_match_a_resimulation(pair_solutions):
     traj = sol.sample(np.linspace(0.0, 10.0, 401))
     assert traj.running_cost() == pytest.approx(sol.running_unweighted, rel=1e-6)
     assert c["running"] == pytest.approx(0.01 * sol.running_unweighted, rel=1e-9)
+    # the state term (drivers averaged, M = 2) integrated on the dense solution
+    assert c["state"] == pytest.approx(dense_state_term(sol), rel=2e-3)
 
 
 # --------------------------------------------------------------------------- verification
@@ -177,6 +194,8 @@ def test_barycenter_warm_start_reduces_the_herd_to_one_evader():
     np.testing.assert_allclose(L1.evader_positions(reduced.x0)[0], L.evader_positions(HERD_X0).mean(axis=0))
     np.testing.assert_allclose(L1.driver_positions(reduced.x0), L.driver_positions(HERD_X0))
     assert reduced.final_time == problem.final_time and reduced.delta_state == problem.delta_state
+    summed = BarycenterWarmStart().reduced_problem(replace(problem, driver_terms="sum"))
+    assert summed.driver_terms == "sum" and summed.running_weight == problem.running_weight * 2
 
 
 def test_herd_clusters_split_separate_groups_the_same_way_every_time():
@@ -314,16 +333,14 @@ def test_fig13_summed_reproduces_the_papers_pair():
     # J's terms as they enter: delta_1 sum_j int kappa_c^2 = delta_1 M (running), and the state term
     # integrated independently of the transcription's quadrature, from the dense solution
     assert sol.cost["running"] == pytest.approx(0.1 * 4 * sol.running_unweighted, rel=1e-12)
-    t = np.linspace(0.0, problem.final_time, 8001)
-    X = sol.dense(t).states
-    L = problem.model.layout
-    evader_speed = np.sum(X[:, L.evader_velocity(0)] ** 2, axis=1)
-    drivers = sum(np.sum((X[:, L.driver_position(j)] - problem.target) ** 2 + X[:, L.driver_velocity(j)] ** 2, axis=1) for j in range(4))
-    state = 0.1 * np.trapezoid(evader_speed + drivers, t)
-    assert sol.cost["state"] == pytest.approx(state, rel=2e-3)
+    assert sol.cost["state"] == pytest.approx(dense_state_term(sol), rel=2e-3)
+    # summary.json says which cost it is
+    summary = solution_summary(sol, spec.name)
+    assert summary["objective"] == {"kind": "stabilization", "target": [1.0, 1.0], "delta_running": 0.1, "delta_state": 0.1, "driver_terms": "sum"}
+    assert summary["final_error"] == sol.final_error == pytest.approx(sol.miss**2, rel=1e-12)  # one evader
 
 
 def test_driver_terms_are_checked_where_the_problem_is_made():
-    with pytest.raises(ValueError, match=r'driver_terms = \'summed\': give "mean" .* or "sum"'):
+    with pytest.raises(ValueError, match=r'driver_terms = "summed": give "mean" .* or "sum"'):
         StabilizationProblem(PAIR, PAIR_X0, [1.0, 1.0], driver_terms="summed")
     assert StabilizationProblem(PAIR, PAIR_X0, [1.0, 1.0], delta_running=0.3, driver_terms="sum").running_weight == pytest.approx(0.6)
