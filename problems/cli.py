@@ -183,7 +183,7 @@ def _plots(spec, traj, out: Path) -> None:
 
 
 def _print_summary(args, summary: dict) -> None:
-    keys = ["name", "status", "final_time", "running_unweighted", "miss", "reached", "iterations"]
+    keys = ["name", "status", "final_time", "running_unweighted", "miss", "final_error", "reached", "iterations"]
     parts = []
     for k in keys:
         if k in summary:
