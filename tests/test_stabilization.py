@@ -344,3 +344,13 @@ def test_driver_terms_are_checked_where_the_problem_is_made():
     with pytest.raises(ValueError, match=r'driver_terms = "summed": give "mean" .* or "sum"'):
         StabilizationProblem(PAIR, PAIR_X0, [1.0, 1.0], driver_terms="summed")
     assert StabilizationProblem(PAIR, PAIR_X0, [1.0, 1.0], delta_running=0.3, driver_terms="sum").running_weight == pytest.approx(0.6)
+
+
+def test_fig11_meets_the_papers_pair_read_as_a_squared_final_error():
+    # One driver: no reading of the driver sums can differ. The paper: final error 0.12362, running 229.0.
+    spec = catalog.get("fig11")
+    sol = solve(spec.problem(), spec.method(), spec.warm_start(), spec.solver())
+    assert sol.success and sol.verification["max_interval_error"] < 1e-3
+    assert sol.final_error == pytest.approx(0.12362, rel=0.03)
+    assert sol.running_unweighted == pytest.approx(229.0, rel=0.02)
+    assert sol.miss > 2.5 * 0.12362  # read as a distance, the paper's number would be far off
