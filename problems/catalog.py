@@ -269,12 +269,12 @@ def _fig13_sum():
     # The paper's Figure 13 pair (final error 0.001306, running 13.94) is the optimum of the cost
     # with the driver sums not divided by M (at K = 200: 0.001310, 13.99); the printed cost's
     # optimum (fig13) is 8.0e-5, 28.59.  K = 200 as fig11/fig12 (at K = 100: 0.001253, 14.24).
-    d = _doc("stabilize-four-drivers-summed", "fig13-sum",
-             "simus8 as fig13 with the driver sums of the cost not divided by M (driver_terms = \"sum\": delta_1 sum_j int kappa_c_j^2 "
-             "and delta_3 sum_j int |u_dj - u_f|^2 + |u_dj'|^2), K = 200; paper: final error 0.001306, running 13.94",
-             FOUR_DRIVERS, ORIGIN, friction=10.0)
-    d |= _stabilization([1.0, 1.0], 0.1, 40.0, intervals=200)
+    d = _fig13()
+    d["name"], d["figure"] = "stabilize-four-drivers-summed", "fig13-sum"
+    d["description"] = ("simus8 as fig13 with the driver sums of the cost not divided by M (driver_terms = \"sum\": delta_1 sum_j int kappa_c_j^2 "
+                        "and delta_3 sum_j int |u_dj - u_f|^2 + |u_dj'|^2), K = 200; paper: final error 0.001306, running 13.94")
     d["objective"]["driver_terms"] = "sum"
+    d["method"]["intervals"] = 200
     return d
 
 
