@@ -9,7 +9,17 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Trajectory", "csv_header", "write_trajectory_csv", "read_trajectory_csv", "atomic_write_text"]
+__all__ = ["Trajectory", "csv_header", "write_trajectory_csv", "read_trajectory_csv", "atomic_write_text", "miss", "final_error"]
+
+
+def miss(evaders, target) -> float:
+    """Largest evader distance to ``target``; ``evaders`` (N, 2)."""
+    return float(np.max(np.linalg.norm(np.asarray(evaders, float) - np.asarray(target, float), axis=1)))
+
+
+def final_error(evaders, target) -> float:
+    """(1/N) sum_i |u_ei - u_f|^2 over ``evaders`` (N, 2): OCP0's terminal term, the paper's "final position error"."""
+    return float(np.mean(np.sum((np.asarray(evaders, float) - np.asarray(target, float)) ** 2, axis=1)))
 
 
 def atomic_write_text(path, text: str) -> None:

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from models import FeedbackSchedule, simulate
+from models import FeedbackSchedule, final_error, simulate
 from models.feedback import HerdingFeedback, feedback_report
 
 from .problem import GuidanceProblem
@@ -35,8 +35,7 @@ __all__ = ["feedback_cost_terms", "compare_feedback_optimal"]
 
 def feedback_cost_terms(problem, report: dict) -> dict:
     """Guidance cost terms (as they enter J) of a feedback run stopped at its closest approach."""
-    evaders = np.asarray(report["evaders_at_closest"], float)
-    terminal = float(np.mean(np.sum((evaders - np.asarray(problem.target)) ** 2, axis=1)))
+    terminal = final_error(report["evaders_at_closest"], problem.target)
     running = problem.running_weight * report["running"]
     t_star = report["t_closest"]
     terms = {"terminal": terminal, "running": float(running), "time": float(problem.delta_time * t_star)}

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from models import PiecewiseSchedule, Trajectory, advance, simulate
+from models import final_error as _final_error, miss as _miss
 
 __all__ = ["Solution", "SUCCESS_STATUSES", "ACCEPTABLE_STATUS"]
 
@@ -108,13 +109,13 @@ class Solution:
     @property
     def miss(self) -> float:
         """Largest evader distance to the target at t_f."""
-        return float(np.max(np.linalg.norm(self.evaders_final - self.problem.target, axis=1)))
+        return _miss(self.evaders_final, self.problem.target)
 
     @property
     def final_error(self) -> float:
         """(1/N) sum_i |u_ei(t_f) - u_f|^2, the terminal term of OCP0: the paper's "final position error"
         (its Figure 11 numbers fit this squared reading, not the distance; results/README.md)."""
-        return float(np.mean(np.sum((self.evaders_final - self.problem.target) ** 2, axis=1)))
+        return _final_error(self.evaders_final, self.problem.target)
 
     @property
     def reached(self) -> bool:

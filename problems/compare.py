@@ -74,7 +74,7 @@ def _row(label, summary) -> dict:
 
 def _feedback_row(spec, out: Path, args) -> tuple[dict, object]:
     """feedback1 (gain 3) on the scenario, stopped at the barycenter's closest approach; cost terms as in J."""
-    from models import FeedbackSchedule, HerdingFeedback, simulate
+    from models import FeedbackSchedule, HerdingFeedback, final_error, miss, simulate
 
     problem = spec.problem()
     law = HerdingFeedback(tuple(problem.target), gain=3.0, kappa_p=problem.controls.pursuit[1])
@@ -83,8 +83,8 @@ def _feedback_row(spec, out: Path, args) -> tuple[dict, object]:
     k = int(np.argmin(np.linalg.norm(probe.barycenter() - problem.target, axis=1)))
     tf = float(probe.times[max(k, 1)])
     traj = simulate(problem.model, problem.x0, FeedbackSchedule(law), tf, samples=1001)
-    L = traj.layout
-    terminal = float(np.mean(np.sum((L.evader_positions(traj.final_state) - problem.target) ** 2, axis=1)))
+    evaders = traj.layout.evader_positions(traj.final_state)
+    terminal = final_error(evaders, problem.target)
     running_u = traj.running_cost()
     summary = {
         "success": True,
@@ -94,7 +94,7 @@ def _feedback_row(spec, out: Path, args) -> tuple[dict, object]:
         "final_time": tf,
         "running_unweighted": running_u,
         "max_abs_kappa_c": float(np.max(np.abs(traj.kappa_c))),
-        "miss": float(np.max(np.linalg.norm(L.evader_positions(traj.final_state) - problem.target, axis=1))),
+        "miss": miss(evaders, problem.target),
         "iterations": None,
         "seconds": {},
     }

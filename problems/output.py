@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from models import write_trajectory_csv
+from models import final_error, miss, write_trajectory_csv
 from models.trajectory import atomic_write_text
 
 __all__ = ["write_json", "objective_summary", "solution_summary", "simulation_summary", "write_solution", "write_simulation", "jsonable"]
@@ -126,15 +126,15 @@ def simulation_summary(traj, name: str, kind: str = "simulation", target=None, r
     }
     if target is not None:
         target = np.asarray(target, float)
-        offsets = L.evader_positions(traj.final_state) - target
-        miss = float(np.max(np.linalg.norm(offsets, axis=1)))
+        evaders = L.evader_positions(traj.final_state)
+        largest = miss(evaders, target)
         dist = np.linalg.norm(traj.barycenter() - target, axis=1)
         k = int(np.argmin(dist))
         out.update(
             {
-                "miss": miss,
-                "final_error": float(np.mean(np.sum(offsets**2, axis=1))),
-                "reached": miss <= reach_tolerance,
+                "miss": largest,
+                "final_error": final_error(evaders, target),
+                "reached": largest <= reach_tolerance,
                 "reach_tolerance": reach_tolerance,
                 "closest_approach": {"time": float(traj.times[k]), "distance": float(dist[k]), "running_unweighted": float(traj.running_integral[k]) if traj.running_integral is not None else None},
             }
