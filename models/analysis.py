@@ -50,6 +50,13 @@ def _check_positive(name: str, value: float) -> float:
     return value
 
 
+def _check_nonnegative(name: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"{name} must be a finite number >= 0 (got {value})")
+    return value
+
+
 def _relative_force(kernels: KernelSet, kappa_p: float):
     """``f(r) = kappa_p f_d(r) - f_e(r)`` as a float function (kernels may not vectorise)."""
 
@@ -128,11 +135,11 @@ def stability_bound(kernels: KernelSet, nu: float, kappa_p: float = 1.0) -> floa
     Parameters
     ----------
     kernels : KernelSet
-    nu : float, > 0, friction of both agents
-    kappa_p : float, > 0
+    nu : float, >= 0, friction of both agents (the smallest friction, for several agents)
+    kappa_p : float, >= 0
     """
-    nu = _check_positive("friction nu", nu)
-    kappa_p = _check_positive("kappa_p", kappa_p)
+    nu = _check_nonnegative("friction nu", nu)
+    kappa_p = _check_nonnegative("kappa_p", kappa_p)
     return nu * math.sqrt(kappa_p * float(kernels.gamma_m))
 
 
@@ -196,7 +203,7 @@ class CircumventionOrbit:
     ``phase_d = phase_e - arctan(kappa_c / (kappa_p f_d(r_c)))``.  The paper prints
     ``phi_e = phi1 - arctan(nu^2/kappa_c)`` and ``phi_d = phi_e - arctan(kappa_c/f_d)``
     with the first term's sign slipped; direct simulation confirms the ``+``
-    (DESIGN.md section 1).  Its radii ``r_d``, ``r_e`` are right.
+    (docs/model.md, Circumvention phases).  Its radii ``r_d``, ``r_e`` are right.
 
     Attributes
     ----------

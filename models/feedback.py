@@ -7,8 +7,8 @@ the first time the switch function becomes positive, located by bisection.
 
 :func:`feedback_report` reads a simulated run (closest approach of the
 barycenter to the target, the running cost up to then, herd radius,
-releases); :func:`feedback_scenario` builds the paper's feedback experiments
-(Figures 16--19) by name.
+releases).  The paper's feedback experiments (Figures 16--19) are named
+problems of :mod:`problems.catalog`.
 """
 
 from __future__ import annotations
@@ -19,14 +19,13 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from .trajectory import _hermite
+
 __all__ = [
     "FeedbackLaw",
     "HerdingFeedback",
     "herd_radius",
     "feedback_report",
-    "FeedbackScenario",
-    "feedback_scenario",
-    "FEEDBACK_SCENARIOS",
 ]
 
 # Smoothing of the norms in the denominators: the law is undefined where the
@@ -165,46 +164,6 @@ class HerdingFeedback(FeedbackLaw):
 # Reading a run
 
 
-def _hermite(p0, p1, v0, v1, h, s):
-    """Cubic Hermite interpolant on [0, h] at s (positions p, velocities v; arrays broadcast)."""
-    u = s / h
-    h00 = 2 * u**3 - 3 * u**2 + 1
-    h10 = u**3 - 2 * u**2 + u
-    h01 = -2 * u**3 + 3 * u**2
-    h11 = u**3 - u**2
-    return h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1
-
-
-def _refine_minimum(t, c, v, target, k):
-    """Time and distance of the minimum of |c(t) - target| on [t_k, t_{k+1}] (Hermite interpolation, golden section)."""
-    h = t[k + 1] - t[k]
-    if h <= 0:
-        return float(t[k]), float(np.linalg.norm(c[k] - target))
-
-    def dist(s):
-        return float(np.linalg.norm(_hermite(c[k], c[k + 1], v[k], v[k + 1], h, s) - target))
-
-    a, b = 0.0, h
-    g = (np.sqrt(5) - 1) / 2
-    x1, x2 = b - g * (b - a), a + g * (b - a)
-    f1, f2 = dist(x1), dist(x2)
-    for _ in range(80):
-        if f1 <= f2:
-            b, x2, f2 = x2, x1, f1
-            x1 = b - g * (b - a)
-            f1 = dist(x1)
-        else:
-            a, x1, f1 = x1, x2, f2
-            x2 = a + g * (b - a)
-            f2 = dist(x2)
-        if b - a < 1e-13 * max(1.0, abs(t[k])):
-            break
-    s = 0.5 * (a + b)
-    candidates = [(dist(s), s), (dist(0.0), 0.0), (dist(h), h)]
-    d, s = min(candidates)
-    return float(t[k] + s), float(d)
-
-
 def _evaders_at(traj, t_star) -> np.ndarray:
     """(N, 2) evader positions at ``t_star``, by cubic Hermite interpolation between the rows."""
     t = np.asarray(traj.times, float)
@@ -257,13 +216,9 @@ def _release_count(traj, until=np.inf) -> int:
 def feedback_report(traj, target, reach_tolerance: float = 0.05, radius_threshold: float = 0.3) -> dict:
     """What a (feedback) run gives: closest approach, cost up to then, herd radius, releases.
 
-    The closest approach is the first pass of the barycenter within
-    ``reach_tolerance`` of the target (a local minimum of the distance), the
-    short solution the paper reports; when no pass comes that close, the
-    nearest point of the whole run.  Between rows the barycenter is
-    interpolated by cubic Hermite polynomials (positions and velocities are
-    both in the state), so the time and the distance do not depend on the
-    sample grid to first order.
+    The closest approach is gbr's one rule, :meth:`models.Trajectory.closest_approach`:
+    the first pass of the barycenter within ``reach_tolerance`` of the target,
+    else the nearest point of the whole run.
 
     Parameters
     ----------
@@ -289,23 +244,11 @@ def feedback_report(traj, target, reach_tolerance: float = 0.05, radius_threshol
     """
     target = np.asarray(target, dtype=float).ravel()
     t = np.asarray(traj.times, float)
-    L = traj.layout
-    c = traj.barycenter()
-    v = L.evader_velocities(traj.states).mean(axis=1)
-    d = np.linalg.norm(c - target, axis=1)
-    radial = np.sum((c - target) * v, axis=1)  # d/dt of |c - target|^2 / 2
+    approach = traj.closest_approach(target, reach_tolerance)
+    t_star, dist = approach["time"], approach["distance"]
+    nearest = traj.closest_approach(target, 0.0)  # no pass is within 0: the nearest point of the run
 
-    # Local minima: the radial speed turns from negative to non-negative inside (t_k, t_{k+1}].
-    minima = []
-    for k in range(len(t) - 1):
-        if radial[k] < 0 <= radial[k + 1] and t[k + 1] > t[k]:
-            minima.append(_refine_minimum(t, c, v, target, k))
-    ends = [(float(t[0]), float(d[0])), (float(t[-1]), float(d[-1]))]
-    nearest = min(minima + ends, key=lambda p: p[1])
-    passes = [m for m in minima if m[1] <= reach_tolerance]
-    t_star, dist = passes[0] if passes else nearest
-
-    radius = traj.herd_diameter()
+    radius = traj.herd_radius()
     upto = t <= t_star + 1e-12
     evaders = _evaders_at(traj, t_star)
     above = np.flatnonzero(radius > radius_threshold)
@@ -322,7 +265,7 @@ def feedback_report(traj, target, reach_tolerance: float = 0.05, radius_threshol
         "t_closest": float(t_star),
         "distance": float(dist),
         "reached": bool(dist <= reach_tolerance),
-        "first_pass": bool(passes),
+        "first_pass": approach["first_pass"],
         "running": _running_at(traj, t_star),
         "evaders_at_closest": evaders.tolist(),
         "evader_miss": float(np.max(np.linalg.norm(evaders - target, axis=1))),
@@ -334,81 +277,7 @@ def feedback_report(traj, target, reach_tolerance: float = 0.05, radius_threshol
         "releases_run": _release_count(traj),
         "running_run": float(traj.running_cost()),
         "first_radius_exceeds": first_exceeds,
-        "global_closest": {"t": nearest[0], "distance": nearest[1]},
+        "global_closest": {"t": nearest["time"], "distance": nearest["distance"]},
         "t_end": float(t[-1]),
         "events": [(float(te), int(m)) for te, m in traj.events],
     }
-
-
-# ---------------------------------------------------------------------------
-# The paper's feedback experiments
-
-FEEDBACK_SCENARIOS = ("fig16a", "fig16b", "fig17", "fig18", "fig19")
-# The paper gives no data for Figures 17-19 but the drivers of Figure 19; the
-# herd is seed 0's uniform draw in [-0.2, 0.2]^2, the single driver (-1, -1).
-_HERD_SEED = 0
-_RELEASE = (0.3, 0.27)
-
-
-@dataclass(frozen=True)
-class FeedbackScenario:
-    """A feedback experiment: model, initial state, law and horizon.
-
-    ``simulate()`` runs it; ``report()`` runs it (or reads a given run) through
-    :func:`feedback_report`.
-    """
-
-    name: str
-    model: object
-    x0: np.ndarray
-    target: tuple[float, float]
-    law: HerdingFeedback
-    final_time: float
-    description: str = ""
-
-    def simulate(self, final_time: float | None = None, samples_per_time: int = 100):
-        """The run over ``[0, final_time]`` (default the scenario's), sampled ``samples_per_time`` per time unit.
-
-        The sample spacing is also the resolution at which a release threshold
-        is checked before bisection locates the crossing.
-        """
-        from .schedules import FeedbackSchedule
-        from .simulation import simulate
-
-        tf = float(self.final_time if final_time is None else final_time)
-        return simulate(self.model, self.x0, FeedbackSchedule(self.law), tf, samples=int(samples_per_time * tf) + 1)
-
-    def report(self, traj=None, **kwargs) -> dict:
-        traj = self.simulate() if traj is None else traj
-        return {"name": self.name, **feedback_report(traj, self.target, **kwargs)}
-
-
-def feedback_scenario(name: str, gain: float = 3.0, final_time: float | None = None) -> FeedbackScenario:
-    """One of the paper's feedback experiments by figure number (``FEEDBACK_SCENARIOS``).
-
-    * ``fig16a``: 1 driver (-3, 0), 1 evader (0, 0), target (-1, 1), feedback1, kappa_p = 1.
-    * ``fig16b``: as fig16a with 2 drivers (-3, +-0.5).
-    * ``fig17``: 1 driver (-1, -1), 16 evaders ``default_rng(0).uniform(-0.2, 0.2, (16, 2))``,
-      target (4, 4), feedback1 only (the paper gives no initial data).
-    * ``fig18``: fig17 with the release (feedback2) at herd radius 0.3, resumed below 0.27.
-    * ``fig19``: fig18 with 3 drivers (-1, 0), (-1, -2), (0, -1).
-    """
-    from .herding import HerdingModel
-
-    if name in ("fig16a", "fig16b"):
-        drivers = [[-3.0, 0.0]] if name == "fig16a" else [[-3.0, 0.5], [-3.0, -0.5]]
-        evaders = [[0.0, 0.0]]
-        target, release, tf = (-1.0, 1.0), None, 12.0
-        desc = f"feedback1 (gain {gain:g}), {len(drivers)} driver(s), 1 evader, target (-1, 1)"
-    elif name in ("fig17", "fig18", "fig19"):
-        drivers = [[-1.0, 0.0], [-1.0, -2.0], [0.0, -1.0]] if name == "fig19" else [[-1.0, -1.0]]
-        evaders = np.random.default_rng(_HERD_SEED).uniform(-0.2, 0.2, size=(16, 2))
-        target, tf = (4.0, 4.0), 25.0
-        release = None if name == "fig17" else _RELEASE
-        desc = f"feedback1 (gain {gain:g}){' + release (0.3, 0.27)' if release else ''}, {len(drivers)} driver(s), 16 evaders (seed 0), target (4, 4)"
-    else:
-        raise ValueError(f"unknown feedback scenario {name!r}; choose one of {', '.join(FEEDBACK_SCENARIOS)}")
-    model = HerdingModel(len(drivers), len(evaders))
-    x0 = model.initial_state(drivers, evaders)
-    law = HerdingFeedback(target, gain=gain, release=release)
-    return FeedbackScenario(name, model, x0, target, law, float(tf if final_time is None else final_time), desc)

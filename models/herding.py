@@ -33,9 +33,10 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from .analysis import stability_bound
 from .kernels import KO_ZUAZUA_2020, KernelSet
 
-__all__ = ["HerdingModel", "StateLayout"]
+__all__ = ["HerdingModel", "StateLayout", "StartConflict", "start_conflict", "MIN_START_DISTANCE"]
 
 
 @dataclass(frozen=True)
@@ -219,6 +220,11 @@ class HerdingModel:
         parts += [ca.vertcat(e_vel[i], e_acc[i]) for i in range(N)]
         return ca.vertcat(*parts)
 
+    def stability_bound(self, kappa_p: float = 1.0) -> float:
+        """Theorem 2.1's bound ``nu sqrt(kappa_p gamma_m)`` with the smallest friction of any agent:
+        a constant kappa_c at or above it does not settle into a rotation."""
+        return stability_bound(self.kernels, min(self.driver_friction + self.evader_friction), kappa_p)
+
     def function(self) -> ca.Function:
         """``herding(x, kappa_p, kappa_c) -> xdot`` as an SX ``casadi.Function``."""
         return _cached_function(self)
@@ -228,26 +234,63 @@ class HerdingModel:
         return ca.SX.sym("x", self.n_states), ca.SX.sym("kappa_p", self.n_drivers), ca.SX.sym("kappa_c", self.n_drivers)
 
     def initial_state(self, drivers, evaders, driver_velocities=None, evader_velocities=None) -> np.ndarray:
-        """Pack and check initial positions: no driver may start on an evader (f_e is singular there)."""
+        """Pack and check initial positions: no two agents may start where a kernel is singular (:func:`start_conflict`)."""
         x0 = self.layout.pack(drivers, evaders, driver_velocities, evader_velocities)
         if not np.all(np.isfinite(x0)):
             raise ValueError("initial state has non-finite entries: give finite positions and velocities")
         dp, ep = self.layout.driver_positions(x0), self.layout.evader_positions(x0)
-        gaps = np.linalg.norm(dp[:, None, :] - ep[None, :, :], axis=-1)
-        j, i = np.unravel_index(np.argmin(gaps), gaps.shape)
-        if gaps[j, i] < 1e-9:
-            raise ValueError(
-                f"driver {j + 1} starts on evader {i + 1} at {dp[j].tolist()}: f_e is singular there; move one of them"
-            )
-        if self.n_drivers > 1:
-            dd = np.linalg.norm(dp[:, None] - dp[None, :], axis=-1) + np.eye(self.n_drivers)
-            if dd.min() < 1e-9:
-                raise ValueError("two drivers start at the same position: psi_d is singular there; move one of them")
-        if self.n_evaders > 1 and self.flocking:
-            ee = np.linalg.norm(ep[:, None] - ep[None, :], axis=-1) + np.eye(self.n_evaders)
-            if ee.min() < 1e-9:
-                raise ValueError("two evaders start at the same position: psi_e is singular there; move one of them")
+        conflict = start_conflict(dp, ep, self.flocking)
+        if conflict is not None:
+            raise ValueError(conflict.describe(dp, ep))
         return x0
+
+
+@dataclass(frozen=True)
+class StartConflict:
+    """Two agents that start closer than :data:`MIN_START_DISTANCE`, where a kernel is singular.
+
+    ``agents`` is "driver-evader" (driver ``first`` on evader ``second``), "drivers" or
+    "evaders" (agents ``first`` < ``second`` of that kind); indices from 0.
+    """
+
+    agents: str
+    first: int
+    second: int
+    distance: float
+
+    @property
+    def kernel(self) -> str:
+        return {"driver-evader": "f_e", "drivers": "psi_d", "evaders": "psi_e"}[self.agents]
+
+    def describe(self, driver_positions, evader_positions) -> str:
+        a, b = self.first + 1, self.second + 1
+        if self.agents == "driver-evader":
+            where = np.asarray(driver_positions, float)[self.first].tolist()
+            return f"driver {a} starts on evader {b} at {where}: f_e is singular there; move one of them"
+        what = "drivers" if self.agents == "drivers" else "evaders"
+        return f"{what} {a} and {b} start at the same position: {self.kernel} is singular there; move one of them"
+
+
+# Closer than this, two agents count as one point: the kernels 1/r^k are singular at 0.
+MIN_START_DISTANCE = 1e-9
+
+
+def start_conflict(driver_positions, evader_positions, flocking: bool = True) -> StartConflict | None:
+    """The closest pair of agents that start on each other (f_e between a driver and an evader, psi_d between
+    drivers, psi_e between flocking evaders), or None.  The one check of start positions in gbr."""
+    dp = np.asarray(driver_positions, float).reshape(-1, 2)
+    ep = np.asarray(evader_positions, float).reshape(-1, 2)
+    gaps = np.linalg.norm(dp[:, None, :] - ep[None, :, :], axis=-1)
+    j, i = np.unravel_index(np.argmin(gaps), gaps.shape)
+    if gaps[j, i] < MIN_START_DISTANCE:
+        return StartConflict("driver-evader", int(j), int(i), float(gaps[j, i]))
+    for agents, P, check in (("drivers", dp, True), ("evaders", ep, flocking)):
+        if check and len(P) > 1:
+            d = np.linalg.norm(P[:, None] - P[None, :], axis=-1) + np.diag(np.full(len(P), np.inf))
+            a, b = np.unravel_index(np.argmin(d), d.shape)
+            if d[a, b] < MIN_START_DISTANCE:
+                return StartConflict(agents, int(min(a, b)), int(max(a, b)), float(d[a, b]))
+    return None
 
 
 # Models are frozen; building the expression graph is the expensive part for

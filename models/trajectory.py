@@ -31,6 +31,7 @@ def atomic_write_text(path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp's 0600 is for the scratch file; the result follows the umask
         with os.fdopen(fd, "w", newline="") as fh:
             fh.write(text)
             fh.flush()
@@ -44,8 +45,14 @@ def atomic_write_text(path, text: str) -> None:
         raise
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def csv_header(layout) -> list[str]:
-    """Column names of ``trajectory.csv`` (DESIGN.md section 3)."""
+    """Column names of ``trajectory.csv`` (docs/outputs.md)."""
     M = layout.n_drivers
     return ["t"] + layout.state_names() + [f"kappa_p{j}" for j in range(1, M + 1)] + [f"kappa_c{j}" for j in range(1, M + 1)]
 
@@ -114,10 +121,35 @@ class Trajectory:
         """(n, 2) array: the evaders' barycenter u_ec."""
         return self.evader_positions().mean(axis=1)
 
-    def herd_diameter(self) -> np.ndarray:
-        """(n,) array: max_i |u_ei - u_ec| (what the paper plots as the diameter)."""
+    def herd_radius(self) -> np.ndarray:
+        """(n,) array: the herd's radius max_i |u_ei - u_ec| (what the paper's plots call its diameter)."""
         e = self.evader_positions()
         return np.max(np.linalg.norm(e - e.mean(axis=1, keepdims=True), axis=-1), axis=1)
+
+    def closest_approach(self, target, tolerance: float) -> dict:
+        """When the evaders' barycenter comes closest to ``target``: gbr's one rule for it.
+
+        The first pass within ``tolerance`` -- the first local minimum of the barycenter's
+        distance to the target whose value is at most ``tolerance`` (the short, cheap
+        arrival the paper reports, not a later one after more turns) -- or, when no pass
+        comes that close, the nearest point of the whole run.  Between rows the barycenter
+        is interpolated by cubic Hermite polynomials (positions and velocities are both in
+        the state), so the time and the distance do not depend on the sample grid to first
+        order.  Returns ``{"time", "distance", "first_pass"}``.
+        """
+        target = np.asarray(target, dtype=float).ravel()
+        t = np.asarray(self.times, float)
+        c = self.barycenter()
+        v = self.layout.evader_velocities(self.states).mean(axis=1)
+        d = np.linalg.norm(c - target, axis=1)
+        radial = np.sum((c - target) * v, axis=1)  # d/dt of |c - target|^2 / 2
+        # Local minima: the radial speed turns from negative to non-negative inside (t_k, t_{k+1}].
+        minima = [_refine_minimum(t, c, v, target, k) for k in range(len(t) - 1) if radial[k] < 0 <= radial[k + 1] and t[k + 1] > t[k]]
+        passes = [m for m in minima if m[1] <= tolerance]
+        if passes:
+            return {"time": passes[0][0], "distance": passes[0][1], "first_pass": True}
+        time, distance = min(minima + [(float(t[0]), float(d[0])), (float(t[-1]), float(d[-1]))], key=lambda p: p[1])
+        return {"time": time, "distance": distance, "first_pass": False}
 
     def driver_barycenter_distance(self) -> np.ndarray:
         """(n, M) array: |u_dj - u_ec|."""
@@ -149,3 +181,43 @@ class Trajectory:
 
     def write_csv(self, path) -> None:
         write_trajectory_csv(path, self.layout, self.times, self.states, self.kappa_p, self.kappa_c)
+
+
+def _hermite(p0, p1, v0, v1, h, s):
+    """Cubic Hermite interpolant on [0, h] at s (positions p, velocities v; arrays broadcast)."""
+    u = s / h
+    h00 = 2 * u**3 - 3 * u**2 + 1
+    h10 = u**3 - 2 * u**2 + u
+    h01 = -2 * u**3 + 3 * u**2
+    h11 = u**3 - u**2
+    return h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1
+
+
+def _refine_minimum(t, c, v, target, k):
+    """Time and distance of the minimum of |c(t) - target| on [t_k, t_{k+1}] (Hermite interpolation, golden section)."""
+    h = t[k + 1] - t[k]
+    if h <= 0:
+        return float(t[k]), float(np.linalg.norm(c[k] - target))
+
+    def dist(s):
+        return float(np.linalg.norm(_hermite(c[k], c[k + 1], v[k], v[k + 1], h, s) - target))
+
+    a, b = 0.0, h
+    g = (np.sqrt(5) - 1) / 2
+    x1, x2 = b - g * (b - a), a + g * (b - a)
+    f1, f2 = dist(x1), dist(x2)
+    for _ in range(80):
+        if f1 <= f2:
+            b, x2, f2 = x2, x1, f1
+            x1 = b - g * (b - a)
+            f1 = dist(x1)
+        else:
+            a, x1, f1 = x1, x2, f2
+            x2 = a + g * (b - a)
+            f2 = dist(x2)
+        if b - a < 1e-13 * max(1.0, abs(t[k])):
+            break
+    s = 0.5 * (a + b)
+    candidates = [(dist(s), s), (dist(0.0), 0.0), (dist(h), h)]
+    d, s = min(candidates)
+    return float(t[k] + s), float(d)

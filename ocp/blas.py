@@ -32,26 +32,32 @@ and IPOPT's BLAS calls land in this library:
 The cache is ``$XDG_CACHE_HOME/gbr`` (``~/.cache/gbr``), used only when it is
 this user's and not writable by others (else the library is built into a
 private temporary directory for the process); its key covers both BLAS files
-and this module, and a new build removes the stale ones.  numpy's OpenBLAS gets
-``OPENBLAS_NUM_THREADS`` threads (gbr's default 1, see ``ocp/__init__.py``).
+and this module, and a new build removes the stale ones.
 
-Measured (4 drivers, collocation K = 100, d = 3): the 4 x 64 herd 45.8 -> 25 s
-per iteration (29.5 s over a 62-iteration run), the 4 x 32 herd's first three
-iterations 42 -> 31 s, Figure 14 65.4 -> 45.9 s in all (``gbr bench``, 35
-iterations, the same J), Figure 15 25.1 -> 21.5 s.  Two OpenBLAS threads were no
-faster than one (MUMPS's fronts are a few hundred wide), so gbr keeps one.
+Nothing happens on import: the ``gbr`` command calls :func:`activate` before its
+first solve, a library user calls ``ocp.blas.activate()`` before creating any
+IPOPT solver.  The gains are measured by ``gbr bench`` (results/README.md).
+
+Threads
+-------
+MUMPS's fronts here are a few hundred wide, and OpenBLAS's idle threads spin:
+two threads were never faster than one.  :func:`solve_threads` limits both
+OpenBLAS libraries (numpy's and casadi's) to one thread, or to
+``OPENBLAS_NUM_THREADS`` when the user set it, for the duration of a solve only,
+and restores what they had after.
 
 When it stays off
 -----------------
 It needs Linux on x86-64, a C compiler and ``nm`` on the PATH, numpy's bundled
 ``scipy_openblas64_`` library, and must run before anything loads IPOPT in the
-process (``import ocp`` does it first).  ``GBR_BLAS=casadi`` in the environment
-turns it off.  Whatever happens, :func:`status` says whether it is on and why
-not; a failure never stops a solve, it only leaves casadi's BLAS in place.
+process.  ``GBR_BLAS=casadi`` in the environment turns it off.  Whatever
+happens, :func:`status` says whether it is on and why not; a failure never stops
+a solve, it only leaves casadi's BLAS in place.
 """
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import hashlib
 import os
@@ -61,7 +67,7 @@ import subprocess
 import sys
 import tempfile
 
-__all__ = ["activate", "status", "fast_calls", "threads", "shim_source"]
+__all__ = ["activate", "status", "fast_calls", "threads", "solve_threads", "shim_source"]
 
 SONAME = "libcasadi-tp-openblas.so.0"
 _STATE: dict = {}
@@ -215,7 +221,7 @@ def _key(real: str, fast: str) -> str:
     return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
 
 
-def _build(real: str, fast: str) -> str:
+def _build(real: str, fast: str, notify=None) -> str:
     cache = _cache_dir()
     # No private cache: build into this process's own temporary directory (never a shared, guessable path).
     directory = cache or tempfile.mkdtemp(prefix="gbr-blas-")
@@ -230,6 +236,8 @@ def _build(real: str, fast: str) -> str:
     compiler = next((c for c in ("gcc", "cc") if shutil.which(c)), None)
     if compiler is None:
         raise RuntimeError("no C compiler (gcc or cc) on the PATH")
+    if notify is not None:
+        notify(f"building the BLAS shim for MUMPS once, into {directory} (a few seconds; GBR_BLAS=casadi skips it)")
     fd, part = tempfile.mkstemp(dir=directory, prefix="blas-shim-", suffix=".part")  # unique per process
     os.close(fd)
     try:
@@ -258,8 +266,12 @@ def _loaded(path: str) -> bool:
         return False
 
 
-def activate() -> dict:
-    """Load the shim if it can be used here; return :func:`status`.  Idempotent, never raises."""
+def activate(notify=None) -> dict:
+    """Load the shim if it can be used here; return :func:`status`.  Idempotent, never raises.
+
+    ``notify(message)`` is called once, before the library is compiled for the first time
+    (a few seconds; later processes load the cached build).
+    """
     if _STATE:
         return status()
     _STATE.update(active=False, reason="", library=None)
@@ -275,16 +287,15 @@ def activate() -> dict:
             elif fast is None:
                 _STATE["reason"] = "numpy has no bundled scipy_openblas64_ library"
             elif _loaded(real):
-                _STATE["reason"] = "IPOPT was loaded before gbr (import ocp first)"
+                _STATE["reason"] = "IPOPT was loaded before the shim (call ocp.blas.activate() before the first solve)"
             elif shutil.which("nm") is None:
                 _STATE["reason"] = "no nm on the PATH (binutils)"
             else:
                 import ctypes
 
-                library = _build(real, fast)
+                library = _build(real, fast, notify)
                 handle = ctypes.CDLL(library, mode=ctypes.RTLD_GLOBAL)
                 if ctypes.c_int.in_dll(handle, "gbr_shim_ready").value:
-                    _set_threads(ctypes.CDLL(fast))
                     _STATE.update(active=True, library=library, fast=fast, reason="numpy's OpenBLAS for dgemm, dgemmt, dtrsm, dsyrk, dgemv")
                 else:
                     # Unloaded before IPOPT can bind to it (its jumps may not be filled in).
@@ -292,24 +303,57 @@ def activate() -> dict:
 
                     _ctypes.dlclose(handle._handle)
                     _STATE["reason"] = "the shim loaded but did not find numpy's routines"
-    except (OSError, RuntimeError, subprocess.CalledProcessError, ValueError) as exc:
-        detail = exc.stderr.decode(errors="replace").strip().splitlines()[-1:] if isinstance(exc, subprocess.CalledProcessError) and exc.stderr else [str(exc)]
-        _STATE["reason"] = f"not built: {' '.join(detail)}"
+    except Exception as exc:  # noqa: BLE001 - any failure leaves casadi's BLAS in place, and says why
+        _STATE.update(active=False, library=None, reason=f"not built: {_failure(exc)}")
     return status()
 
 
-def _set_threads(numpy_blas) -> None:
-    """numpy's OpenBLAS now runs MUMPS's products: give it ``OPENBLAS_NUM_THREADS`` threads.
+def _failure(exc: Exception) -> str:
+    if isinstance(exc, subprocess.TimeoutExpired):
+        return f"{os.path.basename(str(exc.cmd[0]))} did not finish in {exc.timeout:g} s"
+    if isinstance(exc, subprocess.CalledProcessError) and exc.stderr:
+        err = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else exc.stderr
+        return " ".join(err.strip().splitlines()[-1:])
+    return str(exc) or type(exc).__name__
 
-    numpy reads the variable once, when it is imported; ``problems.cli`` imports numpy before
-    ``ocp`` sets it, so without this the CLI's MUMPS ran on two threads.
-    """
+
+def _openblas_threads():
+    """``(get, set)`` of each OpenBLAS loaded in this process: numpy's and, once IPOPT is loaded, casadi's."""
+    import ctypes
+
+    real, fast = _paths()
+    found = []
+    for path, get, put in ((fast, "scipy_openblas_get_num_threads64_", "scipy_openblas_set_num_threads64_"),
+                           (real, "openblas_get_num_threads", "openblas_set_num_threads")):
+        if not path or not os.path.exists(path):
+            continue
+        try:
+            lib = ctypes.CDLL(path, mode=os.RTLD_NOLOAD)  # only a library already loaded: never load casadi's early
+        except OSError:
+            continue
+        found.append((getattr(lib, get), getattr(lib, put)))
+    return found
+
+
+@contextlib.contextmanager
+def solve_threads():
+    """Within the block, every loaded OpenBLAS runs on one thread (``OPENBLAS_NUM_THREADS`` when set); restored after."""
     try:
-        threads = int(os.environ.get("OPENBLAS_NUM_THREADS", "1"))
+        wanted = max(1, int(os.environ.get("OPENBLAS_NUM_THREADS", "1")))
     except ValueError:
-        return
-    if threads >= 1:
-        numpy_blas.scipy_openblas_set_num_threads64_(threads)
+        wanted = 1
+    try:
+        libs = _openblas_threads()
+        before = [get() for get, _ in libs]
+        for _, put in libs:
+            put(wanted)
+    except (OSError, AttributeError):
+        libs, before = [], []
+    try:
+        yield
+    finally:
+        for (_, put), n in zip(libs, before):
+            put(n)
 
 
 def threads() -> int:

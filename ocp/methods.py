@@ -9,7 +9,7 @@ builds and returns a new :class:`Transcription` each time.
 Every NLP is a sum of *stages*: one small function per interval (or one for the
 terminal cost), mapped over the K intervals, each reading its own slice of the
 NLP vector (:class:`Stage`).  Its constraints are stacked and its cost terms
-summed.  :mod:`ocp.performance` differentiates one stage symbolically and
+summed.  :mod:`ocp.derivatives` differentiates one stage symbolically and
 assembles the sparse Jacobian and Hessian of the whole NLP from the K mapped
 copies, which is what makes large herds affordable.
 
@@ -33,7 +33,7 @@ Which to pick
   integral of the velocity polynomial and need not be variables.  The
   second-order form keeps only the velocities there: the same discrete
   solution with half the collocation variables and a KKT system several times
-  cheaper to factor (Figure 9b: 38 iterations, 1.1 s against 143, 6.9 s).
+  cheaper to factor (results/tuning.md).
 * ``MultipleShooting(substeps=m)``: RK4 substeps per interval; fewer variables,
   a cheap KKT system, but the derivatives of an RK4 step are dense in the
   state, so each Jacobian and Hessian costs ``O(n_x)`` sweeps through
@@ -48,6 +48,7 @@ import casadi as ca
 import numpy as np
 
 from models import PiecewiseSchedule, simulate
+from models.rk4 import rk4_step
 
 from .problem import GuidanceProblem, StabilizationProblem
 from .variables import VariableBlocks
@@ -105,7 +106,7 @@ class Stage:
         ``(inner, aux)`` with ``fun(v, c) = inner(v, aux(v, c), c)``: ``aux``
         cheap (at most bilinear in ``v``), ``inner`` nonlinear in its middle
         argument only through point-local blocks.  Lets
-        :func:`ocp.performance.nlp_derivatives` differentiate through the
+        :func:`ocp.derivatives.nlp_derivatives` differentiate through the
         chain rule (second-order collocation: ``aux`` gives the positions at
         the collocation points, which couple all of an interval's velocities).
     """
@@ -158,7 +159,7 @@ class Transcription:
     term_weights: np.ndarray = field(default=None)
     start_grading: int = 0
     extra_times: object = None  # final_time -> more times at which fill_states reads states
-    ipopt_added: dict = field(default_factory=dict)  # the IPOPT options gbr added (set by ocp.solve.build_solver)
+    ipopt_added: dict = field(default_factory=dict)  # the IPOPT options gbr added (set by ocp.engine.build_solver)
 
 
     @property
@@ -399,12 +400,8 @@ class MultipleShooting:
         dt = h / m
         xk, q = x, ca.DM.zeros(2)
         for _ in range(m):
-            k1 = f(xk, kp, kc)
-            k2 = f(xk + dt / 2 * k1, kp, kc)
-            k3 = f(xk + dt / 2 * k2, kp, kc)
-            k4 = f(xk + dt * k3, kp, kc)
-            q = q + dt / 6 * (l(xk) + 2 * l(xk + dt / 2 * k1) + 2 * l(xk + dt / 2 * k2) + l(xk + dt * k3))
-            xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            xk, dq = rk4_step(f, xk, kp, kc, dt, quadrature=l)
+            q = q + dq
         return ca.Function("interval", [x, kp, kc, h], [xk, q], ["x", "kappa_p", "kappa_c", "h"], ["x_next", "q"])
 
     def stage_function(self, problem) -> ca.Function:
@@ -501,9 +498,7 @@ class DirectCollocation:
         to resolve a stiff initial transient (agents that start very close).
         None (default): the least g with ``h 2^-g lambda_0 <= 1`` for the
         initial stiffness lambda_0 (:func:`initial_stiffness`); 0 for every
-        problem without close agents.  Figure 14's herd gets g = 8 at K = 100,
-        and the gap between its collocation and a CVODES simulation falls from
-        4e-2 to 4e-5.
+        problem without close agents.
     """
 
     intervals: int = 100

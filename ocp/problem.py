@@ -14,6 +14,12 @@ Stabilisation (Section 4.4), over a fixed horizon::
 kinds, the drivers' state term of stabilisation): each driver's terms then weigh as in a
 one-driver problem.  The default ``"mean"`` is the cost as the paper prints it; the paper's
 Figure 13 numbers are those of the summed cost (results/README.md).
+
+Waypoints (the paper's Figure 4), P phases of free durations T_1, ..., T_P, the evaders at
+waypoint w_p at the end of phase p::
+
+    J = weight sum_p (1/N) sum_i |u_ei(T_1 + ... + T_p) - w_p|^2
+        + (delta_running / M) sum_j int kappa_c_j^2 dt + delta_time (T_1 + ... + T_P)
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ import numpy as np
 
 from models import HerdingModel
 
-__all__ = ["Horizon", "ControlBounds", "GuidanceProblem", "StabilizationProblem", "DEFAULT_REACH_TOLERANCE", "DRIVER_TERMS"]
+__all__ = ["Horizon", "ControlBounds", "GuidanceProblem", "StabilizationProblem", "WaypointsProblem", "DEFAULT_REACH_TOLERANCE", "DRIVER_TERMS"]
 
 DEFAULT_REACH_TOLERANCE = 0.05
 DRIVER_TERMS = ("mean", "sum")
@@ -91,16 +97,24 @@ class _DriverWeights:
 
 
 def _check_common(problem):
+    _check_model_and_state(problem)
+    target = np.asarray(problem.target, dtype=float).ravel()
+    if target.shape != (2,) or not np.all(np.isfinite(target)):
+        raise ValueError(f"objective.target must be two finite numbers [x, y] (got {np.asarray(problem.target).tolist()})")
+    object.__setattr__(problem, "target", target)
+    _check_weights_and_tolerance(problem)
+
+
+def _check_model_and_state(problem):
     if not isinstance(problem.model, HerdingModel):
         raise TypeError("model must be a models.HerdingModel")
     x0 = np.asarray(problem.x0, dtype=float).ravel()
     if x0.shape != (problem.model.n_states,):
         raise ValueError(f"initial state must have {problem.model.n_states} entries, got {x0.size}")
     object.__setattr__(problem, "x0", x0)
-    target = np.asarray(problem.target, dtype=float).ravel()
-    if target.shape != (2,) or not np.all(np.isfinite(target)):
-        raise ValueError(f"objective.target must be two finite numbers [x, y] (got {np.asarray(problem.target).tolist()})")
-    object.__setattr__(problem, "target", target)
+
+
+def _check_weights_and_tolerance(problem):
     for name in ("delta_running", "delta_time", "delta_state"):
         if hasattr(problem, name):
             v = float(getattr(problem, name))
@@ -162,3 +176,60 @@ class StabilizationProblem(_DriverWeights):
     @property
     def horizon(self) -> Horizon:
         return Horizon(final_time=self.final_time, bounds=(self.final_time, self.final_time))
+
+
+@dataclass(frozen=True)
+class WaypointsProblem(_DriverWeights):
+    """Lead the evaders through ``waypoints`` in order: one phase per waypoint, each of free duration (Figure 4).
+
+    Phase p ends when the evaders should be at ``waypoints[p]``; its duration T_p lies within
+    ``duration_bounds``.  The cost (module docstring) weighs the squared misses by ``waypoint_weight``,
+    the running cost by ``delta_running`` and the total time T_1 + ... + T_P by ``delta_time``.
+    A solution "reached" the waypoints when the barycenter of the evaders passes within
+    ``reach_tolerance`` of each one at its arrival time.  Figure 4 holds kappa_p = 1
+    (``controls.pursuit = (1, 1)``), as the paper's off-bang-off construction does.
+    """
+
+    model: HerdingModel
+    x0: np.ndarray
+    waypoints: np.ndarray
+    delta_running: float = 0.001
+    delta_time: float = 0.01
+    duration_bounds: tuple[float, float] = (0.05, 30.0)
+    controls: ControlBounds = field(default_factory=ControlBounds)
+    reach_tolerance: float = DEFAULT_REACH_TOLERANCE
+    name: str = "waypoints"
+    driver_terms: str = "mean"
+    waypoint_weight: float = 1.0
+
+    kind = "waypoints"
+
+    def __post_init__(self):
+        _check_model_and_state(self)
+        w = np.asarray(self.waypoints, dtype=float)
+        if w.ndim != 2 or w.shape[1] != 2 or w.shape[0] < 1:
+            raise ValueError(f"objective.waypoints must be a list of points [[x1, y1], [x2, y2], ...] (got shape {list(w.shape)})")
+        if not np.all(np.isfinite(w)):
+            raise ValueError("objective.waypoints must be finite numbers; give [[x1, y1], [x2, y2], ...]")
+        object.__setattr__(self, "waypoints", w)
+        _check_weights_and_tolerance(self)
+        lo, hi = _pair("duration_bounds", self.duration_bounds)
+        if lo <= 0:
+            raise ValueError(f"duration_bounds = [{lo}, {hi}]: the lower bound on a phase's duration must be > 0")
+        object.__setattr__(self, "duration_bounds", (lo, hi))
+        weight = float(self.waypoint_weight)
+        if not np.isfinite(weight) or weight <= 0:
+            raise ValueError(f"waypoint_weight = {self.waypoint_weight} must be a finite number > 0 (the weight of the waypoint misses)")
+        object.__setattr__(self, "waypoint_weight", weight)
+        if not isinstance(self.controls, ControlBounds):
+            raise TypeError("controls must be an ocp.ControlBounds")
+
+    @property
+    def phases(self) -> int:
+        """P, the number of waypoints (one phase each)."""
+        return int(self.waypoints.shape[0])
+
+    @property
+    def target(self) -> np.ndarray:
+        """The last waypoint (where the herd ends)."""
+        return self.waypoints[-1]

@@ -21,14 +21,14 @@ is feasible up to the integration error.
 
 from __future__ import annotations
 
-import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Sequence
 
 import casadi as ca
 import numpy as np
 
-from models import ConstantSchedule, FeedbackSchedule, HerdingFeedback, HerdingModel, OffBangOffSchedule, PiecewiseSchedule, read_trajectory_csv, simulate
+from models import ConstantSchedule, FeedbackSchedule, HerdingFeedback, OffBangOffSchedule, PiecewiseSchedule, read_trajectory_csv, simulate
+from models.rk4 import rk4_function
 
 __all__ = [
     "WarmStart",
@@ -40,7 +40,6 @@ __all__ = [
     "NoWarmStart",
     "interval_averages",
     "WarmStartError",
-    "herd_clusters",
 ]
 
 # Fixed-step RK4 steps per time unit for the small fitting NLPs (the fit is
@@ -52,32 +51,14 @@ class WarmStartError(ValueError):
     """A warm start could not be built (e.g. no constant control reaches the target)."""
 
 
-def stability_bound(model, kappa_p: float = 1.0) -> float:
-    """``nu sqrt(kappa_p gamma_m)``: constant kappa_c above it does not settle into a rotation (Theorem 2.1)."""
-    nu = min(model.driver_friction + model.evader_friction)
-    return float(nu * np.sqrt(kappa_p * model.kernels.gamma_m))
-
-
 def _rollout(model, n_steps: int) -> ca.Function:
     """``(x0, kappa_p, kappa_c, duration) -> states (nx, n_steps + 1)`` by fixed-step RK4, constant controls."""
-    f = model.function()
-    x, kp, kc = model.symbols()
-    T = ca.SX.sym("T")
-    h = T / n_steps
-    step = ca.Function("rk4", [x, kp, kc, T], [_rk4(f, x, kp, kc, h)])
+    step = rk4_function(model)
     xs = ca.MX.sym("x0", model.n_states)
     kpm, kcm, Tm = ca.MX.sym("kp", model.n_drivers), ca.MX.sym("kc", model.n_drivers), ca.MX.sym("T")
     acc = step.mapaccum("roll", n_steps)
-    traj = acc(xs, ca.repmat(kpm, 1, n_steps), ca.repmat(kcm, 1, n_steps), Tm)
+    traj = acc(xs, ca.repmat(kpm, 1, n_steps), ca.repmat(kcm, 1, n_steps), Tm / n_steps)
     return ca.Function("rollout", [xs, kpm, kcm, Tm], [ca.horzcat(xs, traj)])
-
-
-def _rk4(f, x, kp, kc, h):
-    k1 = f(x, kp, kc)
-    k2 = f(x + h / 2 * k1, kp, kc)
-    k3 = f(x + h / 2 * k2, kp, kc)
-    k4 = f(x + h * k3, kp, kc)
-    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 def _barycenter(model, X):
@@ -106,7 +87,7 @@ class WarmStart:
         return {"kind": self.kind}
 
 
-def _final_time_in_bounds(problem, t: float, what: str) -> float:
+def final_time_in_bounds(problem, t: float, what: str) -> float:
     lo, hi = problem.horizon.bounds
     if problem.horizon.free:
         if not lo <= t <= hi:
@@ -166,7 +147,7 @@ class ConstantWarmStart(WarmStart):
         model, x0 = problem.model, problem.x0
         kp_val = problem.controls.pursuit[1]
         lo_c, hi_c = problem.controls.circumvention
-        bound = 0.98 * stability_bound(model, kp_val)
+        bound = 0.98 * model.stability_bound(kp_val)
         lo_c, hi_c = max(lo_c, -bound), min(hi_c, bound)
         pattern = self._pattern(model)
         if self.kappa_c is None and -1 in pattern:
@@ -226,12 +207,12 @@ class ConstantWarmStart(WarmStart):
         kp_val = problem.controls.pursuit[1]
         if self.final_time is None:
             kc, tf = self.fit(problem)
-        else:  # (a fixed horizon's own t_f wins in _final_time_in_bounds)
+        else:  # (a fixed horizon's own t_f wins in final_time_in_bounds)
             tf = float(self.final_time)
             kc = self.kappa_c if self.kappa_c is not None else self.fit(problem)[0]
         if self.signs is not None:
             kc = tuple(float(v) for v in self._pattern(model) * kc)
-        return _final_time_in_bounds(problem, tf, "constant warm start"), ConstantSchedule(kp_val, kc)
+        return final_time_in_bounds(problem, tf, "constant warm start"), ConstantSchedule(kp_val, kc)
 
 
 @dataclass(frozen=True)
@@ -259,7 +240,7 @@ class OffBangOffWarmStart(WarmStart):
             tf = tf if self.final_time is None else self.final_time
         else:
             t_off, tf = self.t_off, self.final_time
-        tf = _final_time_in_bounds(problem, float(tf), "off-bang-off warm start")
+        tf = final_time_in_bounds(problem, float(tf), "off-bang-off warm start")
         return tf, OffBangOffSchedule(self.t_on, min(t_off, tf), self.kappa_c, kp_val)
 
 
@@ -335,7 +316,7 @@ class PiecewiseWarmStart(WarmStart):
     def initial(self, problem):
         schedule = PiecewiseSchedule(self.times, self.kappa_p, self.kappa_c)
         schedule.segments(problem.model.n_drivers, float(self.times[-1]))  # shape check now
-        return _final_time_in_bounds(problem, float(self.times[-1]), "piecewise warm start"), schedule
+        return final_time_in_bounds(problem, float(self.times[-1]), "piecewise warm start"), schedule
 
 
 @dataclass(frozen=True)
@@ -375,119 +356,7 @@ class FeedbackWarmStart(WarmStart):
             else:
                 k = int(np.argmin(dist))
             tf = float(traj.times[k])
-        return _final_time_in_bounds(problem, tf, "feedback warm start"), FeedbackSchedule(law)
-
-
-@dataclass(frozen=True)
-class BarycenterWarmStart(WarmStart):
-    """The optimal controls of the same problem with the herd replaced by one evader at its barycenter.
-
-    A herd of N evaders close together moves much like one evader at its
-    barycenter; that M x 1 problem is cheap (a second or two), and its
-    controls, simulated with the whole herd, give a warm start that already
-    pushes the herd to the target.  From Figure 14's constant-control warm
-    starts (kappa_c = 0 with kappa_p = 1, or both 0) IPOPT stalls for hundreds
-    of iterations; from this one it converges in 36.
-
-    With ``representatives = n > 1`` the herd is replaced by n evaders instead,
-    one at the mean of each cluster of the initial herd (k-means on the
-    initial positions, :func:`herd_clusters`), and that M x n problem is solved
-    from the barycenter's controls.  Measured (8 representatives, K = 50; the
-    default warm start in brackets): Figure 14 in 31 iterations (35) after a
-    10.7-s warm start (1 s); the 4 x 32 herd of the scale study in 61 (63), same
-    J, after 27 s (3 s).  Not the default: the iterations saved do not pay for
-    the reduced solve, and the gain is fragile (the same 4 x 32 solve from 8
-    representatives whose own barycenter start used K = 25 took 55).  With
-    K = 25 the 8-representative problem of Figure 14 did not converge in 500
-    iterations (196 s; reported by a RuntimeWarning): give it K >= 50.
-
-    Parameters
-    ----------
-    intervals : int
-        K of the reduced problems (second-order Radau collocation, d = 3).
-    kappa_c : float
-        The constant kappa_c that warm-starts the one-evader problem (kappa_p at its upper bound).
-    representatives : int
-        n, the evaders of the reduced problem (1: the barycenter); fewer than the herd's N.
-    """
-
-    intervals: int = 25
-    kappa_c: float = 0.0
-    representatives: int = 1
-    kind = "barycenter"
-
-    def __post_init__(self):
-        if int(self.intervals) < 1:
-            raise WarmStartError(f"barycenter warm start: intervals = {self.intervals} must be >= 1")
-        if int(self.representatives) < 1:
-            raise WarmStartError(f"barycenter warm start: representatives = {self.representatives} must be >= 1")
-
-    def describe(self) -> dict:
-        out = {"kind": self.kind, "intervals": int(self.intervals), "kappa_c": float(self.kappa_c)}
-        if int(self.representatives) > 1:
-            out["representatives"] = int(self.representatives)
-        return out
-
-    def reduced_problem(self, problem):
-        """The problem with the herd replaced by ``representatives`` evaders at its clusters' means (position, velocity, friction)."""
-        model = problem.model
-        L = model.layout
-        x0 = problem.x0
-        n = int(self.representatives)
-        if n > 1 and n >= model.n_evaders:
-            raise WarmStartError(f"barycenter warm start: representatives = {n} is not fewer than the herd's {model.n_evaders} evaders; "
-                                 f"use fewer (or the warm start of your choice for the whole herd)")
-        P, V = L.evader_positions(x0), L.evader_velocities(x0)
-        labels = herd_clusters(P, n)
-        n = int(labels.max()) + 1
-        members = [labels == j for j in range(n)]
-        friction = np.asarray(model.evader_friction)
-        reduced = HerdingModel(model.n_drivers, n, model.kernels, model.driver_friction,
-                               tuple(float(friction[m].mean()) for m in members) if n > 1 else float(friction.mean()), model.flocking)
-        x1 = reduced.layout.pack(L.driver_positions(x0), np.array([P[m].mean(axis=0) for m in members]),
-                                 L.driver_velocities(x0), np.array([V[m].mean(axis=0) for m in members]))
-        suffix = "-barycenter" if n == 1 else f"-{n}-representatives"
-        return replace(problem, model=reduced, x0=x1, name=problem.name + suffix)
-
-    def initial(self, problem):
-        from .methods import DirectCollocation
-        from .solve import SolverOptions, solve
-
-        if problem.model.n_evaders == 1:
-            return ConstantWarmStart(self.kappa_c, None if problem.horizon.free else problem.horizon.final_time).initial(problem)
-        reduced = self.reduced_problem(problem)
-        # The representatives' problem starts from its own barycenter's controls, the barycenter's from constant ones.
-        start = replace(self, representatives=1)
-        sol = solve(reduced, DirectCollocation(int(self.intervals)), start, SolverOptions(max_iter=500))
-        if not sol.success:
-            warnings.warn(f"barycenter warm start: the reduced {reduced.model.n_drivers} x {reduced.model.n_evaders} problem ended with {sol.status}; "
-                          f"its last iterate is used (more intervals help: K = {self.intervals} now)", RuntimeWarning, stacklevel=2)
-        schedule = PiecewiseSchedule(sol.times, sol.kappa_p[:-1].T, sol.kappa_c[:-1].T)
-        return _final_time_in_bounds(problem, float(sol.times[-1]), "barycenter warm start"), schedule
-
-
-def herd_clusters(positions: np.ndarray, n: int, max_rounds: int = 100) -> np.ndarray:
-    """Labels 0..m-1 of a k-means partition of ``positions`` (N, 2) into m <= n clusters, the same for the same herd.
-
-    Deterministic: the first centre is the evader nearest the barycenter, each
-    next one the evader farthest from the centres so far; then Lloyd's rounds
-    until no label changes.  A cluster that loses all its evaders is dropped
-    (m < n; rare: it needs ties between centres).
-    """
-    P = np.asarray(positions, float)
-    centres = [int(np.argmin(np.sum((P - P.mean(axis=0)) ** 2, axis=1)))]
-    for _ in range(n - 1):
-        nearest = np.min(np.sum((P[:, None, :] - P[centres][None, :, :]) ** 2, axis=2), axis=1)
-        centres.append(int(np.argmax(nearest)))
-    C = P[centres].copy()
-    labels = np.full(len(P), -1)
-    for _ in range(max_rounds):
-        new = np.argmin(np.sum((P[:, None, :] - C[None, :, :]) ** 2, axis=2), axis=1)
-        if np.array_equal(new, labels):
-            break
-        labels = new
-        C = np.array([P[labels == j].mean(axis=0) if np.any(labels == j) else C[j] for j in range(n)])
-    return np.unique(labels, return_inverse=True)[1]
+        return final_time_in_bounds(problem, tf, "feedback warm start"), FeedbackSchedule(law)
 
 
 @dataclass(frozen=True)
@@ -521,7 +390,7 @@ class SolutionWarmStart(WarmStart):
         if problem.horizon.free:
             lo, hi = problem.horizon.bounds
             tf = min(max(tf, lo), hi)
-        return _final_time_in_bounds(problem, tf, "solution warm start"), schedule
+        return final_time_in_bounds(problem, tf, "solution warm start"), schedule
 
 
 @dataclass(frozen=True)

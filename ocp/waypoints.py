@@ -35,6 +35,7 @@ import casadi as ca
 import numpy as np
 
 from models import HerdingModel, PiecewiseSchedule, simulate
+from models.rk4 import rk4_function
 
 from .variables import VariableBlocks
 
@@ -142,17 +143,6 @@ class WaypointTrajectory:
 # RK4 helpers
 
 
-def _rk4_step(model) -> ca.Function:
-    f = model.function()
-    x, kp, kc = model.symbols()
-    h = ca.SX.sym("h")
-    k1 = f(x, kp, kc)
-    k2 = f(x + h / 2 * k1, kp, kc)
-    k3 = f(x + h / 2 * k2, kp, kc)
-    k4 = f(x + h * k3, kp, kc)
-    return ca.Function("rk4", [x, kp, kc, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)], ["x", "kappa_p", "kappa_c", "h"], ["x_next"])
-
-
 def _barycenter(model, X):
     """Barycenter of the evaders for states as columns of X (numpy (nx, n) or CasADi)."""
     L = model.layout
@@ -171,7 +161,7 @@ class _Rollouts:
     def __init__(self, model, h: float):
         self.model = model
         self.h = float(h)
-        self.step = _rk4_step(model)
+        self.step = rk4_function(model)
         self._funs: dict[tuple[int, int], ca.Function] = {}
 
     def _fun(self, n: int, C: int, barycenter: bool) -> ca.Function:
@@ -222,7 +212,7 @@ def _fit_segment(model, xs, w, kappa_p, kappa_c, t_on, d_on0, d_off0, h_fit, max
     be reached it ends at the least-squares point.
     """
     M, nx = model.n_drivers, model.n_states
-    step = _rk4_step(model)
+    step = rk4_function(model)
     n0 = int(np.ceil(t_on / h_fit)) if t_on > 0 else 0
     n1 = max(10, int(np.ceil(d_on0 / h_fit)))
     n2 = max(10, int(np.ceil(d_off0 / h_fit)))
@@ -495,7 +485,7 @@ def multiphase_waypoints(
     kc = v.add("kappa_c", (M, P * K), *circumvention)
     T = v.add("T", (1, P), *duration_bounds)
 
-    step = _rk4_step(model)
+    step = rk4_function(model)
     x, kps, kcs = model.symbols()
     h = ca.SX.sym("h")
     xk = x

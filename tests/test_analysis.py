@@ -85,7 +85,7 @@ def test_circumvention_orbit_numbers_and_corrected_phases():
     f_d, f_e = KO_ZUAZUA_2020.f_d(orbit.r_c), KO_ZUAZUA_2020.f_e(orbit.r_c)
     assert orbit.r_e == pytest.approx(f_e * orbit.r_c / denom, rel=1e-12)
     assert orbit.r_d == pytest.approx(math.sqrt(f_d**2 + kc**2) * orbit.r_c / denom, rel=1e-12)
-    # ... its phases have a sign slip: these are the corrected ones (DESIGN.md section 1).
+    # ... its phases have a sign slip: these are the corrected ones (docs/model.md, Circumvention phases).
     assert orbit.phase_e == pytest.approx(math.atan(nu**2 / kc), abs=1e-12)
     assert orbit.phase_d == pytest.approx(math.atan(nu**2 / kc) - math.atan(kc / f_d), abs=1e-12)
     assert orbit.period == pytest.approx(4 * math.pi)

@@ -135,6 +135,7 @@ def _run(code: str, **env) -> str:
 
 SOLVE_FIG13 = """
 import ocp
+ocp.blas.activate()
 from problems import catalog
 spec = catalog.get("fig13")
 sol = ocp.solve(spec.problem(), spec.method(intervals=40), spec.warm_start(), spec.solver())
@@ -153,16 +154,40 @@ def test_mumps_calls_the_shim_and_solves_as_with_casadis_blas():
 
 
 @needs_shim
-def test_mumps_products_run_on_one_thread_even_when_numpy_was_imported_first():
-    # numpy reads OPENBLAS_NUM_THREADS when it is imported, before ocp sets it (the CLI's order).
+def test_mumps_products_run_on_one_thread_during_a_solve_only():
     env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
-    done = subprocess.run([sys.executable, "-c", "import numpy, ocp; print(ocp.blas.threads())"], cwd=ROOT, capture_output=True,
-                          text=True, timeout=120, env=env)
+    code = ("import numpy, ocp\nocp.blas.activate()\nbefore = ocp.blas.threads()\n"
+            "with ocp.blas.solve_threads():\n    inside = ocp.blas.threads()\nprint(before, inside, ocp.blas.threads())")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.strip() == "1"
-    assert _run("import numpy, ocp; print(ocp.blas.threads())", OPENBLAS_NUM_THREADS="2") == "2"  # the user's value is kept
+    before, inside, after = map(int, done.stdout.split())
+    assert inside == 1 and before == after >= 1  # limited inside the solve, numpy's own count outside
+    assert _run(code, OPENBLAS_NUM_THREADS="2").split()[1] == "2"  # the user's value is kept
 
 
 def test_status_says_why_it_is_off():
-    out = _run("import ocp; s = ocp.blas.status(); print(s['active'], s['reason'])", GBR_BLAS="casadi")
+    out = _run("import ocp; s = ocp.blas.activate(); print(s['active'], s['reason'])", GBR_BLAS="casadi")
     assert out == "False GBR_BLAS=casadi"
+    assert _run("import ocp; print(ocp.blas.status()['reason'])") == "not activated"
+
+
+@pytest.mark.parametrize("package", ["models", "ocp", "problems"])
+def test_importing_a_package_compiles_nothing_writes_nothing_and_keeps_the_environment(package, tmp_path):
+    cache = tmp_path / "cache"
+    code = (
+        "import os, sys, time, ctypes, glob\n"
+        "import numpy\n"
+        "lib = glob.glob(os.path.join(os.path.dirname(numpy.__file__) + '.libs', 'libscipy_openblas64_*.so'))\n"
+        "get = ctypes.CDLL(lib[0]).scipy_openblas_get_num_threads64_ if lib else (lambda: -1)\n"
+        "before, env = get(), dict(os.environ)\n"
+        f"t = time.perf_counter(); import {package}; took = time.perf_counter() - t\n"
+        "maps = open('/proc/self/maps').read()\n"
+        "print(took, get() == before, dict(os.environ) == env, 'blas-shim' in maps, 'libcasadi-tp-openblas' in maps)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "XDG_CACHE_HOME": str(cache), "PYTHONPATH": ROOT})
+    assert done.returncode == 0, done.stderr[-2000:]
+    took, threads_kept, env_kept, shim_loaded, ipopt_blas_loaded = done.stdout.split()
+    assert float(took) <= 1.5
+    assert (threads_kept, env_kept, shim_loaded, ipopt_blas_loaded) == ("True", "True", "False", "False")
+    assert not cache.exists() and os.listdir(tmp_path) == []  # no cache, no file in the working directory

@@ -6,8 +6,22 @@ import numpy as np
 import pytest
 
 from models import ConstantSchedule, FeedbackSchedule, HerdingModel, simulate
-from models.feedback import HerdingFeedback, _running_at, feedback_report, feedback_scenario
+from models.feedback import HerdingFeedback, _running_at, feedback_report
 from models.simulation import Simulator
+from problems import catalog
+
+
+
+def run(alias, final_time=None, samples_per_time=100):
+    """A feedback experiment of the catalogue, as `gbr simulate` runs it (to ``final_time`` if given)."""
+    spec = catalog.get(alias)
+    schedule, tf = spec.schedule()
+    tf = tf if final_time is None else final_time
+    return spec, simulate(spec.model(), spec.initial_state(), schedule, tf, samples=int(samples_per_time * tf) + 1)
+
+
+def report(spec, traj):
+    return feedback_report(traj, spec.target, spec.reach_tolerance)
 
 
 def _law_numpy(model, x, target, gain):
@@ -65,8 +79,6 @@ def test_bad_laws_are_refused():
         HerdingFeedback((0.0, 0.0), release=(0.27, 0.3))
     with pytest.raises(ValueError, match="target"):
         HerdingFeedback((0.0, np.nan))
-    with pytest.raises(ValueError, match="unknown feedback scenario"):
-        feedback_scenario("fig99")
 
 
 def test_laws_are_never_confused_by_the_simulator_cache():
@@ -92,8 +104,8 @@ def test_running_cost_between_rows_is_exact_for_constant_controls():
 
 def test_fig16a_regression():
     """feedback1 as printed, gain 3: the paper reports control time 7.582 and cost 6.0734; the law gives these."""
-    scenario = feedback_scenario("fig16a")
-    rep = scenario.report()
+    spec, traj = run("fig16a")
+    rep = report(spec, traj)
     assert rep["first_pass"] and rep["reached"]
     assert rep["distance"] < 0.05
     assert rep["t_closest"] == pytest.approx(7.2525, abs=2e-3)
@@ -102,14 +114,14 @@ def test_fig16a_regression():
     assert rep["max_abs_kappa_c"] <= 3.0
     # The closest approach hardly depends on the sample grid (Hermite refinement between rows); the
     # running cost less so: kappa_c swings within ~0.03 time units as the barycenter passes the target.
-    coarse = scenario.report(scenario.simulate(samples_per_time=20))
+    coarse = report(*run("fig16a", samples_per_time=20))
     assert coarse["t_closest"] == pytest.approx(rep["t_closest"], abs=1e-6)
     assert coarse["distance"] == pytest.approx(rep["distance"], abs=1e-8)
     assert coarse["running"] == pytest.approx(rep["running"], abs=2e-3)
 
 
 def test_fig16b_regression():
-    rep = feedback_scenario("fig16b").report()
+    rep = report(*run("fig16b"))
     assert rep["distance"] < 0.05
     assert rep["t_closest"] == pytest.approx(7.1050, abs=2e-3)
     assert rep["distance"] == pytest.approx(0.02405, abs=2e-4)
@@ -118,16 +130,14 @@ def test_fig16b_regression():
 
 @pytest.fixture(scope="module")
 def herd_runs():
-    fig17 = feedback_scenario("fig17", final_time=15.0)
-    fig18 = feedback_scenario("fig18", final_time=15.0)
-    return fig17, fig17.simulate(), fig18, fig18.simulate()
+    return run("fig17", final_time=15.0) + run("fig18", final_time=15.0)
 
 
 def test_release_holds_the_herd_and_changes_nothing_before_the_first_event(herd_runs):
     fig17, t17, fig18, t18 = herd_runs
     assert t18.events, "the release never triggered"
-    assert t18.herd_diameter().max() < t17.herd_diameter().max()
-    assert fig18.report(t18)["max_herd_radius_run"] < 0.5
+    assert t18.herd_radius().max() < t17.herd_radius().max()
+    assert report(fig18, t18)["max_herd_radius_run"] < 0.5
     t_event = t18.events[0][0]
     before17 = t17.times < t_event
     common = np.intersect1d(t17.times[before17], t18.times)
@@ -139,8 +149,8 @@ def test_release_holds_the_herd_and_changes_nothing_before_the_first_event(herd_
 
 def test_hysteresis_switches_only_at_the_thresholds(herd_runs):
     _, _, fig18, t18 = herd_runs
-    upper, lower = fig18.law.release
-    radius = t18.herd_diameter()
+    upper, lower = fig18.tables["schedule"]["release"]
+    radius = t18.herd_radius()
     modes = [0]
     for t_event, mode in t18.events:
         assert mode == 1 - modes[-1], "modes must alternate"
@@ -157,23 +167,23 @@ def test_hysteresis_switches_only_at_the_thresholds(herd_runs):
     np.testing.assert_array_equal(t18.kappa_p[:, 0], np.where(mode_at == 1, 0.0, 1.0))
     assert np.all(radius[mode_at == 0] <= upper + 1e-6)
     assert np.all(radius[mode_at == 1] >= lower - 1e-6)
-    rep = fig18.report(t18)
+    rep = report(fig18, t18)
     assert rep["releases_run"] == sum(1 for _, m in t18.events if m == 1)
 
 
 def test_three_drivers_with_release_run():
-    scenario = feedback_scenario("fig19", final_time=8.0)
-    rep = scenario.report(scenario.simulate(samples_per_time=50))
+    rep = report(*run("fig19", final_time=8.0, samples_per_time=50))
     assert rep["releases_run"] >= 1
     assert rep["first_radius_exceeds"] == pytest.approx(rep["events"][0][0], abs=1e-3)
 
 
 def test_feedback_against_the_optimal_control():
-    from ocp import GuidanceProblem, Horizon, MultipleShooting
+    from dataclasses import replace
+
+    from ocp import MultipleShooting
     from ocp.feedback_compare import compare_feedback_optimal
 
-    scenario = feedback_scenario("fig16a")
-    problem = GuidanceProblem(scenario.model, scenario.x0, scenario.target, delta_running=1e-3, delta_time=1e-2, horizon=Horizon(bounds=(0.5, 12.0)))
+    problem = replace(catalog.get("fig16a").problem(), delta_time=1e-2)  # fig6's set-up with the price of time of fig7
     out = compare_feedback_optimal(problem, MultipleShooting(intervals=40, substeps=4), gain=3.0)
     fb, opt = out["feedback"], out["optimal"]
     assert fb["final_time"] == pytest.approx(7.2525, abs=2e-3)

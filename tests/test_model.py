@@ -1,4 +1,4 @@
-"""The symbolic model against a hand-written numpy version of DESIGN.md section 1, and its input checks."""
+"""The symbolic model against a hand-written numpy version of docs/model.md (Equations, Signs), and its input checks."""
 
 import casadi as ca
 import numpy as np
@@ -12,7 +12,7 @@ from models.schedules import OffBangOffSchedule
 
 
 def reference_rhs(model, x, kp, kc):
-    """DESIGN.md section 1, written independently of models.herding (loops, no symmetry tricks)."""
+    """docs/model.md (Equations), written independently of models.herding (loops, no symmetry tricks)."""
     M, N, k = model.n_drivers, model.n_evaders, model.kernels
     agents = np.asarray(x, float).reshape(M + N, 4)
     ud, vd = agents[:M, :2], agents[:M, 2:]

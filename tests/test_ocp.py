@@ -112,11 +112,12 @@ def test_fig10_two_by_two_converges_with_both_transcriptions():
 
 
 def test_the_users_ipopt_options_override_gbrs_defaults():
-    from ocp.solve import solver_options
+    from ocp.options import nlpsol_options
+    from ocp.tuning import problem_defaults
 
-    opts, added = solver_options(fig7(), 3000, SolverOptions())
+    opts, added = nlpsol_options(SolverOptions(), 3000, problem_defaults(fig7()))
     assert opts["ipopt.theta_max_fact"] == 1.0 and added["theta_max_fact"] == 1.0 and added["mumps_scaling"] == 0
-    opts, added = solver_options(fig7(), 3000, SolverOptions(options={"theta_max_fact": 1e4, "ipopt.mumps_scaling": 77}))
+    opts, added = nlpsol_options(SolverOptions(options={"theta_max_fact": 1e4, "ipopt.mumps_scaling": 77}), 3000, problem_defaults(fig7()))
     assert opts["ipopt.theta_max_fact"] == 1e4 and opts["ipopt.mumps_scaling"] == 77
     assert "theta_max_fact" not in added and "mumps_scaling" not in added and added["mumps_pivot_order"] == 7
     # What summary.json records is what the solve used.
@@ -125,7 +126,7 @@ def test_the_users_ipopt_options_override_gbrs_defaults():
 
 
 def test_problem_defaults_by_kind():
-    from ocp.solve import RUNNING_COST_OBJECTIVE_SCALE, THETA_MAX_FACT, problem_defaults
+    from ocp.tuning import RUNNING_COST_OBJECTIVE_SCALE, THETA_MAX_FACT, problem_defaults
     from ocp import StabilizationProblem
 
     assert problem_defaults(fig7()) == {"theta_max_fact": THETA_MAX_FACT["guidance"]}

@@ -45,7 +45,7 @@ def test_figure5_caption_pair_belongs_to_escobedo_kernels():
     model, x0 = _simus1_model(ESCOBEDO_2016)
     tr = simulate(model, x0, ConstantSchedule(1.0, 1.5662), 5.1727)
     assert np.linalg.norm(tr.evader_positions()[-1, 0] - TARGET) < 0.01
-    # ... and not to the paper's kernels (DESIGN.md section 2)
+    # ... and not to the paper's kernels (docs/model.md, The paper's inconsistencies)
     model, x0 = _simus1_model()
     tr = simulate(model, x0, ConstantSchedule(1.0, 1.5662), 5.1727)
     assert np.linalg.norm(tr.evader_positions()[-1, 0] - TARGET) > 0.5
@@ -158,7 +158,7 @@ def test_flocking_herd_holds_together():
     e = tr.evader_positions()
     gaps = np.linalg.norm(e[:, :, None] - e[:, None, :], axis=-1) + 10 * np.eye(16)
     closest = gaps.min(axis=(1, 2))
-    radius = tr.herd_diameter()
+    radius = tr.herd_radius()
     assert radius.max() < 1.0  # no flying apart
     # The random start has two evaders 0.006 apart; short-range repulsion parts them at once
     # and nobody comes that close again.

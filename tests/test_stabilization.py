@@ -20,10 +20,12 @@ from ocp import (
     solve,
 )
 from ocp.methods import initial_stiffness
-from ocp.warmstart import WarmStartError, herd_clusters
-from ocp.performance import jit_available, nlp_derivatives, recommended
+from ocp.barycenter import herd_clusters
+from ocp.derivatives import jit_available, nlp_derivatives
+from ocp.solve import recommended
+from ocp.warmstart import WarmStartError
 from problems import catalog
-from problems.output import solution_summary
+from problems.app.output import solution_summary
 
 # A small herd with flocking: 2 drivers, 3 evaders, friction 10 as in the paper's Section 4.2.
 HERD = HerdingModel(2, 3, driver_friction=10.0, evader_friction=10.0)
@@ -234,11 +236,10 @@ def test_a_herd_solves_from_its_representatives():
 
 
 def test_a_reduced_problem_that_does_not_converge_is_reported(monkeypatch):
-    import importlib
+    import ocp.barycenter
 
-    solve_module = importlib.import_module("ocp.solve")  # the module (ocp.solve is also the function)
-    real = solve_module.solve
-    monkeypatch.setattr(solve_module, "solve", lambda p, m, w, s: real(p, m, w, SolverOptions(max_iter=1)))
+    real = ocp.barycenter.solve_problem
+    monkeypatch.setattr(ocp.barycenter, "solve_problem", lambda p, m, w, s, d: real(p, m, w, SolverOptions(max_iter=1), d))
     with pytest.warns(RuntimeWarning) as record:
         final_time, schedule = BarycenterWarmStart(intervals=10, representatives=2).initial(herd_problem())
     said = [str(w.message) for w in record]

@@ -1,7 +1,5 @@
-"""Fast derivatives for the NLP of a transcription, and the recommended settings per problem size.
+"""Fast derivatives for the NLP of a transcription: one stage differentiated, the NLP assembled.
 
-Structured derivatives
-----------------------
 A transcription's NLP is a sum of stages (:class:`ocp.methods.Stage`): one small
 function per interval, mapped over the K intervals.  CasADi's own AD on the
 mapped MX graph differentiates the NLP by directional sweeps, one per colour of
@@ -17,22 +15,9 @@ JIT-compiled to C), and scatters their nonzeros into the global sparse matrices
 by index (summing the few entries that stages share).  The functions are handed to
 ``nlpsol`` as its ``grad_f``, ``jac_g`` and ``hess_lag``.
 
-Measured on 2 cores (Figure 14, 4 drivers x 16 evaders, collocation K = 100,
-d = 3): CasADi's AD on the mapped graph took 0.76 s per Hessian and 0.19 s per
-Jacobian; the structured ones about 0.12 s and 0.06 s (4.3 s and 2.1 s over the
-37 iterations of a solve), against about 1.3 s per iteration in MUMPS (1.1 s on
-numpy's OpenBLAS, :mod:`ocp.blas`).  A stage that carries a lifted form
-(:class:`ocp.methods.Stage`, second-order collocation) is differentiated
-through it by the chain rule: Figure 14's Hessian then evaluates in 0.07 s
-instead of 0.16 s (CPU, called from Python) and all its derivatives build in
-2.5 s instead of 5.5 s (CPU; 4 x 64 herd: 47 s instead of ~120 s).  Timings
-of every named problem: results/README.md, written by :mod:`problems.benchmark`.
-
-Recommended settings
---------------------
-:func:`recommended` picks the transcription and solver options that were
-fastest among those that converged reliably in the benchmarks (see its
-docstring for the table).
+``[solver] derivatives = "casadi"`` keeps CasADi's own AD, for comparison.  A stage that
+carries a lifted form (:class:`ocp.methods.Stage`, second-order collocation) is
+differentiated through it by the chain rule.
 """
 
 from __future__ import annotations
@@ -49,7 +34,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-__all__ = ["nlp_derivatives", "jit_available", "compile_function", "recommended", "StageDerivatives"]
+__all__ = ["nlp_derivatives", "jit_available", "compile_function", "StageDerivatives"]
 
 
 # --------------------------------------------------------------------------- JIT compilation
@@ -139,8 +124,7 @@ def _lifted_derivatives(lift, v, c, lam, sigma, weights, hessian: bool):
     with T = [I; dP/dv].  d2L/d(v, P)2 is block-diagonal in the collocation
     points, so its symbolic Hessian needs about one colour per position of
     one point, where the composed stage needed one per velocity of the
-    whole interval (a 4 x 32 herd's stage Hessian: 11.3 s -> 1.5 s to build,
-    and the NLP's Hessian evaluates 2.6 times faster).  ``aux`` is at most
+    whole interval.  ``aux`` is at most
     bilinear (t_f times the velocities), so its own second derivatives are cheap.
     """
     inner, aux = lift
@@ -287,34 +271,3 @@ def nlp_derivatives(tr, hessian: bool = True, parallel: int = 1, jit: bool = Fal
             H = ca.MX(nw, nw)
         out["hess_lag"] = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [H], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
     return out
-
-
-# --------------------------------------------------------------------------- recommended settings
-
-
-def recommended(problem):
-    """``(method, SolverOptions, warm_start)``: the fastest reliable settings found for this kind and size of problem.
-
-    * Guidance: Radau collocation (K = 100, d = 3), the constant-control fit
-      (Figure 7 builds and solves in ~0.4 s).
-    * Stabilisation: Radau collocation in second-order form (K = 100, d = 3,
-      the first interval graded when agents start close), structured exact
-      derivatives, METIS ordering, and the constant warm start kappa_c = 0
-      (one evader) or the barycenter warm start (a herd).
-
-    IPOPT options that depend on the kind of problem come with every solve
-    (:func:`ocp.solve.problem_defaults`), whatever the settings.
-    """
-    from .methods import DirectCollocation
-    from .problem import StabilizationProblem
-    from .solve import SolverOptions
-    from .warmstart import BarycenterWarmStart, ConstantWarmStart
-
-    if not isinstance(problem, StabilizationProblem):
-        return DirectCollocation(), SolverOptions(), ConstantWarmStart()
-    method, solver = DirectCollocation(), SolverOptions()
-    if problem.model.n_evaders == 1:
-        warm = ConstantWarmStart(0.0, problem.final_time)
-    else:
-        warm = BarycenterWarmStart()
-    return method, solver, warm

@@ -1,0 +1,241 @@
+"""IPOPT settings: :class:`SolverOptions` and the ``nlpsol`` options gbr builds from them.
+
+Mechanism only: what a setting means to ``nlpsol``, and the MUMPS settings that depend on
+the size of the NLP alone.  Settings that depend on the kind of problem are
+:mod:`ocp.tuning`'s; the measurements behind both are in results/tuning.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["SolverOptions", "METIS_ABOVE", "MUMPS_DEFAULTS", "mumps_ordering", "nlpsol_options", "check_ipopt_options", "IpoptOptionError"]
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """IPOPT settings, and how the NLP's derivatives are evaluated.
+
+    Parameters
+    ----------
+    max_iter : int
+    tol : float
+    options : dict
+        Passed to IPOPT as they are (``{"mu_strategy": "adaptive"}``, ...); keys
+        without a prefix get ``ipopt.``; keys with one (``"print_time"``,
+        ``"ipopt.xyz"``) go to ``nlpsol`` as they are.  They override gbr's own
+        defaults (:func:`mumps_ordering`, :data:`MUMPS_DEFAULTS`, :func:`ocp.tuning.problem_defaults`).
+    verbose : bool
+        Print IPOPT's iteration log.
+    expand : bool
+        Expand the NLP's MX graph to SX (only with ``derivatives="casadi"``).
+        Off by default: the per-interval functions are already SX, and
+        expanding the mapped graph costs seconds of construction for a small
+        gain per evaluation.
+    hessian : {"exact", "limited-memory"}
+        The exact Hessian of the Lagrangian, or IPOPT's L-BFGS approximation.
+    derivatives : {"structured", "casadi"}
+        "structured" (default): differentiate one interval symbolically and
+        assemble the NLP's Jacobian and Hessian from the mapped copies
+        (:func:`ocp.derivatives.nlp_derivatives`); "casadi": CasADi's AD on the
+        whole NLP graph (much slower for herds).
+    parallel : int
+        Threads for the per-interval derivative evaluations (structured only).
+    jit : bool
+        JIT-compile the per-interval derivative functions with the system C
+        compiler (structured only; ignored, with a warning, without a compiler).
+    """
+
+    max_iter: int = 3000
+    tol: float = 1e-8
+    options: dict = field(default_factory=dict)
+    verbose: bool = False
+    expand: bool = False
+    hessian: str = "exact"
+    derivatives: str = "structured"
+    parallel: int = 1
+    jit: bool = False
+
+    def __post_init__(self):
+        if int(self.max_iter) < 0:
+            raise ValueError(f"max_iter = {self.max_iter} must be >= 0")
+        if not (np.isfinite(self.tol) and self.tol > 0):
+            raise ValueError(f"tol = {self.tol} must be > 0")
+        if self.hessian not in ("exact", "limited-memory"):
+            raise ValueError(f"hessian = {self.hessian!r}: use 'exact' or 'limited-memory'")
+        if self.derivatives not in ("structured", "casadi"):
+            raise ValueError(f"derivatives = {self.derivatives!r}: use 'structured' or 'casadi'")
+        if int(self.parallel) < 1:
+            raise ValueError(f"parallel = {self.parallel} must be >= 1 (threads)")
+
+    def describe(self) -> dict:
+        return {"hessian": self.hessian, "derivatives": self.derivatives, "parallel": int(self.parallel), "jit": bool(self.jit),
+                "max_iter": int(self.max_iter), "tol": float(self.tol), "options": dict(self.options)}
+
+    def own_options(self) -> dict:
+        """The ``nlpsol`` options of these settings alone (no gbr defaults)."""
+        opts = {
+            "ipopt.max_iter": int(self.max_iter),
+            "ipopt.tol": float(self.tol),
+            "ipopt.print_level": 5 if self.verbose else 0,
+            "ipopt.sb": "yes",
+            "print_time": bool(self.verbose),
+            "expand": bool(self.expand) and self.derivatives == "casadi",
+        }
+        if self.hessian == "limited-memory":
+            opts["ipopt.hessian_approximation"] = "limited-memory"
+        for key, value in self.options.items():
+            opts[key if "." in key or key in _NLPSOL_KEYS else f"ipopt.{key}"] = value
+        return opts
+
+
+# Options of nlpsol itself (not IPOPT's) that may be given without a prefix.
+_NLPSOL_KEYS = {"print_time", "expand", "record_time", "error_on_fail", "verbose_init", "bound_consistency", "calc_lam_x", "calc_lam_p"}
+
+# Above this many variables MUMPS orders the KKT matrix by METIS (nested dissection): on the
+# banded, block-dense KKT systems of large transcriptions its automatic choice is far slower,
+# on small ones METIS is (results/tuning.md).
+METIS_ABOVE = 6000
+
+# No MUMPS scaling: on these transcriptions its MC64 scaling, recomputed at every
+# factorisation, makes IPOPT's steps worse rather than better (results/tuning.md).
+MUMPS_DEFAULTS = {"mumps_permuting_scaling": 0, "mumps_scaling": 0}
+
+
+def mumps_ordering(n_variables: int) -> int:
+    """MUMPS ``pivot_order``: 5 (METIS) above :data:`METIS_ABOVE` variables, else 7 (MUMPS's automatic choice)."""
+    return 5 if n_variables > METIS_ABOVE else 7
+
+
+def nlpsol_options(solver: SolverOptions, n_variables: int, kind_defaults: dict | None = None) -> tuple[dict, dict]:
+    """``(nlpsol options, the IPOPT options gbr added)``: ``solver``'s own, then gbr's defaults where
+    ``solver.options`` gives none (the MUMPS ordering by size, :data:`MUMPS_DEFAULTS`, ``kind_defaults``)."""
+    opts = solver.own_options()
+    defaults = {"mumps_pivot_order": mumps_ordering(n_variables), **MUMPS_DEFAULTS, **(kind_defaults or {})}
+    added = {key: value for key, value in defaults.items() if f"ipopt.{key}" not in opts}
+    opts.update({f"ipopt.{key}": value for key, value in added.items()})
+    return opts, added
+
+
+# --------------------------------------------------------------------------- checking IPOPT's options
+
+
+class IpoptOptionError(ValueError):
+    """An IPOPT option that IPOPT would refuse: its name (``key``) and a one-line message with the fix."""
+
+    def __init__(self, key: str, message: str):
+        super().__init__(message)
+        self.key = key
+
+
+def check_ipopt_options(options: dict) -> None:
+    """Check each IPOPT option's name, type and value against IPOPT itself, before anything is built.
+
+    Raises :class:`IpoptOptionError` naming the first bad option: an unknown name (with IPOPT's
+    closest names), a value of the wrong type (an integer option given 2.5 or "lots"), or one
+    IPOPT refuses (out of its range, not one of its settings).  Keys with a prefix other than
+    ``ipopt.`` are nlpsol's own and are left to it.
+    """
+    for key, value in options.items():
+        name = key[len("ipopt."):] if key.startswith("ipopt.") else key
+        if "." in name or name in _NLPSOL_KEYS:
+            continue
+        kind = _ipopt_type(name)
+        if kind is None:
+            import difflib
+
+            close = difflib.get_close_matches(name, _ipopt_option_names(), n=3, cutoff=0.6)
+            hint = f"did you mean {', '.join(close)}?" if close else "see IPOPT's option list (ipopt.print_options_documentation)"
+            raise IpoptOptionError(key, f"{key} is not an IPOPT option; {hint}")
+        wanted = {"Integer": "an integer", "Number": "a number", "String": "a string"}[kind]
+        ok = (isinstance(value, int) and not isinstance(value, bool) if kind == "Integer"
+              else isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value) if kind == "Number"
+              else isinstance(value, str))
+        if not ok:
+            raise IpoptOptionError(key, f"{key} = {value!r}: IPOPT's {name} is {wanted} ({kind}); give {wanted}")
+        refused, printed = _try_options({name: value})
+        if refused:
+            detail = _valid_values(printed)
+            raise IpoptOptionError(key, f"{key} = {value!r} is refused by IPOPT{': ' + detail if detail else ''}")
+
+
+def _try_options(ipopt: dict) -> tuple[str | None, str]:
+    """Build a one-variable IPOPT solver with these options: ``(casadi's error or None, what IPOPT printed)``."""
+    import os
+    import sys
+    import tempfile
+
+    import casadi as ca
+
+    x = ca.MX.sym("x")
+    opts = {f"ipopt.{k}": v for k, v in ipopt.items()} | {"ipopt.sb": "yes", "print_time": False}
+    opts.setdefault("ipopt.print_level", 0)
+    error = None
+    with tempfile.TemporaryFile() as tmp:
+        sys.stdout.flush()
+        saved = os.dup(1)
+        os.dup2(tmp.fileno(), 1)  # IPOPT prints its complaint on the C library's stdout
+        try:
+            ca.nlpsol("gbr_option_check", "ipopt", {"x": x, "f": x**2}, opts)
+        except RuntimeError as exc:
+            error = str(exc)
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+        tmp.seek(0)
+        printed = tmp.read().decode(errors="replace")
+    return error, printed
+
+
+_TYPES: dict = {}
+
+
+def _ipopt_type(name: str) -> str | None:
+    """"Integer", "Number" or "String" for an IPOPT option, None for no such option (probed once per name).
+
+    A string probe tells them apart: casadi refuses it for an integer or a number option
+    (its type assertion names which), IPOPT prints a string option's documentation or takes it.
+    """
+    if name not in _TYPES:
+        error, _ = _try_options({name: "gbr-type-probe"})
+        if error is None:
+            kind = "String"
+        elif "No such IPOPT option" in error:
+            kind = None
+        elif "is_int()" in error:
+            kind = "Integer"
+        elif "is_double()" in error:
+            kind = "Number"
+        else:
+            kind = "String"
+        _TYPES[name] = kind
+    return _TYPES[name]
+
+
+def _valid_values(printed: str) -> str:
+    """IPOPT's own statement of what an option takes, from its complaint: a range or its settings."""
+    lines = [line.strip() for line in printed.splitlines()]
+    if "Valid Settings:" in lines:
+        settings = []
+        for line in lines[lines.index("Valid Settings:") + 1:]:
+            if not line or line.startswith(("Default", "###")):
+                break
+            settings.append(line.split(" ")[0])
+        return "use one of " + ", ".join(settings)
+    ranges = [line for line in lines if "<" in line and "(" in line]
+    return f"its range is {ranges[0]} (default in brackets)" if ranges else ""
+
+
+_NAMES: list = []
+
+
+def _ipopt_option_names() -> list[str]:
+    """Every IPOPT option name, from IPOPT's own documentation printout (read once, only to suggest names)."""
+    if not _NAMES:
+        import re
+
+        _, printed = _try_options({"print_options_documentation": "yes", "print_advanced_options": "yes", "print_level": 5})
+        _NAMES.extend(sorted(set(re.findall(r"^([a-z][a-z0-9_]+)\s{2,}", printed, flags=re.M))))
+    return _NAMES
