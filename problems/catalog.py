@@ -39,7 +39,9 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
-from .spec import ProblemFileError, ProblemSpec, from_dict
+from .schema import ProblemFileError
+from .spec import ProblemSpec
+from .tomlfile import from_dict
 
 __all__ = ["get", "names", "entries", "scenario", "aliases", "UnknownProblemError", "PAPER_NUMBERS"]
 

@@ -8,9 +8,9 @@ import math
 
 import pytest
 
-from problems.benchmark import SCALE_COLUMNS, fit_exponent, run_scale, scale_spec
-from problems.cli import main
-from problems.spec import from_dict
+from problems.app.benchmark import SCALE_COLUMNS, fit_exponent, run_scale, scale_spec
+from problems.app.cli import main
+from problems.tomlfile import from_dict
 
 
 def test_fit_exponent_recovers_a_power_law():
@@ -68,7 +68,7 @@ def test_rockit_fig7_reaches_gbrs_optimum(transcription):
     pytest.importorskip("rockit")
     from ocp import solve
     from problems import catalog
-    from problems.peer import solve_fig7_rockit
+    from problems.app.peer import solve_fig7_rockit
 
     # K = 50 keeps the test short; both tools solve the same spec.
     spec = catalog.get("fig7", {"transcription": transcription, "intervals": 50})
@@ -81,17 +81,18 @@ def test_rockit_fig7_reaches_gbrs_optimum(transcription):
     assert r["total_s"] == pytest.approx(r["build_s"] + r["warm_start_s"] + r["solve_s"]) and min(r["build_s"], r["solve_s"]) > 0
 
 
-def _fake_timed(spec_dict, repeats, wall_limit, peer=None):
-    """A row of _timed's shape without solving: rockit 'takes' 3 s, gbr 0.5 s."""
+def _fake_timed(spec_dict, repeats, wall_limit, peer=None, blas="numpy"):
+    """A row of _timed's shape without solving: rockit 'takes' 3 s, gbr 0.5 s; ``blas`` as the child would record it."""
     total = 0.5 if peer is None else 3.0
     return {"status": "Solve_Succeeded", "success": True, "iterations": 18, "cost": {"total": 0.077}, "J": 0.077,
-            "build_s": total / 2, "warm_start_s": 0.0, "solve_s": total / 2, "total_s": total, "peak_gb": 0.1, "runs": 1}
+            "build_s": total / 2, "warm_start_s": 0.0, "solve_s": total / 2, "total_s": total, "peak_gb": 0.1, "runs": 1,
+            "blas": blas == "numpy"}
 
 
 @pytest.mark.parametrize("available", [True, False])
 def test_bench_fig7_peer_section(available, tmp_path, monkeypatch, capsys):
-    import problems.benchmark as bench
-    import problems.peer as peer
+    import problems.app.benchmark as bench
+    import problems.app.peer as peer
 
     monkeypatch.setattr(bench, "_timed", _fake_timed)
     monkeypatch.setattr(peer, "rockit_available", lambda: available)
@@ -108,6 +109,26 @@ def test_bench_fig7_peer_section(available, tmp_path, monkeypatch, capsys):
         assert [(r["tool"], r["transcription"]) for r in rows] == [("rockit", "collocation"), ("rockit", "multiple-shooting")]
         assert all(r["rockit_over_gbr"] == pytest.approx(6.0) for r in rows)
         assert out.count(" rockit ") == 2
+        # rockit runs on casadi's BLAS unless asked, gbr on numpy's (ocp.blas) unless --blas casadi
+        assert all(r["blas"] is False for r in rows) and all(r["blas"] is True for r in data["guidance"])
+        assert out.count("BLAS casadi") == 2
     else:
         assert "rows" not in data["peer"] and "not installed" in data["peer"]["skipped"]
         assert 'peer comparison skipped' in out and 'pip install -e ".[peer]"' in out
+
+
+@pytest.mark.parametrize("argv, gbr_blas, peer_blas", [([], "numpy", "casadi"), (["--peer-blas", "numpy"], "numpy", "numpy"),
+                                                       (["--blas", "casadi"], "casadi", "casadi")])
+def test_bench_passes_the_blas_choice_to_its_children(argv, gbr_blas, peer_blas, tmp_path, monkeypatch):
+    import problems.app.benchmark as bench
+    import problems.app.cli as cli
+    import problems.app.peer as peer
+
+    calls = []
+    monkeypatch.setattr(bench, "run_isolated", lambda spec_dict, wall_limit, peer=None, blas="numpy": calls.append((peer, blas)) or {"error": "not run"})
+    monkeypatch.setattr(peer, "rockit_available", lambda: True)
+    monkeypatch.setattr(cli, "activate_blas", lambda args: None)  # the parent's own BLAS is not under test
+    blas_first = argv[:2] if argv[:1] == ["--blas"] else []
+    rest = argv if not blas_first else argv[2:]
+    assert main([*blas_first, "bench", "--only", "fig7", "--repeats", "1", "--out", str(tmp_path), *rest]) == 0
+    assert {b for p, b in calls if p is None} == {gbr_blas} and {b for p, b in calls if p is not None} == {peer_blas}

@@ -9,7 +9,8 @@ from models import PiecewiseSchedule, simulate
 from ocp import DirectCollocation, GuidanceProblem, MultipleShooting, StabilizationProblem
 from problems import catalog
 from problems.catalog import PAPER_NUMBERS, UnknownProblemError
-from problems.spec import KINDS, ProblemFileError, dumps, load, parse
+from problems.schema import KINDS, ProblemFileError
+from problems.tomlfile import dumps, load, parse
 
 ALIASES = catalog.aliases()
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from problems import catalog
-from problems.cli import main
-from problems.spec import parse
+from problems.app.cli import main
+from problems.tomlfile import parse
 
 SUMMARY_KEYS = {
     "name", "success", "status", "method", "final_time", "cost", "running_unweighted", "miss", "reached",
@@ -126,3 +126,114 @@ def test_analyze_prints_the_section_2_radii(capsys):
     assert "1.1547" in out and "1.58424" in out and "0.840168" in out
     assert main(["analyze", "--kappa-c", "3", "--nu", "1"]) == 0
     assert "bound" in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------- BLAS, waypoints
+
+
+def _gbr(*argv, env=None):
+    """``gbr ARGV`` in a fresh process (ocp.blas's state is per process); ``(returncode, stdout, stderr)``."""
+    import os
+    import subprocess
+    import sys
+
+    environment = {k: v for k, v in os.environ.items() if k != "GBR_BLAS"} | (env or {})
+    run = subprocess.run([sys.executable, "-m", "problems.app.cli", *argv], capture_output=True, text=True, env=environment, timeout=600)
+    return run.returncode, run.stdout, run.stderr
+
+
+def test_blas_casadi_leaves_casadis_blas(tmp_path):
+    out = tmp_path / "fig7"
+    code, _, err = _gbr("--blas", "casadi", "solve", "fig7", "--no-plot", "--quiet", "--out", str(out))
+    assert code == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["success"] and summary["solver"]["blas"] is False
+
+
+def test_commands_that_do_not_solve_leave_the_blas_alone():
+    import subprocess
+    import sys
+
+    script = ("from problems.app.cli import main; from ocp import blas; "
+              "assert main(['list']) == 0 and main(['show', 'fig7']) == 0 and main(['analyze']) == 0; print(blas.status()['reason'])")
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip().splitlines()[-1] == "not activated"
+
+
+def test_blas_option_is_global_and_checked(capsys):
+    with pytest.raises(SystemExit):
+        main(["--blas", "mkl", "solve", "fig7"])
+    assert "--blas" in capsys.readouterr().err
+
+
+WAYPOINTS = """
+name = "two-points"
+[agents]
+drivers = [[-3.0, 0.0]]
+evaders = [[0.0, 0.0]]
+[objective]
+kind = "waypoints"
+waypoints = [[3.0, 3.0], [4.5, 5.0]]
+delta_running = 0.002
+delta_time = 0.02
+reach_tolerance = 0.1
+[controls]
+pursuit = [0.5, 1.0]
+circumvention = [-4.0, 4.0]
+[method]
+intervals = 12
+substeps = 3
+[solver]
+max_iter = 77
+tol = 1e-6
+options = { acceptable_tol = 1e-4 }
+"""
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_a_waypoints_file_reaches_the_solver(tmp_path, monkeypatch):
+    import ocp.waypoints
+
+    seen = {}
+
+    def fake(model, x0, waypoints, **options):
+        seen.update(options, waypoints=np.asarray(waypoints).tolist())
+        raise _Stop
+
+    monkeypatch.setattr(ocp.waypoints, "compare_waypoints", fake)
+    path = tmp_path / "two-points.toml"
+    path.write_text(WAYPOINTS)
+    with pytest.raises(_Stop):
+        main(["solve", str(path), "--no-plot", "--quiet", "--out", str(tmp_path / "o")])
+    assert seen == {"waypoints": [[3.0, 3.0], [4.5, 5.0]], "intervals_per_phase": 12, "substeps": 3, "delta_running": 0.002, "delta_time": 0.02,
+                    "reach_tolerance": 0.1, "pursuit": (0.5, 1.0), "circumvention": (-4.0, 4.0), "max_iter": 77, "tol": 1e-6,
+                    "ipopt_options": {"acceptable_tol": 1e-4}}
+    # the command line's method options and --max-iter apply to a file too
+    seen.clear()
+    with pytest.raises(_Stop):
+        main(["solve", str(path), "--intervals", "8", "--max-iter", "5", "--no-plot", "--quiet", "--out", str(tmp_path / "o")])
+    assert seen["intervals_per_phase"] == 8 and seen["max_iter"] == 5 and seen["substeps"] == 3
+
+
+def test_waypoints_defaults_are_figure_4s():
+    from problems.app.runner import waypoint_options
+
+    spec = catalog.get("fig4")  # no [method] table: 30 intervals per waypoint, multiple shooting
+    assert spec["method"]["intervals"] == 30 and spec["method"]["transcription"] == "multiple-shooting"
+    assert waypoint_options(spec) == {"intervals_per_phase": 30, "substeps": 4, "delta_running": 0.001, "delta_time": 0.01, "reach_tolerance": 0.05,
+                                      "pursuit": (1.0, 1.0), "circumvention": (-5.0, 5.0), "max_iter": 3000, "tol": 1e-8, "ipopt_options": {}}
+    assert waypoint_options(catalog.get("fig4", {"intervals": 40}))["intervals_per_phase"] == 40
+
+
+def test_a_waypoints_problem_refuses_collocation(tmp_path, capsys):
+    path = tmp_path / "w.toml"
+    path.write_text(WAYPOINTS.replace("intervals = 12", 'intervals = 12\ntranscription = "collocation"'))
+    assert main(["solve", str(path), "--no-plot", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "method.transcription" in err and "multiple-shooting" in err and len(err.strip().splitlines()) == 1
+    assert main(["solve", "fig4", "--method", "collocation", "--no-plot", "--quiet"]) == 2
+    assert "method.transcription" in capsys.readouterr().err

@@ -7,7 +7,7 @@ from models import (
     ESCOBEDO_2016, KO_ZUAZUA_2020, FeedbackSchedule, HerdingFeedback, HerdingModel, OffBangOffSchedule,
     PiecewiseSchedule, Trajectory, simulate,
 )
-from problems import plots
+from problems.app import plots
 
 T_ON, T_OFF, T_F = 2.0, 9.256, 13.0421
 TARGET = (-1.0, 1.0)
@@ -150,7 +150,7 @@ def test_plot_herd(name, request, tmp_path):
     if traj.model.n_evaders > 1:
         np.testing.assert_allclose(_line(plane, "end:barycenter:0"), traj.barycenter()[-1:], atol=1e-6)
     d = _line(diameter, "diameter")
-    np.testing.assert_allclose(d[[0, -1], 1], traj.herd_diameter()[[0, -1]], atol=1e-6)
+    np.testing.assert_allclose(d[[0, -1], 1], traj.herd_radius()[[0, -1]], atol=1e-6)
     levels = sorted(l.get_ydata()[0] for l in diameter.lines if l.get_gid() is None)
     assert levels == [0.27, 0.3]
     assert len([l for l in distance.lines if str(l.get_gid()).startswith("distance:")]) == traj.model.n_drivers

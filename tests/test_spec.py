@@ -26,8 +26,10 @@ from ocp import (
 )
 from models import ConstantSchedule, FeedbackSchedule, OffBangOffSchedule, PiecewiseSchedule
 from problems import catalog
-from ocp.problem import DRIVER_TERMS as PROBLEM_DRIVER_TERMS
-from problems.spec import DRIVER_TERMS, ProblemFileError, ProblemSpec, dumps, from_dict, load, parse
+from ocp.problem import DRIVER_TERMS
+from problems.schema import ProblemFileError
+from problems.spec import ProblemSpec
+from problems.tomlfile import dumps, from_dict, load, parse
 
 MINIMAL = """
 name = "tiny"
@@ -253,7 +255,14 @@ def test_stability_bound_is_a_warning_not_an_error():
 
 
 def test_the_driver_terms_of_files_are_those_of_the_problems():
-    assert DRIVER_TERMS == PROBLEM_DRIVER_TERMS
+    # objective.driver_terms accepts exactly ocp.problem's values, and each reaches the problem
+    for terms in DRIVER_TERMS:
+        assert from_dict(with_(base(), "objective.driver_terms", terms)).problem().driver_terms == terms
+    with pytest.raises(ProblemFileError, match=r"objective\.driver_terms.*" + ".*".join(f'"{t}"' for t in DRIVER_TERMS)):
+        from_dict(with_(base(), "objective.driver_terms", "median"))
+    from problems import schema
+
+    assert schema.DRIVER_TERMS is DRIVER_TERMS  # one definition, ocp.problem's
 
 
 def test_defaults_as_in_the_design():
@@ -376,8 +385,17 @@ def test_schedule_kinds_and_spec_kind():
     assert schedule.law.gain == 3.0 and schedule.law.release == (0.3, 0.27) and tuple(schedule.law.target) == (-1.0, 1.0)
     with pytest.raises(ProblemFileError, match=r"objective: this problem \(simulation\) has no \[objective\]"):
         from_dict(sim | {"schedule": SCHEDULE}).problem()
-    way = from_dict(with_(base(), "objective", {"kind": "waypoints", "waypoints": [[3.0, 3.0], [4.5, 5.0]]}) | {"warm_start": {"kind": "none"}})
+    way_doc = with_(base(), "objective", {"kind": "waypoints", "waypoints": [[3.0, 3.0], [4.5, 5.0]]}) | {"warm_start": {"kind": "none"}}
+    # a waypoints problem is solved by multiple shooting (RK4): base()'s collocation is refused, [method] defaults to 30 intervals per waypoint
+    with pytest.raises(ProblemFileError, match=r'method\.transcription = "collocation" is not for a waypoints problem'):
+        from_dict(way_doc)
+    del way_doc["method"]
+    way = from_dict(way_doc)
     assert way.kind == "waypoints" and way.waypoints.shape == (2, 2) and list(way.target) == [4.5, 5.0]
+    assert way["method"]["transcription"] == "multiple-shooting" and way["method"]["intervals"] == 30
+    assert from_dict(with_(way_doc, "method", {"intervals": 12}))["method"]["intervals"] == 12
+    with pytest.raises(ProblemFileError, match=r'method\.integrator = "cvodes" is not for a waypoints problem'):
+        from_dict(with_(way_doc, "method", {"integrator": "cvodes"}))
     with pytest.raises(ProblemFileError, match=r"objective\.kind = \"waypoints\""):
         way.problem()
 

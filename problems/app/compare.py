@@ -15,7 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import catalog
+from ..schema import ProblemFileError
+from ..tomlfile import from_dict
 from .output import write_json
+from .runner import load_spec, method_overrides, run_solve, say
 
 __all__ = ["compare", "variants"]
 
@@ -24,10 +28,6 @@ COLUMNS = ["variant", "success", "status", "J", "terminal", "running", "time", "
 
 def variants(ref: str, delta_time: float | None = None, overrides: dict | None = None) -> list[tuple[str, object]]:
     """``[(label, spec), ...]``: the running-cost variant first, then the minimum-time one."""
-    from . import catalog
-    from .cli import load_spec
-    from .spec import ProblemFileError, from_dict
-
     try:
         aliases = catalog.scenario(ref)
     except catalog.UnknownProblemError:
@@ -46,8 +46,6 @@ def variants(ref: str, delta_time: float | None = None, overrides: dict | None =
 
 
 def _with_delta_time(spec, value: float):
-    from .spec import from_dict
-
     doc = spec.to_dict()
     doc["objective"]["delta_time"] = float(value)
     return from_dict(doc, source=spec.source, base_dir=spec.base_dir)
@@ -74,7 +72,8 @@ def _row(label, summary) -> dict:
 
 def _feedback_row(spec, out: Path, args) -> tuple[dict, object]:
     """feedback1 (gain 3) on the scenario, stopped at the barycenter's closest approach; cost terms as in J."""
-    from models import FeedbackSchedule, HerdingFeedback, final_error, miss, simulate
+    from models import FeedbackSchedule, HerdingFeedback, miss, simulate
+    from ocp.feedback_compare import feedback_cost_terms
 
     problem = spec.problem()
     law = HerdingFeedback(tuple(problem.target), gain=3.0, kappa_p=problem.controls.pursuit[1])
@@ -84,13 +83,12 @@ def _feedback_row(spec, out: Path, args) -> tuple[dict, object]:
     tf = float(probe.times[max(k, 1)])
     traj = simulate(problem.model, problem.x0, FeedbackSchedule(law), tf, samples=1001)
     evaders = traj.layout.evader_positions(traj.final_state)
-    terminal = final_error(evaders, problem.target)
     running_u = traj.running_cost()
+    cost = feedback_cost_terms(problem, {"evaders_at_closest": evaders, "running": running_u, "t_closest": tf})
     summary = {
         "success": True,
         "status": "simulated",
-        "cost": {"total": terminal + problem.running_weight * running_u + problem.delta_time * tf, "terminal": terminal,
-                 "running": problem.running_weight * running_u, "time": problem.delta_time * tf},
+        "cost": cost,
         "final_time": tf,
         "running_unweighted": running_u,
         "max_abs_kappa_c": float(np.max(np.abs(traj.kappa_c))),
@@ -103,16 +101,14 @@ def _feedback_row(spec, out: Path, args) -> tuple[dict, object]:
 
 def compare(ref: str, args, out: Path | None = None) -> dict:
     """Solve both variants, print the table, write comparison.csv/.json and comparison.png; return the JSON."""
-    from .cli import _method_overrides, _say, run_solve
-
-    pairs = variants(ref, getattr(args, "delta_time", None), _method_overrides(args))
+    pairs = variants(ref, getattr(args, "delta_time", None), method_overrides(args))
     base = pairs[0][1]
     out = out or Path("out") / f"compare-{ref.replace('/', '_').removesuffix('.toml')}"
     out.mkdir(parents=True, exist_ok=True)
     rows, trajs = [], {}
     for label, spec in pairs:
         sub = out / label.replace(" ", "-")
-        _say(args, f"solving {label}: {spec.figure or spec.name} ...")
+        say(args, f"solving {label}: {spec.figure or spec.name} ...")
         summary, sol = run_solve(spec, args, sub)
         rows.append(_row(label, summary))
         trajs[label] = sol.trajectory() if hasattr(sol, "trajectory") else sol
@@ -121,7 +117,7 @@ def compare(ref: str, args, out: Path | None = None) -> dict:
         rows.append(_row("feedback", summary))
         trajs["feedback"] = traj
     text = _table(rows)
-    _say(args, text)
+    say(args, text)
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
     writer.writeheader()

@@ -95,7 +95,7 @@ def solve_fig7_rockit(transcription: str = "collocation", intervals: int | None 
     from models import simulate
     from ocp.warmstart import interval_averages
 
-    from . import catalog
+    from .. import catalog
 
     if spec is None:
         spec = catalog.get("fig7")

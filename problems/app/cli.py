@@ -1,4 +1,8 @@
-"""``gbr``: the command line.
+"""``gbr``: the command line (argument parsing and printing; the runs are :mod:`problems.app.runner`'s).
+
+The commands that solve (``solve``, ``compare``, ``reproduce``, ``bench``) first call
+:func:`ocp.blas.activate` (IPOPT's MUMPS on numpy's OpenBLAS) unless ``--blas casadi``
+or ``GBR_BLAS=casadi``; ``list``, ``show``, ``simulate`` and ``analyze`` leave it alone.
 
 Exit status: 0 success; 2 bad input (one line naming the key and the fix, no
 traceback unless ``--debug``); 3 the solver did not converge (results are
@@ -9,13 +13,15 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 import traceback
 from pathlib import Path
 
-import numpy as np
+from .runner import BadInput, load_spec, method_overrides, run_simulate, run_solve, say
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 2, 3, 130
+BLAS_CHOICES = ("numpy", "casadi")
+# The commands that run IPOPT: ocp.blas.activate() comes before them (it must precede the first solver).
+SOLVING_COMMANDS = ("solve", "compare", "reproduce", "bench")
 
 EXAMPLES = {
     "list": "gbr list",
@@ -27,159 +33,6 @@ EXAMPLES = {
     "reproduce": "gbr reproduce --only fig3,fig7 --out results",
     "bench": "gbr bench --repeats 5                 # or: gbr bench --scale",
 }
-
-
-class BadInput(Exception):
-    """A user error: printed as one line, exit 2."""
-
-
-def _say(args, text: str) -> None:
-    if not getattr(args, "quiet", False):
-        print(text, flush=True)
-
-
-# --------------------------------------------------------------------------- loading
-
-
-def load_spec(ref: str, method_overrides: dict | None = None):
-    """A problem spec from a named problem or a TOML file path."""
-    from . import catalog, spec as spec_mod
-
-    path = Path(ref)
-    if ref.endswith(".toml") or path.is_file():
-        if not path.is_file():
-            raise spec_mod.ProblemFileError(f"no such problem file {ref!r}; give a path to a .toml file or a name from `gbr list`")
-        return spec_mod.load(path)
-    return catalog.get(ref, method_overrides)
-
-
-def _method_overrides(args) -> dict:
-    out = {}
-    for key in ("transcription", "intervals", "degree", "substeps", "scheme", "form"):
-        value = getattr(args, key, None)
-        if value is not None:
-            out[key] = value
-    return out
-
-
-def _paper(spec) -> dict | None:
-    from .catalog import PAPER_NUMBERS
-
-    return PAPER_NUMBERS.get(spec.figure or "")
-
-
-# --------------------------------------------------------------------------- runs
-
-
-def run_solve(spec, args, out: Path) -> tuple[dict, object]:
-    """Solve (or fit, or simulate) ``spec`` and write its outputs; return ``(summary, trajectory-like)``."""
-    from ocp import solve
-
-    from .output import write_solution
-
-    kind = spec.kind
-    if kind in ("simulation", "feedback"):
-        if spec.tables["objective"] is not None and spec.tables["schedule"]["kind"] in ("off-bang-off", "constant") and kind == "simulation":
-            return run_fit(spec, args, out)
-        return run_simulate(spec, args, out)
-    if kind == "waypoints":
-        return run_waypoints(spec, args, out)
-    problem = spec.problem()
-    method = spec.method(**_method_overrides(args))
-    warm = spec.warm_start()
-    solver = spec.solver(max_iter=args.max_iter, verbose=args.verbose)
-    sol = solve(problem, method, warm, solver)
-    summary = write_solution(out, sol, spec.name, _paper(spec))
-    summary["figure"] = spec.figure
-    if not args.no_plot:
-        _plots(spec, sol.trajectory(), out)
-    return summary, sol
-
-
-def run_fit(spec, args, out: Path):
-    """The paper's fmincon fits: off-bang-off (t_off, t_f) or constant (kappa_c, t_f) to hit the target."""
-    from models import ConstantSchedule, OffBangOffSchedule, simulate
-    from ocp import ConstantWarmStart, fit_off_bang_off
-
-    from .output import simulation_summary, write_simulation
-
-    s = spec.tables["schedule"]
-    model, x0, target = spec.model(), spec.initial_state(), spec.target
-    t0 = time.perf_counter()
-    if s["kind"] == "off-bang-off":
-        bounds = tuple((spec.tables["horizon"] or {}).get("bounds", (0.5, 30.0)))
-        t_off, tf = fit_off_bang_off(model, x0, target, s["t_on"], s["kappa_c"], s["kappa_p"], bounds)
-        schedule, fit = OffBangOffSchedule(s["t_on"], t_off, s["kappa_c"], s["kappa_p"]), {"t_on": s["t_on"], "t_off": t_off, "final_time": tf}
-    else:
-        kc, tf = ConstantWarmStart().fit(spec.problem())
-        schedule, fit = ConstantSchedule(spec.tables["controls"]["pursuit"][1], kc), {"kappa_c": kc, "final_time": tf}
-    seconds = time.perf_counter() - t0
-    traj = simulate(model, x0, schedule, tf, samples=args.samples)
-    summary = simulation_summary(traj, spec.name, "fit", target, spec.reach_tolerance, {"fit": fit, "seconds": {"solve": seconds}})
-    summary["status"] = "fitted"
-    if _paper(spec):
-        summary["paper"] = _paper(spec)
-    write_simulation(out, traj, summary)
-    if not args.no_plot:
-        _plots(spec, traj, out)
-    return summary, traj
-
-
-def run_simulate(spec, args, out: Path):
-    from models import simulate
-
-    from .output import simulation_summary, write_simulation
-
-    schedule, tf = spec.schedule()
-    t0 = time.perf_counter()
-    traj = simulate(spec.model(), spec.initial_state(), schedule, tf, samples=args.samples)
-    extra = {"seconds": {"solve": time.perf_counter() - t0}}
-    if _paper(spec):
-        extra["paper"] = _paper(spec)
-    summary = simulation_summary(traj, spec.name, spec.kind, spec.target, spec.reach_tolerance, extra)
-    write_simulation(out, traj, summary)
-    if not args.no_plot:
-        _plots(spec, traj, out)
-    return summary, traj
-
-
-def run_waypoints(spec, args, out: Path):
-    from ocp import waypoints as wp
-
-    from .output import simulation_summary, write_simulation
-
-    model, x0 = spec.model(), spec.initial_state()
-    t0 = time.perf_counter()
-    result = wp.compare_waypoints(model, x0, spec.waypoints) if hasattr(wp, "compare_waypoints") else None
-    if result is None:
-        raise BadInput("waypoint problems need ocp.waypoints.compare_waypoints")
-    traj = result["trajectory"]
-    extra = {"seconds": {"solve": time.perf_counter() - t0}, "waypoints": result["summary"]}
-    summary = simulation_summary(traj, spec.name, "waypoints", None, spec.reach_tolerance, extra)
-    write_simulation(out, traj, summary)
-    if not args.no_plot:
-        from .plots import plot_waypoints
-
-        chosen = result["summary"].get("chosen")
-        arrivals = result["summary"].get(chosen, {}).get("arrival_times") if chosen else None
-        # Mark the arrivals at the waypoints, not every interval boundary of the piecewise control.
-        plot_waypoints(traj, spec.waypoints, switch_times=arrivals, path=out / "waypoints.png", title=f"{spec.figure} {spec.name} ({chosen})")
-    return summary, traj
-
-
-def _plots(spec, traj, out: Path) -> None:
-    from . import plots
-
-    title = f"{spec.figure or ''} {spec.name}".strip()
-    target = spec.target
-    if spec.n_evaders > 2:
-        rel = (spec.tables["schedule"] or {}).get("release")
-        plots.plot_herd(traj, target=target, thresholds=rel, path=out / "herd.png", title=title)
-    windows = None
-    if spec.kind == "stabilization":
-        tf = traj.final_time
-        windows = [(0.0, tf / 4), (tf / 4, tf)]
-    plots.plot_trajectory(traj, target=target, title=title, path=out / "trajectory.png", time_windows=windows)
 
 
 def _print_summary(args, summary: dict) -> None:
@@ -197,7 +50,7 @@ def _print_summary(args, summary: dict) -> None:
             parts.append(f"local_gap={summary['verification']['max_interval_error']:.2g}")
     if "seconds" in summary:
         parts.append("seconds=" + "/".join(f"{v:.2f}" for v in summary["seconds"].values()))
-    _say(args, "  ".join(parts))
+    say(args, "  ".join(parts))
     for w in summary.get("warnings", []):
         print(f"gbr: warning: {w}", file=sys.stderr)
 
@@ -206,7 +59,7 @@ def _print_summary(args, summary: dict) -> None:
 
 
 def cmd_list(args) -> int:
-    from . import catalog
+    from .. import catalog
 
     rows = catalog.entries()
     width = max(len(r["name"]) for r in rows)
@@ -217,18 +70,18 @@ def cmd_list(args) -> int:
 
 
 def cmd_show(args) -> int:
-    from .spec import dumps
+    from ..tomlfile import dumps
 
     sys.stdout.write(dumps(load_spec(args.problem)))
     return EXIT_OK
 
 
 def cmd_solve(args) -> int:
-    spec = load_spec(args.problem, _method_overrides(args))
+    spec = load_spec(args.problem, method_overrides(args))
     for w in spec.warnings:
         print(f"gbr: warning: {w}", file=sys.stderr)
     out = Path(args.out or Path("out") / (spec.figure or spec.name))
-    _say(args, f"solving {spec.figure or spec.name} ({spec.size}, {spec.kind}) -> {out}")
+    say(args, f"solving {spec.figure or spec.name} ({spec.size}, {spec.kind}) -> {out}")
     summary, _ = run_solve(spec, args, out)
     _print_summary(args, summary)
     if not summary["success"]:
@@ -324,6 +177,9 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    parser.add_argument("--blas", choices=BLAS_CHOICES, default="numpy",
+                        help="the BLAS of IPOPT's MUMPS in the commands that solve: numpy (default) routes it to numpy's optimised "
+                             "OpenBLAS (ocp.blas, built once into ~/.cache/gbr); casadi leaves casadi's own, as does GBR_BLAS=casadi")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     def add(name, help_text, func):
@@ -364,12 +220,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wall-limit", type=float, default=900.0, metavar="S", help="stop any one solve after S seconds (IPOPT max_wall_time; default 900)")
     p.add_argument("--only", metavar="figN,...")
     p.add_argument("--out", default="results")
+    p.add_argument("--peer-blas", choices=BLAS_CHOICES, default="casadi",
+                   help="the BLAS of the rockit peer's solves: casadi (default, as a rockit user runs it) or numpy (gbr's, as --blas numpy)")
     p.add_argument("--debug", action="store_true")
     return parser
 
 
+def _notify(text: str) -> None:
+    """One line on stderr (ocp.blas says so before it compiles the shim the first time)."""
+    print("gbr: " + " ".join(str(text).split()), file=sys.stderr, flush=True)
+
+
+def activate_blas(args) -> None:
+    """Before a command that solves: MUMPS's BLAS to numpy's OpenBLAS (:func:`ocp.blas.activate`), unless ``--blas casadi``."""
+    if args.command in SOLVING_COMMANDS and getattr(args, "blas", "numpy") == "numpy":
+        from ocp import blas
+
+        blas.activate(notify=_notify)
+
+
 def main(argv=None) -> int:
-    from .spec import ProblemFileError
+    from ..schema import ProblemFileError
 
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -377,6 +248,7 @@ def main(argv=None) -> int:
         parser.print_help()
         return EXIT_OK
     try:
+        activate_blas(args)
         return int(args.func(args) or 0)
     except (ProblemFileError, BadInput) as exc:
         if args.debug:

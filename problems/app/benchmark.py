@@ -3,7 +3,7 @@
 ``gbr bench`` times every guidance problem with both transcriptions and every
 stabilisation problem with its own settings, and writes ``results/bench.json``.
 Where rockit is installed (the ``peer`` extra), Figure 7 is also timed in rockit
-with both transcriptions, the same way (:mod:`problems.peer`); bench.json's
+with both transcriptions, the same way (:mod:`problems.app.peer`); bench.json's
 ``peer`` section has those rows and each one's ``rockit_over_gbr`` (the ratio of
 the totals).
 ``gbr bench --scale`` solves the Figure 14 set-up (4 drivers, a seeded uniform
@@ -16,6 +16,12 @@ Each solve runs in a child process, so that its peak memory (the child's
 maximum resident set size) is its own, and so that one solve's caches do not
 speed up the next.  A solve slower than ``SLOW_SECONDS`` is not repeated (the
 row says how many runs its median is of).
+
+BLAS: a gbr child calls :func:`ocp.blas.activate` before it solves (numpy's OpenBLAS
+under MUMPS, as the ``gbr`` command does), unless ``gbr --blas casadi bench`` (or
+``GBR_BLAS=casadi``); a rockit child does not, so rockit runs as a rockit user would,
+on casadi's own BLAS, unless ``gbr bench --peer-blas numpy``.  Every row's ``blas``
+says whether the shim was on in its process (``ocp.blas.status()["active"]``).
 
 Targets (2 cores): issue 3 -- Figure 7 build + solve <= 1 s with either
 transcription, Figures 8-9 <= 2 s, Figure 10 <= 5 s; issue 5 -- Figure 13 <= 5 s,
@@ -32,6 +38,8 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+from .. import catalog
+from ..tomlfile import from_dict
 from .output import write_json
 
 __all__ = ["main", "bench_guidance", "bench_stabilization", "bench_peer", "run_scale", "GUIDANCE_TARGETS", "STABILIZATION_TARGETS", "SCALE_SIZES"]
@@ -68,9 +76,7 @@ def _solve_once(spec_dict: dict, wall_limit: float) -> dict:
     """Build, warm-start, solve and verify one problem; the child's own peak memory with it."""
     from dataclasses import replace
 
-    from ocp import solve
-
-    from .spec import from_dict
+    from ocp import blas, solve
 
     spec = from_dict(spec_dict)
     solver = spec.solver()
@@ -93,36 +99,44 @@ def _solve_once(spec_dict: dict, wall_limit: float) -> dict:
         "max_interval_error": float(v.get("max_interval_error", math.inf)),
         "peak_gb": _peak_gb(),
         "method": sol.method.describe(),
+        "blas": bool(blas.status()["active"]),
     }
 
 
 def _solve_peer_once(spec_dict: dict, transcription: str, wall_limit: float) -> dict:
-    """The same problem in rockit (:func:`problems.peer.solve_fig7_rockit`), in :func:`_solve_once`'s shape."""
+    """The same problem in rockit (:func:`problems.app.peer.solve_fig7_rockit`), in :func:`_solve_once`'s shape."""
+    from ocp import blas
+
     from .peer import solve_fig7_rockit
-    from .spec import from_dict
 
     r = solve_fig7_rockit(transcription, spec=from_dict(spec_dict), ipopt_options={"ipopt.max_wall_time": float(wall_limit)})
     out = {k: v for k, v in r.items() if not k.endswith("_s")}
     out["seconds"] = {"build": r["build_s"], "warm_start": r["warm_start_s"], "solve": r["solve_s"]}
     out["peak_gb"] = _peak_gb()
+    out["blas"] = bool(blas.status()["active"])
     return out
 
 
-def _child(queue, spec_dict, wall_limit, peer=None):
+def _child(queue, spec_dict, wall_limit, peer=None, blas="numpy"):
     try:
+        if blas == "numpy":  # before anything loads IPOPT in this process
+            from ocp import blas as shim
+
+            shim.activate()
         queue.put(_solve_once(spec_dict, wall_limit) if peer is None else _solve_peer_once(spec_dict, peer, wall_limit))
     except BaseException as exc:  # report, do not hang the parent
         queue.put({"error": f"{type(exc).__name__}: {exc}"})
 
 
-def run_isolated(spec_dict: dict, wall_limit: float = WALL_LIMIT, peer: str | None = None) -> dict:
+def run_isolated(spec_dict: dict, wall_limit: float = WALL_LIMIT, peer: str | None = None, blas: str = "numpy") -> dict:
     """:func:`_solve_once` in a fresh process (spawned: nothing inherited but the problem).
 
     ``peer`` (a transcription name): solve the problem in rockit instead, with that transcription.
+    ``blas``: "numpy" activates :mod:`ocp.blas` in the child before the solve, "casadi" leaves casadi's BLAS.
     """
     ctx = multiprocessing.get_context("spawn")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_child, args=(queue, spec_dict, wall_limit, peer))
+    proc = ctx.Process(target=_child, args=(queue, spec_dict, wall_limit, peer, blas))
     proc.start()
     try:
         result = queue.get(timeout=wall_limit + 600.0)
@@ -138,11 +152,11 @@ def _work_seconds(seconds: dict) -> float:
     return sum(seconds.get(k, 0.0) for k in ("build", "warm_start", "solve"))
 
 
-def _timed(spec_dict: dict, repeats: int, wall_limit: float, peer: str | None = None) -> dict:
+def _timed(spec_dict: dict, repeats: int, wall_limit: float, peer: str | None = None, blas: str = "numpy") -> dict:
     """Median of up to ``repeats`` isolated runs (one only when the first is slower than SLOW_SECONDS)."""
     runs = []
     for _ in range(max(1, int(repeats))):
-        r = run_isolated(spec_dict, wall_limit, peer)
+        r = run_isolated(spec_dict, wall_limit, peer, blas)
         runs.append(r)
         if "error" in r or _work_seconds(r["seconds"]) > SLOW_SECONDS:
             break
@@ -178,14 +192,12 @@ def _line(row: dict) -> str:
 # --------------------------------------------------------------------------- the named problems
 
 
-def bench_guidance(aliases, repeats: int = 5, quiet: bool = False, wall_limit: float = WALL_LIMIT) -> list[dict]:
-    from . import catalog
-
+def bench_guidance(aliases, repeats: int = 5, quiet: bool = False, wall_limit: float = WALL_LIMIT, blas: str = "numpy") -> list[dict]:
     rows = []
     for alias in aliases:
         for transcription in TRANSCRIPTIONS:
             spec = catalog.get(alias, {"transcription": transcription})
-            row = {"problem": alias, "transcription": transcription, **_timed(spec.to_dict(), repeats, wall_limit)}
+            row = {"problem": alias, "transcription": transcription, **_timed(spec.to_dict(), repeats, wall_limit, blas=blas)}
             target = GUIDANCE_TARGETS.get(alias)
             row["target_s"] = target
             row["met"] = "error" not in row and row["success"] and row["total_s"] <= (target or math.inf)
@@ -196,13 +208,15 @@ def bench_guidance(aliases, repeats: int = 5, quiet: bool = False, wall_limit: f
     return rows
 
 
-def bench_peer(gbr_rows, repeats: int = 5, quiet: bool = False, wall_limit: float = WALL_LIMIT) -> dict:
+def bench_peer(gbr_rows, repeats: int = 5, quiet: bool = False, wall_limit: float = WALL_LIMIT, blas: str = "casadi") -> dict:
     """Figure 7 in rockit with both transcriptions, timed as gbr's rows are; the ratio of the totals to gbr's.
+
+    ``blas``: "casadi" (default) leaves rockit on casadi's own BLAS, as a rockit user runs it; "numpy"
+    activates :mod:`ocp.blas` in its processes too.  Each row's ``blas`` says which it ran with.
 
     Returns bench.json's ``peer`` section: ``{"tool": "rockit", "rows": [...]}``, or ``{"tool": "rockit",
     "skipped": why}`` when rockit is not installed (the ``peer`` extra).
     """
-    from . import catalog
     from .peer import INSTALL_HINT, PEER_TRANSCRIPTIONS, rockit_available
 
     if not rockit_available():
@@ -215,7 +229,7 @@ def bench_peer(gbr_rows, repeats: int = 5, quiet: bool = False, wall_limit: floa
     for transcription in PEER_TRANSCRIPTIONS:
         spec = catalog.get(PEER_PROBLEM, {"transcription": transcription})
         row = {"problem": PEER_PROBLEM, "transcription": transcription, "tool": "rockit",
-               **_timed(spec.to_dict(), repeats, wall_limit, peer=transcription)}
+               **_timed(spec.to_dict(), repeats, wall_limit, peer=transcription, blas=blas)}
         gbr = ours.get(transcription, {})
         if "error" not in row and "total_s" in gbr:
             row["gbr_total_s"] = gbr["total_s"]
@@ -234,16 +248,18 @@ def _peer_line(row: dict) -> str:
         return f"{head} ERROR {row['error']}"
     ratio = f"  {row['rockit_over_gbr']:.1f} x gbr's {row['gbr_total_s']:.2f} s (gbr J {row['gbr_J']:.7g})" if "rockit_over_gbr" in row else ""
     return (f"{head} build {row['build_s']:6.2f} s  warm {row['warm_start_s']:6.2f} s  solve {row['solve_s']:7.2f} s  "
-            f"total {row['total_s']:7.2f} s (median of {row['runs']})  {row['iterations']:4d} it  {row['status']}  J {row['J']:.7g}{ratio}")
+            f"total {row['total_s']:7.2f} s (median of {row['runs']})  {row['iterations']:4d} it  {row['status']}  J {row['J']:.7g}{ratio}{_blas_note(row)}")
 
 
-def bench_stabilization(aliases, repeats: int = 3, quiet: bool = False, wall_limit: float = WALL_LIMIT) -> list[dict]:
-    from . import catalog
+def _blas_note(row: dict) -> str:
+    return "" if "blas" not in row else f"  BLAS {'numpy (ocp.blas)' if row['blas'] else 'casadi'}"
 
+
+def bench_stabilization(aliases, repeats: int = 3, quiet: bool = False, wall_limit: float = WALL_LIMIT, blas: str = "numpy") -> list[dict]:
     rows = []
     for alias in aliases:
         spec = catalog.get(alias)
-        row = {"problem": alias, "transcription": spec.method().name, **_timed(spec.to_dict(), repeats, wall_limit)}
+        row = {"problem": alias, "transcription": spec.method().name, **_timed(spec.to_dict(), repeats, wall_limit, blas=blas)}
         target = STABILIZATION_TARGETS.get(alias)
         row["target_s"] = target
         row["met"] = "error" not in row and row["success"] and row["total_s"] <= (target or math.inf) and row["max_interval_error"] <= 1e-3
@@ -259,8 +275,6 @@ def bench_stabilization(aliases, repeats: int = 3, quiet: bool = False, wall_lim
 
 def scale_spec(n_evaders: int) -> dict:
     """Figure 14's problem with ``n_evaders`` evaders (the same seeded uniform herd in [-0.2, 0.2]^2)."""
-    from . import catalog
-
     d = catalog.get("fig14").to_dict()
     d["name"] = f"stabilize-herd-{n_evaders}"
     d.pop("figure", None)
@@ -282,7 +296,8 @@ SCALE_COLUMNS = ("N", "n_variables", "n_constraints", "status", "iterations", "b
                  "seconds_per_iteration", "peak_gb", "J", "miss", "max_position_error", "max_interval_error", "measured")
 
 
-def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_limit: float = WALL_LIMIT, plot: bool = True) -> dict:
+def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_limit: float = WALL_LIMIT, plot: bool = True,
+              blas: str = "numpy") -> dict:
     """Solve :func:`scale_spec` for each N once (isolated), write scaling.csv/.json/.png; return the study.
 
     Rows of other sizes already in ``out_dir/scaling.json`` are kept (each row says when it was
@@ -294,7 +309,7 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
     rows = []
     for n in sizes:
         t0 = time.perf_counter()
-        r = run_isolated(scale_spec(n), wall_limit)
+        r = run_isolated(scale_spec(n), wall_limit, blas=blas)
         if "error" in r:
             row = {"N": n, "status": "error", "error": r["error"]}
         else:
@@ -304,7 +319,7 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
                    "iterations": r["iterations"], "build_s": s.get("build", 0.0), "warm_start_s": s.get("warm_start", 0.0),
                    "solve_s": s.get("solve", 0.0), "total_s": total, "seconds_per_iteration": s.get("solve", 0.0) / max(1, r["iterations"]),
                    "peak_gb": r["peak_gb"], "J": r["cost"]["total"], "miss": r["miss"], "max_position_error": r["max_position_error"],
-                   "max_interval_error": r["max_interval_error"], "success": r["success"], "timing": r["timing"]}
+                   "max_interval_error": r["max_interval_error"], "success": r["success"], "timing": r["timing"], "blas": r.get("blas")}
         _stamp(row, wall_limit)
         rows.append(row)
         if not quiet:
@@ -356,6 +371,7 @@ def main(args) -> int:
     out = Path(getattr(args, "out", "results"))
     repeats = int(getattr(args, "repeats", 5))
     wall = float(getattr(args, "wall_limit", WALL_LIMIT))
+    blas, peer_blas = getattr(args, "blas", "numpy"), getattr(args, "peer_blas", "casadi")
     if not wall > 0:
         raise ValueError(f"--wall-limit {wall}: give a positive number of seconds")
     if getattr(args, "scale", False):
@@ -365,7 +381,7 @@ def main(args) -> int:
             raise ValueError(f"--sizes {args.sizes}: give evader counts separated by commas, e.g. 4,8,16") from None
         if any(n < 1 for n in sizes):
             raise ValueError(f"--sizes {args.sizes}: every evader count must be >= 1")
-        run_scale(sizes, out_dir=out, wall_limit=wall)
+        run_scale(sizes, out_dir=out, wall_limit=wall, blas=blas)
         return 0
     only = [s.strip() for s in args.only.split(",")] if getattr(args, "only", None) else list(GUIDANCE_TARGETS) + list(STABILIZATION_TARGETS)
     unknown = [a for a in only if a not in GUIDANCE_TARGETS and a not in STABILIZATION_TARGETS]
@@ -374,10 +390,10 @@ def main(args) -> int:
     t0 = time.perf_counter()
     result = {"repeats": repeats, "slow_seconds": SLOW_SECONDS, "wall_limit_s": WALL_LIMIT}
     result["wall_limit_s"] = wall
-    result["guidance"] = bench_guidance([a for a in only if a in GUIDANCE_TARGETS], repeats, wall_limit=wall)
-    result["stabilization"] = bench_stabilization([a for a in only if a in STABILIZATION_TARGETS], repeats, wall_limit=wall)
+    result["guidance"] = bench_guidance([a for a in only if a in GUIDANCE_TARGETS], repeats, wall_limit=wall, blas=blas)
+    result["stabilization"] = bench_stabilization([a for a in only if a in STABILIZATION_TARGETS], repeats, wall_limit=wall, blas=blas)
     if PEER_PROBLEM in only:
-        result["peer"] = bench_peer(result["guidance"], repeats, wall_limit=wall)
+        result["peer"] = bench_peer(result["guidance"], repeats, wall_limit=wall, blas=peer_blas)
     result["wall_s"] = time.perf_counter() - t0
     path = out / "bench.json"
     if path.exists() and getattr(args, "only", None):  # a partial run updates the rows it ran

@@ -120,7 +120,7 @@ def simulation_summary(traj, name: str, kind: str = "simulation", target=None, r
         "evaders_final": L.evader_positions(traj.final_state).tolist(),
         "drivers_final": L.driver_positions(traj.final_state).tolist(),
         "max_abs_kappa_c": float(np.max(np.abs(traj.kappa_c))),
-        "max_herd_radius": float(np.max(traj.herd_diameter())),
+        "max_herd_radius": float(np.max(traj.herd_radius())),
         "events": [{"time": t, "mode": m} for t, m in traj.events],
         "warnings": [],
     }

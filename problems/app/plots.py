@@ -364,7 +364,7 @@ def plot_herd(traj, target=None, thresholds=None, path=None, title=None, integer
     ax_plane.set_title("trajectories")
     _marker_legend(ax_plane, _marks_label(marks))
 
-    ax_diam.plot(t, dense.herd_diameter(), color=EVADER_COLORS[0], linewidth=1.6, label="diameter", gid="diameter")
+    ax_diam.plot(t, dense.herd_radius(), color=EVADER_COLORS[0], linewidth=1.6, label="diameter", gid="diameter")
     levels = [] if thresholds is None else np.atleast_1d(np.asarray(thresholds, dtype=float))
     for level, style in zip(levels, ("--", ":", "-.", "--")):
         ax_diam.axhline(level, color="gray", linestyle=style, linewidth=1.2, label=f"threshold {level:g}")

@@ -10,7 +10,10 @@ import json
 import time
 from pathlib import Path
 
+from .. import catalog
+from ..catalog import PAPER_NUMBERS
 from .output import write_json
+from .runner import BadInput, run_solve
 
 __all__ = ["reproduce", "NOTES"]
 
@@ -49,9 +52,6 @@ def _ours(summary: dict, key: str):
 
 
 def _run_one(alias: str, out: Path, args) -> dict:
-    from . import catalog
-    from .cli import run_solve
-
     spec = catalog.get(alias)
     summary, _ = run_solve(spec, args, out / alias)
     return summary
@@ -69,15 +69,10 @@ def _kernels_figure(out: Path) -> None:
 
 def reproduce(out: Path, only=None, args=None) -> int:
     """Run the experiments (all, or the aliases in ``only``); write results/README.md. Exit 0, or 3 if a solve failed."""
-    from . import catalog
-    from .catalog import PAPER_NUMBERS
-
     aliases = catalog.aliases()
     if only:
         unknown = [a for a in only if a not in aliases and a != "fig2"]
         if unknown:
-            from .cli import BadInput
-
             raise BadInput(f"--only: unknown experiment(s) {', '.join(unknown)}; `gbr list` shows the aliases")
         aliases = [a for a in aliases if a in only]
     out.mkdir(parents=True, exist_ok=True)
@@ -178,8 +173,6 @@ def _run_note(row: dict) -> str:
 
 
 def _readme(summaries: dict, paper: dict) -> str:
-    from . import catalog
-
     order = [a for a in catalog.aliases() if a in summaries]
     lines = [
         "# Results: the paper's experiments reproduced by gbr",

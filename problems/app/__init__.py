@@ -1,0 +1,1 @@
+"""The ``gbr`` application: the command line, its runner, outputs, plots, comparisons, reproduction and benchmarks."""

@@ -1,0 +1,214 @@
+"""The one runner of ``gbr``: a problem loaded, solved (or fitted, simulated, led through waypoints), its outputs written.
+
+Every command that runs a problem (``solve``, ``simulate``, ``compare``, ``reproduce``) goes through
+:func:`run_solve` or :func:`run_simulate`; :mod:`problems.app.cli` parses the arguments and prints.
+``args`` is the command line's namespace (``no_plot``, ``samples``, ``max_iter``, ``verbose``, ``quiet``
+and the method options); what is missing from it takes its default.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from .. import catalog
+from ..schema import ProblemFileError
+from ..tomlfile import from_dict, load
+
+__all__ = ["BadInput", "say", "method_overrides", "load_spec", "paper_numbers", "run_solve", "run_fit", "run_simulate", "run_waypoints",
+           "waypoint_options", "plot_run", "METHOD_OPTIONS"]
+
+# The command line's method options: [method] keys that override the problem's.
+METHOD_OPTIONS = ("transcription", "intervals", "degree", "substeps", "scheme", "form")
+
+
+class BadInput(Exception):
+    """A user error: printed as one line, exit 2."""
+
+
+def say(args, text: str) -> None:
+    """Print ``text`` unless ``--quiet``."""
+    if not getattr(args, "quiet", False):
+        print(text, flush=True)
+
+
+def method_overrides(args) -> dict:
+    """The ``[method]`` keys given on the command line (``--method``, ``--intervals``, ...)."""
+    out = {}
+    for key in METHOD_OPTIONS:
+        value = getattr(args, key, None)
+        if value is not None:
+            out[key] = value
+    return out
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def load_spec(ref: str, overrides: dict | None = None):
+    """A problem spec from a named problem or a TOML file path, its ``[method]`` keys replaced by ``overrides``.
+
+    The overrides are validated with the rest of the problem (a named problem's and a file's alike).
+    """
+    path = Path(ref)
+    if ref.endswith(".toml") or path.is_file():
+        if not path.is_file():
+            raise ProblemFileError(f"no such problem file {ref!r}; give a path to a .toml file or a name from `gbr list`")
+        spec = load(path)
+        if overrides:
+            doc = spec.to_dict()
+            doc["method"] = doc["method"] | dict(overrides)
+            spec = from_dict(doc, source=spec.source, base_dir=spec.base_dir)
+        return spec
+    return catalog.get(ref, overrides)
+
+
+def paper_numbers(spec) -> dict | None:
+    """The paper's reported numbers for the spec's figure (:data:`problems.catalog.PAPER_NUMBERS`), or None."""
+    return catalog.PAPER_NUMBERS.get(spec.figure or "")
+
+
+# --------------------------------------------------------------------------- runs
+
+
+def run_solve(spec, args, out: Path) -> tuple[dict, object]:
+    """Solve (or fit, or simulate, or lead through waypoints) ``spec`` and write its outputs; return ``(summary, trajectory-like)``."""
+    from ocp import solve
+
+    from .output import write_solution
+
+    kind = spec.kind
+    if kind in ("simulation", "feedback"):
+        if spec.tables["objective"] is not None and spec.tables["schedule"]["kind"] in ("off-bang-off", "constant") and kind == "simulation":
+            return run_fit(spec, args, out)
+        return run_simulate(spec, args, out)
+    if kind == "waypoints":
+        return run_waypoints(spec, args, out)
+    problem = spec.problem()
+    method = spec.method(**method_overrides(args))
+    warm = spec.warm_start()
+    solver = spec.solver(max_iter=getattr(args, "max_iter", None), verbose=getattr(args, "verbose", False))
+    sol = solve(problem, method, warm, solver)
+    summary = write_solution(out, sol, spec.name, paper_numbers(spec))
+    summary["figure"] = spec.figure
+    if not getattr(args, "no_plot", False):
+        plot_run(spec, sol.trajectory(), out)
+    return summary, sol
+
+
+def run_fit(spec, args, out: Path):
+    """The paper's fmincon fits: off-bang-off (t_off, t_f) or constant (kappa_c, t_f) to hit the target."""
+    from models import ConstantSchedule, OffBangOffSchedule, simulate
+    from ocp import ConstantWarmStart, fit_off_bang_off
+
+    from .output import simulation_summary, write_simulation
+
+    s = spec.tables["schedule"]
+    model, x0, target = spec.model(), spec.initial_state(), spec.target
+    t0 = time.perf_counter()
+    if s["kind"] == "off-bang-off":
+        bounds = tuple((spec.tables["horizon"] or {}).get("bounds", (0.5, 30.0)))
+        t_off, tf = fit_off_bang_off(model, x0, target, s["t_on"], s["kappa_c"], s["kappa_p"], bounds)
+        schedule, fit = OffBangOffSchedule(s["t_on"], t_off, s["kappa_c"], s["kappa_p"]), {"t_on": s["t_on"], "t_off": t_off, "final_time": tf}
+    else:
+        kc, tf = ConstantWarmStart().fit(spec.problem())
+        schedule, fit = ConstantSchedule(spec.tables["controls"]["pursuit"][1], kc), {"kappa_c": kc, "final_time": tf}
+    seconds = time.perf_counter() - t0
+    traj = simulate(model, x0, schedule, tf, samples=_samples(args))
+    summary = simulation_summary(traj, spec.name, "fit", target, spec.reach_tolerance, {"fit": fit, "seconds": {"solve": seconds}})
+    summary["status"] = "fitted"
+    if paper_numbers(spec):
+        summary["paper"] = paper_numbers(spec)
+    write_simulation(out, traj, summary)
+    if not getattr(args, "no_plot", False):
+        plot_run(spec, traj, out)
+    return summary, traj
+
+
+def run_simulate(spec, args, out: Path):
+    """Simulate the spec's ``[schedule]`` and write its outputs."""
+    from models import simulate
+
+    from .output import simulation_summary, write_simulation
+
+    schedule, tf = spec.schedule()
+    t0 = time.perf_counter()
+    traj = simulate(spec.model(), spec.initial_state(), schedule, tf, samples=_samples(args))
+    extra = {"seconds": {"solve": time.perf_counter() - t0}}
+    if paper_numbers(spec):
+        extra["paper"] = paper_numbers(spec)
+    summary = simulation_summary(traj, spec.name, spec.kind, spec.target, spec.reach_tolerance, extra)
+    write_simulation(out, traj, summary)
+    if not getattr(args, "no_plot", False):
+        plot_run(spec, traj, out)
+    return summary, traj
+
+
+def waypoint_options(spec, max_iter: int | None = None, verbose: bool = False) -> dict:
+    """The keyword arguments of :func:`ocp.waypoints.compare_waypoints` for a waypoints spec: every key it validated.
+
+    ``objective``: delta_running, delta_time, reach_tolerance; ``[controls]``: pursuit, circumvention;
+    ``[method]``: intervals (per waypoint: ``intervals_per_phase``; a waypoints problem's default is 30,
+    see :data:`problems.schema.WAYPOINTS_METHOD`), substeps; ``[solver]``: max_iter (or ``max_iter``
+    given here), tol, options (IPOPT's; ``verbose`` adds print_level 5 unless they set it).
+    """
+    objective, controls, method, solver = (spec.tables[k] for k in ("objective", "controls", "method", "solver"))
+    ipopt = dict(solver["options"])
+    if verbose:
+        ipopt.setdefault("print_level", 5)
+    return {
+        "intervals_per_phase": method["intervals"],
+        "substeps": method["substeps"],
+        "delta_running": objective["delta_running"],
+        "delta_time": objective["delta_time"],
+        "reach_tolerance": objective["reach_tolerance"],
+        "pursuit": tuple(controls["pursuit"]),
+        "circumvention": tuple(controls["circumvention"]),
+        "max_iter": solver["max_iter"] if max_iter is None else int(max_iter),
+        "tol": solver["tol"],
+        "ipopt_options": ipopt,
+    }
+
+
+def run_waypoints(spec, args, out: Path):
+    """Lead the herd through the spec's waypoints (:func:`ocp.waypoints.compare_waypoints`) and write the chosen trajectory."""
+    from ocp.waypoints import compare_waypoints
+
+    from .output import simulation_summary, write_simulation
+
+    model, x0 = spec.model(), spec.initial_state()
+    options = waypoint_options(spec, getattr(args, "max_iter", None), getattr(args, "verbose", False))
+    t0 = time.perf_counter()
+    result = compare_waypoints(model, x0, spec.waypoints, **options)
+    traj = result["trajectory"]
+    extra = {"seconds": {"solve": time.perf_counter() - t0}, "waypoints": result["summary"]}
+    summary = simulation_summary(traj, spec.name, "waypoints", None, spec.reach_tolerance, extra)
+    write_simulation(out, traj, summary)
+    if not getattr(args, "no_plot", False):
+        from .plots import plot_waypoints
+
+        chosen = result["summary"].get("chosen")
+        arrivals = result["summary"].get(chosen, {}).get("arrival_times") if chosen else None
+        # Mark the arrivals at the waypoints, not every interval boundary of the piecewise control.
+        plot_waypoints(traj, spec.waypoints, switch_times=arrivals, path=out / "waypoints.png", title=f"{spec.figure} {spec.name} ({chosen})")
+    return summary, traj
+
+
+def plot_run(spec, traj, out: Path) -> None:
+    """``trajectory.png`` (and ``herd.png`` for a herd) of a run of ``spec``."""
+    from . import plots
+
+    title = f"{spec.figure or ''} {spec.name}".strip()
+    target = spec.target
+    if spec.n_evaders > 2:
+        rel = (spec.tables["schedule"] or {}).get("release")
+        plots.plot_herd(traj, target=target, thresholds=rel, path=out / "herd.png", title=title)
+    windows = None
+    if spec.kind == "stabilization":
+        tf = traj.final_time
+        windows = [(0.0, tf / 4), (tf / 4, tf)]
+    plots.plot_trajectory(traj, target=target, title=title, path=out / "trajectory.png", time_windows=windows)
+
+
+def _samples(args) -> int:
+    return getattr(args, "samples", 1001)

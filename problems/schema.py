@@ -1,0 +1,763 @@
+"""Problem files, the rules: the tables and keys, their defaults, and the checks of every value.
+
+The README's "Problem files" section is the reference of the format; this module
+implements it.  :func:`check_document` checks a document given as nested dicts
+(what ``tomllib`` returns) and returns the fields of a :class:`problems.spec.ProblemSpec`;
+a violation raises :class:`_Invalid`, turned into :class:`ProblemFileError` (whose
+one-line message names the offending key and the fix) by :func:`problems.spec.validate`.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ocp.problem import DRIVER_TERMS
+
+__all__ = ["ProblemFileError", "check_document", "KINDS", "MAX_EVADERS", "TABLES", "DRIVER_TERMS"]
+
+MAX_EVADERS = 1000
+KINDS = ("guidance", "stabilization", "waypoints", "simulation", "feedback")
+
+DEFAULT_KERNELS = "ko-zuazua-2020"
+DEFAULT_FRICTION = 2.0
+DEFAULT_PURSUIT = [0.0, 1.0]
+DEFAULT_CIRCUMVENTION = [-5.0, 5.0]
+DEFAULT_BOUNDS = [0.5, 30.0]
+DEFAULT_REACH_TOLERANCE = 0.05
+DEFAULT_METHOD = {"transcription": "collocation", "intervals": 100, "degree": 3, "scheme": "radau", "form": "second-order",
+                  "substeps": 4, "integrator": "rk4", "start_grading": "auto"}
+# A waypoints problem (objective.kind = "waypoints", no [schedule]): method.intervals counts per waypoint (phase).
+WAYPOINTS_METHOD = {"transcription": "multiple-shooting", "intervals": 30}
+DEFAULT_SOLVER = {"max_iter": 3000, "tol": 1e-8, "hessian": "exact", "derivatives": "structured", "parallel": 1, "jit": False}
+
+TABLES = ("model", "agents", "objective", "horizon", "controls", "warm_start", "method", "solver", "schedule")
+TOP_KEYS = ("name", "description", "figure") + TABLES
+MODEL_KEYS = ("kernels", "friction", "flocking")
+FRICTION_KEYS = ("drivers", "evaders")
+AGENT_KEYS = ("drivers", "evaders", "driver_velocities", "evader_velocities")
+UNIFORM_KEYS = ("uniform", "count", "seed")
+OBJECTIVE_KEYS = {
+    "guidance": ("kind", "target", "delta_running", "delta_time", "driver_terms", "reach_tolerance"),
+    "stabilization": ("kind", "target", "delta_running", "delta_state", "driver_terms", "reach_tolerance"),
+    "waypoints": ("kind", "waypoints", "delta_running", "delta_time", "reach_tolerance"),
+}
+HORIZON_KEYS = ("final_time", "bounds")
+CONTROL_KEYS = ("pursuit", "circumvention")
+WARM_START_KEYS = {
+    "constant": ("kind", "kappa_c", "final_time", "signs"),
+    "off-bang-off": ("kind", "t_on", "kappa_c", "t_off", "final_time"),
+    "piecewise": ("kind", "times", "kappa_p", "kappa_c"),
+    "feedback": ("kind", "gain", "release", "final_time"),
+    "solution": ("kind", "path"),
+    "barycenter": ("kind", "intervals", "kappa_c", "representatives"),
+    "none": ("kind",),
+}
+METHOD_KEYS = ("transcription", "intervals", "degree", "scheme", "form", "substeps", "integrator", "start_grading")
+SOLVER_KEYS = ("max_iter", "tol", "hessian", "derivatives", "parallel", "jit", "options")
+SCHEDULE_KEYS = {
+    "constant": ("kind", "final_time", "kappa_p", "kappa_c"),
+    "off-bang-off": ("kind", "final_time", "kappa_p", "kappa_c", "t_on", "t_off"),
+    "piecewise": ("kind", "final_time", "times", "kappa_p", "kappa_c"),
+    "feedback": ("kind", "final_time", "gain", "release"),
+}
+TRANSCRIPTIONS = ("collocation", "multiple-shooting")
+SCHEMES = ("radau", "legendre")
+FORMS = ("second-order", "first-order")
+HESSIANS = ("exact", "limited-memory")
+DERIVATIVES = ("structured", "casadi")
+INTEGRATORS = ("rk4", "cvodes")
+# Keys that people put in the wrong place: a hint instead of a bare refusal.
+_HINTS = {
+    "schedule.target": "the feedback law steers to objective.target; set it there",
+    "warm_start.target": "the target is objective.target",
+    "horizon.free": 'write horizon.final_time = "free"',
+    "objective.final_time": "the final time belongs to [horizon] (final_time, bounds)",
+    "objective.bounds": "bounds on t_f belong to [horizon]",
+    "model.drivers": "positions belong to [agents]",
+    "model.evaders": "positions belong to [agents]",
+}
+
+
+class ProblemFileError(ValueError):
+    """A problem file (or dict) is not valid; the message names the key and the fix.
+
+    Attributes
+    ----------
+    key : str or None
+        The offending key, dotted (``"objective.delta_time"``).
+    source : str or None
+        The file (or ``"<string>"``) it came from.
+    """
+
+    def __init__(self, message: str, key: str | None = None, source: str | None = None):
+        message = " ".join(str(message).split("\n"))
+        self.key, self.source, self.detail = key, source, message
+        super().__init__(message if not source else f"{source}: {message}")
+
+
+class _Invalid(Exception):
+    """Internal: raised by the checkers, turned into ProblemFileError with the source."""
+
+    def __init__(self, key, message):
+        super().__init__(message)
+        self.key, self.message = key, message
+
+
+def _fail(key, text, value=None, show=True):
+    raise _Invalid(key, f"{key} = {_show(value)} {text}" if show else f"{key} {text}")
+
+
+def _show(value) -> str:
+    try:
+        text = _value_text(value)
+    except Exception:  # noqa: BLE001 - only for messages
+        text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _type_name(value) -> str:
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, (int, float)):
+        return "a number"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, list):
+        return "an array"
+    if isinstance(value, dict):
+        return "a table"
+    return f"a {type(value).__name__}"
+
+
+# --------------------------------------------------------------------------- checkers of single values
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _num(v, key) -> float:
+    if not _is_number(v):
+        _fail(key, f"is {_type_name(v)}; give a number", v)
+    try:
+        x = float(v)
+    except OverflowError:
+        _fail(key, "is too large; give a finite number", v)
+    if not math.isfinite(x):
+        _fail(key, "is not finite; give a finite number", v)
+    return x
+
+
+def _nonneg(v, key, what="") -> float:
+    x = _num(v, key)
+    if x < 0:
+        _fail(key, f"is negative; give a number >= 0{what}", v)
+    return x
+
+
+def _positive(v, key, what="") -> float:
+    x = _num(v, key)
+    if x <= 0:
+        _fail(key, f"must be > 0{what}", v)
+    return x
+
+
+def _int(v, key, lo=None, hi=None) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        _fail(key, f"is {_type_name(v)}; give an integer", v)
+    if lo is not None and v < lo:
+        _fail(key, f"must be an integer >= {lo}" + ("" if hi is None else f" and <= {hi}"), v)
+    if hi is not None and v > hi:
+        _fail(key, f"must be an integer <= {hi}" + ("" if lo is None else f" and >= {lo}"), v)
+    return int(v)
+
+
+def _bool(v, key) -> bool:
+    if not isinstance(v, bool):
+        _fail(key, f"is {_type_name(v)}; give true or false", v)
+    return v
+
+
+def _str(v, key, empty=False) -> str:
+    if not isinstance(v, str):
+        _fail(key, f"is {_type_name(v)}; give a string", v)
+    try:
+        v.encode("utf-8")
+    except UnicodeEncodeError:
+        _fail(key, "is not valid text (lone surrogate); give plain text", None, show=False)
+    if not empty and not v.strip():
+        _fail(key, "is empty; give a non-empty string", v)
+    return v
+
+
+def _choice(v, key, choices, aliases=None) -> str:
+    if not isinstance(v, str):
+        _fail(key, f"is {_type_name(v)}; give one of " + ", ".join(f'"{c}"' for c in choices), v)
+    aliases = aliases or {}
+    if v in aliases:
+        return aliases[v]
+    if v in choices:
+        return v
+    close = difflib.get_close_matches(v, list(choices) + list(aliases), n=1, cutoff=0.5)
+    hint = f'did you mean "{aliases.get(close[0], close[0])}"? ' if close else ""
+    _fail(key, f"is unknown; {hint}use one of " + ", ".join(f'"{c}"' for c in choices), v)
+
+
+def _list(v, key, what) -> list:
+    if not isinstance(v, list):
+        _fail(key, f"is {_type_name(v)}; give {what}", v)
+    return v
+
+
+def _point(v, key) -> list[float]:
+    if not isinstance(v, list) or len(v) != 2:
+        _fail(key, "is not a point; give a pair [x, y]", v)
+    return [_num(v[0], f"{key}[0]"), _num(v[1], f"{key}[1]")]
+
+
+def _points(v, key, what, count=None) -> list[list[float]]:
+    _list(v, key, f"an array of [x, y] pairs ({what})")
+    if not v:
+        _fail(key, f"is empty; give at least one [x, y] ({what})", v)
+    if len(v) == 2 and all(_is_number(x) for x in v):
+        _fail(key, f"is a single pair; write an array of pairs: [{_show(v)}]", v)
+    pts = [_point(p, f"{key}[{i}]") for i, p in enumerate(v)]
+    if count is not None and len(pts) != count:
+        _fail(key, f"has {len(pts)} pairs; give {count} ({what})", v)
+    return pts
+
+
+def _interval(v, key, strict=False, what="[lower, upper]") -> list[float]:
+    if not isinstance(v, list) or len(v) != 2:
+        _fail(key, f"is not an interval; give {what}", v)
+    lo, hi = _num(v[0], f"{key}[0]"), _num(v[1], f"{key}[1]")
+    if lo > hi:
+        _fail(key, f"is inverted; give {what} with lower <= upper", v)
+    if strict and lo == hi:
+        _fail(key, f"is empty; give {what} with lower < upper", v)
+    return [lo, hi]
+
+
+def _per_agent(v, key, count, what, check=_num):
+    """One number, or a list of ``count`` numbers (one per driver/evader)."""
+    if isinstance(v, list):
+        if len(v) != count:
+            _fail(key, f"has {len(v)} values; give one number or {count} (one per {what})", v)
+        return [check(x, f"{key}[{i}]") for i, x in enumerate(v)]
+    return check(v, key)
+
+
+def _times(v, key) -> list[float]:
+    _list(v, key, "an array [0, t1, ..., tK] of increasing times")
+    if len(v) < 2:
+        _fail(key, "needs at least two values [0, t1]", v)
+    t = [_num(x, f"{key}[{i}]") for i, x in enumerate(v)]
+    if t[0] != 0:
+        _fail(key, "must start at 0", v)
+    for i in range(1, len(t)):
+        if t[i] <= t[i - 1]:
+            _fail(key, f"must be strictly increasing ({key}[{i}] = {t[i]!r} is not after {t[i - 1]!r})", v)
+    return t
+
+
+def _rows(v, key, n_drivers, k):
+    """``[K values]`` (all drivers alike) or ``[[K values] per driver]``."""
+    _list(v, key, f"[[{k} values] per driver]")
+    if v and all(isinstance(r, list) for r in v):
+        if len(v) != n_drivers:
+            _fail(key, f"has {len(v)} rows; give one row of {k} values per driver ({n_drivers})", v)
+        rows = []
+        for j, r in enumerate(v):
+            if len(r) != k:
+                _fail(f"{key}[{j}]", f"has {len(r)} values; give {k} (one per interval of times)", r)
+            rows.append([_num(x, f"{key}[{j}][{i}]") for i, x in enumerate(r)])
+        return rows
+    if len(v) != k:
+        _fail(key, f"has {len(v)} values; give {k} (one per interval of times), or one row of {k} per driver", v)
+    return [_num(x, f"{key}[{i}]") for i, x in enumerate(v)]
+
+
+def _release(v, key) -> list[float]:
+    if not isinstance(v, list) or len(v) != 2:
+        _fail(key, "is not a pair; give [upper, lower] thresholds on the herd radius", v)
+    upper, lower = _num(v[0], f"{key}[0]"), _num(v[1], f"{key}[1]")
+    if not 0 < lower < upper:
+        _fail(key, "must be [upper, lower] with 0 < lower < upper (release above upper, resume below lower)", v)
+    return [upper, lower]
+
+
+# --------------------------------------------------------------------------- checkers of tables
+
+
+def _check_keys(table: dict, path: str, allowed, kind=None, by_kind=None):
+    for k in table:
+        if not isinstance(k, str):
+            raise _Invalid(path, f"{path or 'the file'} has a non-string key {k!r}")
+        if k in allowed:
+            continue
+        full = f"{path}.{k}" if path else k
+        if full in _HINTS:
+            raise _Invalid(full, f"unknown key {full}: {_HINTS[full]}")
+        if by_kind:
+            owners = [kd for kd, keys in by_kind.items() if k in keys]
+            if owners:
+                kinds = " or ".join(f'"{o}"' for o in owners)
+                raise _Invalid(full, f'{full} is not a key of {path}.kind = "{kind}"; it belongs to kind {kinds} (remove it or change {path}.kind)')
+        close = difflib.get_close_matches(k, list(allowed), n=1, cutoff=0.6)
+        where = f"{path}." if path else ""
+        if close:
+            raise _Invalid(full, f"unknown key {full}; did you mean {where}{close[0]}?")
+        raise _Invalid(full, f"unknown key {full}; {'[' + path + ']' if path else 'the top level'} accepts " + ", ".join(allowed))
+
+
+def _table(data: dict, key: str, required=False):
+    if key not in data:
+        if required:
+            raise _Invalid(key, f"[{key}] is missing; add the table (see the problem-file reference)")
+        return None
+    v = data[key]
+    if not isinstance(v, dict):
+        _fail(key, f"is {_type_name(v)}; [{key}] must be a table", v)
+    return v
+
+
+def _required(table, key, path, fix):
+    if key not in table:
+        raise _Invalid(f"{path}.{key}", f"{path}.{key} is missing; {fix}")
+    return table[key]
+
+
+def _uniform_herd(spec: dict) -> np.ndarray:
+    (xlo, xhi), (ylo, yhi) = spec["uniform"]
+    u = np.random.default_rng(spec["seed"]).uniform(size=(spec["count"], 2))
+    return np.column_stack([xlo + (xhi - xlo) * u[:, 0], ylo + (yhi - ylo) * u[:, 1]])
+
+
+def _check_agents(raw) -> dict:
+    _check_keys(raw, "agents", AGENT_KEYS)
+    out = {}
+    drivers = _required(raw, "drivers", "agents", "give the drivers' positions, e.g. drivers = [[-3.0, 0.0]]")
+    if isinstance(drivers, list) and not drivers:
+        _fail("agents.drivers", "is empty: give at least one driver [x, y]", drivers)
+    out["drivers"] = _points(drivers, "agents.drivers", "one per driver")
+    evaders = _required(raw, "evaders", "agents", "give the evaders' positions, e.g. evaders = [[0.0, 0.0]]")
+    if isinstance(evaders, dict):
+        _check_keys(evaders, "agents.evaders", UNIFORM_KEYS)
+        box = _required(evaders, "uniform", "agents.evaders", "give uniform = [[xlo, xhi], [ylo, yhi]]")
+        if not isinstance(box, list) or len(box) != 2:
+            _fail("agents.evaders.uniform", "is not a box; give [[xlo, xhi], [ylo, yhi]]", box)
+        box = [_interval(box[0], "agents.evaders.uniform[0]", strict=True, what="[xlo, xhi]"),
+               _interval(box[1], "agents.evaders.uniform[1]", strict=True, what="[ylo, yhi]")]
+        count = _int(_required(evaders, "count", "agents.evaders", "give count = 16 (the number of evaders)"), "agents.evaders.count", 1, MAX_EVADERS)
+        seed = _int(evaders.get("seed", 0), "agents.evaders.seed", 0)
+        out["evaders"] = {"uniform": box, "count": count, "seed": seed}
+        n_evaders = count
+    else:
+        if isinstance(evaders, list) and not evaders:
+            _fail("agents.evaders", "is empty: give at least one evader [x, y]", evaders)
+        out["evaders"] = _points(evaders, "agents.evaders", "one per evader, or { uniform = ..., count = ..., seed = ... }")
+        n_evaders = len(out["evaders"])
+    if "driver_velocities" in raw:
+        out["driver_velocities"] = _points(raw["driver_velocities"], "agents.driver_velocities", f"one per driver: {len(out['drivers'])}", len(out["drivers"]))
+    if "evader_velocities" in raw:
+        out["evader_velocities"] = _points(raw["evader_velocities"], "agents.evader_velocities", f"one per evader: {n_evaders}", n_evaders)
+    return out
+
+
+def _evader_positions(agents: dict) -> np.ndarray:
+    ev = agents["evaders"]
+    return _uniform_herd(ev) if isinstance(ev, dict) else np.asarray(ev, dtype=float)
+
+
+def _check_positions(agents: dict, flocking: bool):
+    dp = np.asarray(agents["drivers"], dtype=float)
+    ep = _evader_positions(agents)
+    gaps = np.linalg.norm(dp[:, None, :] - ep[None, :, :], axis=-1)
+    j, i = np.unravel_index(np.argmin(gaps), gaps.shape)
+    if gaps[j, i] < 1e-9:
+        raise _Invalid("agents.drivers", f"agents.drivers[{j}] = {_show(dp[j].tolist())} is on evader {i + 1}: f_e is singular at distance 0; move the driver or the evader")
+    if len(dp) > 1:
+        dd = np.linalg.norm(dp[:, None] - dp[None, :], axis=-1) + np.eye(len(dp))
+        a, b = np.unravel_index(np.argmin(dd), dd.shape)
+        if dd[a, b] < 1e-9:
+            raise _Invalid("agents.drivers", f"agents.drivers[{min(a, b)}] and agents.drivers[{max(a, b)}] coincide: psi_d is singular at distance 0; move one of them")
+    if len(ep) > 1 and flocking:
+        # Sorting by x makes coincident evaders neighbours only in x; check all pairs (N <= MAX_EVADERS).
+        ee = np.linalg.norm(ep[:, None] - ep[None, :], axis=-1) + np.eye(len(ep))
+        a, b = np.unravel_index(np.argmin(ee), ee.shape)
+        if ee[a, b] < 1e-9:
+            raise _Invalid("agents.evaders", f"agents.evaders: evaders {min(a, b) + 1} and {max(a, b) + 1} coincide: psi_e is singular at distance 0; move one of them (or set model.flocking = false)")
+
+
+def _check_model(raw, n_drivers, n_evaders) -> dict:
+    raw = {} if raw is None else raw
+    _check_keys(raw, "model", MODEL_KEYS)
+    from models import KERNEL_SETS
+
+    out = {"kernels": _choice(raw.get("kernels", DEFAULT_KERNELS), "model.kernels", tuple(KERNEL_SETS))}
+    friction = raw.get("friction", DEFAULT_FRICTION)
+    fr = lambda v, k: _nonneg(v, k, " (friction is a damping coefficient)")  # noqa: E731
+    if isinstance(friction, dict):
+        _check_keys(friction, "model.friction", FRICTION_KEYS)
+        out["friction"] = {
+            "drivers": _per_agent(friction.get("drivers", DEFAULT_FRICTION), "model.friction.drivers", n_drivers, "driver", fr),
+            "evaders": _per_agent(friction.get("evaders", DEFAULT_FRICTION), "model.friction.evaders", n_evaders, "evader", fr),
+        }
+    elif isinstance(friction, list):
+        _fail("model.friction", "is an array; give one number, or a table [model.friction] with drivers = ... and evaders = ...", friction)
+    else:
+        out["friction"] = fr(friction, "model.friction")
+    out["flocking"] = _bool(raw.get("flocking", True), "model.flocking")
+    return out
+
+
+def _check_controls(raw) -> dict:
+    raw = {} if raw is None else raw
+    _check_keys(raw, "controls", CONTROL_KEYS)
+    return {
+        "pursuit": _interval(raw.get("pursuit", list(DEFAULT_PURSUIT)), "controls.pursuit", what="[lower, upper] on kappa_p"),
+        "circumvention": _interval(raw.get("circumvention", list(DEFAULT_CIRCUMVENTION)), "controls.circumvention", what="[lower, upper] on kappa_c"),
+    }
+
+
+def _check_objective(raw) -> dict:
+    kind = _choice(raw.get("kind", "guidance"), "objective.kind", tuple(OBJECTIVE_KEYS), {"stabilisation": "stabilization"})
+    _check_keys(raw, "objective", OBJECTIVE_KEYS[kind], kind, OBJECTIVE_KEYS)
+    out = {"kind": kind}
+    if kind == "waypoints":
+        out["waypoints"] = _points(_required(raw, "waypoints", "objective", "give waypoints = [[x1, y1], [x2, y2], ...]"), "objective.waypoints", "the points to pass, in order")
+    else:
+        out["target"] = _point(_required(raw, "target", "objective", "give target = [x, y]"), "objective.target")
+    weight = " (a weight of the cost)"
+    if kind in ("guidance", "waypoints"):
+        out["delta_running"] = _nonneg(raw.get("delta_running", 0.001), "objective.delta_running", weight)
+        out["delta_time"] = _nonneg(raw.get("delta_time", 0.01), "objective.delta_time", weight)
+    else:
+        out["delta_running"] = _nonneg(raw.get("delta_running", 0.1), "objective.delta_running", weight)
+        out["delta_state"] = _nonneg(raw.get("delta_state", 0.1), "objective.delta_state", weight)
+    if kind != "waypoints":
+        out["driver_terms"] = _choice(raw.get("driver_terms", "mean"), "objective.driver_terms", DRIVER_TERMS)
+    out["reach_tolerance"] = _positive(raw.get("reach_tolerance", DEFAULT_REACH_TOLERANCE), "objective.reach_tolerance", " (a distance)")
+    return out
+
+
+def _check_horizon(raw, objective) -> dict | None:
+    stab = objective is not None and objective["kind"] == "stabilization"
+    if raw is None:
+        if stab:
+            raise _Invalid("horizon.final_time", "horizon.final_time is missing: stabilization has a fixed horizon; add [horizon] final_time = 40.0")
+        return None
+    _check_keys(raw, "horizon", HORIZON_KEYS)
+    tf = raw.get("final_time", "free")
+    if isinstance(tf, str):
+        if tf != "free":
+            _fail("horizon.final_time", 'is not a time; give "free" or a number > 0', tf)
+    else:
+        tf = _positive(tf, "horizon.final_time", ' (or "free")')
+    if stab and tf == "free":
+        _fail("horizon.final_time", "cannot be free for stabilization (a fixed horizon); give a number, e.g. 40.0", tf)
+    out = {"final_time": tf}
+    # A fixed horizon has no use for bounds: stored only when given.
+    if tf == "free" or "bounds" in raw:
+        bounds = _interval(raw.get("bounds", list(DEFAULT_BOUNDS)), "horizon.bounds", what="[lower, upper] on t_f")
+        if bounds[0] <= 0:
+            _fail("horizon.bounds", "must have a lower bound > 0 (t_f = 0 is degenerate)", raw.get("bounds"))
+        out["bounds"] = bounds
+    return out
+
+
+def _free_bounds(horizon, objective):
+    """``(lo, hi)`` when t_f is free, else None."""
+    if objective is None or objective["kind"] == "stabilization":
+        return None
+    h = horizon or {"final_time": "free", "bounds": list(DEFAULT_BOUNDS)}
+    return tuple(h["bounds"]) if h["final_time"] == "free" else None
+
+
+def _check_in_bounds(t, key, bounds):
+    if bounds is not None and not bounds[0] <= t <= bounds[1]:
+        raise _Invalid(key, f"{key} = {_show(t)} is outside horizon.bounds = {_show(list(bounds))}; widen the bounds or change {key}")
+
+
+def _stability_warning(key, kappa_c, model, controls, warnings):
+    from models import KERNEL_SETS
+
+    fr = model["friction"]
+    values = [fr] if not isinstance(fr, dict) else [v for part in fr.values() for v in (part if isinstance(part, list) else [part])]
+    nu = min(values)
+    kp = controls["pursuit"][1]
+    gamma = KERNEL_SETS[model["kernels"]].gamma_m
+    bound = nu * math.sqrt(max(kp, 0.0) * gamma)
+    kc = max(abs(v) for v in (kappa_c if isinstance(kappa_c, list) else [kappa_c]))
+    if kc >= bound:
+        warnings.append(
+            f"{key} = {_show(kappa_c)} is at or above the stability bound nu*sqrt(kappa_p*gamma_m) = {bound:.4g} "
+            f"(nu = {nu:g}, kappa_p = {kp:g}, gamma_m = {gamma:g}): a constant control this strong does not settle "
+            "into a rotation (Theorem 2.1), so the warm start may be poor"
+        )
+
+
+def _check_warm_start(raw, n_drivers, n_evaders, bounds, model, controls, warnings) -> dict:
+    kind = _choice(raw.get("kind", "constant"), "warm_start.kind", tuple(WARM_START_KEYS))
+    _check_keys(raw, "warm_start", WARM_START_KEYS[kind], kind, WARM_START_KEYS)
+    out = {"kind": kind}
+    if kind == "constant":
+        if "kappa_c" in raw:
+            out["kappa_c"] = _per_agent(raw["kappa_c"], "warm_start.kappa_c", n_drivers, "driver")
+            _stability_warning("warm_start.kappa_c", out["kappa_c"], model, controls, warnings)
+        if "final_time" in raw:
+            out["final_time"] = _positive(raw["final_time"], "warm_start.final_time")
+            _check_in_bounds(out["final_time"], "warm_start.final_time", bounds)
+        if "signs" in raw:
+            if "kappa_c" in raw:
+                raise _Invalid("warm_start.signs", "warm_start.signs multiply a fitted kappa_c; remove kappa_c (or signs)")
+            signs = _list(raw["signs"], "warm_start.signs", f"[{n_drivers} values of +1 or -1] (one per driver)")
+            if len(signs) != n_drivers:
+                _fail("warm_start.signs", f"has {len(signs)} values; give {n_drivers} (+1 or -1, one per driver)", raw["signs"])
+            if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and x in (1, -1) for x in signs):
+                _fail("warm_start.signs", "must each be +1 or -1 (one per driver)", raw["signs"])
+            out["signs"] = [int(x) for x in signs]
+    elif kind == "off-bang-off":
+        out["t_on"] = _nonneg(raw.get("t_on", 2.0), "warm_start.t_on")
+        out["kappa_c"] = _num(raw.get("kappa_c", 1.0), "warm_start.kappa_c")
+        _stability_warning("warm_start.kappa_c", out["kappa_c"], model, controls, warnings)
+        if bounds is not None and out["t_on"] >= bounds[1]:
+            _fail("warm_start.t_on", f"is not before the largest final time horizon.bounds[1] = {bounds[1]!r}; lower t_on or widen the bounds", out["t_on"])
+        if "t_off" in raw:
+            out["t_off"] = _num(raw["t_off"], "warm_start.t_off")
+            if out["t_off"] < out["t_on"]:
+                _fail("warm_start.t_off", f"is before warm_start.t_on = {out['t_on']!r}; give t_on <= t_off", out["t_off"])
+        if "final_time" in raw:
+            out["final_time"] = _positive(raw["final_time"], "warm_start.final_time")
+            if out["final_time"] < out.get("t_off", out["t_on"]):
+                _fail("warm_start.final_time", "is before the switching times; give t_on <= t_off <= final_time", out["final_time"])
+            _check_in_bounds(out["final_time"], "warm_start.final_time", bounds)
+    elif kind == "piecewise":
+        fix = "give times, kappa_p and kappa_c (value k holds on [times[k], times[k+1]))"
+        out["times"] = _times(_required(raw, "times", "warm_start", fix), "warm_start.times")
+        k = len(out["times"]) - 1
+        out["kappa_p"] = _rows(_required(raw, "kappa_p", "warm_start", fix), "warm_start.kappa_p", n_drivers, k)
+        out["kappa_c"] = _rows(_required(raw, "kappa_c", "warm_start", fix), "warm_start.kappa_c", n_drivers, k)
+        if bounds is not None and not bounds[0] <= out["times"][-1] <= bounds[1]:
+            raise _Invalid("warm_start.times", f"warm_start.times ends at {out['times'][-1]!r} (the final time), outside horizon.bounds = {_show(list(bounds))}; widen the bounds or change the times")
+    elif kind == "feedback":
+        out["gain"] = _nonneg(raw.get("gain", 3.0), "warm_start.gain")
+        if "release" in raw:
+            out["release"] = _release(raw["release"], "warm_start.release")
+        if "final_time" in raw:
+            out["final_time"] = _positive(raw["final_time"], "warm_start.final_time")
+            _check_in_bounds(out["final_time"], "warm_start.final_time", bounds)
+    elif kind == "solution":
+        out["path"] = _str(_required(raw, "path", "warm_start", 'give path = "results/fig7/trajectory.csv"'), "warm_start.path")
+    elif kind == "barycenter":
+        out["intervals"] = _int(raw.get("intervals", 25), "warm_start.intervals", 1)
+        out["kappa_c"] = _num(raw.get("kappa_c", 0.0), "warm_start.kappa_c")
+        _stability_warning("warm_start.kappa_c", out["kappa_c"], model, controls, warnings)
+        if "representatives" in raw:
+            n = _int(raw["representatives"], "warm_start.representatives", 1)
+            if n > 1 and n >= n_evaders:
+                raise _Invalid("warm_start.representatives", f"warm_start.representatives = {n} is not fewer than the herd's {n_evaders} evaders; "
+                               f"give fewer (1 is the barycenter)")
+            out["representatives"] = n
+    return out
+
+
+def _check_method(raw, waypoints: bool = False) -> dict:
+    """``[method]`` with its defaults; ``waypoints``: those of a waypoints problem (:data:`WAYPOINTS_METHOD`)."""
+    raw = {} if raw is None else raw
+    _check_keys(raw, "method", METHOD_KEYS)
+    merged = dict(DEFAULT_METHOD) | (WAYPOINTS_METHOD if waypoints else {}) | raw
+    out = {
+        "transcription": _choice(merged["transcription"], "method.transcription", TRANSCRIPTIONS, {"multiple_shooting": "multiple-shooting", "direct-collocation": "collocation"}),
+        "intervals": _int(merged["intervals"], "method.intervals", 1),
+        "degree": _int(merged["degree"], "method.degree", 1, 9),
+        "scheme": _choice(merged["scheme"], "method.scheme", SCHEMES),
+        "form": _choice(merged["form"], "method.form", FORMS),
+        "substeps": _int(merged["substeps"], "method.substeps", 1),
+        "integrator": _choice(merged["integrator"], "method.integrator", INTEGRATORS),
+        "start_grading": _grading(merged["start_grading"]),
+    }
+    if waypoints:
+        # ocp.waypoints solves one multi-phase OCP by its own RK4 multiple shooting.
+        for key, only in (("transcription", "multiple-shooting"), ("integrator", "rk4")):
+            if out[key] != only:
+                _fail(f"method.{key}", f'is not for a waypoints problem: it is solved by multiple shooting with RK4 steps '
+                      f'(method.intervals per waypoint, method.substeps per interval); write "{only}" or leave it out', out[key])
+    return out
+
+
+def _grading(value):
+    if value == "auto":
+        return value
+    if isinstance(value, str):
+        _fail("method.start_grading", 'is a string other than "auto"; give "auto" or an integer 0..30 (halvings of the first interval)', value)
+    return _int(value, "method.start_grading", 0, 30)
+
+
+def _check_solver(raw) -> dict:
+    raw = {} if raw is None else raw
+    _check_keys(raw, "solver", SOLVER_KEYS)
+    out = {
+        "max_iter": _int(raw.get("max_iter", DEFAULT_SOLVER["max_iter"]), "solver.max_iter", 0),
+        "tol": _positive(raw.get("tol", DEFAULT_SOLVER["tol"]), "solver.tol"),
+        "hessian": _choice(raw.get("hessian", DEFAULT_SOLVER["hessian"]), "solver.hessian", HESSIANS),
+        "derivatives": _choice(raw.get("derivatives", DEFAULT_SOLVER["derivatives"]), "solver.derivatives", DERIVATIVES),
+        "parallel": _int(raw.get("parallel", DEFAULT_SOLVER["parallel"]), "solver.parallel", 1),
+        "jit": _bool(raw.get("jit", DEFAULT_SOLVER["jit"]), "solver.jit"),
+    }
+    options = raw.get("options", {})
+    if not isinstance(options, dict):
+        _fail("solver.options", "is not a table; give options = { name = value, ... } (IPOPT options)", options)
+    opts = {}
+    for name, value in options.items():
+        key = f"solver.options.{name}"
+        _str(name, "solver.options (a name)")
+        if isinstance(value, (bool, str)):
+            opts[name] = _str(value, key, empty=True) if isinstance(value, str) else value
+        elif isinstance(value, int):
+            opts[name] = int(value)
+        elif isinstance(value, float):
+            opts[name] = _num(value, key)
+        else:
+            _fail(key, f"is {_type_name(value)}; an IPOPT option is a string, an integer, a number or a boolean", value)
+    out["options"] = opts
+    return out
+
+
+def _check_schedule(raw, n_drivers, objective) -> dict:
+    kind = _choice(_required(raw, "kind", "schedule", "give kind = " + ", ".join(f'"{k}"' for k in SCHEDULE_KEYS)), "schedule.kind", tuple(SCHEDULE_KEYS))
+    _check_keys(raw, "schedule", SCHEDULE_KEYS[kind], kind, SCHEDULE_KEYS)
+    out = {"kind": kind}
+    if kind != "piecewise":
+        out["final_time"] = _positive(_required(raw, "final_time", "schedule", "give final_time = 15.0 (how long to simulate)"), "schedule.final_time")
+    if kind == "constant":
+        out["kappa_p"] = _per_agent(raw.get("kappa_p", 1.0), "schedule.kappa_p", n_drivers, "driver")
+        out["kappa_c"] = _per_agent(raw.get("kappa_c", 0.0), "schedule.kappa_c", n_drivers, "driver")
+    elif kind == "off-bang-off":
+        out["kappa_p"] = _per_agent(raw.get("kappa_p", 1.0), "schedule.kappa_p", n_drivers, "driver")
+        out["kappa_c"] = _per_agent(raw.get("kappa_c", 1.0), "schedule.kappa_c", n_drivers, "driver")
+        out["t_on"] = _nonneg(raw.get("t_on", 2.0), "schedule.t_on")
+        out["t_off"] = _num(_required(raw, "t_off", "schedule", "give t_off (when kappa_c switches off)"), "schedule.t_off")
+        if out["t_off"] < out["t_on"]:
+            _fail("schedule.t_off", f"is before schedule.t_on = {out['t_on']!r}; give t_on <= t_off", out["t_off"])
+        if out["t_off"] > out["final_time"]:
+            _fail("schedule.t_off", f"is after schedule.final_time = {out['final_time']!r}; give t_off <= final_time", out["t_off"])
+    elif kind == "piecewise":
+        fix = "give times, kappa_p and kappa_c (value k holds on [times[k], times[k+1]))"
+        out["times"] = _times(_required(raw, "times", "schedule", fix), "schedule.times")
+        out["final_time"] = _positive(raw.get("final_time", out["times"][-1]), "schedule.final_time")
+        k = len(out["times"]) - 1
+        out["kappa_p"] = _rows(_required(raw, "kappa_p", "schedule", fix), "schedule.kappa_p", n_drivers, k)
+        out["kappa_c"] = _rows(_required(raw, "kappa_c", "schedule", fix), "schedule.kappa_c", n_drivers, k)
+    elif kind == "feedback":
+        out["gain"] = _nonneg(raw.get("gain", 3.0), "schedule.gain")
+        if "release" in raw:
+            out["release"] = _release(raw["release"], "schedule.release")
+        if objective is None or "target" not in objective:
+            raise _Invalid("schedule.kind", 'schedule.kind = "feedback" steers to objective.target: add [objective] with target = [x, y]')
+    return out
+
+
+# --------------------------------------------------------------------------- the document
+
+
+def check_document(data, source: str = "<dict>") -> dict:
+    """Check a whole document (nested dicts) and fill the defaults.
+
+    Returns the fields of a :class:`problems.spec.ProblemSpec`: ``name``, ``tables``
+    (table name -> validated dict, or None for an absent optional table),
+    ``description``, ``figure`` and ``warnings``.  Raises :class:`_Invalid`.
+    ``source`` names the file (its stem is the default name) or ``"<...>"``.
+    """
+    if not isinstance(data, dict):
+        raise _Invalid("", f"a problem file is a table of tables, not {_type_name(data)}")
+    _check_keys(data, "", TOP_KEYS)
+    if "name" in data:
+        name = _str(data["name"], "name")
+    elif source and not source.startswith("<"):
+        name = Path(source).stem
+    else:
+        raise _Invalid("name", 'name is missing; add name = "my-case" at the top')
+    if "/" in name or "\\" in name:
+        _fail("name", 'must not contain "/" or "\\" (it names an output folder)', name)
+    description = _str(data["description"], "description", empty=True) if "description" in data else None
+    figure = _str(data["figure"], "figure") if "figure" in data else None
+
+    agents = _check_agents(_table(data, "agents", required=True))
+    n_drivers = len(agents["drivers"])
+    n_evaders = agents["evaders"]["count"] if isinstance(agents["evaders"], dict) else len(agents["evaders"])
+    raw_objective, raw_schedule = _table(data, "objective"), _table(data, "schedule")
+    if raw_objective is None and raw_schedule is None:
+        raise _Invalid("objective", "objective and schedule are both missing: add [objective] (to optimise) or [schedule] (to simulate)")
+    model = _check_model(_table(data, "model"), n_drivers, n_evaders)
+    _check_positions(agents, model["flocking"])
+    controls = _check_controls(_table(data, "controls"))
+    objective = None if raw_objective is None else _check_objective(raw_objective)
+    raw_horizon, raw_warm = _table(data, "horizon"), _table(data, "warm_start")
+    if objective is None:
+        for key, raw in (("horizon", raw_horizon), ("warm_start", raw_warm)):
+            if raw is not None:
+                raise _Invalid(key, f"[{key}] needs an [objective] (it belongs to an optimisation); add [objective] or remove [{key}]")
+    horizon = _check_horizon(raw_horizon, objective)
+    warnings: list[str] = []
+    bounds = _free_bounds(horizon, objective)
+    warm = None if raw_warm is None else _check_warm_start(raw_warm, n_drivers, n_evaders, bounds, model, controls, warnings)
+    waypoints = objective is not None and objective["kind"] == "waypoints" and raw_schedule is None
+    method = _check_method(_table(data, "method"), waypoints)
+    solver = _check_solver(_table(data, "solver"))
+    schedule = None if raw_schedule is None else _check_schedule(raw_schedule, n_drivers, objective)
+    tables = {"model": model, "agents": agents, "objective": objective, "horizon": horizon, "controls": controls,
+              "warm_start": warm, "method": method, "solver": solver, "schedule": schedule}
+    return {"name": name, "tables": tables, "description": description, "figure": figure, "warnings": warnings}
+
+
+# --------------------------------------------------------------------------- TOML literals
+# Messages quote values as a file would write them; problems.tomlfile's writer uses the same functions.
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+_ESCAPES = {'"': '\\"', "\\": "\\\\", "\n": "\\n", "\t": "\\t", "\r": "\\r", "\b": "\\b", "\f": "\\f"}
+
+
+def _string_text(s: str) -> str:
+    out = []
+    for ch in s:
+        if ch in _ESCAPES:
+            out.append(_ESCAPES[ch])
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        elif 0xD800 <= ord(ch) <= 0xDFFF:
+            raise ValueError("a lone surrogate cannot be written to TOML")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _key_text(k) -> str:
+    k = str(k)
+    return k if _BARE_KEY.fullmatch(k) else _string_text(k)
+
+
+def _value_text(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)  # 'nan', 'inf', '-inf', '1e-08' are TOML floats too
+    if isinstance(v, np.generic):
+        return _value_text(v.item())
+    if isinstance(v, str):
+        return _string_text(v)
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_value_text(x) for x in list(v)) + "]"
+    if isinstance(v, dict):
+        if not v:
+            return "{}"
+        return "{ " + ", ".join(f"{_key_text(k)} = {_value_text(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
