@@ -1,6 +1,6 @@
 """The guidance-by-repulsion model: kernels, symbolic dynamics, schedules, simulation and analysis."""
 
-from .herding import HerdingModel, StateLayout
+from .herding import MIN_START_DISTANCE, HerdingModel, StartConflict, StateLayout, start_conflict
 from .kernels import ESCOBEDO_2016, KERNEL_SETS, KO_ZUAZUA_2020, KernelSet, kernel_set
 from .schedules import ConstantSchedule, FeedbackSchedule, OffBangOffSchedule, PiecewiseSchedule, Schedule, Segment
 from .feedback import FeedbackLaw, HerdingFeedback, herd_radius
@@ -9,7 +9,7 @@ from .analysis import CircumventionOrbit, analyze, circumvention_orbit, circumve
 from .trajectory import Trajectory, csv_header, final_error, miss, read_trajectory_csv, write_trajectory_csv
 
 __all__ = [
-    "HerdingModel", "StateLayout", "KernelSet", "KERNEL_SETS", "KO_ZUAZUA_2020", "ESCOBEDO_2016", "kernel_set",
+    "HerdingModel", "StateLayout", "StartConflict", "start_conflict", "MIN_START_DISTANCE", "KernelSet", "KERNEL_SETS", "KO_ZUAZUA_2020", "ESCOBEDO_2016", "kernel_set",
     "Schedule", "Segment", "ConstantSchedule", "OffBangOffSchedule", "PiecewiseSchedule", "FeedbackSchedule",
     "FeedbackLaw", "HerdingFeedback", "herd_radius",
     "simulate", "simulate_intervals", "advance", "Simulator", "SimulationError",

@@ -176,35 +176,6 @@ def _evaders_at(traj, t_star) -> np.ndarray:
     return _hermite(p[0], p[1], v[0], v[1], h, float(np.clip(t_star - t[k], 0.0, h)))
 
 
-def _running_at(traj, t_star) -> float:
-    """(1/M) sum_j int_0^t* kappa_c_j^2 dt from the exact cumulative integral at the rows.
-
-    Between two rows: linear where the row's control was held (piecewise-constant
-    controls, recognised by the cumulative integral growing exactly at the row's
-    rate), otherwise (a feedback: the rows hold the control at t_k) the cubic
-    Hermite interpolant of the cumulative integral with the integrand at both
-    rows as its slopes.
-    """
-    t = traj.times
-    M = traj.model.n_drivers
-    rate = np.sum(traj.kappa_c**2, axis=1) / M
-    if traj.running_integral is None:
-        q = np.concatenate([[0.0], np.cumsum(np.diff(t) * rate[:-1])])
-    else:
-        q = np.asarray(traj.running_integral, float)
-    if t_star >= t[-1]:
-        return float(q[-1])
-    k = int(np.clip(np.searchsorted(t, t_star, side="right") - 1, 0, len(t) - 2))
-    h = t[k + 1] - t[k]
-    s = t_star - t[k]
-    if h <= 0:
-        return float(q[k])
-    dq = q[k + 1] - q[k]
-    if abs(dq - rate[k] * h) <= 1e-9 * max(abs(dq), 1e-300):
-        return float(q[k] + rate[k] * s)
-    return float(_hermite(q[k], q[k + 1], rate[k], rate[k + 1], h, s))
-
-
 def _release_count(traj, until=np.inf) -> int:
     """Number of times the drivers enter release: events into mode 1, plus a release from t = 0."""
     n = sum(1 for t, mode in traj.events if mode == 1 and t <= until)
@@ -266,7 +237,7 @@ def feedback_report(traj, target, reach_tolerance: float = 0.05, radius_threshol
         "distance": float(dist),
         "reached": bool(dist <= reach_tolerance),
         "first_pass": approach["first_pass"],
-        "running": _running_at(traj, t_star),
+        "running": traj.running_cost(until=t_star),
         "evaders_at_closest": evaders.tolist(),
         "evader_miss": float(np.max(np.linalg.norm(evaders - target, axis=1))),
         "max_abs_kappa_c": float(np.max(np.abs(traj.kappa_c[upto]))),

@@ -168,16 +168,33 @@ class Trajectory:
         idx = np.clip(np.searchsorted(self.times, times, side="right") - 1, 0, len(self.times) - 1)
         return Trajectory(times, states, self.kappa_p[idx], self.kappa_c[idx], self.model)
 
-    def running_cost(self) -> float:
-        """(1/M) sum_j int kappa_c_j^2 dt, the paper's "running cost".
+    def running_cost(self, until: float | None = None) -> float:
+        """(1/M) sum_j int kappa_c_j^2 dt over the run (or up to ``until``), the paper's "running cost".
 
-        Exact (integrated alongside the state) for simulated trajectories, feedback
-        included; otherwise from the piecewise-constant control rows.
+        Exact at the rows (integrated alongside the state) for simulated trajectories, feedback
+        included; otherwise from the piecewise-constant control rows.  Between two rows: linear
+        where the row's control was held (recognised by the cumulative integral growing exactly
+        at the row's rate), otherwise (a feedback: the rows hold the control at t_k) the cubic
+        Hermite interpolant of the cumulative integral with the integrand at both rows as slopes.
         """
-        if self.running_integral is not None:
-            return float(self.running_integral[-1])
-        dt = np.diff(self.times)
-        return float(np.sum(dt[:, None] * self.kappa_c[:-1] ** 2) / self.model.n_drivers)
+        if until is None or until >= self.times[-1]:
+            if self.running_integral is not None:
+                return float(self.running_integral[-1])
+            return float(np.sum(np.diff(self.times)[:, None] * self.kappa_c[:-1] ** 2) / self.model.n_drivers)
+        t = np.asarray(self.times, float)
+        rate = np.sum(self.kappa_c**2, axis=1) / self.model.n_drivers
+        if self.running_integral is None:
+            q = np.concatenate([[0.0], np.cumsum(np.diff(t) * rate[:-1])])
+        else:
+            q = np.asarray(self.running_integral, float)
+        k = int(np.clip(np.searchsorted(t, until, side="right") - 1, 0, len(t) - 2))
+        h, s = t[k + 1] - t[k], until - t[k]
+        if h <= 0:
+            return float(q[k])
+        dq = q[k + 1] - q[k]
+        if abs(dq - rate[k] * h) <= 1e-9 * max(abs(dq), 1e-300):
+            return float(q[k] + rate[k] * s)
+        return float(_hermite(q[k], q[k + 1], rate[k], rate[k + 1], h, s))
 
     def write_csv(self, path) -> None:
         write_trajectory_csv(path, self.layout, self.times, self.states, self.kappa_p, self.kappa_c)

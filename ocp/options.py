@@ -155,38 +155,39 @@ def check_ipopt_options(options: dict) -> None:
               else isinstance(value, str))
         if not ok:
             raise IpoptOptionError(key, f"{key} = {value!r}: IPOPT's {name} is {wanted} ({kind}); give {wanted}")
-        refused, printed = _try_options({name: value})
-        if refused:
-            detail = _valid_values(printed)
+        if _try_options({name: value}) is not None:
+            detail = _valid_values(_ipopt_printout({name: value}))
             raise IpoptOptionError(key, f"{key} = {value!r} is refused by IPOPT{': ' + detail if detail else ''}")
 
 
-def _try_options(ipopt: dict) -> tuple[str | None, str]:
-    """Build a one-variable IPOPT solver with these options: ``(casadi's error or None, what IPOPT printed)``."""
-    import os
-    import sys
-    import tempfile
-
+def _try_options(ipopt: dict) -> str | None:
+    """Build a one-variable IPOPT solver with these options: casadi's error, or None when IPOPT takes them."""
     import casadi as ca
 
     x = ca.MX.sym("x")
-    opts = {f"ipopt.{k}": v for k, v in ipopt.items()} | {"ipopt.sb": "yes", "print_time": False}
-    opts.setdefault("ipopt.print_level", 0)
-    error = None
-    with tempfile.TemporaryFile() as tmp:
-        sys.stdout.flush()
-        saved = os.dup(1)
-        os.dup2(tmp.fileno(), 1)  # IPOPT prints its complaint on the C library's stdout
-        try:
-            ca.nlpsol("gbr_option_check", "ipopt", {"x": x, "f": x**2}, opts)
-        except RuntimeError as exc:
-            error = str(exc)
-        finally:
-            os.dup2(saved, 1)
-            os.close(saved)
-        tmp.seek(0)
-        printed = tmp.read().decode(errors="replace")
-    return error, printed
+    opts = {f"ipopt.{k}": v for k, v in ipopt.items()} | {"ipopt.sb": "yes", "ipopt.print_level": 0, "print_time": False}
+    try:
+        ca.nlpsol("gbr_option_check", "ipopt", {"x": x, "f": x**2}, opts)
+    except RuntimeError as exc:
+        return str(exc)
+    return None
+
+
+def _ipopt_printout(ipopt: dict) -> str:
+    """What IPOPT prints when a solver is built with these options (its complaints, its documentation).
+
+    In a child process: IPOPT prints on the C library's stdout, which this process may not own.
+    """
+    import subprocess
+    import sys
+
+    code = ("import casadi as ca\nx = ca.MX.sym('x')\n"
+            f"opts = {{'ipopt.' + k: v for k, v in {ipopt!r}.items()}}\nopts.setdefault('ipopt.print_level', 0)\n"
+            "try:\n    ca.nlpsol('gbr_option_check', 'ipopt', {'x': x, 'f': x**2}, opts)\nexcept RuntimeError:\n    pass\n")
+    try:
+        return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60).stdout
+    except (OSError, subprocess.SubprocessError):
+        return ""
 
 
 _TYPES: dict = {}
@@ -199,7 +200,7 @@ def _ipopt_type(name: str) -> str | None:
     (its type assertion names which), IPOPT prints a string option's documentation or takes it.
     """
     if name not in _TYPES:
-        error, _ = _try_options({name: "gbr-type-probe"})
+        error = _try_options({name: "gbr-type-probe"})
         if error is None:
             kind = "String"
         elif "No such IPOPT option" in error:
@@ -236,6 +237,6 @@ def _ipopt_option_names() -> list[str]:
     if not _NAMES:
         import re
 
-        _, printed = _try_options({"print_options_documentation": "yes", "print_advanced_options": "yes", "print_level": 5})
+        printed = _ipopt_printout({"print_options_documentation": "yes", "print_advanced_options": "yes", "print_level": 5})
         _NAMES.extend(sorted(set(re.findall(r"^([a-z][a-z0-9_]+)\s{2,}", printed, flags=re.M))))
     return _NAMES

@@ -1,4 +1,4 @@
-"""The paper's experiments (DESIGN.md section 2) as named problems.
+"""The paper's experiments as named problems (their set-ups and numbers: docs/model.md and results/README.md).
 
 Each named problem is a factory that returns a :class:`problems.spec.ProblemSpec`
 (validated exactly as a problem file is), reachable by a descriptive name
@@ -50,7 +50,7 @@ class UnknownProblemError(ProblemFileError):
     """No named problem has this name; the message lists close matches or the variants of a bare ``figN``."""
 
 
-# The paper's reported numbers (DESIGN.md section 2), keyed by figure alias, in
+# The paper's reported numbers, keyed by figure alias, in
 # the vocabulary of summary.json: final_time (t_f, the paper's "control time"),
 # running_unweighted ((1/M) sum int kappa_c^2 dt, the paper's "running cost"),
 # final_error ((1/N) sum_i |u_ei(t_f) - u_f|^2, the paper's "final position error": Figure 11's
@@ -96,8 +96,8 @@ def _guidance(target, delta_running, delta_time, bounds):
 
 
 def _stabilization(target, delta, final_time, herd=False, intervals=100):
-    # The settings of ocp.performance.recommended (IPOPT's theta_max_fact = 10 comes with every
-    # stabilisation solve, ocp.solve.problem_defaults): second-order Radau collocation (K = 100);
+    # The settings of ocp.solve.recommended (IPOPT's theta_max_fact = 10 comes with every
+    # stabilisation solve, ocp.tuning.problem_defaults): second-order Radau collocation (K = 100);
     # one evader starts from kappa_c = 0, a herd from its barycenter's solution.
     # The 60-s horizons of Figures 11 and 12 take K = 200 (h = 0.3): at K = 100 the largest local
     # error of an interval is 2e-3 on Figure 12, at K = 200 3.3e-4.
@@ -238,7 +238,7 @@ def _two_by_two(variant):
     d["warm_start"] = {"kind": "constant", "signs": [-1, 1]}
     # (The evaders merge, 1.0 apart -> a bounce at 0.06 -> 0.1, where the short-range repulsion
     # ~ 1/r^3 is singular: IPOPT's default theta_max_fact let it wander for > 1000 iterations; gbr's
-    # guidance default, ocp.solve.THETA_MAX_FACT, keeps it near the dynamics.)
+    # guidance default, ocp.tuning.THETA_MAX_FACT, keeps it near the dynamics.)
     return d
 
 

@@ -375,23 +375,22 @@ def _evader_positions(agents: dict) -> np.ndarray:
 
 
 def _check_positions(agents: dict, flocking: bool):
+    """The model's one start-position check (:func:`models.start_conflict`), its finding mapped onto the key."""
+    from models import MIN_START_DISTANCE, start_conflict
+
     dp = np.asarray(agents["drivers"], dtype=float)
     ep = _evader_positions(agents)
-    gaps = np.linalg.norm(dp[:, None, :] - ep[None, :, :], axis=-1)
-    j, i = np.unravel_index(np.argmin(gaps), gaps.shape)
-    if gaps[j, i] < 1e-9:
-        raise _Invalid("agents.drivers", f"agents.drivers[{j}] = {_show(dp[j].tolist())} is on evader {i + 1}: f_e is singular at distance 0; move the driver or the evader")
-    if len(dp) > 1:
-        dd = np.linalg.norm(dp[:, None] - dp[None, :], axis=-1) + np.eye(len(dp))
-        a, b = np.unravel_index(np.argmin(dd), dd.shape)
-        if dd[a, b] < 1e-9:
-            raise _Invalid("agents.drivers", f"agents.drivers[{min(a, b)}] and agents.drivers[{max(a, b)}] coincide: psi_d is singular at distance 0; move one of them")
-    if len(ep) > 1 and flocking:
-        # Sorting by x makes coincident evaders neighbours only in x; check all pairs (N <= MAX_EVADERS).
-        ee = np.linalg.norm(ep[:, None] - ep[None, :], axis=-1) + np.eye(len(ep))
-        a, b = np.unravel_index(np.argmin(ee), ee.shape)
-        if ee[a, b] < 1e-9:
-            raise _Invalid("agents.evaders", f"agents.evaders: evaders {min(a, b) + 1} and {max(a, b) + 1} coincide: psi_e is singular at distance 0; move one of them (or set model.flocking = false)")
+    c = start_conflict(dp, ep, flocking)
+    if c is None:
+        return
+    apart = f"closer than {MIN_START_DISTANCE:g} ({c.distance:.3g} apart)"
+    if c.agents == "driver-evader":
+        raise _Invalid("agents.drivers", f"agents.drivers[{c.first}] = {_show(dp[c.first].tolist())} is on evader {c.second + 1}: "
+                                         f"f_e is singular where they meet, {apart}; move the driver or the evader")
+    if c.agents == "drivers":
+        raise _Invalid("agents.drivers", f"agents.drivers[{c.first}] and agents.drivers[{c.second}] coincide: psi_d is singular, {apart}; move one of them")
+    raise _Invalid("agents.evaders", f"agents.evaders: evaders {c.first + 1} and {c.second + 1} coincide: psi_e is singular, {apart}; "
+                                     "move one of them (or set model.flocking = false)")
 
 
 def _check_model(raw, n_drivers, n_evaders) -> dict:
@@ -485,19 +484,19 @@ def _check_in_bounds(t, key, bounds):
 
 
 def _stability_warning(key, kappa_c, model, controls, warnings):
-    from models import KERNEL_SETS
+    from models import KERNEL_SETS, stability_bound
 
     fr = model["friction"]
     values = [fr] if not isinstance(fr, dict) else [v for part in fr.values() for v in (part if isinstance(part, list) else [part])]
     nu = min(values)
-    kp = controls["pursuit"][1]
-    gamma = KERNEL_SETS[model["kernels"]].gamma_m
-    bound = nu * math.sqrt(max(kp, 0.0) * gamma)
+    kp = max(controls["pursuit"][1], 0.0)
+    kernels = KERNEL_SETS[model["kernels"]]
+    bound = stability_bound(kernels, nu, kp)
     kc = max(abs(v) for v in (kappa_c if isinstance(kappa_c, list) else [kappa_c]))
     if kc >= bound:
         warnings.append(
             f"{key} = {_show(kappa_c)} is at or above the stability bound nu*sqrt(kappa_p*gamma_m) = {bound:.4g} "
-            f"(nu = {nu:g}, kappa_p = {kp:g}, gamma_m = {gamma:g}): a constant control this strong does not settle "
+            f"(nu = {nu:g}, kappa_p = {kp:g}, gamma_m = {kernels.gamma_m:g}): a constant control this strong does not settle "
             "into a rotation (Theorem 2.1), so the warm start may be poor"
         )
 
@@ -625,6 +624,12 @@ def _check_solver(raw) -> dict:
             opts[name] = _num(value, key)
         else:
             _fail(key, f"is {_type_name(value)}; an IPOPT option is a string, an integer, a number or a boolean", value)
+    from ocp.options import IpoptOptionError, check_ipopt_options
+
+    try:
+        check_ipopt_options(opts)  # IPOPT's own names, types and ranges, before anything is built
+    except IpoptOptionError as exc:
+        raise _Invalid(f"solver.options.{exc.key}", f"solver.options.{exc}") from None
     out["options"] = opts
     return out
 

@@ -14,7 +14,7 @@ from problems.tomlfile import dumps, load, parse
 
 ALIASES = catalog.aliases()
 
-# The paper's label each description must name (DESIGN.md section 2).
+# The paper's label each description must name (the paper's own labels, docs/model.md).
 LABELS = {
     "fig1a": "multi", "fig1b": "multi", "fig3": "simus1", "fig4": "multi_target", "fig5": "simus2", "fig5-escobedo": "simus2",
     "fig6": "simus3", "fig7": "simus4", "fig8a": "simus5", "fig8b": "simus5", "fig9a": "simus6", "fig9b": "simus6",

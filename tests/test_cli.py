@@ -1,4 +1,4 @@
-"""The command line: contracts of DESIGN.md section 3, exit codes, round trips."""
+"""The command line: contracts of docs/outputs.md, exit codes, round trips."""
 
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from models import ConstantSchedule, FeedbackSchedule, HerdingModel, simulate
-from models.feedback import HerdingFeedback, _running_at, feedback_report
+from models.feedback import HerdingFeedback, feedback_report
 from models.simulation import Simulator
 from problems import catalog
 
@@ -99,7 +99,7 @@ def test_running_cost_between_rows_is_exact_for_constant_controls():
     model = HerdingModel(1, 1)
     traj = simulate(model, model.initial_state([[-3.0, 0.0]], [[0.0, 0.0]]), ConstantSchedule(1.0, 0.7), 3.0, samples=7)
     for t in (0.0, 0.3, 1.234, 2.99, 3.0):
-        assert _running_at(traj, t) == pytest.approx(0.49 * t, abs=1e-12)
+        assert traj.running_cost(until=t) == pytest.approx(0.49 * t, abs=1e-12)
 
 
 def test_fig16a_regression():

@@ -91,6 +91,15 @@ BAD = [
     (with_(base(), "model", 5), r"model = 5 is a number; \[model\] must be a table"),
     (with_(base(), "horizon.final_time", "fre"), r"horizon\.final_time = \"fre\".*\"free\""),
     (with_(base(), "solver.options", {"x": [1, 2]}), r"solver\.options\.x"),
+    # IPOPT's own names, types and ranges, checked before anything is built
+    (with_(base(), "solver.options", {"max_itr": 3}), r"solver\.options\.max_itr is not an IPOPT option; did you mean max_iter"),
+    (with_(base(), "solver.options", {"bogus_ipopt_option": 1}), r"solver\.options\.bogus_ipopt_option is not an IPOPT option"),
+    (with_(base(), "solver.options", {"max_iter": "lots"}), r"solver\.options\.max_iter = 'lots': IPOPT's max_iter is an integer"),
+    (with_(base(), "solver.options", {"max_iter": 2.5}), r"solver\.options\.max_iter = 2\.5: IPOPT's max_iter is an integer"),
+    (with_(base(), "solver.options", {"tol": "small"}), r"solver\.options\.tol = 'small': IPOPT's tol is a number"),
+    (with_(base(), "solver.options", {"mu_strategy": "adaptiv"}), r"solver\.options\.mu_strategy = 'adaptiv' is refused by IPOPT: use one of monotone, adaptive"),
+    (with_(base(), "solver.options", {"mumps_pivot_order": 9}), r"solver\.options\.mumps_pivot_order = 9 is refused by IPOPT: its range is 0 <= \(7\) <= 7"),
+    (with_(base(), "solver.options", {"warm_start_init_point": True}), r"warm_start_init_point = True: IPOPT's warm_start_init_point is a string"),
     (with_(base(), "name", "a/b"), r"name = \"a/b\""),
     (with_(base(), "name", 3), r"name = 3 is a number; give a string"),
     # wrong lengths
@@ -119,6 +128,7 @@ BAD = [
     (with_(base(), "warm_start", {"kind": "off-bang-off", "t_on": 3.0, "t_off": 2.0}), r"warm_start\.t_off = 2\.0 is before warm_start\.t_on"),
     # coincident agents
     (with_(base(), "agents.drivers", [[0.0, 0.0]]), r"agents\.drivers\[0\] = \[0\.0, 0\.0\] is on evader 1: f_e is singular"),
+    (with_(base(), "agents.drivers", [[1e-12, 0.0]]), r"agents\.drivers\[0\] = \[1e-12, 0\.0\] is on evader 1: f_e is singular where they meet, closer than 1e-09 \(1e-12 apart\)"),
     (with_(base(), "agents.drivers", [[-3.0, 0.0], [-3.0, 0.0]]), r"agents\.drivers\[0\] and agents\.drivers\[1\] coincide"),
     (with_(base(), "agents.evaders", [[0.0, 0.0], [0.0, 0.0]]), r"agents\.evaders: evaders 1 and 2 coincide"),
     # negative friction, zero agents, negative weights
@@ -431,7 +441,7 @@ def test_round_trip_of_a_full_spec():
     doc = with_(doc, "model.friction", {"drivers": [2.0], "evaders": 1.5})
     doc = with_(doc, "agents.evaders", {"uniform": [[-0.2, 0.2], [-0.2, 0.2]], "count": 16, "seed": 0})
     doc["description"] = 'quotes " and \\ backslash, tab\t, newline\n, unicode κ_c, DEL \x7f'
-    doc["solver"]["options"] = {"ipopt.mu_strategy": "adaptive", "acceptable_tol": 1e-6, "max_cpu_time": 60, "warm_start_init_point": True}
+    doc["solver"]["options"] = {"ipopt.mu_strategy": "adaptive", "acceptable_tol": 1e-6, "max_cpu_time": 60, "warm_start_init_point": "yes"}
     spec = from_dict(doc)
     text = dumps(spec)
     assert "[model.friction]" in text and "evaders = { uniform = " in text and '"ipopt.mu_strategy" = "adaptive"' in text

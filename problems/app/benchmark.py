@@ -374,6 +374,16 @@ def main(args) -> int:
     blas, peer_blas = getattr(args, "blas", "numpy"), getattr(args, "peer_blas", "casadi")
     if not wall > 0:
         raise ValueError(f"--wall-limit {wall}: give a positive number of seconds")
+    if getattr(args, "tuning", False):
+        from .tuning_study import STUDIES, run_tuning
+
+        only = [s.strip() for s in args.only.split(",")] if getattr(args, "only", None) else None
+        unknown = [name for name in only or () if name not in {study[0] for study in STUDIES}]
+        if unknown:
+            raise ValueError(f"gbr bench --tuning --only {','.join(unknown)}: not a study; choose from {', '.join(study[0] for study in STUDIES)}")
+        run_tuning(out, only=only)
+        print(f"wrote {out / 'tuning.md'}")
+        return 0
     if getattr(args, "scale", False):
         try:
             sizes = [int(s) for s in args.sizes.split(",")] if getattr(args, "sizes", None) else SCALE_SIZES

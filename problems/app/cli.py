@@ -6,7 +6,8 @@ or ``GBR_BLAS=casadi``; ``list``, ``show``, ``simulate`` and ``analyze`` leave i
 
 Exit status: 0 success; 2 bad input (one line naming the key and the fix, no
 traceback unless ``--debug``); 3 the solver did not converge (results are
-still written, with ``success`` false); 130 interrupted (Ctrl-C).
+still written, with ``success`` false); 130 interrupted (Ctrl-C); 1 an internal error
+(a bug: one line, the traceback with ``--debug``).  docs/outputs.md, Exit status.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 
 from .runner import BadInput, load_spec, method_overrides, run_simulate, run_solve, say
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 2, 3, 130
+EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 BLAS_CHOICES = ("numpy", "casadi")
 # The commands that run IPOPT: ocp.blas.activate() comes before them (it must precede the first solver).
 SOLVING_COMMANDS = ("solve", "compare", "reproduce", "bench")
@@ -216,6 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("bench", "time build and solve (median of runs) and write results/bench.json", cmd_bench)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--scale", action="store_true", help="the 4-driver scale study N = 4 ... 64 (results/scaling.csv)")
+    p.add_argument("--tuning", action="store_true", help="the measurements behind gbr's IPOPT defaults (results/tuning.md; --only names studies)")
     p.add_argument("--sizes", metavar="N,...", help="evader counts of the scale study (default 4,8,16,32,64)")
     p.add_argument("--wall-limit", type=float, default=900.0, metavar="S", help="stop any one solve after S seconds (IPOPT max_wall_time; default 900)")
     p.add_argument("--only", metavar="figN,...")
@@ -240,6 +242,8 @@ def activate_blas(args) -> None:
 
 
 def main(argv=None) -> int:
+    from models import SimulationError
+
     from ..schema import ProblemFileError
 
     parser = build_parser()
@@ -262,8 +266,24 @@ def main(argv=None) -> int:
         # Raised by the model and OCP constructors for inconsistent input.
         if args.debug:
             traceback.print_exc()
-        print(f"gbr: error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}", file=sys.stderr)
+        print(f"gbr: error: {_first_line(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except SimulationError as exc:
+        # The integrator could not follow the model (agents met, where a kernel is singular): the input's doing.
+        if args.debug:
+            traceback.print_exc()
+        print(f"gbr: error: the simulation failed ({_first_line(exc)}); change the start positions or the controls", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # noqa: BLE001 - no traceback reaches a user: a bug is reported in one line
+        if args.debug:
+            traceback.print_exc()
+        print(f"gbr: internal error: {type(exc).__name__}: {_first_line(exc)}; rerun with --debug for the traceback and report it", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -71,7 +71,7 @@ def _row(label, summary) -> dict:
 
 
 def _feedback_row(spec, out: Path, args) -> tuple[dict, object]:
-    """feedback1 (gain 3) on the scenario, stopped at the barycenter's closest approach; cost terms as in J."""
+    """feedback1 (gain 3) on the scenario, stopped at the barycenter's closest approach (:meth:`models.Trajectory.closest_approach`); cost terms as in J."""
     from models import FeedbackSchedule, HerdingFeedback, miss, simulate
     from ocp.feedback_compare import feedback_cost_terms
 
@@ -79,8 +79,7 @@ def _feedback_row(spec, out: Path, args) -> tuple[dict, object]:
     law = HerdingFeedback(tuple(problem.target), gain=3.0, kappa_p=problem.controls.pursuit[1])
     hi = problem.horizon.bounds[1]
     probe = simulate(problem.model, problem.x0, FeedbackSchedule(law), hi, samples=int(100 * hi) + 1)
-    k = int(np.argmin(np.linalg.norm(probe.barycenter() - problem.target, axis=1)))
-    tf = float(probe.times[max(k, 1)])
+    tf = max(probe.closest_approach(problem.target, problem.reach_tolerance)["time"], float(probe.times[1]))
     traj = simulate(problem.model, problem.x0, FeedbackSchedule(law), tf, samples=1001)
     evaders = traj.layout.evader_positions(traj.final_state)
     running_u = traj.running_cost()

@@ -1,32 +1,6 @@
-"""What ``gbr`` writes: ``trajectory.csv``, ``summary.json`` (DESIGN.md section 3), written atomically.
+"""What ``gbr`` writes: ``trajectory.csv`` and ``summary.json``, each file written atomically.
 
-summary.json keys (sorted on disk; all always present for a solve):
-
-* ``name``, ``kind`` ("guidance", "stabilization", "simulation", "feedback", "fit"),
-  ``size`` ("MxN"), ``success``, ``status`` (the solver's own word),
-  ``warnings`` (list of str)
-* ``method`` {``transcription``, ``intervals``, ``substeps`` or ``degree`` and ``scheme``}
-* ``final_time``, ``cost`` (guidance {total, terminal, running, time}; stabilisation
-  {total, evaders, state, running}; each term as it enters J),
-  ``running_unweighted`` ((1/M) sum_j int kappa_c_j^2 dt, the paper's "running cost")
-* ``miss`` (largest evader distance to the target at t_f), ``reached``
-  (miss <= ``reach_tolerance``), ``reach_tolerance``, ``final_error``
-  ((1/N) sum_i |u_ei(t_f) - u_f|^2, the paper's "final position error"; not
-  ``verification.final_position_error``, the re-simulation gap at t_f)
-* ``objective`` {``kind``, ``target``, the weights, ``driver_terms``}: what J is
-* ``iterations``, ``seconds`` {build, warm_start, solve, verify}
-* ``evaders_final``, ``drivers_final`` (lists of [x, y], from the solution's own states)
-* ``verification`` {``max_position_error``, ``final_position_error``, ``max_interval_error``, ``integrator``}
-* ``active_bounds`` {``final_time``: "lower"/"upper"/null/"fixed", ``kappa_p``/``kappa_c``:
-  fraction of intervals at each bound}, ``max_abs_kappa_c``, ``warm_start``
-* ``paper`` (the paper's reported numbers for a named problem, where it gives some)
-
-``gbr simulate`` writes ``name``, ``kind``, ``size``, ``success``, ``status`` ("simulated"),
-``final_time``, ``running_unweighted``, ``evaders_final``, ``drivers_final``, ``max_abs_kappa_c``,
-``max_herd_radius``, ``events`` (mode switches of a hysteresis law), ``warnings`` and, when the
-problem has a target, ``miss``, ``final_error``, ``reached``, ``reach_tolerance`` and
-``closest_approach`` {time, distance, running_unweighted}; no solver keys (``method``, ``cost``,
-``objective``, ``iterations``, ``seconds``, ``verification``, ...).
+The keys and their meaning are the contract of docs/outputs.md; a key added here is added there.
 """
 
 from __future__ import annotations
@@ -128,15 +102,15 @@ def simulation_summary(traj, name: str, kind: str = "simulation", target=None, r
         target = np.asarray(target, float)
         evaders = L.evader_positions(traj.final_state)
         largest = miss(evaders, target)
-        dist = np.linalg.norm(traj.barycenter() - target, axis=1)
-        k = int(np.argmin(dist))
+        approach = traj.closest_approach(target, reach_tolerance)
         out.update(
             {
                 "miss": largest,
                 "final_error": final_error(evaders, target),
                 "reached": largest <= reach_tolerance,
                 "reach_tolerance": reach_tolerance,
-                "closest_approach": {"time": float(traj.times[k]), "distance": float(dist[k]), "running_unweighted": float(traj.running_integral[k]) if traj.running_integral is not None else None},
+                "closest_approach": {"time": approach["time"], "distance": approach["distance"], "first_pass": approach["first_pass"],
+                                     "running_unweighted": traj.running_cost(until=approach["time"])},
             }
         )
     if extra:

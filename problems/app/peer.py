@@ -47,15 +47,15 @@ def rockit_available() -> bool:
 
 
 def _ipopt_options(spec, n_variables: int) -> dict:
-    """The IPOPT options gbr's own fig7 solve uses (:func:`ocp.solve.solver_options`: tol, max_iter,
-    quiet, the MUMPS settings, ``theta_max_fact``), so that both tools run the same IPOPT.
-
-    The MUMPS settings matter more to rockit than to gbr: with IPOPT's own MUMPS scaling,
-    rockit's collocation took 313 iterations (13.6 s of solve) instead of 19.
+    """The IPOPT options gbr's own fig7 solve uses (:func:`ocp.options.nlpsol_options` with
+    :func:`ocp.tuning.problem_defaults`: tol, max_iter, quiet, the MUMPS settings, ``theta_max_fact``),
+    so that both tools run the same IPOPT (the MUMPS settings matter more to rockit than to gbr).
     """
-    from ocp.solve import solver_options
+    from ocp.options import nlpsol_options
+    from ocp.tuning import problem_defaults
 
-    opts = solver_options(spec.problem(), n_variables, spec.solver())[0]
+    problem = spec.problem()
+    opts = nlpsol_options(spec.solver(), n_variables, problem_defaults(problem))[0]
     opts.pop("expand", None)  # gbr's expand flag is for its own graph; rockit's default is kept
     opts["record_time"] = True  # the nlpsol call's own wall time (t_wall_total), to time the solve apart from the build
     return opts

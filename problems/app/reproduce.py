@@ -17,7 +17,7 @@ from .runner import BadInput, run_solve
 
 __all__ = ["reproduce", "NOTES"]
 
-# Why a number differs from the paper (DESIGN.md section 2, and what our runs show).
+# Why a number differs from the paper (docs/model.md, The paper's inconsistencies, and what our runs show).
 NOTES = {
     "fig3": "The paper fitted t_off and t_f with fmincon on 1000 time steps; we fit the same two numbers (scan, then IPOPT on an RK4 roll-out) and simulate with CVODES. The small gap is the paper's rounding and its coarser integration.",
     "fig5": "The caption's pair (kappa_c = 1.5662, t_f = 5.1727) does not reach (-1, 1) with the paper's kernels (it ends near (-0.11, 0.50)); it belongs to the escobedo-2016 kernels (see fig5-escobedo). With the paper's kernels the constant control that reaches the target is kappa_c = 0.9094, t_f = 8.555, which matches the paper's text (running cost 7.0682, t_f 8.5467) to within 0.1 %.",
@@ -34,7 +34,7 @@ NOTES = {
     "fig13-sum": "fig13 with the driver sums of the cost not divided by M (driver_terms = \"sum\": delta_1 sum_j int kappa_c_j^2 and delta_3 sum_j int |u_dj - u_f|^2 + |u_dj'|^2), K = 200. This reproduces the paper's pair: final error 0.001310 against 0.001306 (+0.3 %), running cost 13.99 against 13.94 (+0.3 %), reached from constant kappa_c = 0, +-0.5 and 1 alike; the pair moves with the grid by more than that gap (K = 100: 0.001253, 14.24; K = 400: 0.001283, 14.11). So the paper's optimiser most likely summed the drivers' terms, while the running cost it reports is their mean, (1/M) sum_j int kappa_c_j^2 (the sum would be 56); fig13 keeps the printed cost.",
     "fig14": "Pictures only in the paper. Warm start: the 4 x 1 problem with the herd replaced by its barycenter (solved in about a second), its controls simulated with the whole herd; the seeded herd has two evaders 0.006 apart, so the first interval is graded (8 halvings) to follow their initial repulsion. The drivers surround the herd at about 0.53 from its barycenter, as in the paper's picture; the miss (largest evader distance to the target, 0.14) is the herd's own spread.",
     "fig15": "Pictures only in the paper. As fig14 without flocking: the herd does not hold together as tightly (miss 0.39) and costs more (J 24.88 against 23.35).",
-    "fig16a": "DESIGN.md records that the law as printed (feedback1, gain 3) gives a closest approach at t = 7.25 with int kappa_c^2 = 14.35, not the paper's 7.582 / 6.0734; we report what the law gives and did not tune it.",
+    "fig16a": "The law as printed (feedback1, gain 3) gives a closest approach at t = 7.25 with int kappa_c^2 = 14.35, not the paper's 7.582 / 6.0734; we report what the law gives and did not tune it.",
     "fig1a": "The paper gives no initial data; gbr puts the driver at (-3, 0) and five evaders on a pentagon of radius 0.1.",
     "fig17": "The paper gives no initial data for the driver; gbr puts it at (-1, -1). The herd is the seeded uniform draw in [-0.2, 0.2]^2.",
 }
