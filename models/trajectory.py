@@ -66,10 +66,29 @@ def write_trajectory_csv(path, layout, times, states, kappa_p, kappa_c) -> None:
 
 
 def read_trajectory_csv(path) -> dict[str, np.ndarray]:
-    """Read a ``trajectory.csv`` into a dict of columns (the inverse of :func:`write_trajectory_csv`)."""
-    with open(path) as fh:
-        header = fh.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    """Read a ``trajectory.csv`` into a dict of columns (the inverse of :func:`write_trajectory_csv`).
+
+    Raises ValueError, naming the file, when it is not one: no ``t`` column, rows of other lengths,
+    entries that are not numbers, fewer than two rows.
+    """
+    fix = "give a trajectory.csv that gbr wrote"
+    try:
+        with open(path, encoding="utf-8-sig") as fh:
+            header = fh.readline().strip().split(",")
+            rows = [line.split(",") for line in fh if line.strip()]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: cannot be read as a trajectory.csv ({exc}); {fix}") from None
+    if not header or header[0] != "t":
+        raise ValueError(f"{path}: not a trajectory.csv (its first column is not t); {fix}")
+    bad = next((k for k, r in enumerate(rows) if len(r) != len(header)), None)
+    if bad is not None:
+        raise ValueError(f"{path}: row {bad + 2} has {len(rows[bad])} fields, the header {len(header)}; {fix}")
+    try:
+        data = np.array(rows, dtype=float).reshape(len(rows), len(header))
+    except ValueError:
+        raise ValueError(f"{path}: not every entry is a number; {fix}") from None
+    if len(data) < 2 or not np.all(np.isfinite(data)):
+        raise ValueError(f"{path}: needs at least two rows of finite numbers; {fix}")
     return {name: data[:, k] for k, name in enumerate(header)}
 
 

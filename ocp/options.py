@@ -46,6 +46,12 @@ class SolverOptions:
     jit : bool
         JIT-compile the per-interval derivative functions with the system C
         compiler (structured only; ignored, with a warning, without a compiler).
+    memory_limit_gb : float or None
+        The resource guard's limit (:func:`ocp.resources.check_resources`): a solve estimated to
+        need more is refused before anything is built.  None: 90 % of the machine's free memory.
+    verify_tolerance : float
+        A converged solve is ``verified`` when the CVODES re-simulation of its controls stays
+        within this distance of its states (``verification.max_position_error``).
     """
 
     max_iter: int = 3000
@@ -57,6 +63,8 @@ class SolverOptions:
     derivatives: str = "structured"
     parallel: int = 1
     jit: bool = False
+    memory_limit_gb: float | None = None
+    verify_tolerance: float = 1e-3
 
     def __post_init__(self):
         if int(self.max_iter) < 0:
@@ -69,10 +77,15 @@ class SolverOptions:
             raise ValueError(f"derivatives = {self.derivatives!r}: use 'structured' or 'casadi'")
         if int(self.parallel) < 1:
             raise ValueError(f"parallel = {self.parallel} must be >= 1 (threads)")
+        if self.memory_limit_gb is not None and not (np.isfinite(self.memory_limit_gb) and self.memory_limit_gb > 0):
+            raise ValueError(f"memory_limit_gb = {self.memory_limit_gb} must be a number of gigabytes > 0")
+        if not (np.isfinite(self.verify_tolerance) and self.verify_tolerance > 0):
+            raise ValueError(f"verify_tolerance = {self.verify_tolerance} must be a distance > 0")
 
     def describe(self) -> dict:
         return {"hessian": self.hessian, "derivatives": self.derivatives, "parallel": int(self.parallel), "jit": bool(self.jit),
-                "max_iter": int(self.max_iter), "tol": float(self.tol), "options": dict(self.options)}
+                "max_iter": int(self.max_iter), "tol": float(self.tol), "options": dict(self.options),
+                "memory_limit_gb": self.memory_limit_gb, "verify_tolerance": float(self.verify_tolerance)}
 
     def own_options(self) -> dict:
         """The ``nlpsol`` options of these settings alone (no gbr defaults)."""

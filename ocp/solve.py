@@ -17,6 +17,7 @@ from .engine import solve_problem
 from .methods import DirectCollocation
 from .options import SolverOptions, check_ipopt_options
 from .problem import StabilizationProblem
+from .resources import check_resources
 from .solution import Solution
 from .tuning import problem_defaults
 from .warmstart import ConstantWarmStart, SolutionWarmStart
@@ -71,6 +72,7 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
         rec = recommended(problem)
         method, solver, warm_start = method or rec[0], solver or rec[1], warm_start or rec[2]
     check_ipopt_options(solver.options)  # a bad option fails now, not after the build
+    check_resources(problem, method, solver.memory_limit_gb)  # nor a problem too large for the machine
     seconds = {}
     coarse = _continuation_grids(method, continuation)
     if coarse:

@@ -33,7 +33,9 @@ DEFAULT_METHOD = {"transcription": "collocation", "intervals": 100, "degree": 3,
                   "substeps": 4, "integrator": "rk4", "start_grading": "auto"}
 # A waypoints problem (objective.kind = "waypoints", no [schedule]): method.intervals counts per waypoint (phase).
 WAYPOINTS_METHOD = {"transcription": "multiple-shooting", "intervals": 30}
-DEFAULT_SOLVER = {"max_iter": 3000, "tol": 1e-8, "hessian": "exact", "derivatives": "structured", "parallel": 1, "jit": False}
+DEFAULT_SOLVER = {"max_iter": 3000, "tol": 1e-8, "hessian": "exact", "derivatives": "structured", "parallel": 1, "jit": False,
+                  "verify_tolerance": 1e-3}
+MAX_INTERVALS = 100_000  # K per problem: beyond, the NLP outgrows any machine this runs on
 
 TABLES = ("model", "agents", "objective", "horizon", "controls", "warm_start", "method", "solver", "schedule")
 TOP_KEYS = ("name", "description", "figure") + TABLES
@@ -58,7 +60,7 @@ WARM_START_KEYS = {
     "none": ("kind",),
 }
 METHOD_KEYS = ("transcription", "intervals", "degree", "scheme", "form", "substeps", "integrator", "start_grading")
-SOLVER_KEYS = ("max_iter", "tol", "hessian", "derivatives", "parallel", "jit", "options")
+SOLVER_KEYS = ("max_iter", "tol", "hessian", "derivatives", "parallel", "jit", "options", "verify_tolerance", "memory_limit_gb")
 SCHEDULE_KEYS = {
     "constant": ("kind", "final_time", "kappa_p", "kappa_c"),
     "off-bang-off": ("kind", "final_time", "kappa_p", "kappa_c", "t_on", "t_off"),
@@ -214,10 +216,17 @@ def _list(v, key, what) -> list:
     return v
 
 
+# Coordinates beyond this overflow the kernels' powers of distances (1/r^4 of 1e300 is 0, r^2 is inf).
+MAX_COORDINATE = 1e6
+
+
 def _point(v, key) -> list[float]:
     if not isinstance(v, list) or len(v) != 2:
         _fail(key, "is not a point; give a pair [x, y]", v)
-    return [_num(v[0], f"{key}[0]"), _num(v[1], f"{key}[1]")]
+    out = [_num(v[0], f"{key}[0]"), _num(v[1], f"{key}[1]")]
+    if max(abs(c) for c in out) > MAX_COORDINATE:
+        _fail(key, f"is too far out; give coordinates within +-{MAX_COORDINATE:g} (the model's kernels overflow beyond)", v)
+    return out
 
 
 def _points(v, key, what, count=None) -> list[list[float]]:
@@ -573,7 +582,7 @@ def _check_method(raw, waypoints: bool = False) -> dict:
     merged = dict(DEFAULT_METHOD) | (WAYPOINTS_METHOD if waypoints else {}) | raw
     out = {
         "transcription": _choice(merged["transcription"], "method.transcription", TRANSCRIPTIONS, {"multiple_shooting": "multiple-shooting", "direct-collocation": "collocation"}),
-        "intervals": _int(merged["intervals"], "method.intervals", 1),
+        "intervals": _int(merged["intervals"], "method.intervals", 1, MAX_INTERVALS),
         "degree": _int(merged["degree"], "method.degree", 1, 9),
         "scheme": _choice(merged["scheme"], "method.scheme", SCHEMES),
         "form": _choice(merged["form"], "method.form", FORMS),
@@ -608,7 +617,10 @@ def _check_solver(raw) -> dict:
         "derivatives": _choice(raw.get("derivatives", DEFAULT_SOLVER["derivatives"]), "solver.derivatives", DERIVATIVES),
         "parallel": _int(raw.get("parallel", DEFAULT_SOLVER["parallel"]), "solver.parallel", 1),
         "jit": _bool(raw.get("jit", DEFAULT_SOLVER["jit"]), "solver.jit"),
+        "verify_tolerance": _positive(raw.get("verify_tolerance", DEFAULT_SOLVER["verify_tolerance"]), "solver.verify_tolerance"),
     }
+    if "memory_limit_gb" in raw:
+        out["memory_limit_gb"] = _positive(raw["memory_limit_gb"], "solver.memory_limit_gb")
     options = raw.get("options", {})
     if not isinstance(options, dict):
         _fail("solver.options", "is not a table; give options = { name = value, ... } (IPOPT options)", options)

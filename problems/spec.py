@@ -231,8 +231,8 @@ class ProblemSpec:
             return BarycenterWarmStart(w["intervals"], w["kappa_c"], w.get("representatives", 1))
         return NoWarmStart()
 
-    def solver(self, max_iter=None, verbose=False):
-        """:class:`ocp.SolverOptions` of ``[solver]`` (``max_iter`` overrides the file's)."""
+    def solver(self, max_iter=None, verbose=False, memory_limit_gb=None):
+        """:class:`ocp.SolverOptions` of ``[solver]`` (``max_iter`` and ``memory_limit_gb`` override the file's)."""
         from ocp import SolverOptions
 
         s = self.tables["solver"]
@@ -243,7 +243,9 @@ class ProblemSpec:
                 raise self._error(exc.key, exc.message) from None
         try:
             return SolverOptions(s["max_iter"] if max_iter is None else max_iter, s["tol"], dict(s["options"]), bool(verbose),
-                                 hessian=s["hessian"], derivatives=s["derivatives"], parallel=s["parallel"], jit=s["jit"])
+                                 hessian=s["hessian"], derivatives=s["derivatives"], parallel=s["parallel"], jit=s["jit"],
+                                 memory_limit_gb=s.get("memory_limit_gb") if memory_limit_gb is None else memory_limit_gb,
+                                 verify_tolerance=s["verify_tolerance"])
         except ValueError as exc:
             raise self._error("solver", f"solver: {exc}") from None
 

@@ -41,6 +41,8 @@ def parse(text: str, source: str = "<string>", base_dir=None) -> ProblemSpec:
 def load(path) -> ProblemSpec:
     """Read and validate the problem file at ``path`` (relative paths inside it start at its folder)."""
     p = Path(path)
+    if p.is_dir():
+        raise ProblemFileError("is a folder, not a problem file; give the path of a .toml file", None, str(p))
     try:
         raw = p.read_bytes()
     except FileNotFoundError:
@@ -48,7 +50,7 @@ def load(path) -> ProblemSpec:
     except OSError as exc:
         raise ProblemFileError(f"cannot read the problem file ({exc.strerror or exc})", None, str(p)) from None
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a byte-order mark, as some editors write, is no error
     except UnicodeDecodeError as exc:
         raise ProblemFileError(f"not UTF-8 text (byte {exc.start}); save the file as UTF-8", None, str(p)) from None
     return parse(text, str(p), p.parent)

@@ -9,7 +9,7 @@ import math
 import pytest
 
 from problems.app.benchmark import SCALE_COLUMNS, fit_exponent, run_scale, scale_spec
-from problems.app.cli import main
+from problems.app.cli import main, run_here
 from problems.tomlfile import from_dict
 
 
@@ -130,5 +130,5 @@ def test_bench_passes_the_blas_choice_to_its_children(argv, gbr_blas, peer_blas,
     monkeypatch.setattr(cli, "activate_blas", lambda args: None)  # the parent's own BLAS is not under test
     blas_first = argv[:2] if argv[:1] == ["--blas"] else []
     rest = argv if not blas_first else argv[2:]
-    assert main([*blas_first, "bench", "--only", "fig7", "--repeats", "1", "--out", str(tmp_path), *rest]) == 0
+    assert run_here([*blas_first, "bench", "--only", "fig7", "--repeats", "1", "--out", str(tmp_path), *rest]) == 0
     assert {b for p, b in calls if p is None} == {gbr_blas} and {b for p, b in calls if p is not None} == {peer_blas}

@@ -207,15 +207,21 @@ def test_a_waypoints_file_reaches_the_solver(tmp_path, monkeypatch):
     monkeypatch.setattr(ocp.waypoints, "compare_waypoints", fake)
     path = tmp_path / "two-points.toml"
     path.write_text(WAYPOINTS)
+    from types import SimpleNamespace
+
+    from problems.app.runner import load_spec, run_solve
+
+    # The runner in this process (main() would run it in a child, out of the monkeypatch's reach).
+    args = SimpleNamespace(no_plot=True, quiet=True, max_iter=None, verbose=False)
     with pytest.raises(_Stop):
-        main(["solve", str(path), "--no-plot", "--quiet", "--out", str(tmp_path / "o")])
+        run_solve(load_spec(str(path)), args, tmp_path / "o")
     assert seen == {"waypoints": [[3.0, 3.0], [4.5, 5.0]], "intervals_per_phase": 12, "substeps": 3, "delta_running": 0.002, "delta_time": 0.02,
                     "reach_tolerance": 0.1, "pursuit": (0.5, 1.0), "circumvention": (-4.0, 4.0), "max_iter": 77, "tol": 1e-6,
                     "ipopt_options": {"acceptable_tol": 1e-4}}
     # the command line's method options and --max-iter apply to a file too
     seen.clear()
     with pytest.raises(_Stop):
-        main(["solve", str(path), "--intervals", "8", "--max-iter", "5", "--no-plot", "--quiet", "--out", str(tmp_path / "o")])
+        run_solve(load_spec(str(path), {"intervals": 8}), SimpleNamespace(no_plot=True, quiet=True, max_iter=5, verbose=False), tmp_path / "o")
     assert seen["intervals_per_phase"] == 8 and seen["max_iter"] == 5 and seen["substeps"] == 3
 
 

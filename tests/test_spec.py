@@ -281,6 +281,7 @@ def test_defaults_as_in_the_design():
     assert spec["method"] == {"transcription": "collocation", "intervals": 100, "degree": 3, "scheme": "radau", "form": "second-order",
                               "substeps": 4, "integrator": "rk4", "start_grading": "auto"}
     assert spec["solver"] == {"max_iter": 3000, "tol": 1e-8, "hessian": "exact", "derivatives": "structured", "parallel": 1, "jit": False,
+                              "verify_tolerance": 1e-3,
                               "options": {}}
     assert spec["controls"] == {"pursuit": [0.0, 1.0], "circumvention": [-5.0, 5.0]}
     assert spec["model"] == {"kernels": "ko-zuazua-2020", "friction": 2.0, "flocking": True}

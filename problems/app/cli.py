@@ -17,7 +17,10 @@ import sys
 import traceback
 from pathlib import Path
 
-from .runner import BadInput, load_spec, method_overrides, run_simulate, run_solve, say
+from .errors import BadInput
+from .progress import Progress
+from .runner import check_samples, load_spec, method_overrides, run_simulate, run_solve, say
+from .staging import prepare, staged
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 BLAS_CHOICES = ("numpy", "casadi")
@@ -77,18 +80,43 @@ def cmd_show(args) -> int:
     return EXIT_OK
 
 
+def _label(args, spec) -> str:
+    """What a run is called in its messages: the user's file as given, or the named problem's alias."""
+    return args.problem if not spec.source.startswith("<") else (spec.figure or spec.name)
+
+
+def default_out(args, spec) -> Path:
+    """``out/<alias or file stem>``, with the command line's method options appended (``out/fig7-multiple-shooting-K200``),
+    so that runs with other settings do not overwrite each other."""
+    stem = Path(args.problem).stem if not spec.source.startswith("<") else (spec.figure or spec.name)
+    marks = {"intervals": "K", "degree": "d", "substeps": "m"}
+    suffix = [f"{marks.get(k, '')}{v}" for k, v in method_overrides(args).items()]
+    return Path("out") / "-".join([stem, *suffix])
+
+
 def cmd_solve(args) -> int:
     spec = load_spec(args.problem, method_overrides(args))
     for w in spec.warnings:
         print(f"gbr: warning: {w}", file=sys.stderr)
-    out = Path(args.out or Path("out") / (spec.figure or spec.name))
-    say(args, f"solving {spec.figure or spec.name} ({spec.size}, {spec.kind}) -> {out}")
-    summary, _ = run_solve(spec, args, out)
+    out = prepare(args.out or default_out(args, spec))
+    progress = Progress(args.quiet, args.verbose)
+    say(args, f"solving {_label(args, spec)} ({spec.size}, {spec.kind}) -> {_shown(out)}")
+    with staged(out) as stage:
+        summary, _ = run_solve(spec, args, stage, progress)
+    progress.end()
     _print_summary(args, summary)
     if not summary["success"]:
-        print(f"gbr: the solver did not converge ({summary['status']}); the last iterate is in {out} (success = false). {_failure_hint(summary)}", file=sys.stderr)
+        print(f"gbr: the solver did not converge ({summary['status']}); the last iterate is in {_shown(out)} (success = false). {_failure_hint(summary)}", file=sys.stderr)
         return EXIT_NOT_CONVERGED
     return EXIT_OK
+
+
+def _shown(path: Path) -> str:
+    """A path as the user would write it: relative to the working directory when it lies below it."""
+    try:
+        return str(Path(path).relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
 
 
 def _failure_hint(summary: dict) -> str:
@@ -104,17 +132,23 @@ def _failure_hint(summary: dict) -> str:
 
 def cmd_simulate(args) -> int:
     spec = load_spec(args.problem)
-    out = Path(args.out or Path("out") / (spec.figure or spec.name))
-    args.no_plot = getattr(args, "no_plot", False)
-    summary, _ = run_simulate(spec, args, out)
+    check_samples(args.samples)
+    out = prepare(args.out or default_out(args, spec))
+    progress = Progress(args.quiet, False)
+    say(args, f"simulating {_label(args, spec)} ({spec.size}, {spec.kind}) -> {_shown(out)}")
+    with staged(out) as stage:
+        summary, _ = run_simulate(spec, args, stage, progress)
+    progress.end()
     _print_summary(args, summary)
     return EXIT_OK
 
 
 def cmd_compare(args) -> int:
-    from .compare import compare
+    from .compare import compare, default_folder
 
-    summary = compare(args.problem, args, Path(args.out) if args.out else None)
+    out = prepare(args.out or default_folder(args.problem))
+    with staged(out) as stage:
+        summary = compare(args.problem, args, stage)
     return EXIT_OK if all(r["success"] for r in summary["variants"]) else EXIT_NOT_CONVERGED
 
 
@@ -154,7 +188,8 @@ def cmd_bench(args) -> int:
 
 
 def _common(p, solver=True):
-    p.add_argument("--out", metavar="DIR", help="output folder (default out/<name>)")
+    p.add_argument("--out", metavar="DIR", help="output folder, replaced whole when the run ends (default: out/<alias or file "
+                                                "name>, with the method options given here appended, e.g. out/fig7-multiple-shooting-K200)")
     p.add_argument("--no-plot", action="store_true", help="write no PNG")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -167,6 +202,8 @@ def _common(p, solver=True):
         p.add_argument("--scheme", choices=["radau", "legendre"], help="collocation points")
         p.add_argument("--form", choices=["second-order", "first-order"], help="collocation variables: velocities only (default) or the whole state")
         p.add_argument("--max-iter", type=int, metavar="N", help="IPOPT iteration limit")
+        p.add_argument("--memory-limit", type=float, metavar="GB", help="refuse a solve estimated to need more memory "
+                                                                        "(default: 90 %% of the free memory; [solver] memory_limit_gb)")
         p.add_argument("--verbose", action="store_true", help="IPOPT's iteration log")
 
 
@@ -241,16 +278,37 @@ def activate_blas(args) -> None:
         blas.activate(notify=_notify)
 
 
+# Commands that run in a child process, so that an interrupt ends them at once in any phase.
+INTERRUPTIBLE = ("solve", "simulate", "compare", "reproduce", "bench")
+
+
 def main(argv=None) -> int:
-    from models import SimulationError
-
-    from ..schema import ProblemFileError
-
+    """``gbr``: the commands that work run in a child process that an interrupt ends at once (:mod:`problems.app.interrupts`)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()
         return EXIT_OK
+    if args.command in INTERRUPTIBLE:
+        from .interrupts import run_interruptible
+
+        where = Path(args.out) if getattr(args, "out", None) else Path("out") / "-"
+        return run_interruptible(lambda: _run(args), destinations=[where])
+    return _run(args)
+
+
+def run_here(argv) -> int:
+    """As :func:`main`, but in this process (no child, so no instant interrupts): for embedding and for tests that patch gbr."""
+    args = build_parser().parse_args(argv)
+    return _run(args) if getattr(args, "command", None) else EXIT_OK
+
+
+def _run(args) -> int:
+    """The command, with every failure turned into one line and its exit status."""
+    from models import SimulationError
+
+    from ..schema import ProblemFileError
+
     try:
         activate_blas(args)
         return int(args.func(args) or 0)
@@ -260,7 +318,7 @@ def main(argv=None) -> int:
         print(f"gbr: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        print("gbr: interrupted; files already written are complete (they are written atomically)", file=sys.stderr)
+        print("gbr: interrupted; nothing was written", file=sys.stderr)
         return EXIT_INTERRUPTED
     except ValueError as exc:
         # Raised by the model and OCP constructors for inconsistent input.

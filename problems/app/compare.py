@@ -19,6 +19,7 @@ from .. import catalog
 from ..schema import ProblemFileError
 from ..tomlfile import from_dict
 from .output import write_json
+from .progress import Progress
 from .runner import load_spec, method_overrides, run_solve, say
 
 __all__ = ["compare", "variants"]
@@ -98,17 +99,23 @@ def _feedback_row(spec, out: Path, args) -> tuple[dict, object]:
     return summary, traj
 
 
+def default_folder(ref: str) -> Path:
+    """``out/compare-<scenario or file stem>``."""
+    return Path("out") / f"compare-{Path(ref).stem if ref.endswith('.toml') else ref}"
+
+
 def compare(ref: str, args, out: Path | None = None) -> dict:
     """Solve both variants, print the table, write comparison.csv/.json and comparison.png; return the JSON."""
     pairs = variants(ref, getattr(args, "delta_time", None), method_overrides(args))
     base = pairs[0][1]
-    out = out or Path("out") / f"compare-{ref.replace('/', '_').removesuffix('.toml')}"
+    out = out or default_folder(ref)
     out.mkdir(parents=True, exist_ok=True)
     rows, trajs = [], {}
+    progress = Progress(getattr(args, "quiet", False), getattr(args, "verbose", False))
     for label, spec in pairs:
         sub = out / label.replace(" ", "-")
         say(args, f"solving {label}: {spec.figure or spec.name} ...")
-        summary, sol = run_solve(spec, args, sub)
+        summary, sol = run_solve(spec, args, sub, progress)
         rows.append(_row(label, summary))
         trajs[label] = sol.trajectory() if hasattr(sol, "trajectory") else sol
     if getattr(args, "feedback", False):

@@ -10,10 +10,14 @@ import json
 import time
 from pathlib import Path
 
+from models.trajectory import atomic_write_text
+
 from .. import catalog
 from ..catalog import PAPER_NUMBERS
+from .errors import BadInput
 from .output import write_json
-from .runner import BadInput, run_solve
+from .runner import run_solve
+from .staging import staged
 
 __all__ = ["reproduce", "NOTES"]
 
@@ -52,8 +56,10 @@ def _ours(summary: dict, key: str):
 
 
 def _run_one(alias: str, out: Path, args) -> dict:
+    """One experiment into ``out/alias``, replaced whole when it has finished (:mod:`problems.app.staging`)."""
     spec = catalog.get(alias)
-    summary, _ = run_solve(spec, args, out / alias)
+    with staged(out / alias) as stage:
+        summary, _ = run_solve(spec, args, stage)
     return summary
 
 
@@ -96,7 +102,7 @@ def reproduce(out: Path, only=None, args=None) -> int:
             print(f"{summary.get('status')} in {time.perf_counter() - t0:.1f} s", flush=True)
     merged = previous | summaries
     write_json(out / "index.json", {a: _brief(s) for a, s in merged.items()})
-    (out / "README.md").write_text(_readme(merged, PAPER_NUMBERS) + _studies(out))
+    atomic_write_text(out / "README.md", _readme(merged, PAPER_NUMBERS) + _studies(out))
     return 3 if failed else 0
 
 

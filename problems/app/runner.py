@@ -12,18 +12,16 @@ import time
 from pathlib import Path
 
 from .. import catalog
+from .errors import BadInput
+from .progress import Progress
 from ..schema import ProblemFileError
 from ..tomlfile import from_dict, load
 
 __all__ = ["BadInput", "say", "method_overrides", "load_spec", "paper_numbers", "run_solve", "run_fit", "run_simulate", "run_waypoints",
-           "waypoint_options", "plot_run", "METHOD_OPTIONS"]
+           "waypoint_options", "plot_run", "check_samples", "METHOD_OPTIONS"]
 
 # The command line's method options: [method] keys that override the problem's.
 METHOD_OPTIONS = ("transcription", "intervals", "degree", "substeps", "scheme", "form")
-
-
-class BadInput(Exception):
-    """A user error: printed as one line, exit 2."""
 
 
 def say(args, text: str) -> None:
@@ -51,6 +49,8 @@ def load_spec(ref: str, overrides: dict | None = None):
     The overrides are validated with the rest of the problem (a named problem's and a file's alike).
     """
     path = Path(ref)
+    if path.is_dir():
+        raise ProblemFileError(f"{ref} is a folder, not a problem file; give the path of a .toml file or a name from `gbr list`")
     if ref.endswith(".toml") or path.is_file():
         if not path.is_file():
             raise ProblemFileError(f"no such problem file {ref!r}; give a path to a .toml file or a name from `gbr list`")
@@ -71,40 +71,53 @@ def paper_numbers(spec) -> dict | None:
 # --------------------------------------------------------------------------- runs
 
 
-def run_solve(spec, args, out: Path) -> tuple[dict, object]:
-    """Solve (or fit, or simulate, or lead through waypoints) ``spec`` and write its outputs; return ``(summary, trajectory-like)``."""
+def run_solve(spec, args, out: Path, progress=None) -> tuple[dict, object]:
+    """Solve (or fit, or simulate, or lead through waypoints) ``spec`` and write its outputs into ``out``;
+    return ``(summary, trajectory-like)``.  ``progress`` (:class:`problems.app.progress.Progress`) hears of each phase."""
     from ocp import solve
 
     from .output import write_solution
 
+    progress = progress or Progress(quiet=True)
     kind = spec.kind
     if kind in ("simulation", "feedback"):
         if spec.tables["objective"] is not None and spec.tables["schedule"]["kind"] in ("off-bang-off", "constant") and kind == "simulation":
-            return run_fit(spec, args, out)
-        return run_simulate(spec, args, out)
+            return run_fit(spec, args, out, progress)
+        return run_simulate(spec, args, out, progress)
     if kind == "waypoints":
-        return run_waypoints(spec, args, out)
+        return run_waypoints(spec, args, out, progress)
     problem = spec.problem()
     method = spec.method(**method_overrides(args))
     warm = spec.warm_start()
-    solver = spec.solver(max_iter=getattr(args, "max_iter", None), verbose=getattr(args, "verbose", False))
+    solver = spec.solver(max_iter=getattr(args, "max_iter", None), verbose=getattr(args, "verbose", False),
+                         memory_limit_gb=getattr(args, "memory_limit", None))
+    progress.start("solve")
     sol = solve(problem, method, warm, solver)
+    progress.start("writing")
     summary = write_solution(out, sol, spec.name, paper_numbers(spec))
     summary["figure"] = spec.figure
-    if not getattr(args, "no_plot", False):
-        plot_run(spec, sol.trajectory(), out)
+    _plots(spec, sol.trajectory(), out, args, progress)
     return summary, sol
 
 
-def run_fit(spec, args, out: Path):
+def _plots(spec, traj, out: Path, args, progress) -> None:
+    if not getattr(args, "no_plot", False):
+        progress.start("plots")
+        plot_run(spec, traj, out)
+    progress.end()
+
+
+def run_fit(spec, args, out: Path, progress=None):
     """The paper's fmincon fits: off-bang-off (t_off, t_f) or constant (kappa_c, t_f) to hit the target."""
     from models import ConstantSchedule, OffBangOffSchedule, simulate
     from ocp import ConstantWarmStart, fit_off_bang_off
 
     from .output import simulation_summary, write_simulation
 
+    progress = progress or Progress(quiet=True)
     s = spec.tables["schedule"]
     model, x0, target = spec.model(), spec.initial_state(), spec.target
+    progress.start("fit")
     t0 = time.perf_counter()
     if s["kind"] == "off-bang-off":
         bounds = tuple((spec.tables["horizon"] or {}).get("bounds", (0.5, 30.0)))
@@ -114,33 +127,37 @@ def run_fit(spec, args, out: Path):
         kc, tf = ConstantWarmStart().fit(spec.problem())
         schedule, fit = ConstantSchedule(spec.tables["controls"]["pursuit"][1], kc), {"kappa_c": kc, "final_time": tf}
     seconds = time.perf_counter() - t0
+    progress.start("simulation")
     traj = simulate(model, x0, schedule, tf, samples=_samples(args))
     summary = simulation_summary(traj, spec.name, "fit", target, spec.reach_tolerance, {"fit": fit, "seconds": {"solve": seconds}})
     summary["status"] = "fitted"
     if paper_numbers(spec):
         summary["paper"] = paper_numbers(spec)
+    progress.start("writing")
     write_simulation(out, traj, summary)
-    if not getattr(args, "no_plot", False):
-        plot_run(spec, traj, out)
+    _plots(spec, traj, out, args, progress)
     return summary, traj
 
 
-def run_simulate(spec, args, out: Path):
+def run_simulate(spec, args, out: Path, progress=None):
     """Simulate the spec's ``[schedule]`` and write its outputs."""
     from models import simulate
 
     from .output import simulation_summary, write_simulation
 
+    progress = progress or Progress(quiet=True)
     schedule, tf = spec.schedule()
+    samples = _samples(args)
+    progress.start("simulation")
     t0 = time.perf_counter()
-    traj = simulate(spec.model(), spec.initial_state(), schedule, tf, samples=_samples(args))
+    traj = simulate(spec.model(), spec.initial_state(), schedule, tf, samples=samples)
     extra = {"seconds": {"solve": time.perf_counter() - t0}}
     if paper_numbers(spec):
         extra["paper"] = paper_numbers(spec)
     summary = simulation_summary(traj, spec.name, spec.kind, spec.target, spec.reach_tolerance, extra)
+    progress.start("writing")
     write_simulation(out, traj, summary)
-    if not getattr(args, "no_plot", False):
-        plot_run(spec, traj, out)
+    _plots(spec, traj, out, args, progress)
     return summary, traj
 
 
@@ -170,27 +187,32 @@ def waypoint_options(spec, max_iter: int | None = None, verbose: bool = False) -
     }
 
 
-def run_waypoints(spec, args, out: Path):
+def run_waypoints(spec, args, out: Path, progress=None):
     """Lead the herd through the spec's waypoints (:func:`ocp.waypoints.compare_waypoints`) and write the chosen trajectory."""
     from ocp.waypoints import compare_waypoints
 
     from .output import simulation_summary, write_simulation
 
+    progress = progress or Progress(quiet=True)
     model, x0 = spec.model(), spec.initial_state()
     options = waypoint_options(spec, getattr(args, "max_iter", None), getattr(args, "verbose", False))
+    progress.start("solve")
     t0 = time.perf_counter()
     result = compare_waypoints(model, x0, spec.waypoints, **options)
     traj = result["trajectory"]
     extra = {"seconds": {"solve": time.perf_counter() - t0}, "waypoints": result["summary"]}
     summary = simulation_summary(traj, spec.name, "waypoints", None, spec.reach_tolerance, extra)
+    progress.start("writing")
     write_simulation(out, traj, summary)
     if not getattr(args, "no_plot", False):
         from .plots import plot_waypoints
 
+        progress.start("plots")
         chosen = result["summary"].get("chosen")
         arrivals = result["summary"].get(chosen, {}).get("arrival_times") if chosen else None
         # Mark the arrivals at the waypoints, not every interval boundary of the piecewise control.
         plot_waypoints(traj, spec.waypoints, switch_times=arrivals, path=out / "waypoints.png", title=f"{spec.figure} {spec.name} ({chosen})")
+    progress.end()
     return summary, traj
 
 
@@ -210,5 +232,16 @@ def plot_run(spec, traj, out: Path) -> None:
     plots.plot_trajectory(traj, target=target, title=title, path=out / "trajectory.png", time_windows=windows)
 
 
+# Rows of a simulation's output: at least its two ends; at most what a CSV of a herd can hold sensibly.
+MIN_SAMPLES, MAX_SAMPLES = 2, 1_000_000
+
+
+def check_samples(n: int) -> int:
+    """``--samples``, within its stated caps, or :class:`BadInput`."""
+    if not MIN_SAMPLES <= n <= MAX_SAMPLES:
+        raise BadInput(f"--samples {n}: give between {MIN_SAMPLES} and {MAX_SAMPLES:,} output rows")
+    return n
+
+
 def _samples(args) -> int:
-    return getattr(args, "samples", 1001)
+    return check_samples(getattr(args, "samples", 1001))
