@@ -216,7 +216,30 @@ class Trajectory:
         return float(_hermite(q[k], q[k + 1], rate[k], rate[k + 1], h, s))
 
     def write_csv(self, path) -> None:
+        """Write it as ``trajectory.csv`` (columns: :func:`csv_header`; docs/outputs.md)."""
         write_trajectory_csv(path, self.layout, self.times, self.states, self.kappa_p, self.kappa_c)
+
+    def to_csv(self, path=None) -> str | None:
+        """The ``trajectory.csv`` text; written to ``path`` when one is given (then None is returned)."""
+        if path is not None:
+            self.write_csv(path)
+            return None
+        data = np.column_stack([self.times, self.states, self.kappa_p, self.kappa_c])
+        return "\n".join([",".join(csv_header(self.layout))] + [",".join(repr(float(v)) for v in row) for row in data]) + "\n"
+
+    def to_pandas(self):
+        """A ``pandas.DataFrame`` with the columns of ``trajectory.csv`` (pandas is optional: ``pip install pandas``)."""
+        try:
+            import pandas
+        except ImportError:
+            raise ImportError("Trajectory.to_pandas needs pandas: pip install pandas (or use to_csv / the arrays)") from None
+        data = np.column_stack([self.times, self.states, self.kappa_p, self.kappa_c])
+        return pandas.DataFrame(data, columns=csv_header(self.layout))
+
+    def __repr__(self) -> str:
+        M, N = self.model.n_drivers, self.model.n_evaders
+        return (f"<Trajectory {M}x{N}: {len(self.times)} rows, t in [{self.times[0]:g}, {self.times[-1]:g}], "
+                f"barycenter ends at ({self.barycenter()[-1][0]:.4g}, {self.barycenter()[-1][1]:.4g})>")
 
 
 def _hermite(p0, p1, v0, v1, h, s):

@@ -43,7 +43,7 @@ from .schema import ProblemFileError
 from .spec import ProblemSpec
 from .tomlfile import from_dict
 
-__all__ = ["get", "names", "entries", "scenario", "aliases", "UnknownProblemError", "PAPER_NUMBERS"]
+__all__ = ["get", "names", "entries", "scenario", "scenarios", "aliases", "UnknownProblemError", "PAPER_NUMBERS"]
 
 
 class UnknownProblemError(ProblemFileError):
@@ -340,6 +340,7 @@ def _fig19():
 class _Entry:
     alias: str
     label: str  # the paper's own label (simus4, feedback0, ...); a variant of ours adds a suffix (simus2-escobedo, simus8-summed)
+    title: str  # what `gbr list` shows: a few words
     factory: Callable[[], dict]
 
     def document(self) -> dict:
@@ -347,31 +348,31 @@ class _Entry:
 
 
 _ENTRIES = [
-    _Entry("fig1a", "multi-left", _fig1a),
-    _Entry("fig1b", "multi-right", _fig1b),
-    _Entry("fig3", "simus1", _fig3),
-    _Entry("fig4", "multi_target", _fig4),
-    _Entry("fig5", "simus2", _fig5),
-    _Entry("fig5-escobedo", "simus2-escobedo", _fig5_escobedo),
-    _Entry("fig6", "simus3", _fig6),
-    _Entry("fig7", "simus4", _fig7),
-    _Entry("fig8a", "simus5-running", lambda: _two_drivers("a")),
-    _Entry("fig8b", "simus5-time", lambda: _two_drivers("b")),
-    _Entry("fig9a", "simus6-running", lambda: _opposite_drivers("a")),
-    _Entry("fig9b", "simus6-time", lambda: _opposite_drivers("b")),
-    _Entry("fig10a", "simus7-running", lambda: _two_by_two("a")),
-    _Entry("fig10b", "simus7-time", lambda: _two_by_two("b")),
-    _Entry("fig11", "simus8-0", _fig11),
-    _Entry("fig12", "simus8-1", _fig12),
-    _Entry("fig13", "simus8", _fig13),
-    _Entry("fig13-sum", "simus8-summed", _fig13_sum),
-    _Entry("fig14", "simus9", _fig14),
-    _Entry("fig15", "simus10", _fig15),
-    _Entry("fig16a", "feedback0-one", lambda: _fig16("a")),
-    _Entry("fig16b", "feedback0-two", lambda: _fig16("b")),
-    _Entry("fig17", "feedback1", _fig17),
-    _Entry("fig18", "feedback3", _fig18),
-    _Entry("fig19", "feedback4", _fig19),
+    _Entry("fig1a", "multi-left", "circumvention with kappa_c = 1: the herd rotates", _fig1a),
+    _Entry("fig1b", "multi-right", "circumvention, then pursuit from t = 10: linear motion", _fig1b),
+    _Entry("fig3", "simus1", "off-bang-off control fitted to reach (-1, 1)", _fig3),
+    _Entry("fig4", "multi_target", "one evader led through six waypoints", _fig4),
+    _Entry("fig5", "simus2", "constant control fitted to reach (-1, 1)", _fig5),
+    _Entry("fig5-escobedo", "simus2-escobedo", "the caption's constant control, escobedo-2016 kernels", _fig5_escobedo),
+    _Entry("fig6", "simus3", "minimum running cost, one driver", _fig6),
+    _Entry("fig7", "simus4", "minimum time, one driver", _fig7),
+    _Entry("fig8a", "simus5-running", "minimum running cost, two drivers", lambda: _two_drivers("a")),
+    _Entry("fig8b", "simus5-time", "minimum time, two drivers", lambda: _two_drivers("b")),
+    _Entry("fig9a", "simus6-running", "minimum running cost, two drivers from opposite sides", lambda: _opposite_drivers("a")),
+    _Entry("fig9b", "simus6-time", "minimum time, two drivers from opposite sides", lambda: _opposite_drivers("b")),
+    _Entry("fig10a", "simus7-running", "minimum running cost, two drivers and two evaders", lambda: _two_by_two("a")),
+    _Entry("fig10b", "simus7-time", "minimum time, two drivers and two evaders", lambda: _two_by_two("b")),
+    _Entry("fig11", "simus8-0", "stabilisation at (1, 1), one driver", _fig11),
+    _Entry("fig12", "simus8-1", "stabilisation at (1, 1), two drivers", _fig12),
+    _Entry("fig13", "simus8", "stabilisation at (1, 1), four drivers", _fig13),
+    _Entry("fig13-sum", "simus8-summed", "as fig13, the drivers' cost terms summed (the paper's numbers)", _fig13_sum),
+    _Entry("fig14", "simus9", "stabilisation of a 16-evader herd by four drivers", _fig14),
+    _Entry("fig15", "simus10", "as fig14 without flocking", _fig15),
+    _Entry("fig16a", "feedback0-one", "the feedback law, one driver", lambda: _fig16("a")),
+    _Entry("fig16b", "feedback0-two", "the feedback law, two drivers", lambda: _fig16("b")),
+    _Entry("fig17", "feedback1", "the feedback law herding 16 evaders", _fig17),
+    _Entry("fig18", "feedback3", "as fig17 with the release hysteresis", _fig18),
+    _Entry("fig19", "feedback4", "as fig18 with three drivers", _fig19),
 ]
 
 # Bare figN of a two-variant figure: (variant a, its meaning), (variant b, its meaning); and the paper's label.
@@ -454,12 +455,19 @@ def aliases() -> list[str]:
 
 
 def entries() -> list[dict]:
-    """One dict per named problem: ``name``, ``alias``, ``label`` (the paper's), ``size`` ("MxN"), ``kind``, ``description``."""
+    """One dict per named problem: ``name``, ``alias``, ``label`` (the paper's), ``title`` (a few words), ``size`` ("MxN"),
+    ``kind``, ``description``."""
     out = []
     for e in _ENTRIES:
         spec = from_dict(e.document(), source=f"<named problem {e.alias}>")
-        out.append({"name": spec.name, "alias": e.alias, "label": e.label, "size": spec.size, "kind": spec.kind, "description": spec.description})
+        out.append({"name": spec.name, "alias": e.alias, "label": e.label, "title": e.title, "size": spec.size, "kind": spec.kind,
+                    "description": spec.description})
     return out
+
+
+def scenarios() -> dict[str, tuple[str, str]]:
+    """The bare two-variant aliases (``fig8`` -> ``("fig8a", "fig8b")``), which `gbr compare` runs side by side."""
+    return {fig: (s[0][0], s[1][0]) for fig, s in _SCENARIOS.items()}
 
 
 def scenario(name: str) -> list[str]:

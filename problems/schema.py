@@ -42,7 +42,7 @@ TOP_KEYS = ("name", "description", "figure") + TABLES
 MODEL_KEYS = ("kernels", "friction", "flocking")
 FRICTION_KEYS = ("drivers", "evaders")
 AGENT_KEYS = ("drivers", "evaders", "driver_velocities", "evader_velocities")
-UNIFORM_KEYS = ("uniform", "count", "seed")
+UNIFORM_KEYS = ("uniform", "count", "seed", "min_separation")
 OBJECTIVE_KEYS = {
     "guidance": ("kind", "target", "delta_running", "delta_time", "driver_terms", "reach_tolerance"),
     "stabilization": ("kind", "target", "delta_running", "delta_state", "driver_terms", "reach_tolerance"),
@@ -341,10 +341,34 @@ def _required(table, key, path, fix):
     return table[key]
 
 
+# Draws the rejection sampling of a separated herd may make per evader before it gives up.
+_DRAWS_PER_EVADER = 10_000
+
+
 def _uniform_herd(spec: dict) -> np.ndarray:
+    """The seeded uniform herd (README, Problem files: the draw order is part of the contract).
+
+    With ``min_separation`` d > 0: rejection sampling in draw order -- each draw (x then y)
+    is kept when it lies at least d from every evader kept so far, until ``count`` are kept.
+    """
     (xlo, xhi), (ylo, yhi) = spec["uniform"]
-    u = np.random.default_rng(spec["seed"]).uniform(size=(spec["count"], 2))
-    return np.column_stack([xlo + (xhi - xlo) * u[:, 0], ylo + (yhi - ylo) * u[:, 1]])
+    rng = np.random.default_rng(spec["seed"])
+    d = spec.get("min_separation", 0.0)
+    if d <= 0:
+        u = rng.uniform(size=(spec["count"], 2))
+        return np.column_stack([xlo + (xhi - xlo) * u[:, 0], ylo + (yhi - ylo) * u[:, 1]])
+    kept = np.empty((spec["count"], 2))
+    n = 0
+    for _ in range(_DRAWS_PER_EVADER * spec["count"]):
+        u = rng.uniform(size=2)
+        p = (xlo + (xhi - xlo) * u[0], ylo + (yhi - ylo) * u[1])
+        if n == 0 or np.min(np.hypot(kept[:n, 0] - p[0], kept[:n, 1] - p[1])) >= d:
+            kept[n] = p
+            n += 1
+            if n == spec["count"]:
+                return kept
+    raise _Invalid("agents.evaders.min_separation", f"agents.evaders.min_separation = {_show(d)}: {spec['count']} evaders that far apart do not "
+                                                   f"fit in the box (only {n} after {_DRAWS_PER_EVADER * spec['count']} draws); lower it or widen the box")
 
 
 def _check_agents(raw) -> dict:
@@ -365,6 +389,9 @@ def _check_agents(raw) -> dict:
         count = _int(_required(evaders, "count", "agents.evaders", "give count = 16 (the number of evaders)"), "agents.evaders.count", 1, MAX_EVADERS)
         seed = _int(evaders.get("seed", 0), "agents.evaders.seed", 0)
         out["evaders"] = {"uniform": box, "count": count, "seed": seed}
+        if "min_separation" in evaders:
+            out["evaders"]["min_separation"] = _nonneg(evaders["min_separation"], "agents.evaders.min_separation")
+            _uniform_herd(out["evaders"])  # that the herd fits: refused now, with the key
         n_evaders = count
     else:
         if isinstance(evaders, list) and not evaders:

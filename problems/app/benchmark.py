@@ -50,6 +50,8 @@ TRANSCRIPTIONS = ("collocation", "multiple-shooting")
 SCALE_SIZES = (4, 8, 16, 32, 64)
 SCALE_TARGET = {"N": 64, "seconds": 600.0, "peak_gb": 8.0}
 SLOW_SECONDS = 120.0
+# Where a bench writes unless told (--out results updates the tracked results/).
+DEFAULT_OUT = Path("out") / "bench"
 # The problem also timed in a peer tool (rockit, when installed): issue 3's comparison.
 PEER_PROBLEM = "fig7"
 # A solve of the benchmark stops here (IPOPT's max_wall_time), so one bad case cannot hold up the rest.
@@ -183,9 +185,10 @@ def _line(row: dict) -> str:
     if "error" in row:
         return f"{row['problem']:<8}{row.get('transcription', ''):<19} ERROR {row['error']}"
     target = row.get("target_s")
-    met = "" if target is None else (" met" if row["met"] else " NOT met")
+    goal = "target –" if target is None else f"target {target:g} s{' met' if row['met'] else ' NOT met'}"
+    runs = "one run" if row["runs"] == 1 else f"median of {row['runs']}"
     return (f"{row['problem']:<8}{row.get('transcription', ''):<19} build {row['build_s']:6.2f} s  warm {row['warm_start_s']:6.2f} s  "
-            f"solve {row['solve_s']:7.2f} s  total {row['total_s']:7.2f} s (target {target} s{met}, median of {row['runs']})  "
+            f"solve {row['solve_s']:7.2f} s  total {row['total_s']:7.2f} s ({goal}, {runs})  "
             f"{row['iterations']:4d} it  {row['peak_gb']:.2f} GB  {row['status']}")
 
 
@@ -368,8 +371,10 @@ def _csv_cell(v) -> str:
 
 
 def main(args) -> int:
-    out = Path(getattr(args, "out", "results"))
-    repeats = int(getattr(args, "repeats", 5))
+    out = Path(getattr(args, "out", None) or DEFAULT_OUT)
+    repeats = int(getattr(args, "repeats", 1))
+    if repeats < 1:
+        raise ValueError(f"--repeats {repeats}: give a number of runs >= 1")
     wall = float(getattr(args, "wall_limit", WALL_LIMIT))
     blas, peer_blas = getattr(args, "blas", "numpy"), getattr(args, "peer_blas", "casadi")
     if not wall > 0:

@@ -13,6 +13,7 @@ still written, with ``success`` false); 130 interrupted (Ctrl-C); 1 an internal 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import traceback
 from pathlib import Path
@@ -35,41 +36,59 @@ EXAMPLES = {
     "compare": "gbr compare fig8 --out out/fig8      # running cost vs minimum time",
     "analyze": "gbr analyze --kappa-c 1 --nu 2        # r_p, bound, r_c, r_d, r_e",
     "reproduce": "gbr reproduce --only fig3,fig7 --out results",
-    "bench": "gbr bench --repeats 5                 # or: gbr bench --scale",
+    "bench": "gbr bench                             # one run each; --repeats 5 for medians, --out results to update results/",
 }
 
 
-def _print_summary(args, summary: dict) -> None:
-    keys = ["name", "status", "final_time", "running_unweighted", "miss", "final_error", "reached", "iterations"]
-    parts = []
-    for k in keys:
-        if k in summary:
-            v = summary[k]
-            parts.append(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}")
-    if "cost" in summary:
-        parts.append("J=" + f"{summary['cost']['total']:.6g}")
-    if "verification" in summary:
-        parts.append(f"resim_gap={summary['verification'].get('max_position_error', float('nan')):.2g}")
-        if "max_interval_error" in summary["verification"]:
-            parts.append(f"local_gap={summary['verification']['max_interval_error']:.2g}")
-    if "seconds" in summary:
-        parts.append("seconds=" + "/".join(f"{v:.2f}" for v in summary["seconds"].values()))
-    say(args, "  ".join(parts))
+def _print_summary(args, summary: dict, label: str | None = None) -> None:
+    """The closing line, in the README's words: what was reached, the cost, the checks, where the time went."""
     for w in summary.get("warnings", []):
         print(f"gbr: warning: {w}", file=sys.stderr)
-
-
-# --------------------------------------------------------------------------- commands
+    if getattr(args, "quiet", False):
+        return
+    fmt = lambda v: f"{v:.6g}" if isinstance(v, float) else str(v)  # noqa: E731
+    parts = [f"{label or summary.get('name')}: {summary.get('status')}"]
+    if summary.get("iterations") is not None and "iterations" in summary:
+        parts[0] += f" in {summary['iterations']} iterations"
+    words = (("cost", "J"), ("final_time", "t_f"), ("running_unweighted", "running cost"), ("miss", "miss"), ("final_error", "final error"))
+    values = [f"J {fmt(summary['cost']['total'])}" if key == "cost" else f"{label} {fmt(summary[key])}"
+              for key, label in words if key in summary]
+    if "reached" in summary:
+        values.append("reached" if summary["reached"] else "not reached")
+    parts.append(", ".join(values))
+    v = summary.get("verification")
+    if isinstance(v, dict) and "max_position_error" in v:
+        checks = f"re-simulation gap {v['max_position_error']:.2g}"
+        if "max_interval_error" in v:
+            checks += f", local gap {v['max_interval_error']:.2g}"
+        if "verified" in summary:
+            checks += ", verified" if summary["verified"] else f", NOT verified (tolerance {summary.get('verify_tolerance', 1e-3):g})"
+        parts.append(checks)
+    names = {"build": "build", "warm_start": "warm start", "solve": "solve", "verify": "verification", "continuation": "continuation", "fit": "fit"}
+    if summary.get("kind") in ("simulation", "feedback"):
+        names["solve"] = "simulation"  # summary.json keeps the key "solve" for the time of the run
+    seconds = summary.get("seconds") or {}
+    if seconds:
+        parts.append(", ".join(f"{names.get(k, k)} {t:.2f} s" for k, t in seconds.items()))
+    print("; ".join(parts), flush=True)
 
 
 def cmd_list(args) -> int:
+    """One line of at most 100 characters per problem; ``-v`` adds each one's names and long description."""
     from .. import catalog
 
     rows = catalog.entries()
-    width = max(len(r["name"]) for r in rows)
-    print(f"{'alias':<14}{'name':<{width + 2}}{'MxN':<7}{'kind':<15}description")
-    for r in rows:
-        print(f"{r['alias']:<14}{r['name']:<{width + 2}}{r['size']:<7}{r['kind']:<15}{r['description']}")
+    if not args.verbose:
+        print(f"{'alias':<14}{'size':<6}{'kind':<15}title")
+        for r in rows:
+            print(f"{r['alias']:<14}{r['size']:<6}{r['kind']:<15}{r['title']}"[:100])
+    else:
+        for r in rows:
+            print(f"{r['alias']}  (also: {r['name']}, the paper's {r['label']})  {r['size']} {r['kind']}")
+            print(f"    {r['title']}; {r['description']}")
+    pairs = ", ".join(f"{fig} ({a}, {b})" for fig, (a, b) in catalog.scenarios().items())
+    print(f"two variants side by side (gbr compare): {pairs}" if args.verbose else
+          f"\n{len(rows)} problems; gbr list -v: their other names and descriptions; gbr compare FIG: its two variants")
     return EXIT_OK
 
 
@@ -104,7 +123,7 @@ def cmd_solve(args) -> int:
     with staged(out) as stage:
         summary, _ = run_solve(spec, args, stage, progress)
     progress.end()
-    _print_summary(args, summary)
+    _print_summary(args, summary, _label(args, spec))
     if not summary["success"]:
         print(f"gbr: the solver did not converge ({summary['status']}); the last iterate is in {_shown(out)} (success = false). {_failure_hint(summary)}", file=sys.stderr)
         return EXIT_NOT_CONVERGED
@@ -139,7 +158,7 @@ def cmd_simulate(args) -> int:
     with staged(out) as stage:
         summary, _ = run_simulate(spec, args, stage, progress)
     progress.end()
-    _print_summary(args, summary)
+    _print_summary(args, summary, _label(args, spec))
     return EXIT_OK
 
 
@@ -225,7 +244,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.set_defaults(func=func)
         return p
 
-    add("list", "every named problem: alias, name, size, kind, description", cmd_list)
+    p = add("list", "every named problem: alias, size, kind and a title (-v: names, the paper's label, description)", cmd_list)
+    p.add_argument("-v", "--verbose", action="store_true", help="each problem's other names and long description")
     p = add("show", "print a problem as a TOML problem file", cmd_show)
     p.add_argument("problem", metavar="NAME|FILE")
     p.add_argument("--debug", action="store_true")
@@ -252,13 +272,14 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.set_defaults(out="results")
     p = add("bench", "time build and solve (median of runs) and write results/bench.json", cmd_bench)
-    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--repeats", type=int, default=1, metavar="N",
+                   help="runs of each solve, each in a fresh process; the rows give their medians (default 1: a quick look, ~2 min)")
     p.add_argument("--scale", action="store_true", help="the 4-driver scale study N = 4 ... 64 (results/scaling.csv)")
     p.add_argument("--tuning", action="store_true", help="the measurements behind gbr's IPOPT defaults (results/tuning.md; --only names studies)")
     p.add_argument("--sizes", metavar="N,...", help="evader counts of the scale study (default 4,8,16,32,64)")
     p.add_argument("--wall-limit", type=float, default=900.0, metavar="S", help="stop any one solve after S seconds (IPOPT max_wall_time; default 900)")
-    p.add_argument("--only", metavar="figN,...")
-    p.add_argument("--out", default="results")
+    p.add_argument("--only", metavar="figN,...", help="a comma-separated subset of the benchmarked problems (with --tuning: of the studies)")
+    p.add_argument("--out", metavar="DIR", help="where bench.json (scaling.*, tuning.*) go (default out/bench; results/ only when asked)")
     p.add_argument("--peer-blas", choices=BLAS_CHOICES, default="casadi",
                    help="the BLAS of the rockit peer's solves: casadi (default, as a rockit user runs it) or numpy (gbr's, as --blas numpy)")
     p.add_argument("--debug", action="store_true")
@@ -320,6 +341,10 @@ def _run(args) -> int:
     except KeyboardInterrupt:
         print("gbr: interrupted; nothing was written", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # The reader went away (gbr list | head): nothing more to say, and no complaint at exit.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except ValueError as exc:
         # Raised by the model and OCP constructors for inconsistent input.
         if args.debug:

@@ -95,7 +95,6 @@ def run_solve(spec, args, out: Path, progress=None) -> tuple[dict, object]:
     sol = solve(problem, method, warm, solver)
     progress.start("writing")
     summary = write_solution(out, sol, spec.name, paper_numbers(spec))
-    summary["figure"] = spec.figure
     _plots(spec, sol.trajectory(), out, args, progress)
     return summary, sol
 
