@@ -8,7 +8,7 @@ from . import blas
 from .barycenter import BarycenterWarmStart, herd_clusters
 from .methods import METHODS, DirectCollocation, MultipleShooting, Transcription
 from .options import SolverOptions
-from .problem import ControlBounds, GuidanceProblem, Horizon, StabilizationProblem
+from .problem import ControlBounds, GuidanceProblem, Horizon, StabilizationProblem, WaypointsProblem
 from .solution import Solution
 from .engine import verify
 from .solve import recommended, solve
@@ -22,14 +22,16 @@ from .warmstart import (
     WarmStart,
     WarmStartError,
     fit_off_bang_off,
+    grid_averages,
     interval_averages,
 )
+from .waypoints import WaypointWarmStart, solve_waypoints
 
 __all__ = [
-    "blas", "GuidanceProblem", "StabilizationProblem", "Horizon", "ControlBounds",
+    "blas", "GuidanceProblem", "StabilizationProblem", "WaypointsProblem", "Horizon", "ControlBounds",
     "MultipleShooting", "DirectCollocation", "Transcription", "METHODS",
     "SolverOptions", "solve", "recommended", "verify", "Solution",
     "WarmStart", "ConstantWarmStart", "OffBangOffWarmStart", "PiecewiseWarmStart", "FeedbackWarmStart",
-    "SolutionWarmStart", "BarycenterWarmStart", "NoWarmStart", "WarmStartError", "fit_off_bang_off", "interval_averages",
-    "herd_clusters",
+    "SolutionWarmStart", "BarycenterWarmStart", "NoWarmStart", "WarmStartError", "fit_off_bang_off", "interval_averages", "grid_averages",
+    "herd_clusters", "WaypointWarmStart", "solve_waypoints",
 ]

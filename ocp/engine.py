@@ -1,7 +1,10 @@
 """One solve, all settings given: transcribe, build IPOPT, warm-start, solve, verify.
 
 :func:`ocp.solve` fills in the settings (:func:`ocp.solve.recommended`) and calls
-:func:`solve_problem`; so does a warm start that solves a reduced problem.
+:func:`solve_problem`; so does a warm start that solves a reduced problem, and
+:func:`ocp.waypoints.solve_waypoints`.  The node times come from the transcription
+(:meth:`ocp.methods.Transcription.node_times`): ``linspace(0, t_f, K + 1)``, or a
+waypoints problem's phase grid.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from . import blas
 from .derivatives import jit_available, nlp_derivatives
 from .options import SolverOptions, nlpsol_options
 from .solution import ACCEPTABLE_STATUS, Solution
-from .warmstart import interval_averages
+from .warmstart import grid_averages
 
 __all__ = ["solve_problem", "build_solver", "verify", "LOCAL_ERROR_WARNING"]
 
@@ -27,12 +30,49 @@ __all__ = ["solve_problem", "build_solver", "verify", "LOCAL_ERROR_WARNING"]
 LOCAL_ERROR_WARNING = 1e-3
 
 
-def build_solver(tr, solver: SolverOptions, kind_defaults: dict | None = None) -> ca.Function:
+class _Iterations(ca.Callback):
+    """IPOPT's iteration callback: each iteration's objective and constraint violation to ``report``."""
+
+    def __init__(self, n_x: int, n_g: int, report):
+        ca.Callback.__init__(self)
+        self.n_x, self.n_g, self.report, self.k, self.t0 = n_x, n_g, report, 0, time.perf_counter()
+        self.construct("gbr_iterations", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = {"f": 1, "x": self.n_x, "lam_x": self.n_x, "g": self.n_g, "lam_g": self.n_g}.get(ca.nlpsol_out(i))
+        return ca.Sparsity(0, 0) if n is None else ca.Sparsity.dense(n, 1)
+
+    def eval(self, arg):
+        g = np.asarray(arg[ca.nlpsol_out().index("g")]).ravel()
+        violation = float(np.max(np.abs(g))) if g.size else 0.0  # every constraint of a transcription is g = 0
+        self.report("iteration", iteration=self.k, objective=float(arg[ca.nlpsol_out().index("f")]), infeasibility=violation,
+                    elapsed=time.perf_counter() - self.t0)
+        self.k += 1
+        return [0]
+
+
+def build_solver(tr, solver: SolverOptions, kind_defaults: dict | None = None, progress=None) -> ca.Function:
     """The IPOPT ``nlpsol`` of a transcription, with structured derivatives unless told otherwise.
 
     The IPOPT options gbr added are kept in ``tr.ipopt_added`` (summary.json's ``solver.ipopt_defaults``).
+    ``progress(event, **info)`` hears of every IPOPT iteration (``"iteration"``).
     """
     opts, tr.ipopt_added = nlpsol_options(solver, tr.nlp["x"].numel(), kind_defaults)
+    if progress is not None:
+        tr.iteration_callback = _Iterations(tr.nlp["x"].numel(), tr.nlp["g"].numel(), progress)  # kept alive with tr
+        opts["iteration_callback"] = tr.iteration_callback
     if solver.derivatives == "structured" and tr.stages:
         jit = bool(solver.jit)
         if jit and not jit_available():
@@ -42,25 +82,33 @@ def build_solver(tr, solver: SolverOptions, kind_defaults: dict | None = None) -
     return ca.nlpsol("gbr", "ipopt", tr.nlp, opts)
 
 
-def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defaults: dict | None = None, seconds: dict | None = None) -> Solution:
+def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defaults: dict | None = None, seconds: dict | None = None,
+                  progress=None) -> Solution:
     """Transcribe ``problem`` with ``method``, solve it by IPOPT from ``warm_start``, and verify the result.
 
     ``kind_defaults``: the IPOPT options for this kind of problem (:func:`ocp.tuning.problem_defaults`),
-    which ``solver.options`` override.  Always returns a :class:`Solution`, converged or not.
+    which ``solver.options`` override.  ``warm_start.initial(problem)`` gives the time variables
+    (t_f, or a waypoints problem's P phase durations) and a schedule.  Always returns a :class:`Solution`, converged or not.
+    ``progress(event, **info)``: told of each phase (``"phase"``, name = build, warm start, solve,
+    verification) and of each IPOPT iteration (``"iteration"``).
     """
+    report = progress or (lambda event, **info: None)
     seconds = dict(seconds or {})
+    report("phase", name="build")
     t0 = time.perf_counter()
     tr = method.transcribe(problem)
-    nlp_solver = build_solver(tr, solver, kind_defaults)
+    nlp_solver = build_solver(tr, solver, kind_defaults, progress)
     seconds["build"] = time.perf_counter() - t0
 
+    report("phase", name="warm start")
     t0 = time.perf_counter()
-    tf0, schedule = warm_start.initial(problem)
-    K = int(method.intervals)
-    kp0, kc0 = interval_averages(schedule, problem.model, problem.x0, tf0, K)
+    tf0, schedule = warm_start.initial(problem)  # t_f, or a waypoints problem's phase durations
+    grid0 = tr.node_times(tf0)
+    kp0, kc0 = grid_averages(schedule, problem.model, problem.x0, grid0)
     w0 = _initial_vector(tr, warm_start, tf0, kp0, kc0)
     seconds["warm_start"] = time.perf_counter() - t0
 
+    report("phase", name="solve")
     t0 = time.perf_counter()
     with blas.solve_threads():
         result = nlp_solver(x0=w0, lbx=tr.variables.lower, ubx=tr.variables.upper, lbg=tr.lbg, ubg=tr.ubg)
@@ -72,8 +120,8 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
     w = np.asarray(result["x"]).ravel()
 
     blocks = tr.variables.unpack(w)
-    tf = float(blocks["t_f"][0, 0])
-    times = np.linspace(0.0, tf, K + 1)
+    times = tr.node_times(tr.durations(w))
+    tf = float(times[-1])
     kp = np.vstack([blocks["kappa_p"].T, blocks["kappa_p"][:, -1]])
     kc = np.vstack([blocks["kappa_c"].T, blocks["kappa_c"][:, -1]])
     terms = {k: float(v) for k, v in tr.cost_terms(w=w).items()}
@@ -97,21 +145,35 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
         iterations=int(stats.get("iter_count", -1)),
         seconds=seconds,
         warnings=notes,
-        warm_start=warm_start.describe() | {"final_time_used": float(tf0)},
+        warm_start=warm_start.describe() | _times_used(tf0, grid0),
         raw={"w": w, "lam_g": np.asarray(result["lam_g"]).ravel(), "lam_x": np.asarray(result["lam_x"]).ravel(), "timing": timing,
              "solver": solver.describe() | {"ipopt_defaults": dict(tr.ipopt_added), "blas": blas.status()["active"]}, "n_variables": int(w.size), "n_constraints": int(tr.lbg.size)},
     )
+    report("phase", name="verification")
     t0 = time.perf_counter()
-    sol.verification = verify(sol)
+    sol.verification = verify(sol) | {"tolerance": float(solver.verify_tolerance)}
     seconds["verify"] = time.perf_counter() - t0
+    if sol.success and not sol.verified:
+        sol.warnings.append(f"the solve converged but is not verified: a re-simulation of its controls drifts "
+                            f"{sol.verification.get('max_position_error', float('inf')):.3g} from its states (tolerance "
+                            f"{solver.verify_tolerance:g}); see verification.max_interval_error (the transcription's own error) "
+                            "and docs/outputs.md")
     local = sol.verification.get("max_interval_error", 0.0)
     if not local <= LOCAL_ERROR_WARNING:
         sol.warnings.append(f"the transcription's local error is {local:.2g} (> {LOCAL_ERROR_WARNING:g}): the solution is not a trajectory "
                             f"of the model between its nodes (a driver passing an evader faster than the grid resolves?); "
                             f"refine the grid (--intervals) and check verification")
-    if problem.horizon.free and sol.active_bounds().get("final_time") in ("lower", "upper"):
-        sol.warnings.append(f"t_f = {tf:.6g} is at its {sol.active_bounds()['final_time']} bound {problem.horizon.bounds}")
+    sol.warnings.extend(sol.time_bound_notes())
     return sol
+
+
+def _times_used(tf0, grid0) -> dict:
+    """The warm start's final time (and a waypoints problem's phase durations), for ``Solution.warm_start``."""
+    durations = np.atleast_1d(np.asarray(tf0, float)).ravel()
+    out = {"final_time_used": float(grid0[-1])}
+    if durations.size > 1:
+        out["durations_used"] = durations.tolist()
+    return out
 
 
 def _initial_vector(tr, warm_start, tf0, kp0, kc0) -> np.ndarray:
@@ -124,7 +186,7 @@ def _initial_vector(tr, warm_start, tf0, kp0, kc0) -> np.ndarray:
     for name in ("X", "Z"):
         if name in values:
             values[name] = np.tile(tr.problem.x0[:, None], (1, values[name].shape[1]))
-    values.update({"kappa_p": kp0, "kappa_c": kc0, "t_f": tf0})
+    values.update({"kappa_p": kp0, "kappa_c": kc0, tr.time_block: np.reshape(np.asarray(tf0, float), tr.variables.shape(tr.time_block))})
     return tr.variables.pack(values)
 
 
@@ -138,14 +200,21 @@ def verify(sol: Solution) -> dict:
     The two differ when the optimal trajectory is unstable: an open-loop
     re-simulation then drifts away from it however fine the grid (Figure 12's
     drivers pin the evader at the target from both sides, an unstable balance).
+    ``waypoint_misses`` (waypoints problems): the re-simulated barycenter's distance
+    to each waypoint at its arrival time.
     """
     try:
         traj = sol.sample(sol.times)
     except SimulationError as exc:
         return {"max_position_error": float("inf"), "max_interval_error": float("inf"), "error": str(exc)}
     L = sol.layout
-    return {"max_position_error": L.position_gap(sol.states, traj.states), "final_position_error": L.position_gap(sol.states[-1], traj.states[-1]),
-            "max_interval_error": _interval_error(sol), "integrator": "cvodes"}
+    out = {"max_position_error": L.position_gap(sol.states, traj.states), "final_position_error": L.position_gap(sol.states[-1], traj.states[-1]),
+           "max_interval_error": _interval_error(sol), "integrator": "cvodes"}
+    ends = sol.phase_ends
+    if ends is not None:  # waypoints: the re-simulated barycenter's distance to each waypoint at its arrival time
+        misses = np.linalg.norm(traj.barycenter()[ends] - sol.problem.waypoints, axis=1)
+        out["waypoint_misses"] = [float(m) for m in misses]
+    return out
 
 
 def _interval_error(sol: Solution) -> float:

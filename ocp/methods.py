@@ -3,7 +3,10 @@
 Both methods use K intervals of equal length ``h = t_f / K`` in physical time
 (``t_f`` a decision variable when the horizon is free: the time-scaling of the
 paper, ``t = t_f s`` with ``s`` in [0, 1]) and piecewise-constant controls, one
-value per interval and driver.  A method object is stateless: ``transcribe``
+value per interval and driver.  A waypoints problem has P phases of K intervals
+each, phase p's of length ``T_p / K`` (the durations ``T = (T_1, ..., T_P)`` are
+the time variables, ``method.intervals`` counts per phase), and a waypoint cost
+at every phase end.  A method object is stateless: ``transcribe``
 builds and returns a new :class:`Transcription` each time.
 
 Every NLP is a sum of *stages*: one small function per interval (or one for the
@@ -50,7 +53,7 @@ import numpy as np
 from models import PiecewiseSchedule, simulate
 from models.rk4 import rk4_step
 
-from .problem import GuidanceProblem, StabilizationProblem
+from .problem import GuidanceProblem, StabilizationProblem, WaypointsProblem
 from .variables import VariableBlocks
 
 __all__ = ["MultipleShooting", "DirectCollocation", "Transcription", "Stage", "stage_cost_function", "METHODS", "TERM_NAMES"]
@@ -59,6 +62,7 @@ __all__ = ["MultipleShooting", "DirectCollocation", "Transcription", "Stage", "s
 TERM_NAMES = {
     "stabilization": ("evaders", "state", "running", "running_unweighted"),
     "guidance": ("terminal", "running", "time", "running_unweighted"),
+    "waypoints": ("waypoints", "running", "time", "running_unweighted"),
 }
 
 
@@ -139,12 +143,15 @@ class Transcription:
     Attributes
     ----------
     nlp : dict with ``x``, ``f``, ``g`` (CasADi MX)
-    variables : VariableBlocks (``X`` states at the K+1 nodes, ``kappa_p``/``kappa_c`` (M, K),
-        ``t_f`` (1, 1), and method-specific blocks)
+    variables : VariableBlocks (``X`` states at the P K + 1 nodes, ``kappa_p``/``kappa_c`` (M, P K),
+        the time variables ``time_block`` (``t_f`` (1, 1), or a waypoints problem's phase
+        durations ``T`` (1, P)), and method-specific blocks)
     lbg, ubg : constraint bounds
     cost_terms : Function ``w -> named cost terms`` (as they enter J)
     stages : list of :class:`Stage`, the blocks the NLP is the sum of
     term_weights : (n_terms,) weight of each term of ``TERM_NAMES[kind]`` in J
+    time_block : name of the block of time variables: ``"t_f"``, or ``"T"`` (the P phase durations)
+    phases : P, the number of phases (1 but for a waypoints problem), each of ``method.intervals`` intervals
     """
 
     problem: object
@@ -154,13 +161,14 @@ class Transcription:
     lbg: np.ndarray
     ubg: np.ndarray
     cost_terms: ca.Function
-    fill_states: object  # (states_at, node_times) -> dict of state blocks
+    fill_states: object  # (states_at, phase grids) -> dict of state blocks
     stages: list = field(default_factory=list)
     term_weights: np.ndarray = field(default=None)
     start_grading: int = 0
-    extra_times: object = None  # final_time -> more times at which fill_states reads states
+    extra_times: object = None  # first phase's duration (t_f) -> more times at which fill_states reads states
     ipopt_added: dict = field(default_factory=dict)  # the IPOPT options gbr added (set by ocp.engine.build_solver)
-
+    time_block: str = "t_f"
+    phases: int = 1
 
     @property
     def kind(self) -> str:
@@ -170,35 +178,71 @@ class Transcription:
     def term_names(self) -> tuple:
         return TERM_NAMES[self.kind]
 
-    def initial_guess(self, final_time: float, kappa_p: np.ndarray, kappa_c: np.ndarray) -> np.ndarray:
-        """NLP vector for piecewise-constant controls (M, K) and ``final_time``: states by simulating them."""
+    @property
+    def phase_ends(self) -> np.ndarray:
+        """Node indices of the phase ends (``K, 2K, ..., P K``; for one phase the last node)."""
+        K = int(self.method.intervals)
+        return K * np.arange(1, self.phases + 1)
+
+    def durations(self, w) -> np.ndarray:
+        """The time variables of the NLP vector ``w``: ``[t_f]`` or the P phase durations, (P,)."""
+        return np.asarray(self.variables.unpack(w)[self.time_block], float).ravel()
+
+    def phase_grids(self, durations) -> list:
+        """Each phase's K + 1 node times (physical, from 0) for the time variables ``durations`` (t_f or the T_p)."""
+        K = int(self.method.intervals)
+        ends = np.cumsum(np.atleast_1d(np.asarray(durations, float)).ravel())
+        starts = np.concatenate([[0.0], ends[:-1]])
+        return [np.linspace(a, b, K + 1) for a, b in zip(starts, ends)]
+
+    def node_times(self, durations) -> np.ndarray:
+        """The P K + 1 node times for the time variables ``durations``: ``linspace(0, t_f, K + 1)`` for one phase."""
+        return _joined(self.phase_grids(durations))
+
+    def initial_guess(self, durations, kappa_p: np.ndarray, kappa_c: np.ndarray) -> np.ndarray:
+        """NLP vector for piecewise-constant controls (M, P K) and the time variables (t_f, or the P phase
+        durations): states by simulating the controls."""
         model = self.problem.model
-        K = self.method.intervals
-        grid = np.linspace(0.0, final_time, K + 1)
+        durations = np.atleast_1d(np.asarray(durations, float)).ravel()
+        grids = self.phase_grids(durations)
+        grid = _joined(grids)
         schedule = PiecewiseSchedule(grid, kappa_p, kappa_c)
-        times = self.method.state_times(final_time)
+        times = np.concatenate([g[0] + self.method.state_times(T) for g, T in zip(grids, durations)])
         if self.extra_times is not None:
-            times = np.concatenate([times, self.extra_times(final_time)])
-        traj = simulate(model, self.problem.x0, schedule, final_time, times=np.unique(np.concatenate([times, grid])))
+            times = np.concatenate([times, self.extra_times(durations[0])])
+        traj = simulate(model, self.problem.x0, schedule, float(grid[-1]), times=np.unique(np.concatenate([times, grid])))
 
         def states_at(ts):
             ts = np.ravel(ts)
             idx = np.clip(np.searchsorted(traj.times, ts - 1e-9), 0, len(traj.times) - 1)
             return traj.states[idx]
 
-        values = {"kappa_p": kappa_p, "kappa_c": kappa_c, "t_f": final_time}
-        values.update(self.fill_states(states_at, grid))
+        values = {"kappa_p": kappa_p, "kappa_c": kappa_c, self.time_block: durations.reshape(self.variables.shape(self.time_block))}
+        values.update(self.fill_states(states_at, grids))
         return self.variables.pack(values)
+
+
+def _joined(grids) -> np.ndarray:
+    """The node times of consecutive phase grids (each phase's end is the next one's start)."""
+    return np.concatenate([g[:-1] for g in grids] + [grids[-1][-1:]])
 
 
 # --------------------------------------------------------------------------- building blocks
 
 
+def _phases(problem) -> int:
+    """P: one phase per waypoint, else 1."""
+    return problem.phases if isinstance(problem, WaypointsProblem) else 1
+
+
 def _control_blocks(problem, variables: VariableBlocks, K: int):
-    M = problem.model.n_drivers
-    kp = variables.add("kappa_p", (M, K), *problem.controls.pursuit)
-    kc = variables.add("kappa_c", (M, K), *problem.controls.circumvention)
-    if isinstance(problem, GuidanceProblem) and problem.horizon.free:
+    """The controls of the ``P K`` intervals (K per phase) and the time variables: ``t_f``, or the phase durations ``T``."""
+    M, n = problem.model.n_drivers, _phases(problem) * K
+    kp = variables.add("kappa_p", (M, n), *problem.controls.pursuit)
+    kc = variables.add("kappa_c", (M, n), *problem.controls.circumvention)
+    if isinstance(problem, WaypointsProblem):
+        tf = variables.add("T", (1, problem.phases), *problem.duration_bounds)
+    elif isinstance(problem, GuidanceProblem) and problem.horizon.free:
         tf = variables.add("t_f", (1, 1), *problem.horizon.bounds)
     else:
         t = problem.horizon.final_time
@@ -212,6 +256,18 @@ def _positions(variables: VariableBlocks) -> dict:
     return {name: np.rint(block).astype(np.int64) for name, block in variables.unpack(np.arange(n, dtype=float)).items()}
 
 
+def _time_inputs(problem, pos, control, K) -> np.ndarray:
+    """The last input of each interval column: t_f, or the duration T_p of the column's phase (its control interval // K)."""
+    block = pos["T"] if isinstance(problem, WaypointsProblem) else pos["t_f"]
+    return block[0, np.asarray(control) // K][None, :]
+
+
+def _evader_mean_square(model, x, point):
+    """(1/N) sum_i |u_ei - point|^2 of a state ``x`` (CasADi)."""
+    L, N = model.layout, model.n_evaders
+    return sum(ca.sumsqr(x[L.evader_position(i)] - point) for i in range(N)) / N
+
+
 def _interval_terms(problem, q, kc, h):
     """Cost terms of one interval (SX): quadrature ``q`` (2,) of the stage cost, controls ``kc`` (M,), length ``h``."""
     M = problem.model.n_drivers
@@ -221,16 +277,33 @@ def _interval_terms(problem, q, kc, h):
     return ca.vertcat(0, problem.running_weight * h * kc2, 0, h * kc2)
 
 
+def _end_stage(problem, pos, K) -> Stage | None:
+    """The cost at the end of the horizon (guidance) or of every phase (waypoints); None for stabilisation."""
+    if isinstance(problem, WaypointsProblem):
+        return _waypoint_stage(problem, pos, K)
+    return _terminal_stage(problem, pos, K)
+
+
+def _waypoint_stage(problem, pos, K) -> Stage:
+    """Waypoints: each phase's miss and the price of its duration, on ``(X[:, p K], T_p)``, mapped over the P phases.
+
+    The stage's constant data is the phase's waypoint."""
+    model = problem.model
+    xp, Tp, wp = ca.SX.sym("x_p", model.n_states), ca.SX.sym("T_p"), ca.SX.sym("w_p", 2)
+    terms = ca.vertcat(problem.waypoint_weight * _evader_mean_square(model, xp, wp), 0, problem.delta_time * Tp, 0)
+    fun = ca.Function("waypoint", [ca.vertcat(xp, Tp), wp], [ca.SX(0, 1), terms], ["v", "c"], ["r", "terms"])
+    inputs = np.vstack([pos["X"][:, K::K], pos["T"]])
+    return Stage("waypoint", fun, inputs, np.asarray(problem.waypoints, float).T.copy())
+
+
 def _terminal_stage(problem, pos, K) -> Stage | None:
     """Guidance: the terminal miss and the price of time, on ``(X[:, K], t_f)``."""
     if not isinstance(problem, GuidanceProblem):
         return None
     model = problem.model
-    L, N = model.layout, model.n_evaders
     xf = ca.SX.sym("x_f", model.n_states)
     tf = ca.SX.sym("t_f")
-    target = ca.DM(problem.target)
-    terminal = sum(ca.sumsqr(xf[L.evader_position(i)] - target) for i in range(N)) / N
+    terminal = _evader_mean_square(model, xf, ca.DM(problem.target))
     terms = ca.vertcat(terminal, 0, problem.delta_time * tf, 0)
     v = ca.vertcat(xf, tf)
     fun = ca.Function("terminal", [v, ca.SX.sym("c", 0)], [ca.SX(0, 1), terms], ["v", "c"], ["r", "terms"])
@@ -292,7 +365,9 @@ def _resolve_grading(value, problem, h: float, allowed: float) -> int:
 
 
 def _horizon_length(problem) -> float:
-    """t_f for a fixed horizon; for a free one, its upper bound (the longest intervals)."""
+    """t_f for a fixed horizon; for a free one, its upper bound (the longest intervals); for waypoints, the longest phase."""
+    if isinstance(problem, WaypointsProblem):
+        return float(problem.duration_bounds[1])
     h = problem.horizon
     return float(h.final_time) if h.final_time is not None else float(h.bounds[1])
 
@@ -319,7 +394,9 @@ def _assemble(problem, method, variables: VariableBlocks, stages: list, fill) ->
     outs = [total] + [term_sum[i] for i in range(len(names))]
     cost_terms = ca.Function("cost_terms", [w], outs, ["w"], ["total", *names])
     zeros = np.zeros(g.numel())
-    return Transcription(problem, method, nlp, variables, zeros, zeros.copy(), cost_terms, fill, stages, weights)
+    time_block = "T" if isinstance(problem, WaypointsProblem) else "t_f"
+    return Transcription(problem, method, nlp, variables, zeros, zeros.copy(), cost_terms, fill, stages, weights,
+                         time_block=time_block, phases=_phases(problem))
 
 
 # --------------------------------------------------------------------------- multiple shooting
@@ -408,7 +485,8 @@ class MultipleShooting:
         """One interval (or one piece of a graded first interval) as a stage.
 
         ``(v, c) -> (x_next - x_{k+1}, terms)`` with ``v = [x_k, x_{k+1}, kappa_p, kappa_c, t_f]`` and ``c`` the
-        piece's length as a fraction of ``h = t_f / K`` (1 for a whole interval).
+        piece's length as a fraction of ``h = t_f / K`` (1 for a whole interval); for a waypoints problem
+        ``t_f`` is the duration T_p of the interval's phase.
         """
         model = problem.model
         nx, M, K = model.n_states, model.n_drivers, int(self.intervals)
@@ -423,28 +501,28 @@ class MultipleShooting:
 
     def transcribe(self, problem) -> Transcription:
         K, nx = int(self.intervals), problem.model.n_states
+        n_int = _phases(problem) * K
         g = self.grading(problem)
         v = VariableBlocks()
-        v.add("X", (nx, K + 1))
+        v.add("X", (nx, n_int + 1))
         v.blocks["X"].lower[:, 0] = problem.x0
         v.blocks["X"].upper[:, 0] = problem.x0
         if g > 0:
             v.add("X_start", (nx, g))  # states between the pieces of the graded first interval
         _control_blocks(problem, v, K)
         pos = _positions(v)
-        starts, ends, control, fraction = _element_layout(pos, K, g)
-        n = starts.shape[1]
-        inputs = np.vstack([starts, ends, pos["kappa_p"][:, control], pos["kappa_c"][:, control], np.repeat(pos["t_f"], n, axis=1)])
+        starts, ends, control, fraction = _element_layout(pos, n_int, g)
+        inputs = np.vstack([starts, ends, pos["kappa_p"][:, control], pos["kappa_c"][:, control], _time_inputs(problem, pos, control, K)])
         stages = [Stage("interval", self.stage_function(problem), inputs, fraction[None, :])]
-        terminal = _terminal_stage(problem, pos, K)
-        if terminal is not None:
-            stages.append(terminal)
+        end = _end_stage(problem, pos, K)
+        if end is not None:
+            stages.append(end)
         piece_starts = np.cumsum(start_fractions(g))[:-1]
 
-        def fill(states_at, grid):
-            out = {"X": states_at(grid).T}
+        def fill(states_at, grids):
+            out = {"X": states_at(_joined(grids)).T}
             if g > 0:
-                out["X_start"] = states_at((grid[1] - grid[0]) * piece_starts).T
+                out["X_start"] = states_at((grids[0][1] - grids[0][0]) * piece_starts).T
             return out
 
         tr = _assemble(problem, self, v, stages, fill)
@@ -630,7 +708,8 @@ class DirectCollocation:
         """One interval (or one element of a graded first interval) as a stage.
 
         ``(v, c) -> ([defects; x_end - x_{k+1}], terms)`` with ``v = [x_k, vec(Z_k), x_{k+1}, kappa_p, kappa_c, t_f]``
-        and ``c`` the element's length as a fraction of ``h = t_f / K`` (1 for a whole interval).
+        and ``c`` the element's length as a fraction of ``h = t_f / K`` (1 for a whole interval); for a
+        waypoints problem ``t_f`` is the duration T_p of the interval's phase.
         """
         v, c, parts = self._stage_parts(problem)
         defects, x_end, q = self.interval_function(problem)(parts["x"], parts["Z"], parts["kp"], parts["kc"], parts["h"])
@@ -664,16 +743,17 @@ class DirectCollocation:
 
     def transcribe(self, problem) -> Transcription:
         K, d, nx = int(self.intervals), int(self.degree), problem.model.n_states
+        n_int = _phases(problem) * K
         g = self.grading(problem)
         v = VariableBlocks()
-        v.add("X", (nx, K + 1))
+        v.add("X", (nx, n_int + 1))
         v.blocks["X"].lower[:, 0] = problem.x0
         v.blocks["X"].upper[:, 0] = problem.x0
         second = self.form == "second-order"
         if second:
             _, vel_rows = _second_order_split(problem.model)
         rows = nx // 2 if second else nx
-        v.add("Z", (rows, d * K))
+        v.add("Z", (rows, d * n_int))
         if g > 0:
             v.add("Z_start", (rows, d * g))  # collocation points of elements 1..g of the graded first interval
             v.add("X_start", (nx, g))  # states between its elements
@@ -683,17 +763,16 @@ class DirectCollocation:
         def columns(block, count):  # (rows, d * count) -> (rows * d, count): vec of each element's d columns
             return block.reshape(block.shape[0], count, d).transpose(0, 2, 1).reshape(-1, count, order="F")
 
-        Zcols = columns(pos["Z"], K)
+        Zcols = columns(pos["Z"], n_int)
         if g > 0:
             Zcols = np.hstack([Zcols[:, :1], columns(pos["Z_start"], g), Zcols[:, 1:]])
-        starts, ends, control, fraction = _element_layout(pos, K, g)
-        n = starts.shape[1]
-        inputs = np.vstack([starts, Zcols, ends, pos["kappa_p"][:, control], pos["kappa_c"][:, control], np.repeat(pos["t_f"], n, axis=1)])
+        starts, ends, control, fraction = _element_layout(pos, n_int, g)
+        inputs = np.vstack([starts, Zcols, ends, pos["kappa_p"][:, control], pos["kappa_c"][:, control], _time_inputs(problem, pos, control, K)])
         lift = self.stage_lift(problem) if second else None
         stages = [Stage("interval", self.stage_function(problem), inputs, fraction[None, :], lift=lift)]
-        terminal = _terminal_stage(problem, pos, K)
-        if terminal is not None:
-            stages.append(terminal)
+        end = _end_stage(problem, pos, K)
+        if end is not None:
+            stages.append(end)
         tau = self.coefficients()[0]
         fr = start_fractions(g)
         el_starts = np.concatenate([[0.0], np.cumsum(fr)[:-1]])
@@ -702,13 +781,13 @@ class DirectCollocation:
             h = final_time / K
             return np.concatenate([h * (el_starts[e] + fr[e] * tau[1:]) for e in range(g + 1)] + [h * el_starts[1:]])
 
-        def fill(states_at, grid):
-            h = grid[1] - grid[0]
-            times = np.concatenate([grid[k] + h * tau[1:] for k in range(K)])
+        def fill(states_at, grids):
+            times = np.concatenate([grid[k] + (grid[1] - grid[0]) * tau[1:] for grid in grids for k in range(K)])
+            h = grids[0][1] - grids[0][0]  # the first phase's intervals (the graded first interval is its first)
             if g > 0:  # the first interval's first element
                 times[:d] = h * fr[0] * tau[1:]
             colloc = states_at(times).T
-            out = {"X": states_at(grid).T, "Z": colloc[vel_rows] if second else colloc}
+            out = {"X": states_at(_joined(grids)).T, "Z": colloc[vel_rows] if second else colloc}
             if g > 0:
                 zs = states_at(np.concatenate([h * (el_starts[e] + fr[e] * tau[1:]) for e in range(1, g + 1)])).T
                 out["Z_start"] = zs[vel_rows] if second else zs

@@ -24,19 +24,22 @@ class Solution:
     Attributes
     ----------
     problem, method : what was solved, and how
-    times : (K+1,) array, physical node times
+    times : (K+1,) array, physical node times (a waypoints problem: P K + 1, phase p's K intervals of length T_p / K)
     states : (K+1, n_states) array, the solution's own states at the nodes
     kappa_p, kappa_c : (K+1, M) arrays; row k acts on [t_k, t_{k+1}), the last row repeats the last interval's
-    final_time : float
-    cost : dict, the cost terms as they enter J (``total`` and guidance ``terminal``/``running``/``time`` or
-        stabilisation ``evaders``/``state``/``running``)
+    final_time : float (a waypoints problem: the total time T_1 + ... + T_P)
+    cost : dict, the cost terms as they enter J (``total`` and guidance ``terminal``/``running``/``time``,
+        stabilisation ``evaders``/``state``/``running`` or waypoints ``waypoints``/``running``/``time``)
     running_unweighted : float, (1/M) sum_j int kappa_c_j^2 dt (the paper's "running cost")
     status : str, the solver's own word; ``success`` True for ``Solve_Succeeded`` and ``Solved_To_Acceptable_Level``
     iterations : int
     seconds : dict, ``build``, ``warm_start``, ``solve``, ``verify``
     verification : dict, ``max_position_error``: largest gap between the solution's positions and a
-        re-simulation of its controls by CVODES, at the nodes
+        re-simulation of its controls by CVODES, at the nodes (waypoints: also ``waypoint_misses``)
     warnings : list of str
+
+    A waypoints solution also has :attr:`arrival_times`, :attr:`durations`, :attr:`own_misses`
+    (in its own states) and :attr:`waypoint_misses` (in the CVODES re-simulation).
     """
 
     problem: object
@@ -59,6 +62,19 @@ class Solution:
     @property
     def success(self) -> bool:
         return self.status in SUCCESS_STATUSES
+
+    @property
+    def verified(self) -> bool:
+        """The controls reproduce the states: a CVODES re-simulation from x0 stays within ``verification["tolerance"]``
+        (``SolverOptions.verify_tolerance``) of them at every node."""
+        gap = self.verification.get("max_position_error", float("inf"))
+        return bool(gap <= self.verification.get("tolerance", 1e-3))
+
+    def __repr__(self) -> str:
+        M, N = self.model.n_drivers, self.model.n_evaders
+        return (f"<Solution {self.problem.name} {M}x{N} {self.problem.kind}: {self.status}, {self.iterations} iterations, "
+                f"J {self.cost.get('total', float('nan')):.6g}, t_f {self.final_time:.6g}, "
+                f"{'verified' if self.verified else 'not verified'}>")
 
     @property
     def model(self):
@@ -98,6 +114,44 @@ class Solution:
     def resimulate(self) -> Trajectory:
         return self.sample(self.times)
 
+    # ------------------------------------------------------------------ waypoints
+
+    @property
+    def phase_ends(self) -> np.ndarray | None:
+        """Node indices of the phase ends (``K, 2K, ..., P K``) of a waypoints solution; None for the other kinds."""
+        if self.problem.kind != "waypoints":
+            return None
+        return int(self.method.intervals) * np.arange(1, self.problem.phases + 1)
+
+    @property
+    def arrival_times(self) -> np.ndarray | None:
+        """(P,) times of the phase ends, T_1 + ... + T_p (waypoints; else None)."""
+        ends = self.phase_ends
+        return None if ends is None else self.times[ends]
+
+    @property
+    def durations(self) -> np.ndarray | None:
+        """(P,) phase durations T_p (waypoints; else None)."""
+        arrivals = self.arrival_times
+        return None if arrivals is None else np.diff(np.concatenate([[0.0], arrivals]))
+
+    @property
+    def own_misses(self) -> np.ndarray | None:
+        """(P,) distance of the evaders' barycenter to each waypoint at its arrival, in the solution's own states."""
+        ends = self.phase_ends
+        if ends is None:
+            return None
+        return np.linalg.norm(self.layout.evader_positions(self.states[ends]).mean(axis=1) - self.problem.waypoints, axis=1)
+
+    @property
+    def waypoint_misses(self) -> np.ndarray | None:
+        """(P,) the same distances in the CVODES re-simulation of the controls (:func:`ocp.engine.verify`); NaN before it."""
+        if self.phase_ends is None:
+            return None
+        return np.asarray(self.verification.get("waypoint_misses", [np.nan] * self.problem.phases), float)
+
+    # ------------------------------------------------------------------ the end
+
     @property
     def evaders_final(self) -> np.ndarray:
         return self.layout.evader_positions(self.states[-1])
@@ -108,7 +162,9 @@ class Solution:
 
     @property
     def miss(self) -> float:
-        """Largest evader distance to the target at t_f."""
+        """Largest evader distance to the target at t_f; waypoints: the largest of :attr:`own_misses`."""
+        if self.phase_ends is not None:
+            return float(np.max(self.own_misses))
         return _miss(self.evaders_final, self.problem.target)
 
     @property
@@ -122,10 +178,18 @@ class Solution:
         return self.miss <= self.problem.reach_tolerance
 
     def active_bounds(self) -> dict:
-        """Which bounds the solution touches: t_f (lower/upper/None) and the fraction of control intervals at each bound."""
+        """Which bounds the solution touches: t_f (lower/upper/None) and the fraction of control intervals at each bound.
+
+        Waypoints: ``durations``, lower/upper/None per phase (``final_time`` None: the total is not bounded itself)."""
         out = {}
-        h = self.problem.horizon
-        if getattr(h, "free", False):
+        if self.phase_ends is not None:
+            lo, hi = self.problem.duration_bounds
+            scale = max(1.0, abs(hi))
+            out["final_time"] = None
+            out["durations"] = ["upper" if hi - T <= _ACTIVE_TOL * scale else "lower" if T - lo <= _ACTIVE_TOL * scale else None
+                                for T in self.durations]
+        elif getattr(self.problem.horizon, "free", False):
+            h = self.problem.horizon
             lo, hi = h.bounds
             scale = max(1.0, abs(hi))
             out["final_time"] = "upper" if hi - self.final_time <= _ACTIVE_TOL * scale else "lower" if self.final_time - lo <= _ACTIVE_TOL * scale else None
@@ -141,6 +205,16 @@ class Solution:
             tol = _ACTIVE_TOL * max(1.0, hi - lo)
             out[name] = {"lower": float(np.mean(values <= lo + tol)), "upper": float(np.mean(values >= hi - tol))}
         return out
+
+    def time_bound_notes(self) -> list:
+        """Warnings for time variables at a bound: a free t_f, or waypoint phase durations."""
+        bounds = self.active_bounds()
+        if self.phase_ends is not None:
+            at = [f"T_{p + 1} = {T:.6g} ({b})" for p, (T, b) in enumerate(zip(self.durations, bounds["durations"])) if b]
+            return [f"phase durations at their bounds {self.problem.duration_bounds}: {', '.join(at)}"] if at else []
+        if getattr(self.problem.horizon, "free", False) and bounds.get("final_time") in ("lower", "upper"):
+            return [f"t_f = {self.final_time:.6g} is at its {bounds['final_time']} bound {self.problem.horizon.bounds}"]
+        return []
 
     def max_abs(self, name: str = "kappa_c") -> float:
         return float(np.max(np.abs(getattr(self, name)[:-1])))

@@ -16,11 +16,12 @@ from .barycenter import BarycenterWarmStart
 from .engine import solve_problem
 from .methods import DirectCollocation
 from .options import SolverOptions, check_ipopt_options
-from .problem import StabilizationProblem
+from .problem import StabilizationProblem, WaypointsProblem
 from .resources import check_resources
 from .solution import Solution
 from .tuning import problem_defaults
 from .warmstart import ConstantWarmStart, SolutionWarmStart
+from .waypoints import DEFAULT_METHOD as WAYPOINTS_METHOD, WaypointWarmStart
 
 __all__ = ["solve", "recommended", "default_warm_start"]
 
@@ -29,10 +30,14 @@ def recommended(problem):
     """``(method, SolverOptions, warm_start)`` for this kind and size of problem.
 
     * Guidance: Radau collocation (K = 100, d = 3, second-order form), the constant-control fit.
+    * Waypoints: multiple shooting, 30 intervals per waypoint, from the off-bang-off chain
+      (:class:`ocp.waypoints.WaypointWarmStart`).
     * Stabilisation: the same transcription; the constant warm start kappa_c = 0 over the
       whole horizon for one evader (the fit reaches a worse local solution of Figure 13),
       for a herd the barycenter warm start (:class:`ocp.barycenter.BarycenterWarmStart`).
     """
+    if isinstance(problem, WaypointsProblem):
+        return WAYPOINTS_METHOD, SolverOptions(), WaypointWarmStart()
     if not isinstance(problem, StabilizationProblem):
         return DirectCollocation(), SolverOptions(), ConstantWarmStart()
     if problem.model.n_evaders == 1:
@@ -47,7 +52,7 @@ def default_warm_start(problem):
     return recommended(problem)[2]
 
 
-def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = None, continuation=None) -> Solution:
+def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = None, continuation=None, progress=None) -> Solution:
     """Transcribe ``problem`` with ``method``, solve it with IPOPT from ``warm_start``, and verify the result.
 
     Parameters
@@ -61,6 +66,9 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
         finer one from the last solution.  An int ``c`` solves on ``K // c``
         first; a sequence gives the coarse K's, coarsest first.  The coarse
         solves' seconds are added to ``seconds["continuation"]``.
+    progress : callable ``progress(event, **info)``, optional
+        Told of each phase (``"phase"``: build, warm start, solve, verification) and each IPOPT
+        iteration (``"iteration"``: iteration, objective, infeasibility, elapsed).
 
     Returns
     -------
@@ -84,7 +92,7 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
             warm_start = _ContinuationWarmStart(sol, tuple(steps))
         solver = _refining(solver)
         seconds["continuation"] = time.perf_counter() - t0
-    return solve_problem(problem, method, warm_start, solver, problem_defaults(problem), seconds)
+    return solve_problem(problem, method, warm_start, solver, problem_defaults(problem), seconds, progress)
 
 
 def _continuation_grids(method, continuation) -> list[int]:

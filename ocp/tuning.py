@@ -10,8 +10,9 @@ __all__ = ["THETA_MAX_FACT", "RUNNING_COST_OBJECTIVE_SCALE", "problem_defaults"]
 # The filter's ceiling on infeasibility, theta_max = theta_max_fact * max(1, theta_0).  IPOPT's
 # default 1e4 lets the first steps push an agent through another, where the kernels are
 # singular, after which the iterates wander; with 1 every guidance problem of the paper ends in
-# Solve_Succeeded.  Stabilisation takes 10: 1 makes a herd's first steps too short.
-THETA_MAX_FACT = {"guidance": 1.0, "stabilization": 10.0}
+# Solve_Succeeded.  Stabilisation takes 10: 1 makes a herd's first steps too short; so do waypoints,
+# where 1 lands in local optima that miss the waypoints.
+THETA_MAX_FACT = {"guidance": 1.0, "stabilization": 10.0, "waypoints": 10.0}
 
 # Running-cost optima (delta_2 = 0) have J ~ 1e-3, whose curvature IPOPT's Hessian
 # regularisation swamps: the iterates creep along a flat valley unless the objective is scaled up.

@@ -17,6 +17,10 @@ is feasible up to the integration error.
 * :class:`SolutionWarmStart` -- a previous solution (any grid, any method).
 * :class:`NoWarmStart` -- states held at the initial state, kappa_p = 1,
   kappa_c = 0: the naive guess, for comparison only.
+
+A waypoints problem's warm start gives its P phase durations instead of a final
+time: :class:`ocp.waypoints.WaypointWarmStart`, the paper's concatenated
+off-bang-off control.
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ __all__ = [
     "SolutionWarmStart",
     "NoWarmStart",
     "interval_averages",
+    "grid_averages",
     "WarmStartError",
 ]
 
@@ -363,7 +368,8 @@ class FeedbackWarmStart(WarmStart):
 class SolutionWarmStart(WarmStart):
     """A previous solution's controls and final time, onto this method's grid.
 
-    ``source`` is a :class:`ocp.solution.Solution` or a path to its ``trajectory.csv``.
+    ``source`` is a :class:`ocp.solution.Solution` or a path to its ``trajectory.csv``; for a
+    waypoints problem, a waypoints Solution (its phase durations too).
     """
 
     source: object
@@ -386,6 +392,12 @@ class SolutionWarmStart(WarmStart):
                 raise WarmStartError(f"warm start {self.source}: its columns do not match {M} driver(s)") from None
         times = np.asarray(times, float)
         schedule = PiecewiseSchedule(times, np.asarray(kp)[:-1].T, np.asarray(kc)[:-1].T)
+        if problem.kind == "waypoints":  # the time variables are the phase durations: the source's own
+            durations = getattr(self.source, "durations", None)
+            if durations is None or len(durations) != problem.phases:
+                raise WarmStartError(f"solution warm start: a waypoints problem ({problem.phases} phases) is warm-started from a "
+                                     "waypoints Solution with as many phases (its trajectory.csv has no phase durations)")
+            return np.clip(durations, *problem.duration_bounds), schedule
         tf = float(times[-1])
         if problem.horizon.free:
             lo, hi = problem.horizon.bounds
@@ -407,16 +419,26 @@ class NoWarmStart(WarmStart):
 
 
 def interval_averages(schedule, model, x0, final_time: float, intervals: int) -> tuple[np.ndarray, np.ndarray]:
-    """Average of each control over each of K equal intervals: arrays (M, K).
+    """Average of each control over each of K equal intervals of [0, final_time]: arrays (M, K) (:func:`grid_averages`)."""
+    return grid_averages(schedule, model, x0, np.linspace(0.0, final_time, int(intervals) + 1))
+
+
+def grid_averages(schedule, model, x0, grid) -> tuple[np.ndarray, np.ndarray]:
+    """Average of each control over each interval ``[grid[k], grid[k + 1]]`` of an increasing grid: arrays (M, K).
 
     Exact for constant, off-bang-off and piecewise schedules; for feedback, the
     controls are simulated on a 20-times finer grid and averaged per interval.
     """
-    M, K = model.n_drivers, int(intervals)
-    grid = np.linspace(0.0, final_time, K + 1)
+    grid = np.asarray(grid, float)
+    M, K = model.n_drivers, grid.size - 1
+    final_time = float(grid[-1])
     segments = schedule.segments(M, final_time)
     if any(s.law is not None for s in segments):
-        fine = np.linspace(0.0, final_time, 20 * K + 1)
+        h = np.diff(grid)
+        if np.allclose(h, h[0], rtol=1e-12, atol=0):
+            fine = np.linspace(grid[0], final_time, 20 * K + 1)
+        else:  # a phase grid: 20 points per interval
+            fine = np.concatenate([np.linspace(grid[k], grid[k + 1], 21)[:-1] for k in range(K)] + [grid[-1:]])
         traj = simulate(model, x0, schedule, final_time, times=fine)
         kp = np.zeros((M, K))
         kc = np.zeros((M, K))

@@ -6,24 +6,23 @@ Two ways to pass the evaders' barycenter through ``w_1, ..., w_P``:
   waypoint: from the state at the previous arrival, kappa_c is off for
   ``t_on``, on (``+-kappa_c``) for ``d_on`` and off again until the barycenter
   passes through the waypoint.  ``t_on`` and the sign come from a scan, and
-  ``(d_on, d_off)`` from a small IPOPT fit on an RK4 rollout; the next segment
-  starts from the adaptive integrator's state at the arrival, so fitting errors
-  do not accumulate.
-* :func:`multiphase_waypoints` -- one optimal control problem with P phases,
-  each with its own free duration ``T_p`` (time scaling per phase) and K
-  piecewise-constant control intervals, transcribed by multiple shooting (RK4
-  substeps)::
+  ``(d_on, d_off)`` from a small least-squares fit on an RK4 rollout; the next
+  segment starts from the adaptive integrator's state at the arrival, so
+  fitting errors do not accumulate.
+* the multi-phase optimal control problem :class:`ocp.problem.WaypointsProblem`
+  (P phases, each of free duration ``T_p`` and K control intervals)::
 
       J = weight sum_p (1/N) sum_i |u_ei(T_1 + ... + T_p) - w_p|^2
           + (delta_running / M) sum_j int kappa_c_j^2 dt + delta_time (T_1 + ... + T_P)
 
-  warm-started from the concatenated off-bang-off control and verified by
-  re-simulating its controls with :func:`models.simulate`.
+  transcribed by either method of :mod:`ocp.methods` and solved by
+  :func:`ocp.engine.solve_problem` like every other problem (gbr's IPOPT
+  options, structured derivatives, CVODES verification), warm-started from the
+  concatenated off-bang-off control (:class:`WaypointWarmStart`).
 
-:func:`compare_waypoint_methods` puts the two side by side and
-:func:`compare_waypoints` runs both on the same data;
-:func:`figure4_scenario` is the paper's setting (its initial data are not
-given; Figure 3's are assumed: driver (-3, 0), evader (0, 0), at rest).
+:func:`solve_waypoints` runs both on a problem and chooses;
+:func:`compare_waypoints` is the same from ``(model, x0, waypoints)`` and keyword options.
+Figure 4's data are in the catalogue (``problems.catalog.get("fig4")``).
 """
 
 from __future__ import annotations
@@ -34,32 +33,30 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from models import HerdingModel, PiecewiseSchedule, simulate
-from models.rk4 import rk4_function
+from models import PiecewiseSchedule, SimulationError, simulate
 
-from .variables import VariableBlocks
+from .engine import solve_problem
+from .methods import MultipleShooting
+from .options import SolverOptions
+from .problem import ControlBounds, WaypointsProblem
+from .solution import Solution
+from .tuning import problem_defaults
+from .warmstart import WarmStart, _barycenter, _rollout
 
 __all__ = [
-    "FIGURE4_WAYPOINTS",
-    "figure4_scenario",
     "WaypointSegment",
     "WaypointTrajectory",
+    "WaypointWarmStart",
+    "DEFAULT_METHOD",
     "concatenated_off_bang_off",
-    "multiphase_waypoints",
+    "solve_waypoints",
     "compare_waypoint_methods",
     "compare_waypoints",
-    "figure4",
 ]
 
-FIGURE4_WAYPOINTS = ((3.0, 3.0), (4.5, 5.0), (6.0, 1.0), (9.0, 3.0), (7.5, 5.0), (6.0, 7.0))
-
-
-def figure4_scenario():
-    """``(model, x0, waypoints)`` of Figure 4: 1 driver (-3, 0), 1 evader (0, 0) (Figure 3's data, assumed), six waypoints."""
-    model = HerdingModel(1, 1)
-    x0 = model.initial_state([[-3.0, 0.0]], [[0.0, 0.0]])
-    return model, x0, np.asarray(FIGURE4_WAYPOINTS, float)
-
+# The transcription of a waypoints problem when none is given (problems.schema.WAYPOINTS_METHOD's):
+# 30 intervals per phase, multiple shooting with 4 RK4 steps per interval.
+DEFAULT_METHOD = MultipleShooting(intervals=30, substeps=4)
 
 @dataclass(frozen=True)
 class WaypointSegment:
@@ -84,7 +81,7 @@ class WaypointTrajectory:
     schedule : PiecewiseSchedule over ``[0, final_time]``
     arrival_times : (P,) array, absolute times of the passes
     misses : (P,) array, barycenter distance to each waypoint at its arrival time, from
-        :func:`models.simulate` of ``schedule``
+        :func:`models.simulate` of ``schedule`` (CVODES)
     running : float, (1/M) sum_j int kappa_c_j^2 dt (unweighted)
     final_time : float, the last arrival time
     trajectory : Trajectory, the re-simulation (rows at every switching and arrival time)
@@ -92,8 +89,9 @@ class WaypointTrajectory:
     success, status, iterations : the solver's outcome (multiphase; True/"fitted" for off-bang-off)
     segments : list of WaypointSegment (off-bang-off)
     cost : dict of cost terms as they enter J (multiphase)
-    verification : dict, ``max_position_error`` between the NLP's states and the re-simulation (multiphase)
+    verification : dict, :func:`ocp.engine.verify` of the solution (multiphase)
     own_misses : (P,) array, misses in the NLP's own states (multiphase)
+    settings : dict, the transcription and the solver settings (multiphase)
     """
 
     method: str
@@ -112,6 +110,7 @@ class WaypointTrajectory:
     cost: dict = field(default_factory=dict)
     verification: dict = field(default_factory=dict)
     own_misses: np.ndarray | None = None
+    settings: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
         out = {
@@ -130,8 +129,9 @@ class WaypointTrajectory:
             out["cost"] = dict(self.cost)
         if self.verification:
             out["verification"] = dict(self.verification)
-        if self.iterations:
+        if self.method == "multiphase":
             out["iterations"] = int(self.iterations)
+        out.update(self.settings)
         if self.segments:
             out["segments"] = [
                 {"t_on": s.t_on, "t_off": s.t_off, "t_arrive": s.t_arrive, "kappa_c": s.kappa_c} for s in self.segments
@@ -140,37 +140,23 @@ class WaypointTrajectory:
 
 
 # ---------------------------------------------------------------------------
-# RK4 helpers
-
-
-def _barycenter(model, X):
-    """Barycenter of the evaders for states as columns of X (numpy (nx, n) or CasADi)."""
-    L = model.layout
-    return sum(X[L.evader_position(i), :] for i in range(model.n_evaders)) / model.n_evaders
-
-
-def _evader_mean_sq(model, x, w):
-    """(1/N) sum_i |u_ei - w|^2 (CasADi)."""
-    L = model.layout
-    return sum(ca.sumsqr(x[L.evader_position(i)] - w) for i in range(model.n_evaders)) / model.n_evaders
+# The paper's construction: off-bang-off segments, waypoint by waypoint
 
 
 class _Rollouts:
-    """Fixed-step RK4 rollouts of many candidate states at once (constant controls per candidate)."""
+    """Fixed-step RK4 rollouts (:func:`ocp.warmstart._rollout`) of many candidate states at once (constant controls per candidate)."""
 
     def __init__(self, model, h: float):
         self.model = model
         self.h = float(h)
-        self.step = rk4_function(model)
-        self._funs: dict[tuple[int, int], ca.Function] = {}
+        self._funs: dict[tuple[int, int, bool], ca.Function] = {}
 
     def _fun(self, n: int, C: int, barycenter: bool) -> ca.Function:
         key = (n, C, barycenter)
         if key not in self._funs:
             M = self.model.n_drivers
             x, kp, kc = ca.MX.sym("x", self.model.n_states), ca.MX.sym("kp", M), ca.MX.sym("kc", M)
-            acc = self.step.mapaccum("roll", n)
-            out = acc(x, ca.repmat(kp, 1, n), ca.repmat(kc, 1, n), self.h)
+            out = _rollout(self.model, n)(x, kp, kc, n * self.h)
             if barycenter:
                 out = _barycenter(self.model, out)
             self._funs[key] = ca.Function("roll", [x, kp, kc], [out]).map(C)
@@ -181,12 +167,11 @@ class _Rollouts:
         after 0..n_steps steps: array (nx or 2, n_steps + 1, C)."""
         X = np.asarray(X, float)
         C = X.shape[1]
-        first = np.asarray(_barycenter(self.model, X)) if barycenter else X
         if n_steps == 0:
+            first = np.asarray(_barycenter(self.model, X)) if barycenter else X
             return first[:, None, :]
         out = np.asarray(self._fun(int(n_steps), C, barycenter)(X, np.asarray(kp, float), np.asarray(kc, float)))
-        out = out.reshape(first.shape[0], C, n_steps).transpose(0, 2, 1)  # columns come candidate by candidate
-        return np.concatenate([first[:, None, :], out], axis=1)
+        return out.reshape(out.shape[0], C, n_steps + 1).transpose(0, 2, 1)  # columns come candidate by candidate
 
 
 def _first_pass(dist, close):
@@ -212,7 +197,6 @@ def _fit_segment(model, xs, w, kappa_p, kappa_c, t_on, d_on0, d_off0, h_fit, max
     be reached it ends at the least-squares point.
     """
     M, nx = model.n_drivers, model.n_states
-    step = rk4_function(model)
     n0 = int(np.ceil(t_on / h_fit)) if t_on > 0 else 0
     n1 = max(10, int(np.ceil(d_on0 / h_fit)))
     n2 = max(10, int(np.ceil(d_off0 / h_fit)))
@@ -222,7 +206,7 @@ def _fit_segment(model, xs, w, kappa_p, kappa_c, t_on, d_on0, d_off0, h_fit, max
     p = ca.MX.sym("p", 2)
 
     def roll(x_start, kc, duration, n):
-        return step.mapaccum("roll", n)(x_start, ca.repmat(kp, 1, n), ca.repmat(kc, 1, n), duration / n)[:, -1]
+        return _rollout(model, n)(x_start, kp, kc, duration)[:, -1]
 
     x_on = roll(x, off, t_on, n0) if n0 else x
     x_end = roll(roll(x_on, on, p[0], n1), off, p[1], n2)
@@ -408,165 +392,123 @@ def concatenated_off_bang_off(
 
 
 # ---------------------------------------------------------------------------
-# One multi-phase optimal control problem
+# The multi-phase OCP on the shared machinery
 
 
-def _phase_averages(schedule, model, phase_times, K):
-    """Average controls (M, P K) over K equal intervals per phase, from a piecewise schedule."""
-    M = model.n_drivers
-    segs = schedule.segments(M, float(phase_times[-1]))
-    grid = np.concatenate([np.linspace(phase_times[p], phase_times[p + 1], K + 1)[:-1] for p in range(len(phase_times) - 1)] + [[phase_times[-1]]])
-    kp = np.zeros((M, grid.size - 1))
-    kc = np.zeros((M, grid.size - 1))
-    for s in segs:
-        for k in range(grid.size - 1):
-            overlap = min(s.t_end, grid[k + 1]) - max(s.t_start, grid[k])
-            if overlap > 0:
-                kp[:, k] += overlap * s.kappa_p
-                kc[:, k] += overlap * s.kappa_c
-    h = np.diff(grid)
-    return grid, kp / h, kc / h
+@dataclass(frozen=True, eq=False)
+class WaypointWarmStart(WarmStart):
+    """The concatenated off-bang-off control as the warm start of a :class:`WaypointsProblem`.
+
+    ``initial(problem)`` returns the phase durations (the chain's arrival intervals, within the
+    problem's duration bounds) and the chain's schedule.  ``chain``: a
+    :func:`concatenated_off_bang_off` result for the same model, x0 and waypoints (computed when
+    not given, with ``kappa_c``, kappa_p the pursuit upper bound and the problem's reach tolerance).
+    """
+
+    kappa_c: float = 1.0
+    chain: WaypointTrajectory | None = None
+    kind = "off-bang-off-chain"
+
+    def describe(self) -> dict:
+        out = {"kind": self.kind, "kappa_c": float(self.kappa_c)}
+        if self.chain is not None:
+            out["arrival_times"] = [float(t) for t in self.chain.arrival_times]
+        return out
+
+    def construction(self, problem) -> WaypointTrajectory:
+        if self.chain is not None:
+            return self.chain
+        return concatenated_off_bang_off(problem.model, problem.x0, problem.waypoints, kappa_c=self.kappa_c,
+                                         kappa_p=problem.controls.pursuit[1], reach_tolerance=problem.reach_tolerance)
+
+    def initial(self, problem):
+        if not isinstance(problem, WaypointsProblem):
+            raise TypeError("WaypointWarmStart is the warm start of a WaypointsProblem")
+        chain = self.construction(problem)
+        if len(chain.arrival_times) != problem.phases:
+            raise ValueError(f"waypoint warm start: the chain has {len(chain.arrival_times)} arrivals for {problem.phases} waypoints")
+        durations = np.clip(np.diff(np.concatenate([[0.0], chain.arrival_times])), *problem.duration_bounds)
+        return durations, chain.schedule
 
 
-def multiphase_waypoints(
-    model,
-    x0,
-    waypoints,
-    intervals_per_phase: int = 30,
-    delta_running: float = 1e-3,
-    delta_time: float = 1e-2,
-    warm_start: WaypointTrajectory | None = None,
-    substeps: int = 4,
-    pursuit=(1.0, 1.0),
-    circumvention=(-5.0, 5.0),
-    duration_bounds=(0.05, 30.0),
-    waypoint_weight: float = 1.0,
-    max_iter: int = 3000,
-    tol: float = 1e-8,
-    ipopt_options: dict | None = None,
-    reach_tolerance: float = 0.05,
-) -> WaypointTrajectory:
-    """One OCP through all waypoints: P phases with free durations, multiple shooting, IPOPT.
+def _multiphase_trajectory(sol: Solution) -> WaypointTrajectory:
+    """A multi-phase solution as a :class:`WaypointTrajectory`: its controls re-simulated by CVODES on a fine grid."""
+    problem = sol.problem
+    arrival = sol.arrival_times
+    t0 = time.perf_counter()
+    try:
+        traj, misses = _resimulate(problem.model, problem.x0, sol.schedule(), arrival, problem.waypoints, extra_times=sol.times)
+        running = float(traj.running_cost())
+    except SimulationError:  # an iterate far from any solution (e.g. max_iter reached early)
+        traj, misses, running = sol.trajectory(), np.full(problem.phases, np.inf), float(sol.running_unweighted)
+    seconds = dict(sol.seconds) | {"resimulate": time.perf_counter() - t0}
+    return WaypointTrajectory(
+        method="multiphase",
+        waypoints=problem.waypoints,
+        schedule=sol.schedule(),
+        arrival_times=arrival,
+        misses=misses,
+        running=running,
+        final_time=float(sol.final_time),
+        trajectory=traj,
+        seconds=seconds,
+        success=sol.success,
+        status=sol.status,
+        iterations=sol.iterations,
+        cost=dict(sol.cost) | {"running_unweighted": float(sol.running_unweighted)},
+        verification=dict(sol.verification),
+        own_misses=sol.own_misses,
+        settings={"transcription": sol.method.describe(), "solver": dict(sol.raw.get("solver", {}))},
+    )
+
+
+def solve_waypoints(problem: WaypointsProblem, method=None, solver: SolverOptions | None = None, kappa_c: float = 1.0,
+                    warm_start=None, kind_defaults: dict | None = None, off_bang_off: WaypointTrajectory | None = None,
+                    progress=None) -> dict:
+    """A waypoints problem both ways: the concatenated off-bang-off control, and the multi-phase OCP warm-started from it.
 
     Parameters
     ----------
-    model, x0, waypoints : as :func:`concatenated_off_bang_off`
-    intervals_per_phase : int, K control intervals per phase (each of length ``T_p / K``)
-    delta_running, delta_time : float, weights of (1/M) sum_j int kappa_c_j^2 and of the total time
-    warm_start : WaypointTrajectory, default :func:`concatenated_off_bang_off` of the same data
-    substeps : int, RK4 steps per interval
-    pursuit, circumvention : (lower, upper) bounds of kappa_p and kappa_c (default kappa_p = 1)
-    duration_bounds : (lower, upper) bounds of each phase's duration
-    waypoint_weight : float, weight of the waypoint term
+    problem : WaypointsProblem
+    method : MultipleShooting or DirectCollocation, ``intervals`` per phase (default :data:`DEFAULT_METHOD`)
+    solver : SolverOptions (default ``SolverOptions()``)
+    kappa_c : float, the magnitude of kappa_c while on in the off-bang-off construction
+    warm_start : the multi-phase OCP's warm start (default :class:`WaypointWarmStart` of the construction)
+    kind_defaults : IPOPT options of the kind (default :func:`ocp.tuning.problem_defaults`); ``solver.options`` override them
+    off_bang_off : a :func:`concatenated_off_bang_off` of this problem computed before (default: computed here, with
+        ``kappa_c``, kappa_p the pursuit upper bound and the problem's reach tolerance)
+    progress : ``progress(event, **info)``, as for :func:`ocp.solve` (the chain is the phase "off-bang-off chain")
 
     Returns
     -------
-    WaypointTrajectory
-        ``success`` is IPOPT's, ``verification["max_position_error"]`` the gap
-        to the CVODES re-simulation of its controls at the nodes, ``misses``
-        from that re-simulation.
+    dict
+        ``off_bang_off`` and ``multiphase`` (WaypointTrajectory), ``solution`` (the multi-phase
+        :class:`ocp.Solution`), ``comparison`` (:func:`compare_waypoint_methods`), ``summary``
+        (the comparison plus which trajectory is ``chosen``) and ``trajectory``: the multi-phase
+        re-simulation when it converged and passes every waypoint within the reach tolerance,
+        else the off-bang-off one.
     """
-    x0 = np.asarray(x0, float).ravel()
-    waypoints = np.asarray(waypoints, float).reshape(-1, 2)
-    P, K, M, nx = waypoints.shape[0], int(intervals_per_phase), model.n_drivers, model.n_states
-    if K < 1 or int(substeps) < 1:
-        raise ValueError("intervals_per_phase and substeps must be >= 1")
-    seconds = {}
-    if warm_start is None:
-        warm_start = concatenated_off_bang_off(model, x0, waypoints)
-        seconds["warm_start_fit"] = warm_start.seconds.get("fit", 0.0)
-
-    t0 = time.perf_counter()
-    v = VariableBlocks()
-    X = v.add("X", (nx, P * K + 1))
-    v.blocks["X"].lower[:, 0] = x0
-    v.blocks["X"].upper[:, 0] = x0
-    kp = v.add("kappa_p", (M, P * K), *pursuit)
-    kc = v.add("kappa_c", (M, P * K), *circumvention)
-    T = v.add("T", (1, P), *duration_bounds)
-
-    step = rk4_function(model)
-    x, kps, kcs = model.symbols()
-    h = ca.SX.sym("h")
-    xk = x
-    for _ in range(int(substeps)):
-        xk = step(xk, kps, kcs, h / substeps)
-    interval = ca.Function("interval", [x, kps, kcs, h], [xk])
-    hs = ca.kron(T, ca.DM.ones(1, K)) / K  # (1, P K): phase p's intervals have length T_p / K
-    x_next = interval.map(P * K)(X[:, :-1], kp, kc, hs)
-    g = ca.vec(x_next - X[:, 1:])
-    waypoint_terms = [_evader_mean_sq(model, X[:, (p + 1) * K], ca.DM(waypoints[p])) for p in range(P)]
-    running = ca.sum2(hs * ca.sum1(kc**2)) / M
-    total_time = ca.sum2(T)
-    terms = {"waypoints": waypoint_weight * sum(waypoint_terms), "running": delta_running * running, "time": delta_time * total_time}
-    J = sum(terms.values())
-    opts = {"ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol), "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False}
-    for key, value in (ipopt_options or {}).items():
-        opts[key if "." in key else f"ipopt.{key}"] = value
-    solver = ca.nlpsol("waypoints", "ipopt", {"x": v.vector, "f": J, "g": g}, opts)
-    cost_fun = ca.Function("terms", [v.vector], [*terms.values(), running], ["w"], [*terms.keys(), "running_unweighted"])
-    seconds["build"] = time.perf_counter() - t0
-
-    # Warm start: the off-bang-off durations; its controls averaged over each phase's intervals; states by simulation.
-    t0 = time.perf_counter()
-    phase_times = np.concatenate([[0.0], warm_start.arrival_times])
-    lo, hi = duration_bounds
-    durations = np.clip(np.diff(phase_times), lo, hi)
-    phase_times = np.concatenate([[0.0], np.cumsum(durations)])
-    grid, kp0, kc0 = _phase_averages(warm_start.schedule, model, phase_times, K)
-    kp0 = np.clip(kp0, *pursuit)
-    kc0 = np.clip(kc0, *circumvention)
-    traj0 = simulate(model, x0, PiecewiseSchedule(grid, kp0, kc0), float(grid[-1]), times=grid)
-    w0 = v.pack({"X": traj0.states.T, "kappa_p": kp0, "kappa_c": kc0, "T": durations[None, :]})
-    seconds["warm_start"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    res = solver(x0=w0, lbx=v.lower, ubx=v.upper, lbg=0.0, ubg=0.0)
-    seconds["solve"] = time.perf_counter() - t0
-    stats = solver.stats()
-    status = str(stats.get("return_status", "unknown"))
-    w = np.asarray(res["x"]).ravel()
-    blocks = v.unpack(w)
-    cost = {k: float(val) for k, val in cost_fun(w=w).items()}
-    running_unweighted = cost.pop("running_unweighted")
-    cost["total"] = float(res["f"])
-
-    durations = blocks["T"].ravel()
-    phase_times = np.concatenate([[0.0], np.cumsum(durations)])
-    node_times = np.concatenate([np.linspace(phase_times[p], phase_times[p + 1], K + 1)[:-1] for p in range(P)] + [[phase_times[-1]]])
-    schedule = PiecewiseSchedule(node_times, blocks["kappa_p"], blocks["kappa_c"])
-    own_states = blocks["X"].T
-    own_c = np.asarray(_barycenter(model, blocks["X"][:, K::K])).T
-    own_misses = np.linalg.norm(own_c - waypoints, axis=1)
-
-    t0 = time.perf_counter()
-    arrival = phase_times[1:]
-    tf = float(phase_times[-1])
-    traj = simulate(model, x0, schedule, tf, times=np.unique(np.concatenate([node_times, np.linspace(0.0, tf, int(20 * tf) + 1)])))
-    nodes = np.searchsorted(traj.times, node_times)
-    L = model.layout
-    gap = L.position_gap(own_states, traj.states[nodes])
-    idx = [int(np.argmin(np.abs(traj.times - t))) for t in arrival]
-    misses = np.linalg.norm(traj.barycenter()[idx] - waypoints, axis=1)
-    seconds["verify"] = time.perf_counter() - t0
-    success = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-    return WaypointTrajectory(
-        method="multiphase",
-        waypoints=waypoints,
-        schedule=schedule,
-        arrival_times=arrival,
-        misses=misses,
-        running=float(traj.running_cost()),
-        final_time=float(phase_times[-1]),
-        trajectory=traj,
-        seconds=seconds,
-        success=success,
-        status=status,
-        iterations=int(stats.get("iter_count", -1)),
-        cost=cost | {"running_unweighted": running_unweighted},
-        verification={"max_position_error": gap, "integrator": "cvodes"},
-        own_misses=own_misses,
-    )
+    if not isinstance(problem, WaypointsProblem):
+        raise TypeError(f"solve_waypoints solves a WaypointsProblem, not a {type(problem).__name__}")
+    method = DEFAULT_METHOD if method is None else method
+    solver = SolverOptions() if solver is None else solver
+    if progress is not None:
+        progress("phase", name="off-bang-off chain")
+    a = off_bang_off if off_bang_off is not None else WaypointWarmStart(kappa_c).construction(problem)
+    warm = WaypointWarmStart(kappa_c, chain=a) if warm_start is None else warm_start
+    sol = solve_problem(problem, method, warm, solver, problem_defaults(problem) if kind_defaults is None else kind_defaults,
+                        progress=progress)
+    b = _multiphase_trajectory(sol)
+    comparison = compare_waypoint_methods(a, b)
+    chosen = b if b.success and np.all(b.misses <= problem.reach_tolerance) else a
+    return {
+        "off_bang_off": a,
+        "multiphase": b,
+        "solution": sol,
+        "comparison": comparison,
+        "summary": comparison | {"chosen": chosen.method},
+        "trajectory": chosen.trajectory,
+    }
 
 
 def compare_waypoint_methods(a: WaypointTrajectory, b: WaypointTrajectory) -> dict:
@@ -580,33 +522,28 @@ def compare_waypoint_methods(a: WaypointTrajectory, b: WaypointTrajectory) -> di
     return out
 
 
-def compare_waypoints(model, x0, waypoints, intervals_per_phase: int = 30, kappa_c: float = 1.0, **multiphase_options) -> dict:
-    """Both methods on the same data: the off-bang-off control, the multi-phase OCP warm-started from it.
-
-    Returns
-    -------
-    dict
-        ``off_bang_off`` and ``multiphase`` (WaypointTrajectory), ``comparison``
-        (:func:`compare_waypoint_methods`), ``summary`` (the comparison plus
-        which trajectory is ``chosen``) and ``trajectory``: the multi-phase
-        re-simulation when it converged and passes every waypoint, else the
-        off-bang-off one.
-    """
-    a = concatenated_off_bang_off(model, x0, waypoints, kappa_c=kappa_c)
-    b = multiphase_waypoints(model, x0, waypoints, intervals_per_phase=intervals_per_phase, warm_start=a, **multiphase_options)
-    comparison = compare_waypoint_methods(a, b)
-    tol = multiphase_options.get("reach_tolerance", 0.05)
-    chosen = b if b.success and np.all(b.misses <= tol) else a
-    return {
-        "off_bang_off": a,
-        "multiphase": b,
-        "comparison": comparison,
-        "summary": comparison | {"chosen": chosen.method},
-        "trajectory": chosen.trajectory,
-    }
-
-
-def figure4(intervals_per_phase: int = 30, **multiphase_options) -> dict:
-    """Figure 4 both ways (:func:`compare_waypoints` on :func:`figure4_scenario`)."""
-    model, x0, waypoints = figure4_scenario()
-    return compare_waypoints(model, x0, waypoints, intervals_per_phase=intervals_per_phase, **multiphase_options)
+def compare_waypoints(
+    model,
+    x0,
+    waypoints,
+    intervals_per_phase: int = 30,
+    kappa_c: float = 1.0,
+    delta_running: float = 1e-3,
+    delta_time: float = 1e-2,
+    substeps: int = 4,
+    pursuit=(1.0, 1.0),
+    circumvention=(-5.0, 5.0),
+    duration_bounds=(0.05, 30.0),
+    waypoint_weight: float = 1.0,
+    max_iter: int = 3000,
+    tol: float = 1e-8,
+    ipopt_options: dict | None = None,
+    reach_tolerance: float = 0.05,
+) -> dict:
+    """:func:`solve_waypoints` from data and keyword options: multiple shooting with ``intervals_per_phase``
+    intervals per phase and ``substeps`` RK4 steps each, IPOPT with ``max_iter``, ``tol`` and ``ipopt_options``."""
+    problem = WaypointsProblem(model, x0, waypoints, delta_running, delta_time, tuple(duration_bounds),
+                               ControlBounds(tuple(pursuit), tuple(circumvention)), reach_tolerance, waypoint_weight=waypoint_weight)
+    method = MultipleShooting(int(intervals_per_phase), int(substeps))
+    solver = SolverOptions(int(max_iter), float(tol), dict(ipopt_options or {}))
+    return solve_waypoints(problem, method, solver, kappa_c=kappa_c)

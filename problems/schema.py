@@ -617,12 +617,7 @@ def _check_method(raw, waypoints: bool = False) -> dict:
         "integrator": _choice(merged["integrator"], "method.integrator", INTEGRATORS),
         "start_grading": _grading(merged["start_grading"]),
     }
-    if waypoints:
-        # ocp.waypoints solves one multi-phase OCP by its own RK4 multiple shooting.
-        for key, only in (("transcription", "multiple-shooting"), ("integrator", "rk4")):
-            if out[key] != only:
-                _fail(f"method.{key}", f'is not for a waypoints problem: it is solved by multiple shooting with RK4 steps '
-                      f'(method.intervals per waypoint, method.substeps per interval); write "{only}" or leave it out', out[key])
+
     return out
 
 

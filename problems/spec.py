@@ -146,14 +146,12 @@ class ProblemSpec:
             raise self._error("agents", f"agents: {exc}") from None
 
     def problem(self):
-        """The :class:`ocp.GuidanceProblem` or :class:`ocp.StabilizationProblem` of ``[objective]``."""
-        from ocp import ControlBounds, GuidanceProblem, Horizon, StabilizationProblem
+        """The :class:`ocp.GuidanceProblem`, :class:`ocp.StabilizationProblem` or :class:`ocp.WaypointsProblem` of ``[objective]``."""
+        from ocp import ControlBounds, GuidanceProblem, Horizon, StabilizationProblem, WaypointsProblem
 
         obj = self.tables["objective"]
         if obj is None:
             raise self._error("objective", f"objective: this problem ({self.kind}) has no [objective], so no optimal control problem; add [objective]")
-        if obj["kind"] == "waypoints":
-            raise self._error("objective.kind", 'objective.kind = "waypoints" is not one optimal control problem; it is solved waypoint by waypoint')
         c = self.tables["controls"]
         try:
             controls = ControlBounds(tuple(c["pursuit"]), tuple(c["circumvention"]))
@@ -162,6 +160,9 @@ class ProblemSpec:
         model, x0 = self.model(), self.initial_state()
         h = self.tables["horizon"] or {"final_time": "free", "bounds": list(DEFAULT_BOUNDS)}
         try:
+            if obj["kind"] == "waypoints":
+                return WaypointsProblem(model, x0, self.waypoints, obj["delta_running"], obj["delta_time"], controls=controls,
+                                        reach_tolerance=obj["reach_tolerance"], name=self.name)
             if obj["kind"] == "stabilization":
                 return StabilizationProblem(model, x0, np.array(obj["target"]), h["final_time"], obj["delta_running"], obj["delta_state"],
                                             controls, obj["reach_tolerance"], self.name, obj["driver_terms"])

@@ -200,11 +200,11 @@ def test_a_waypoints_file_reaches_the_solver(tmp_path, monkeypatch):
 
     seen = {}
 
-    def fake(model, x0, waypoints, **options):
-        seen.update(options, waypoints=np.asarray(waypoints).tolist())
+    def fake(problem, method, solver, **rest):
+        seen.update(problem=problem, method=method, solver=solver)
         raise _Stop
 
-    monkeypatch.setattr(ocp.waypoints, "compare_waypoints", fake)
+    monkeypatch.setattr(ocp.waypoints, "solve_waypoints", fake)
     path = tmp_path / "two-points.toml"
     path.write_text(WAYPOINTS)
     from types import SimpleNamespace
@@ -215,31 +215,26 @@ def test_a_waypoints_file_reaches_the_solver(tmp_path, monkeypatch):
     args = SimpleNamespace(no_plot=True, quiet=True, max_iter=None, verbose=False)
     with pytest.raises(_Stop):
         run_solve(load_spec(str(path)), args, tmp_path / "o")
-    assert seen == {"waypoints": [[3.0, 3.0], [4.5, 5.0]], "intervals_per_phase": 12, "substeps": 3, "delta_running": 0.002, "delta_time": 0.02,
-                    "reach_tolerance": 0.1, "pursuit": (0.5, 1.0), "circumvention": (-4.0, 4.0), "max_iter": 77, "tol": 1e-6,
-                    "ipopt_options": {"acceptable_tol": 1e-4}}
+    problem, method, solver = seen["problem"], seen["method"], seen["solver"]
+    assert problem.kind == "waypoints" and problem.waypoints.tolist() == [[3.0, 3.0], [4.5, 5.0]]
+    assert (problem.delta_running, problem.delta_time, problem.reach_tolerance) == (0.002, 0.02, 0.1)
+    assert problem.controls.pursuit == (0.5, 1.0) and problem.controls.circumvention == (-4.0, 4.0)
+    assert (method.name, method.intervals, method.substeps) == ("multiple-shooting", 12, 3)
+    assert (solver.max_iter, solver.tol, solver.options) == (77, 1e-6, {"acceptable_tol": 1e-4})
     # the command line's method options and --max-iter apply to a file too
     seen.clear()
     with pytest.raises(_Stop):
-        run_solve(load_spec(str(path), {"intervals": 8}), SimpleNamespace(no_plot=True, quiet=True, max_iter=5, verbose=False), tmp_path / "o")
-    assert seen["intervals_per_phase"] == 8 and seen["max_iter"] == 5 and seen["substeps"] == 3
+        run_solve(load_spec(str(path), {"intervals": 8, "transcription": "collocation"}),
+                  SimpleNamespace(no_plot=True, quiet=True, max_iter=5, verbose=False), tmp_path / "o")
+    assert (seen["method"].name, seen["method"].intervals, seen["solver"].max_iter) == ("collocation", 8, 5)
 
 
 def test_waypoints_defaults_are_figure_4s():
-    from problems.app.runner import waypoint_options
-
     spec = catalog.get("fig4")  # no [method] table: 30 intervals per waypoint, multiple shooting
     assert spec["method"]["intervals"] == 30 and spec["method"]["transcription"] == "multiple-shooting"
-    assert waypoint_options(spec) == {"intervals_per_phase": 30, "substeps": 4, "delta_running": 0.001, "delta_time": 0.01, "reach_tolerance": 0.05,
-                                      "pursuit": (1.0, 1.0), "circumvention": (-5.0, 5.0), "max_iter": 3000, "tol": 1e-8, "ipopt_options": {}}
-    assert waypoint_options(catalog.get("fig4", {"intervals": 40}))["intervals_per_phase"] == 40
-
-
-def test_a_waypoints_problem_refuses_collocation(tmp_path, capsys):
-    path = tmp_path / "w.toml"
-    path.write_text(WAYPOINTS.replace("intervals = 12", 'intervals = 12\ntranscription = "collocation"'))
-    assert main(["solve", str(path), "--no-plot", "--quiet"]) == 2
-    err = capsys.readouterr().err
-    assert "method.transcription" in err and "multiple-shooting" in err and len(err.strip().splitlines()) == 1
-    assert main(["solve", "fig4", "--method", "collocation", "--no-plot", "--quiet"]) == 2
-    assert "method.transcription" in capsys.readouterr().err
+    method = spec.method()
+    assert (method.name, method.intervals, method.substeps) == ("multiple-shooting", 30, 4)
+    problem = spec.problem()
+    assert (problem.delta_running, problem.delta_time, problem.reach_tolerance) == (0.001, 0.01, 0.05)
+    assert problem.controls.pursuit == (1.0, 1.0) and problem.controls.circumvention == (-5.0, 5.0)
+    assert catalog.get("fig4", {"intervals": 40}).method().intervals == 40

@@ -397,18 +397,16 @@ def test_schedule_kinds_and_spec_kind():
     with pytest.raises(ProblemFileError, match=r"objective: this problem \(simulation\) has no \[objective\]"):
         from_dict(sim | {"schedule": SCHEDULE}).problem()
     way_doc = with_(base(), "objective", {"kind": "waypoints", "waypoints": [[3.0, 3.0], [4.5, 5.0]]}) | {"warm_start": {"kind": "none"}}
-    # a waypoints problem is solved by multiple shooting (RK4): base()'s collocation is refused, [method] defaults to 30 intervals per waypoint
-    with pytest.raises(ProblemFileError, match=r'method\.transcription = "collocation" is not for a waypoints problem'):
-        from_dict(way_doc)
+    # a waypoints problem is transcribed like the others: base()'s collocation is kept; without [method], 30 intervals per
+    # waypoint by multiple shooting
+    assert from_dict(way_doc).method().name == "collocation"
     del way_doc["method"]
     way = from_dict(way_doc)
     assert way.kind == "waypoints" and way.waypoints.shape == (2, 2) and list(way.target) == [4.5, 5.0]
     assert way["method"]["transcription"] == "multiple-shooting" and way["method"]["intervals"] == 30
     assert from_dict(with_(way_doc, "method", {"intervals": 12}))["method"]["intervals"] == 12
-    with pytest.raises(ProblemFileError, match=r'method\.integrator = "cvodes" is not for a waypoints problem'):
-        from_dict(with_(way_doc, "method", {"integrator": "cvodes"}))
-    with pytest.raises(ProblemFileError, match=r"objective\.kind = \"waypoints\""):
-        way.problem()
+    problem = way.problem()
+    assert problem.kind == "waypoints" and problem.waypoints.tolist() == [[3.0, 3.0], [4.5, 5.0]]
 
 
 def test_friction_per_agent_and_flocking():

@@ -6,7 +6,8 @@ or ``GBR_BLAS=casadi``; ``list``, ``show``, ``simulate`` and ``analyze`` leave i
 
 Exit status: 0 success; 2 bad input (one line naming the key and the fix, no
 traceback unless ``--debug``); 3 the solver did not converge (results are
-still written, with ``success`` false); 130 interrupted (Ctrl-C); 1 an internal error
+still written, with ``success`` false); 4 converged but not verified (the re-simulation of the
+controls drifts from the solution: ``verified`` false); 130 interrupted (Ctrl-C); 1 an internal error
 (a bug: one line, the traceback with ``--debug``).  docs/outputs.md, Exit status.
 """
 
@@ -23,7 +24,7 @@ from .progress import Progress
 from .runner import check_samples, load_spec, method_overrides, run_simulate, run_solve, say
 from .staging import prepare, staged
 
-EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_NOT_VERIFIED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 BLAS_CHOICES = ("numpy", "casadi")
 # The commands that run IPOPT: ocp.blas.activate() comes before them (it must precede the first solver).
 SOLVING_COMMANDS = ("solve", "compare", "reproduce", "bench")
@@ -127,6 +128,10 @@ def cmd_solve(args) -> int:
     if not summary["success"]:
         print(f"gbr: the solver did not converge ({summary['status']}); the last iterate is in {_shown(out)} (success = false). {_failure_hint(summary)}", file=sys.stderr)
         return EXIT_NOT_CONVERGED
+    if summary.get("verified") is False:
+        print(f"gbr: converged but not verified: the re-simulation of the controls drifts {summary['verification']['max_position_error']:.3g} "
+              f"from the solution (tolerance {summary['verify_tolerance']:g}); results in {_shown(out)}, exit {EXIT_NOT_VERIFIED}", file=sys.stderr)
+        return EXIT_NOT_VERIFIED
     return EXIT_OK
 
 

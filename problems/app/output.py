@@ -70,6 +70,8 @@ def solution_summary(sol, name: str, paper: dict | None = None) -> dict:
         "evaders_final": L.evader_positions(sol.states[-1]).tolist(),
         "drivers_final": L.driver_positions(sol.states[-1]).tolist(),
         "verification": dict(sol.verification),
+        "verified": sol.verified,
+        "verify_tolerance": float(sol.verification.get("tolerance", 1e-3)),
         "active_bounds": sol.active_bounds(),
         "max_abs_kappa_c": sol.max_abs("kappa_c"),
         "warm_start": sol.warm_start,

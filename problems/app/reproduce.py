@@ -117,8 +117,15 @@ def _previous_summaries(out: Path) -> dict:
 
 
 def _brief(s: dict) -> dict:
-    keys = ("name", "kind", "size", "success", "status", "objective", "final_time", "running_unweighted", "miss", "final_error", "reached", "iterations", "cost", "seconds", "verification", "fit", "closest_approach", "max_herd_radius", "events")
+    keys = ("name", "kind", "size", "success", "status", "verified", "verify_tolerance", "objective", "final_time", "running_unweighted", "miss", "final_error", "reached", "iterations", "cost", "seconds", "verification", "fit", "closest_approach", "max_herd_radius", "events")
     return {k: s[k] for k in keys if k in s}
+
+
+def _verified(s: dict) -> str:
+    """A solve's verdict for the table: yes, **NO** (converged, yet its controls do not reproduce it), – (no solve)."""
+    if "verified" not in s:
+        return "–"
+    return "yes" if s["verified"] else "**NO**"
 
 
 def _fmt(v) -> str:
@@ -208,12 +215,14 @@ def _readme(summaries: dict, paper: dict) -> str:
         "",
         "The re-simulation gap is the largest position gap between a solution and one CVODES simulation of its controls",
         "from x0; the local gap simulates every interval from the solution's own state at its start (the",
-        "transcription's error alone). They differ when the optimal trajectory is unstable (fig12).",
+        "transcription's error alone). They differ when the optimal trajectory is unstable (fig12). A solve is",
+        "verified when its re-simulation gap is at most its `verify_tolerance` (1e-3 by default); **NO** marks a",
+        "converged solve whose controls do not reproduce it, whose numbers are the transcription's, not the controls'.",
         "",
         "## Every experiment",
         "",
-        "| experiment | size | kind | status | J | t_f | running (unweighted) | miss | final error | iterations | seconds | re-simulation gap | local gap |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| experiment | size | kind | status | verified | J | t_f | running (unweighted) | miss | final error | iterations | seconds | re-simulation gap | local gap |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for alias in order:
         s = summaries[alias]
@@ -222,7 +231,7 @@ def _readme(summaries: dict, paper: dict) -> str:
         verification = s.get("verification") if isinstance(s.get("verification"), dict) else {}
         gap, local = verification.get("max_position_error"), verification.get("max_interval_error")
         lines.append(
-            f"| {alias} | {s.get('size', '–')} | {s.get('kind', '–')} | {s.get('status')} | {_fmt(J)} | {_fmt(s.get('final_time'))} | "
+            f"| {alias} | {s.get('size', '–')} | {s.get('kind', '–')} | {s.get('status')} | {_verified(s)} | {_fmt(J)} | {_fmt(s.get('final_time'))} | "
             f"{_fmt(s.get('running_unweighted'))} | {_fmt(s.get('miss'))} | {_fmt(s.get('final_error'))} | {_fmt(s.get('iterations'))} | {_fmt(secs)} | {_fmt(gap)} | {_fmt(local)} |"
         )
     missing = [a for a in catalog.aliases() if a not in summaries]

@@ -18,7 +18,7 @@ from ..schema import ProblemFileError
 from ..tomlfile import from_dict, load
 
 __all__ = ["BadInput", "say", "method_overrides", "load_spec", "paper_numbers", "run_solve", "run_fit", "run_simulate", "run_waypoints",
-           "waypoint_options", "plot_run", "check_samples", "METHOD_OPTIONS"]
+           "plot_run", "check_samples", "METHOD_OPTIONS"]
 
 # The command line's method options: [method] keys that override the problem's.
 METHOD_OPTIONS = ("transcription", "intervals", "degree", "substeps", "scheme", "form")
@@ -91,8 +91,7 @@ def run_solve(spec, args, out: Path, progress=None) -> tuple[dict, object]:
     warm = spec.warm_start()
     solver = spec.solver(max_iter=getattr(args, "max_iter", None), verbose=getattr(args, "verbose", False),
                          memory_limit_gb=getattr(args, "memory_limit", None))
-    progress.start("solve")
-    sol = solve(problem, method, warm, solver)
+    sol = solve(problem, method, warm, solver, progress=progress)
     progress.start("writing")
     summary = write_solution(out, sol, spec.name, paper_numbers(spec))
     _plots(spec, sol.trajectory(), out, args, progress)
@@ -160,44 +159,20 @@ def run_simulate(spec, args, out: Path, progress=None):
     return summary, traj
 
 
-def waypoint_options(spec, max_iter: int | None = None, verbose: bool = False) -> dict:
-    """The keyword arguments of :func:`ocp.waypoints.compare_waypoints` for a waypoints spec: every key it validated.
-
-    ``objective``: delta_running, delta_time, reach_tolerance; ``[controls]``: pursuit, circumvention;
-    ``[method]``: intervals (per waypoint: ``intervals_per_phase``; a waypoints problem's default is 30,
-    see :data:`problems.schema.WAYPOINTS_METHOD`), substeps; ``[solver]``: max_iter (or ``max_iter``
-    given here), tol, options (IPOPT's; ``verbose`` adds print_level 5 unless they set it).
-    """
-    objective, controls, method, solver = (spec.tables[k] for k in ("objective", "controls", "method", "solver"))
-    ipopt = dict(solver["options"])
-    if verbose:
-        ipopt.setdefault("print_level", 5)
-    return {
-        "intervals_per_phase": method["intervals"],
-        "substeps": method["substeps"],
-        "delta_running": objective["delta_running"],
-        "delta_time": objective["delta_time"],
-        "reach_tolerance": objective["reach_tolerance"],
-        "pursuit": tuple(controls["pursuit"]),
-        "circumvention": tuple(controls["circumvention"]),
-        "max_iter": solver["max_iter"] if max_iter is None else int(max_iter),
-        "tol": solver["tol"],
-        "ipopt_options": ipopt,
-    }
-
-
 def run_waypoints(spec, args, out: Path, progress=None):
-    """Lead the herd through the spec's waypoints (:func:`ocp.waypoints.compare_waypoints`) and write the chosen trajectory."""
-    from ocp.waypoints import compare_waypoints
+    """Lead the herd through the spec's waypoints (:func:`ocp.waypoints.solve_waypoints`: the off-bang-off chain and
+    the multi-phase OCP warm-started from it, every key of the file reaching them) and write the chosen trajectory."""
+    from ocp.waypoints import solve_waypoints
 
     from .output import simulation_summary, write_simulation
 
     progress = progress or Progress(quiet=True)
-    model, x0 = spec.model(), spec.initial_state()
-    options = waypoint_options(spec, getattr(args, "max_iter", None), getattr(args, "verbose", False))
-    progress.start("solve")
+    problem = spec.problem()
+    method = spec.method(**method_overrides(args))
+    solver = spec.solver(max_iter=getattr(args, "max_iter", None), verbose=getattr(args, "verbose", False),
+                         memory_limit_gb=getattr(args, "memory_limit", None))
     t0 = time.perf_counter()
-    result = compare_waypoints(model, x0, spec.waypoints, **options)
+    result = solve_waypoints(problem, method, solver, progress=progress)
     traj = result["trajectory"]
     extra = {"seconds": {"solve": time.perf_counter() - t0}, "waypoints": result["summary"]}
     summary = simulation_summary(traj, spec.name, "waypoints", None, spec.reach_tolerance, extra)
