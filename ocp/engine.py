@@ -110,8 +110,7 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
 
     report("phase", name="solve")
     t0 = time.perf_counter()
-    with blas.solve_threads():
-        result = nlp_solver(x0=w0, lbx=tr.variables.lower, ubx=tr.variables.upper, lbg=tr.lbg, ubg=tr.ubg)
+    result = nlp_solver(x0=w0, lbx=tr.variables.lower, ubx=tr.variables.upper, lbg=tr.lbg, ubg=tr.ubg)
     seconds["solve"] = time.perf_counter() - t0
     stats = nlp_solver.stats()
     status = str(stats.get("return_status", "unknown"))

@@ -12,6 +12,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from . import blas
 from .barycenter import BarycenterWarmStart
 from .engine import solve_problem
 from .methods import DirectCollocation
@@ -81,6 +82,11 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
         method, solver, warm_start = method or rec[0], solver or rec[1], warm_start or rec[2]
     check_ipopt_options(solver.options)  # a bad option fails now, not after the build
     check_resources(problem, method, solver.memory_limit_gb)  # nor a problem too large for the machine
+    with blas.solve_threads():  # the warm starts' small IPOPT fits too: one thread, and the same rounding, throughout
+        return _solve(problem, method, warm_start, solver, continuation, progress)
+
+
+def _solve(problem, method, warm_start, solver, continuation, progress) -> Solution:
     seconds = {}
     coarse = _continuation_grids(method, continuation)
     if coarse:

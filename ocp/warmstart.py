@@ -12,8 +12,8 @@ is feasible up to the integration error.
 * :class:`OffBangOffWarmStart` -- kappa_c on over ``[t_on, t_off)``; ``t_off`` and
   ``t_f`` found by a small NLP when not given (the paper's Figure 3).
 * :class:`PiecewiseWarmStart` -- controls given by hand.
-* :class:`FeedbackWarmStart` -- the feedback law of Section 5, run until the
-  barycenter is closest to the target.
+* :class:`FeedbackWarmStart` -- the feedback law of Section 5, run until its
+  closest approach (:meth:`models.Trajectory.closest_approach`).
 * :class:`SolutionWarmStart` -- a previous solution (any grid, any method).
 * :class:`NoWarmStart` -- states held at the initial state, kappa_p = 1,
   kappa_c = 0: the naive guess, for comparison only.
@@ -31,8 +31,8 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from models import ConstantSchedule, FeedbackSchedule, HerdingFeedback, OffBangOffSchedule, PiecewiseSchedule, read_trajectory_csv, simulate
-from models.rk4 import rk4_function
+from models import ConstantSchedule, FeedbackSchedule, HerdingFeedback, OffBangOffSchedule, PiecewiseSchedule, Trajectory, read_trajectory_csv, simulate
+from models.rk4 import rk4_step
 
 __all__ = [
     "WarmStart",
@@ -58,11 +58,14 @@ class WarmStartError(ValueError):
 
 def _rollout(model, n_steps: int) -> ca.Function:
     """``(x0, kappa_p, kappa_c, duration) -> states (nx, n_steps + 1)`` by fixed-step RK4, constant controls."""
-    step = rk4_function(model)
+    x, kp, kc = model.symbols()
+    T = ca.SX.sym("T")
+    # The step length T / n_steps inside the step's own SX, as the fits were tuned with.
+    step = ca.Function("rk4", [x, kp, kc, T], [rk4_step(model.function(), x, kp, kc, T / n_steps)])
     xs = ca.MX.sym("x0", model.n_states)
     kpm, kcm, Tm = ca.MX.sym("kp", model.n_drivers), ca.MX.sym("kc", model.n_drivers), ca.MX.sym("T")
     acc = step.mapaccum("roll", n_steps)
-    traj = acc(xs, ca.repmat(kpm, 1, n_steps), ca.repmat(kcm, 1, n_steps), Tm / n_steps)
+    traj = acc(xs, ca.repmat(kpm, 1, n_steps), ca.repmat(kcm, 1, n_steps), Tm)
     return ca.Function("rollout", [xs, kpm, kcm, Tm], [ca.horzcat(xs, traj)])
 
 
@@ -349,18 +352,10 @@ class FeedbackWarmStart(WarmStart):
             tf = problem.horizon.final_time
         else:
             traj = simulate(problem.model, problem.x0, FeedbackSchedule(law), hi, samples=int(100 * hi) + 1)
-            dist = np.linalg.norm(traj.barycenter() - problem.target, axis=1)
-            dist[traj.times < lo] = np.inf
-            # The first pass that comes within the reach tolerance (later passes, after
-            # more turns, cost far more), else the closest point of the run.
-            near = np.flatnonzero(dist <= problem.reach_tolerance)
-            if near.size:
-                k0 = near[0]
-                k_end = k0 + (np.flatnonzero(dist[k0:] > problem.reach_tolerance)[:1].tolist() or [len(dist) - k0])[0]
-                k = int(k0 + np.argmin(dist[k0:k_end]))
-            else:
-                k = int(np.argmin(dist))
-            tf = float(traj.times[k])
+            # gbr's one rule for the arrival (models.Trajectory.closest_approach), among the times t_f may take.
+            keep = traj.times >= lo
+            within = Trajectory(traj.times[keep], traj.states[keep], traj.kappa_p[keep], traj.kappa_c[keep], traj.model)
+            tf = float(within.closest_approach(problem.target, problem.reach_tolerance)["time"])
         return final_time_in_bounds(problem, tf, "feedback warm start"), FeedbackSchedule(law)
 
 

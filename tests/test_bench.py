@@ -28,6 +28,7 @@ def test_scale_spec_is_figure_14_with_n_evaders():
     assert pos.shape == (24, 2) and abs(pos).max() <= 0.2
 
 
+@pytest.mark.slow
 def test_run_scale_writes_csv_json_and_plot(tmp_path):
     study = run_scale((1, 2), out_dir=tmp_path, quiet=True)
     rows = list(csv.DictReader((tmp_path / "scaling.csv").open()))
@@ -42,6 +43,7 @@ def test_run_scale_writes_csv_json_and_plot(tmp_path):
     assert study["rows"][0]["N"] == 1
 
 
+@pytest.mark.slow
 def test_a_partial_scale_run_keeps_the_other_sizes(tmp_path):
     first = run_scale((2,), out_dir=tmp_path, quiet=True, plot=False)["rows"][0]
     study = run_scale((1,), out_dir=tmp_path, quiet=True, plot=False)

@@ -109,6 +109,7 @@ def test_simulate_fig3_lands_on_the_target(tmp_path):
     assert 2.0 in data["t"] and 9.256 in data["t"]  # switching times are rows
 
 
+@pytest.mark.slow
 def test_compare_fig8_orders_the_variants(tmp_path):
     out = tmp_path / "cmp"
     assert main(["compare", "fig8", "--out", str(out), "--no-plot", "--quiet", "--method", "multiple-shooting"]) == 0

@@ -186,5 +186,6 @@ def test_messages_name_the_file_or_key_and_the_fix(tmp_path, capsys):
     ]
     for args, message in cases:
         assert main([*args, "--out", str(tmp_path / "o"), "--no-plot"]) == 2, args
-        err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and message in err[0] and "Traceback" not in err[0], (args, err)
+        err = capsys.readouterr().err
+        errors = [line for line in err.splitlines() if line.startswith("gbr: error:")]  # beside the phases done so far
+        assert len(errors) == 1 and message in errors[0] and "Traceback" not in err, (args, err)

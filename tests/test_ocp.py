@@ -92,6 +92,7 @@ def test_fig8b_two_drivers_minimum_time():
     assert sol.verification["max_position_error"] < 1e-4
 
 
+@pytest.mark.slow
 def test_fig10_two_by_two_converges_with_both_transcriptions():
     # Two evaders that merge (a bounce at ~0.06 against the 1/r^3 short-range repulsion): from the
     # mirrored constant warm start and gbr's guidance default theta_max_fact = 1 both transcriptions

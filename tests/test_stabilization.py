@@ -322,6 +322,7 @@ def test_summed_driver_terms_of_guidance_are_the_mean_at_M_times_delta_1():
     assert a.final_error == pytest.approx(a.cost["terminal"], rel=1e-9)
 
 
+@pytest.mark.slow
 def test_fig13_summed_reproduces_the_papers_pair():
     # The paper's Figure 13: final error 0.001306 (the squared distance), running cost 13.94.
     spec = catalog.get("fig13-sum")

@@ -19,6 +19,7 @@ import sys
 import traceback
 from pathlib import Path
 
+from .animate import cmd_animate, configure_parser as configure_animate
 from .errors import BadInput
 from .progress import Progress
 from .runner import check_samples, load_spec, method_overrides, run_simulate, run_solve, say
@@ -37,6 +38,7 @@ EXAMPLES = {
     "compare": "gbr compare fig8 --out out/fig8      # running cost vs minimum time",
     "analyze": "gbr analyze --kappa-c 1 --nu 2        # r_p, bound, r_c, r_d, r_e",
     "reproduce": "gbr reproduce --only fig3,fig7 --out results",
+    "animate": "gbr animate out/fig14 --fps 20 --duration 8      # writes out/fig14/animation.gif",
     "bench": "gbr bench                             # one run each; --repeats 5 for medians, --out results to update results/",
 }
 
@@ -260,6 +262,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("simulate", "simulate the [schedule] of a problem; write trajectory.csv, summary.json, plots", cmd_simulate)
     p.add_argument("problem", metavar="NAME|FILE")
     _common(p, solver=False)
+    p = add("animate", "write an animation (GIF; MP4 when ffmpeg is installed) of a solve or simulate output folder", cmd_animate)
+    configure_animate(p)
     p = add("compare", "solve the running-cost and the minimum-time variants of one scenario side by side", cmd_compare)
     p.add_argument("problem", metavar="NAME|FILE")
     p.add_argument("--delta-time", type=float, help="delta_2 of the minimum-time variant (default: the paper's 0.01)")

@@ -1,0 +1,68 @@
+"""Every number the README quotes is read from results/ here: a change that moves one fails until the README follows.
+
+Run ``python tests/test_readme.py`` to print the sentences as results/ has them now.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "results"
+
+
+def _summary(alias: str) -> dict:
+    return json.loads((RESULTS / alias / "summary.json").read_text())
+
+
+def _bench() -> dict:
+    return json.loads((RESULTS / "bench.json").read_text())
+
+
+def _row(rows, problem, transcription=None) -> dict:
+    return next(r for r in rows if r["problem"] == problem and (transcription is None or r.get("transcription") == transcription))
+
+
+def fragments() -> dict[str, str]:
+    """What the README says, each built from the result it reports."""
+    bench = _bench()
+    fig14 = _row(bench["stabilization"], "fig14")
+    scale = {r["N"]: r for r in json.loads((RESULTS / "scaling.json").read_text())["rows"]}
+    peer = {r["transcription"]: r for r in bench["peer"]["rows"]}
+    fig5, fig11, fig13, fig13s = (_summary(a) for a in ("fig5", "fig11", "fig13", "fig13-sum"))
+    c, m = peer["collocation"], peer["multiple-shooting"]
+    return {
+        "fig14 time": f"solves in well under a minute ({fig14['total_s']:.0f} s on 2 cores",
+        "fig7 iterations": f"(Figure 7: {_summary('fig7')['iterations']}, `results/fig7`)",
+        "scale": f"N = 16 evaders in {scale[16]['total_s']:.0f} s, N = 32 in {scale[32]['total_s'] / 60:.1f} min",
+        "peer": (f"rockit takes {c['total_s']:.1f} s by collocation and {m['total_s']:.1f} s by multiple shooting,\n"
+                 f"against gbr's {c['gbr_total_s']:.2f} s and {m['gbr_total_s']:.2f} s ({c['rockit_over_gbr']:.0f}× and {m['rockit_over_gbr']:.0f}×)"),
+        "fig5": f"κc ≈ {fig5['fit']['kappa_c']:.4f}, t_f ≈ {fig5['fit']['final_time']:.3f}",
+        "fig11": f"gives {fig11['final_error']:.4f} and {fig11['running_unweighted']:.1f} against the paper's",
+        "fig13-sum": f"error {fig13s['final_error']:.6f} and running {fig13s['running_unweighted']:.2f} against the paper's",
+        "fig13": f"(`fig13`) is {fig13['final_error']:.1e} and {fig13['running_unweighted']:.2f}",
+    }
+
+
+def test_the_readme_quotes_results_as_they_are():
+    readme = " ".join((ROOT / "README.md").read_text().split())  # line breaks and indentation do not count
+    missing = {name: text for name, text in fragments().items() if " ".join(text.split()) not in readme}
+    assert not missing, f"README.md does not say (results/ has moved?): {missing}"
+
+
+if __name__ == "__main__":
+    for name, text in fragments().items():
+        print(f"{name}: {text}")
+
+
+def test_the_readmes_python_example_runs_and_plots(tmp_path, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    text = (ROOT / "README.md").read_text()
+    start = text.index("```python", text.index("From Python")) + len("```python")
+    code = text[start:text.index("```", start)]
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "README.md", "exec"), {})
+    assert (tmp_path / "fig7.png").stat().st_size > 10_000
