@@ -31,7 +31,7 @@ def atomic_write_text(path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp's 0600 is for the scratch file; the result follows the umask
+        os.fchmod(fd, 0o666 & ~current_umask())  # mkstemp's 0600 is for the scratch file; the result follows the umask
         with os.fdopen(fd, "w", newline="") as fh:
             fh.write(text)
             fh.flush()
@@ -45,7 +45,8 @@ def atomic_write_text(path, text: str) -> None:
         raise
 
 
-def _umask() -> int:
+def current_umask() -> int:
+    """This process's umask (read by setting it and putting it back): what new result files follow."""
     mask = os.umask(0o022)
     os.umask(mask)
     return mask

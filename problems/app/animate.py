@@ -413,7 +413,9 @@ def animate(result_dir, path=None, fps=DEFAULT_FPS, duration=DEFAULT_DURATION, f
                     proc.wait()
                 raise
             writer.finish()
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 is for the scratch file; the result follows the umask
+        from models.trajectory import current_umask  # here: importing this module loads no numpy
+
+        os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp's 0600 is for the scratch file; the result follows the umask
         os.replace(tmp, out)
     except BaseException:
         try:
@@ -422,12 +424,6 @@ def animate(result_dir, path=None, fps=DEFAULT_FPS, duration=DEFAULT_DURATION, f
             pass
         raise
     return out
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
 
 
 # --------------------------------------------------------------------------- command line

@@ -20,6 +20,7 @@ import traceback
 from pathlib import Path
 
 from .animate import cmd_animate, configure_parser as configure_animate
+from .sweep import cmd_sweep, configure_parser as configure_sweep
 from .errors import BadInput
 from .progress import Progress
 from .runner import check_samples, load_spec, method_overrides, run_simulate, run_solve, say
@@ -38,6 +39,7 @@ EXAMPLES = {
     "compare": "gbr compare fig8 --out out/fig8      # running cost vs minimum time",
     "analyze": "gbr analyze --kappa-c 1 --nu 2        # r_p, bound, r_c, r_d, r_e",
     "reproduce": "gbr reproduce --only fig3,fig7 --out results",
+    "sweep": "gbr sweep fig18-seeds          # or: gbr sweep fig7 --vary objective.delta_time=0.001,0.01,0.1",
     "animate": "gbr animate out/fig14 --fps 20 --duration 8      # writes out/fig14/animation.gif",
     "bench": "gbr bench                             # one run each; --repeats 5 for medians, --out results to update results/",
 }
@@ -262,6 +264,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("simulate", "simulate the [schedule] of a problem; write trajectory.csv, summary.json, plots", cmd_simulate)
     p.add_argument("problem", metavar="NAME|FILE")
     _common(p, solver=False)
+    p = add("sweep", "a grid of solves or simulations over problem-file keys, on Dask (pip install -e \".[sweep]\")", cmd_sweep)
+    configure_sweep(p)
     p = add("animate", "write an animation (GIF; MP4 when ffmpeg is installed) of a solve or simulate output folder", cmd_animate)
     configure_animate(p)
     p = add("compare", "solve the running-cost and the minimum-time variants of one scenario side by side", cmd_compare)

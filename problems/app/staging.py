@@ -20,6 +20,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from models.trajectory import current_umask
+
 from .errors import BadInput
 
 __all__ = ["prepare", "staged", "staging_prefix", "GBR_FILES"]
@@ -69,19 +71,13 @@ def staged(path):
     """
     path = prepare(path)
     stage = Path(tempfile.mkdtemp(dir=path.parent, prefix=staging_prefix(path)))
-    os.chmod(stage, 0o777 & ~_umask())  # mkdtemp's 0700 is for the scratch name; the result follows the umask
+    os.chmod(stage, 0o777 & ~current_umask())  # mkdtemp's 0700 is for the scratch name; the result follows the umask
     try:
         yield stage
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
     _swap_into_place(stage, path)
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
 
 
 _RENAME_EXCHANGE = 2
