@@ -35,8 +35,7 @@ Which to pick
   ``position' = velocity``, so the positions at the collocation points are the
   integral of the velocity polynomial and need not be variables.  The
   second-order form keeps only the velocities there: the same discrete
-  solution with half the collocation variables and a KKT system several times
-  cheaper to factor (results/tuning.md).
+  solution with half the collocation variables (results/tuning.md times both).
 * ``MultipleShooting(substeps=m)``: RK4 substeps per interval; fewer variables,
   a cheap KKT system, but the derivatives of an RK4 step are dense in the
   state, so each Jacobian and Hessian costs ``O(n_x)`` sweeps through

@@ -134,3 +134,23 @@ def test_bench_passes_the_blas_choice_to_its_children(argv, gbr_blas, peer_blas,
     rest = argv if not blas_first else argv[2:]
     assert run_here([*blas_first, "bench", "--only", "fig7", "--repeats", "1", "--out", str(tmp_path), *rest]) == 0
     assert {b for p, b in calls if p is None} == {gbr_blas} and {b for p, b in calls if p is not None} == {peer_blas}
+
+
+def test_the_tuning_note_is_its_measurements_and_backs_the_defaults():
+    """results/tuning.md is rendered from results/tuning.json, and gbr's default setting converged in every row measured."""
+    from pathlib import Path
+
+    from ocp.tuning import RUNNING_COST_OBJECTIVE_SCALE, THETA_MAX_FACT
+    from problems.app.tuning_study import STUDIES, load, render
+
+    results = Path(__file__).resolve().parent.parent / "results"
+    data = load(results)
+    assert (results / "tuning.md").read_text() == render(data)
+    assert {s["study"] for s in data["studies"]} == {s[0] for s in STUDIES}
+    by = {s["study"]: s for s in data["studies"]}
+    assert THETA_MAX_FACT["guidance"] == 1.0 and RUNNING_COST_OBJECTIVE_SCALE == 100.0  # what the studies measured as "gbr"
+    for study in ("theta_max_fact", "objective_scaling", "collocation_form"):
+        chosen = [r for r in by[study]["rows"] if r["variant"] == by[study]["choice"]]
+        assert chosen and all(r["status"] == "Solve_Succeeded" for r in chosen), study
+    metis = [r for r in by["mumps_ordering"]["rows"] if r["variant"] == "METIS" and r["n_variables"] > 6000]
+    assert metis and all(r["status"] == "Solve_Succeeded" for r in metis)
