@@ -203,7 +203,12 @@ def cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
     only = [s.strip() for s in args.only.split(",")] if args.only else None
-    return reproduce(Path(args.out), only, args)
+    code = reproduce(Path(args.out), only, args)
+    if getattr(args, "sweeps", False):
+        from .sweep import reproduce_sweeps
+
+        code = max(code, reproduce_sweeps(Path(args.out), None, args))
+    return code
 
 
 def cmd_bench(args) -> int:
@@ -282,6 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--debug", action="store_true")
     p = add("reproduce", "run every experiment of the paper into results/ with a comparison table", cmd_reproduce)
     p.add_argument("--only", metavar="figN,...", help="a comma-separated subset")
+    p.add_argument("--sweeps", action="store_true", help="also the named sweeps fig18-seeds, fig19-seeds, reachable-set into "
+                                                         "<out>/sweeps (the sweep extra; several minutes)")
     _common(p)
     p.set_defaults(out="results")
     p = add("bench", "time build and solve (median of runs) and write results/bench.json", cmd_bench)
