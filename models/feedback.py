@@ -222,15 +222,7 @@ def feedback_report(traj, target, reach_tolerance: float = 0.05, radius_threshol
     radius = traj.herd_radius()
     upto = t <= t_star + 1e-12
     evaders = _evaders_at(traj, t_star)
-    above = np.flatnonzero(radius > radius_threshold)
-    if above.size == 0:
-        first_exceeds = None
-    elif above[0] == 0:
-        first_exceeds = float(t[0])
-    else:
-        k = above[0]
-        r0, r1 = radius[k - 1], radius[k]
-        first_exceeds = float(t[k - 1] + (radius_threshold - r0) / (r1 - r0) * (t[k] - t[k - 1]))
+    first_exceeds = traj.first_radius_exceeds(radius_threshold)
 
     return {
         "t_closest": float(t_star),

@@ -146,6 +146,18 @@ class Trajectory:
         e = self.evader_positions()
         return np.max(np.linalg.norm(e - e.mean(axis=1, keepdims=True), axis=-1), axis=1)
 
+    def first_radius_exceeds(self, threshold: float) -> float | None:
+        """The first time the herd radius exceeds ``threshold`` (linear between rows), or None if it never does."""
+        t, radius = np.asarray(self.times, float), self.herd_radius()
+        above = np.flatnonzero(radius > threshold)
+        if above.size == 0:
+            return None
+        k = above[0]
+        if k == 0:
+            return float(t[0])
+        r0, r1 = radius[k - 1], radius[k]
+        return float(t[k - 1] + (threshold - r0) / (r1 - r0) * (t[k] - t[k - 1]))
+
     def closest_approach(self, target, tolerance: float) -> dict:
         """When the evaders' barycenter comes closest to ``target``: gbr's one rule for it.
 

@@ -169,8 +169,10 @@ def test_point_key_is_the_validated_document():
 
 def test_radius_first_exceeds(tmp_path):
     path = tmp_path / "trajectory.csv"
-    header = "t," + ",".join(f"evader{i}_x,evader{i}_y,evader{i}_vx,evader{i}_vy" for i in (1, 2))
-    rows = [f"{t},{-r},0,0,0,{r},0,0,0" for t, r in ((0, 0.1), (1, 0.2), (2, 0.4), (3, 0.5))]
+    # a trajectory.csv as gbr writes it: one driver, two evaders, the controls
+    header = "t,driver1_x,driver1_y,driver1_vx,driver1_vy," + ",".join(f"evader{i}_x,evader{i}_y,evader{i}_vx,evader{i}_vy" for i in (1, 2))
+    rows = [f"{t},-3,0,0,0,{-r},0,0,0,{r},0,0,0,1,0" for t, r in ((0, 0.1), (1, 0.2), (2, 0.4), (3, 0.5))]
+    header += ",kappa_p1,kappa_c1"
     path.write_text(header + "\n" + "\n".join(rows) + "\n")
     rmax, first = sw.radius_first_exceeds(path, 0.3)
     assert rmax == pytest.approx(0.5) and first == pytest.approx(1.5)

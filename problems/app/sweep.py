@@ -679,30 +679,24 @@ def _last_line(text: str) -> str:
 def radius_first_exceeds(path, threshold: float):
     """From a trajectory.csv: ``(max herd radius, first time it exceeds threshold or None)``; ``(None, None)`` for one evader.
 
-    The herd radius is max_i |u_ei - u_ec| (as :meth:`models.Trajectory.herd_radius`); the crossing
-    is interpolated linearly between rows, as :func:`models.feedback.feedback_report` does.
+    The herd radius and its first crossing are :meth:`models.Trajectory.herd_radius` and
+    :meth:`models.Trajectory.first_radius_exceeds` of the file's rows.
     """
     import numpy as np
 
-    with open(path) as fh:
-        header = fh.readline().strip().split(",")
-    xs = [k for k, h in enumerate(header) if re.fullmatch(r"evader\d+_x", h)]
-    if len(xs) < 2:
+    from models import HerdingModel, Trajectory, read_trajectory_csv
+
+    cols = read_trajectory_csv(path)
+    n_evaders = sum(1 for h in cols if re.fullmatch(r"evader\d+_x", h))
+    n_drivers = sum(1 for h in cols if re.fullmatch(r"driver\d+_x", h))
+    if n_evaders < 2:
         return None, None
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    t = data[:, 0]
-    pos = np.stack([data[:, xs], data[:, [k + 1 for k in xs]]], axis=-1)  # (rows, N, 2)
-    radius = np.max(np.linalg.norm(pos - pos.mean(axis=1, keepdims=True), axis=-1), axis=1)
-    above = np.flatnonzero(radius > threshold)
-    if above.size == 0:
-        first = None
-    elif above[0] == 0:
-        first = float(t[0])
-    else:
-        k = above[0]
-        r0, r1 = radius[k - 1], radius[k]
-        first = float(t[k - 1] + (threshold - r0) / (r1 - r0) * (t[k] - t[k - 1]))
-    return float(radius.max()), first
+    model = HerdingModel(n_drivers, n_evaders)
+    states = np.column_stack([cols[name] for name in model.layout.state_names()])
+    kp = np.column_stack([cols[f"kappa_p{j}"] for j in range(1, n_drivers + 1)])
+    kc = np.column_stack([cols[f"kappa_c{j}"] for j in range(1, n_drivers + 1)])
+    traj = Trajectory(cols["t"], states, kp, kc, model)
+    return float(traj.herd_radius().max()), traj.first_radius_exceeds(threshold)
 
 
 def run_point(task: dict) -> dict:
