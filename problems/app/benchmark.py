@@ -41,6 +41,7 @@ from pathlib import Path
 from .. import catalog
 from ..tomlfile import from_dict
 from .output import write_json
+from .progress import Items
 
 __all__ = ["main", "bench_guidance", "bench_stabilization", "bench_peer", "run_scale", "GUIDANCE_TARGETS", "STABILIZATION_TARGETS", "SCALE_SIZES"]
 
@@ -196,7 +197,7 @@ def _line(row: dict) -> str:
 
 
 def bench_guidance(aliases, repeats: int = 5, quiet: bool = False, wall_limit: float = WALL_LIMIT, blas: str = "numpy") -> list[dict]:
-    rows = []
+    rows, items = [], Items(len(aliases) * len(TRANSCRIPTIONS))
     for alias in aliases:
         for transcription in TRANSCRIPTIONS:
             spec = catalog.get(alias, {"transcription": transcription})
@@ -207,7 +208,7 @@ def bench_guidance(aliases, repeats: int = 5, quiet: bool = False, wall_limit: f
             _stamp(row, wall_limit)
             rows.append(row)
             if not quiet:
-                print(_line(row), flush=True)
+                print(f"{_line(row)} {items.finished()}", flush=True)
     return rows
 
 
@@ -259,7 +260,7 @@ def _blas_note(row: dict) -> str:
 
 
 def bench_stabilization(aliases, repeats: int = 3, quiet: bool = False, wall_limit: float = WALL_LIMIT, blas: str = "numpy") -> list[dict]:
-    rows = []
+    rows, items = [], Items(len(aliases))
     for alias in aliases:
         spec = catalog.get(alias)
         row = {"problem": alias, "transcription": spec.method().name, **_timed(spec.to_dict(), repeats, wall_limit, blas=blas)}
@@ -269,7 +270,7 @@ def bench_stabilization(aliases, repeats: int = 3, quiet: bool = False, wall_lim
         _stamp(row, wall_limit)
         rows.append(row)
         if not quiet:
-            print(_line(row), flush=True)
+            print(f"{_line(row)} {items.finished()}", flush=True)
     return rows
 
 

@@ -76,3 +76,23 @@ class Progress:
     def _write(self, text: str) -> None:
         self.stream.write(text)
         self.stream.flush()
+
+
+class Items:
+    """Progress over a list of items (experiments, benchmark rows): ``[k/n, 1:23 so far, about 2:10 left]``."""
+
+    def __init__(self, total: int):
+        self.total, self.t0, self.done = int(total), time.perf_counter(), 0
+
+    def finished(self) -> str:
+        """One more item is done: the bracket to print with it."""
+        self.done += 1
+        elapsed = time.perf_counter() - self.t0
+        left = elapsed / self.done * (self.total - self.done)
+        tail = f", about {_clock(left)} left" if self.done < self.total else ""
+        return f"[{self.done}/{self.total}, {_clock(elapsed)} so far{tail}]"
+
+
+def _clock(seconds: float) -> str:
+    m, s = divmod(int(round(seconds)), 60)
+    return f"{m // 60}:{m % 60:02d}:{s:02d}" if m >= 60 else f"{m}:{s:02d}"

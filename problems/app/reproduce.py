@@ -16,6 +16,7 @@ from .. import catalog
 from ..catalog import PAPER_NUMBERS
 from .errors import BadInput
 from .output import write_json
+from .progress import Items
 from .runner import run_solve
 from .staging import staged
 
@@ -87,10 +88,11 @@ def reproduce(out: Path, only=None, args=None) -> int:
         _kernels_figure(out)
     summaries, failed = {}, []
     previous = _previous_summaries(out)
-    for k, alias in enumerate(aliases, 1):
+    items = Items(len(aliases))
+    for alias in aliases:
         t0 = time.perf_counter()
         if not quiet:
-            print(f"[{k}/{len(aliases)}] {alias} ...", end=" ", flush=True)
+            print(f"{alias} ...", end=" ", flush=True)
         try:
             summary = _run_one(alias, out, args)
         except Exception as exc:  # noqa: BLE001 - one broken experiment must not hide the others
@@ -99,7 +101,7 @@ def reproduce(out: Path, only=None, args=None) -> int:
         if not summary.get("success", False):
             failed.append(alias)
         if not quiet:
-            print(f"{summary.get('status')} in {time.perf_counter() - t0:.1f} s", flush=True)
+            print(f"{summary.get('status')} in {time.perf_counter() - t0:.1f} s {items.finished()}", flush=True)
     merged = previous | summaries
     write_json(out / "index.json", {a: _brief(s) for a, s in merged.items()})
     atomic_write_text(out / "README.md", _readme(merged, PAPER_NUMBERS) + _studies(out))
