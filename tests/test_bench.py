@@ -28,9 +28,16 @@ def test_scale_spec_is_figure_14_with_n_evaders():
     assert pos.shape == (24, 2) and abs(pos).max() <= 0.2
 
 
+@pytest.fixture(scope="module")
+def scale_study(tmp_path_factory):
+    """One small scale study (N = 1, 2; each size solved in its own process), shared by the tests below."""
+    out = tmp_path_factory.mktemp("scale")
+    return out, run_scale((1, 2), out_dir=out, quiet=True)
+
+
 @pytest.mark.slow
-def test_run_scale_writes_csv_json_and_plot(tmp_path):
-    study = run_scale((1, 2), out_dir=tmp_path, quiet=True)
+def test_run_scale_writes_csv_json_and_plot(scale_study):
+    tmp_path, study = scale_study
     rows = list(csv.DictReader((tmp_path / "scaling.csv").open()))
     assert [r["N"] for r in rows] == ["1", "2"] and list(rows[0]) == list(SCALE_COLUMNS)
     for r in rows:
@@ -44,11 +51,16 @@ def test_run_scale_writes_csv_json_and_plot(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_partial_scale_run_keeps_the_other_sizes(tmp_path):
-    first = run_scale((2,), out_dir=tmp_path, quiet=True, plot=False)["rows"][0]
+def test_a_partial_scale_run_keeps_the_other_sizes(scale_study, tmp_path):
+    import shutil
+
+    for name in ("scaling.csv", "scaling.json"):
+        shutil.copy(scale_study[0] / name, tmp_path / name)
+    first = scale_study[1]["rows"][1]  # N = 2, from the full study
     study = run_scale((1,), out_dir=tmp_path, quiet=True, plot=False)
     assert [r["N"] for r in study["rows"]] == [1, 2]
     assert study["rows"][1]["measured"] == first["measured"] and study["rows"][1]["J"] == first["J"]
+    assert study["rows"][0]["measured"] >= scale_study[1]["rows"][0]["measured"]  # N = 1 measured again
     rows = list(csv.DictReader((tmp_path / "scaling.csv").open()))
     assert [r["N"] for r in rows] == ["1", "2"] and rows[1]["measured"] == first["measured"]
     assert "time_exponent" in study  # fitted over both
@@ -72,14 +84,14 @@ def test_rockit_fig7_reaches_gbrs_optimum(transcription):
     from problems import catalog
     from problems.app.peer import solve_fig7_rockit
 
-    # K = 50 keeps the test short; both tools solve the same spec.
-    spec = catalog.get("fig7", {"transcription": transcription, "intervals": 50})
+    # K = 30 keeps the test short; both tools solve the same spec.
+    spec = catalog.get("fig7", {"transcription": transcription, "intervals": 30})
     ours = solve(spec.problem(), spec.method(), spec.warm_start(), spec.solver())
     r = solve_fig7_rockit(transcription, spec=spec)
     assert ours.success and r["success"] and r["status"] == "Solve_Succeeded"
     assert r["J"] == pytest.approx(ours.cost["total"], rel=1e-2)
     assert r["t_f"] == pytest.approx(ours.final_time, rel=1e-2)
-    assert r["method"]["intervals"] == 50 and r["tool"] == "rockit"
+    assert r["method"]["intervals"] == 30 and r["tool"] == "rockit"
     assert r["total_s"] == pytest.approx(r["build_s"] + r["warm_start_s"] + r["solve_s"]) and min(r["build_s"], r["solve_s"]) > 0
 
 

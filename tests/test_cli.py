@@ -112,7 +112,7 @@ def test_simulate_fig3_lands_on_the_target(tmp_path):
 @pytest.mark.slow
 def test_compare_fig8_orders_the_variants(tmp_path):
     out = tmp_path / "cmp"
-    assert main(["compare", "fig8", "--out", str(out), "--no-plot", "--quiet", "--method", "multiple-shooting"]) == 0
+    assert main(["compare", "fig8", "--out", str(out), "--no-plot", "--quiet", "--method", "multiple-shooting", "--intervals", "40"]) == 0
     result = json.loads((out / "comparison.json").read_text())
     running, timed = result["variants"]
     assert running["variant"] == "running cost" and timed["variant"] == "minimum time"

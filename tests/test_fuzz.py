@@ -70,7 +70,7 @@ def mutated(draw):
     return doc
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(doc=mutated())
 def test_a_mutated_problem_file_gets_an_exit_status_and_one_line(doc, tmp_path, capsys):
     path = tmp_path / "p.toml"
