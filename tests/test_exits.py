@@ -89,8 +89,9 @@ def test_two_runs_to_one_folder_never_mix_their_files(tmp_path):
 # --------------------------------------------------------------------------- interrupts
 
 
-def _interrupt(args, when, sig, tmp_path, previous=True):
-    """Start ``gbr args``, wait until its stderr announces phase ``when``, send ``sig``; (exit status, stderr, seconds to exit)."""
+def _interrupt(args, when, sig, tmp_path, previous=True, wait=0.0):
+    """Start ``gbr args``, wait until its output has a line starting with ``when`` (then ``wait`` seconds more), send ``sig``;
+    (exit status, output, seconds to exit)."""
     out = tmp_path / "out"
     if previous:
         assert main(["solve", "fig7", "--out", str(out), "--quiet", "--no-plot", "--intervals", "20"]) == 0
@@ -102,6 +103,7 @@ def _interrupt(args, when, sig, tmp_path, previous=True):
         seen.append(line)
         if line.startswith(when):
             break
+    time.sleep(wait)
     t0 = time.perf_counter()
     proc.send_signal(sig)
     rest = proc.stdout.read()
@@ -118,6 +120,18 @@ def test_an_interrupt_during_the_solve_ends_the_run_at_once_and_writes_nothing(t
     code, err, took = _interrupt(["solve", "fig14", "--no-plot"], "solving", sig, tmp_path)
     assert code == 130 and took < 2.0
     assert "gbr: interrupted during" in err
+
+
+@pytest.mark.parametrize("args, after, wait, phase", [
+    (["solve", "fig14", "--no-plot"], "solving", 0.5, "build"),            # a long symbolic build (C++)
+    (["solve", "fig14", "--no-plot"], "build ", 0.0, "warm start"),        # the barycenter's own solve
+    (["solve", "fig12", "--no-plot"], "solve ", 0.0, "verification"),      # CVODES over 60 time units
+])
+def test_an_interrupt_in_each_phase_says_which_and_writes_nothing(tmp_path, args, after, wait, phase):
+    code, err, took = _interrupt(args, after, signal.SIGINT, tmp_path, previous=False, wait=wait)
+    assert code == 130 and took < 2.0
+    assert f"interrupted during {phase};" in err, err
+    assert not (tmp_path / "out").exists()  # nothing written
 
 
 def test_an_interrupt_while_plotting_writes_nothing(tmp_path):

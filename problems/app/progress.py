@@ -48,8 +48,8 @@ class Progress:
 
     def start(self, name: str) -> None:
         """A new phase begins (the previous one ends)."""
+        record_phase(name)  # first: an interrupt from now on is this phase's, even while the last one's line is printed
         self.end()
-        record_phase(name)
         self.name, self.t0 = name, time.perf_counter()
         if self.tty and not self.quiet:
             self._write(f"\r\033[K{name} ...")
