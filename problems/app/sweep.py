@@ -499,13 +499,17 @@ def _parse_value(text: str):
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 
 
+def _assignment(text: str, option: str, form: str) -> tuple[str, str]:
+    """``KEY=REST`` of a command-line option, both sides non-empty, or :class:`BadInput` naming the expected form."""
+    key, sep, rhs = (part.strip() for part in text.partition("="))
+    if not (sep and key and rhs):
+        raise BadInput(f"{option} {text!r}: expected {form}")
+    return key, rhs
+
+
 def parse_vary(text: str):
     """``KEY=V1,V2,...`` or ``KEY=START:STOP[:STEP]`` (STOP excluded, as Python's range): ``(key, values)``."""
-    if "=" not in text:
-        raise BadInput(f"--vary {text!r}: expected KEY=V1,V2,... or KEY=START:STOP[:STEP]")
-    key, rhs = (s.strip() for s in text.split("=", 1))
-    if not key or not rhs:
-        raise BadInput(f"--vary {text!r}: expected KEY=V1,V2,... or KEY=START:STOP[:STEP]")
+    key, rhs = _assignment(text, "--vary", "KEY=V1,V2,... or KEY=START:STOP[:STEP]")
     if re.fullmatch(rf"{_NUM}:{_NUM}(?::{_NUM})?", rhs):
         nums = [_parse_value(x) for x in rhs.split(":")]
         try:
@@ -523,11 +527,7 @@ def parse_vary(text: str):
 
 def parse_set(text: str):
     """``KEY=VALUE`` (a TOML value or a bare string): ``(key, value)``."""
-    if "=" not in text:
-        raise BadInput(f"--set {text!r}: expected KEY=VALUE")
-    key, rhs = (s.strip() for s in text.split("=", 1))
-    if not key or not rhs:
-        raise BadInput(f"--set {text!r}: expected KEY=VALUE")
+    key, rhs = _assignment(text, "--set", "KEY=VALUE")
     return key, _parse_value(rhs)
 
 
