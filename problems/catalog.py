@@ -43,7 +43,7 @@ from .schema import ProblemFileError
 from .spec import ProblemSpec
 from .tomlfile import from_dict
 
-__all__ = ["get", "names", "entries", "scenario", "scenarios", "aliases", "UnknownProblemError", "PAPER_NUMBERS"]
+__all__ = ["get", "names", "entries", "scenario", "scenarios", "aliases", "UnknownProblemError", "PAPER_NUMBERS", "CAPTION_SPLITS", "caption_split"]
 
 
 class UnknownProblemError(ProblemFileError):
@@ -70,6 +70,17 @@ PAPER_NUMBERS: dict[str, dict[str, float]] = {
     "fig13-sum": {"final_error": 0.001306, "running_unweighted": 13.94},
     "fig16a": {"running_unweighted": 6.0734, "final_time": 7.582},
 }
+
+# Where the paper's captions cut the stabilisation figures' two plane panels ("over the
+# subintervals of time t in [0, 10] and [10, 60]", Figures 11-15).
+CAPTION_SPLITS = {"fig11": 10.0, "fig12": 25.0, "fig13": 15.0, "fig13-sum": 15.0, "fig14": 15.0, "fig15": 20.0}
+
+
+def caption_split(figure, final_time: float) -> float | None:
+    """The caption's split of ``figure``'s stabilisation plot, when it lies inside the run's horizon (else None: the default)."""
+    split = CAPTION_SPLITS.get(figure)
+    return split if split is not None and 0.0 < split < final_time else None
+
 
 SIMUS1_DRIVERS = [[-3.0, 0.0]]
 ORIGIN = [[0.0, 0.0]]

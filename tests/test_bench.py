@@ -100,7 +100,7 @@ def _fake_timed(spec_dict, repeats, wall_limit, peer=None, blas="numpy"):
     total = 0.5 if peer is None else 3.0
     return {"status": "Solve_Succeeded", "success": True, "iterations": 18, "cost": {"total": 0.077}, "J": 0.077,
             "build_s": total / 2, "warm_start_s": 0.0, "solve_s": total / 2, "total_s": total, "peak_gb": 0.1, "runs": 1,
-            "blas": blas == "numpy"}
+            "blas": blas == "numpy", "max_interval_error": 1e-6}
 
 
 @pytest.mark.parametrize("available", [True, False])
@@ -166,3 +166,22 @@ def test_the_tuning_note_is_its_measurements_and_backs_the_defaults():
         assert chosen and all(r["status"] == "Solve_Succeeded" for r in chosen), study
     metis = [r for r in by["mumps_ordering"]["rows"] if r["variant"] == "METIS" and r["n_variables"] > 6000]
     assert metis and all(r["status"] == "Solve_Succeeded" for r in metis)
+
+
+def test_bench_default_leaves_out_the_herds(tmp_path, monkeypatch, capsys):
+    """`gbr bench` is the quick look (no fig14, fig15), `--all` adds them; a later quick run keeps the herds' rows."""
+    import problems.app.benchmark as bench
+    import problems.app.peer as peer
+
+    monkeypatch.setattr(bench, "_timed", _fake_timed)
+    monkeypatch.setattr(peer, "rockit_available", lambda: False)
+    assert main(["bench", "--all", "--out", str(tmp_path)]) == 0
+    full = json.loads((tmp_path / "bench.json").read_text())
+    assert [r["problem"] for r in full["stabilization"]] == list(bench.STABILIZATION_TARGETS)
+    assert main(["bench", "--out", str(tmp_path)]) == 0
+    quick = json.loads((tmp_path / "bench.json").read_text())
+    assert {r["problem"] for r in quick["guidance"]} == set(bench.GUIDANCE_TARGETS)
+    ran = capsys.readouterr().out.split("bench.json")[1]  # the second run's lines
+    assert "fig13 " in ran and not any(f"{h} " in ran for h in bench.HERDS)
+    # the herds' rows of the --all run are kept beside the new ones
+    assert sorted(r["problem"] for r in quick["stabilization"]) == sorted(bench.STABILIZATION_TARGETS)

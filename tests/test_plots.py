@@ -70,6 +70,10 @@ def _line(ax, gid):
     return np.column_stack(found[0].get_data())
 
 
+def _artist(ax, gid):
+    return next(line for line in ax.lines if line.get_gid() == gid)
+
+
 def _assert_endpoints(ax, traj, start_row=0, end_row=-1, suffix=""):
     """Start squares and end circles of every agent sit on its first and last positions (to 1e-6: a
     resampled or interpolated trajectory differs from the original by the integrator's tolerance)."""
@@ -222,3 +226,56 @@ def test_plot_all(herd, single, tmp_path):
     paths = plots.plot_all(single, "stabilization", (1, 1), str(tmp_path) + "/")
     assert set(paths) == {"trajectory"} and paths["trajectory"] == tmp_path / "trajectory.png"
     _png(paths["trajectory"])
+
+
+def test_closest_approach_marked(single):
+    """The first pass within the tolerance is marked where the evader is then, above the paths."""
+    fig = plots.plot_trajectory(single, target=TARGET, reach_tolerance=0.05)
+    approach = single.closest_approach(TARGET, 0.05)
+    mark = _line(fig.axes[0], "closest")
+    # Where the barycenter is at that time: as far from the target as the rule says, near the sampled path.
+    assert np.linalg.norm(mark[0] - np.asarray(TARGET)) == pytest.approx(approach["distance"], abs=1e-9)
+    assert np.min(np.linalg.norm(single.barycenter() - mark[0], axis=1)) < 0.02
+    assert f"t = {approach['time']:.4g}" in _artist(fig.axes[0], "closest").get_label()
+    # The target stays on top of every marker (end circles and the closest approach included).
+    ax = fig.axes[0]
+    assert _artist(ax, "target").get_zorder() > max(l.get_zorder() for l in ax.lines if l.get_gid() != "target")
+    # A window that ends before the approach has no mark.
+    early = plots.plot_trajectory(single, target=TARGET, reach_tolerance=0.05, time_windows=[(0.0, approach["time"] / 2)])
+    assert not [l for l in early.axes[0].lines if l.get_gid() == "closest"]
+
+
+def test_equal_controls_told_apart():
+    """Two drivers with the same controls: their lines differ in dash pattern and width, and in colour."""
+    model = HerdingModel(2, 1)
+    x0 = model.initial_state([[-3, 0.5], [-3, -0.5]], [[0, 0]])
+    same = simulate(model, x0, PiecewiseSchedule([0, 4], [[1.0], [1.0]], [[0.5], [0.5]]), 4.0, samples=41)
+    fig = plots.plot_trajectory(same)
+    a, b = (_artist(fig.axes[1], f"kappa_p:{j}") for j in (0, 1))
+    assert a.get_color() != b.get_color() and a.get_linestyle() != b.get_linestyle() and a.get_linewidth() > b.get_linewidth()
+
+
+def test_stabilization_windows_follow_the_captions():
+    from problems import catalog
+
+    assert plots.stabilization_windows(60.0, catalog.caption_split("fig11", 60.0)) == [(0.0, 10.0), (10.0, 60.0)]
+    assert plots.stabilization_windows(60.0, catalog.caption_split("fig12", 60.0)) == [(0.0, 25.0), (25.0, 60.0)]
+    assert plots.stabilization_windows(40.0, catalog.caption_split("fig15", 40.0)) == [(0.0, 20.0), (20.0, 40.0)]
+    # No caption (a user's problem), or a horizon shorter than the caption's cut: a quarter of the horizon.
+    assert plots.stabilization_windows(40.0, catalog.caption_split("mine", 40.0)) == [(0.0, 10.0), (10.0, 40.0)]
+    assert plots.stabilization_windows(8.0, catalog.caption_split("fig11", 8.0)) == [(0.0, 2.0), (2.0, 8.0)]
+    with pytest.raises(ValueError, match="inside"):
+        plots.stabilization_windows(8.0, 9.0)
+
+
+def test_scaling_draws_unconverged_rows_as_bounds(tmp_path):
+    rows = [{"N": 4, "success": True, "total_s": 2.0, "peak_gb": 0.1}, {"N": 8, "success": True, "total_s": 8.0, "peak_gb": 0.2},
+            {"N": 16, "success": False, "total_s": 900.0, "peak_gb": 3.0}]
+    study = {"rows": rows, "time_exponent": 2.0, "memory_exponent": 1.0, "target": {"N": 64, "seconds": 600.0, "peak_gb": 8.0}}
+    fig = plots.plot_scaling(study, path=tmp_path / "scaling.png")
+    _png(tmp_path / "scaling.png")
+    for ax, key in zip(fig.axes, ("total_s", "peak_gb")):
+        measured = next(l for l in ax.lines if l.get_label() == "converged")
+        assert list(measured.get_xdata()) == [4, 8]  # the unconverged N = 16 is not drawn as a measurement
+        assert _line(ax, "bound").tolist() == [[16, rows[2][key]]]
+        assert len(ax.texts) == 1  # its arrow: at least this much

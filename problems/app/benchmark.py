@@ -47,6 +47,8 @@ __all__ = ["main", "bench_guidance", "bench_stabilization", "bench_peer", "run_s
 
 GUIDANCE_TARGETS = {"fig7": 1.0, "fig8a": 2.0, "fig8b": 2.0, "fig9a": 2.0, "fig9b": 2.0, "fig10a": 5.0, "fig10b": 5.0}
 STABILIZATION_TARGETS = {"fig11": None, "fig12": None, "fig13": 5.0, "fig14": 60.0, "fig15": 60.0}
+# The herds take a minute or more each: `gbr bench` leaves them out (a quick look in about two minutes), --all runs them.
+HERDS = ("fig14", "fig15")
 TRANSCRIPTIONS = ("collocation", "multiple-shooting")
 SCALE_SIZES = (4, 8, 16, 32, 64)
 SCALE_TARGET = {"N": 64, "seconds": 600.0, "peak_gb": 8.0}
@@ -399,7 +401,11 @@ def main(args) -> int:
             raise ValueError(f"--sizes {args.sizes}: every evader count must be >= 1")
         run_scale(sizes, out_dir=out, wall_limit=wall, blas=blas)
         return 0
-    only = [s.strip() for s in args.only.split(",")] if getattr(args, "only", None) else list(GUIDANCE_TARGETS) + list(STABILIZATION_TARGETS)
+    everything = list(GUIDANCE_TARGETS) + list(STABILIZATION_TARGETS)
+    if getattr(args, "only", None):
+        only = [s.strip() for s in args.only.split(",")]
+    else:
+        only = everything if getattr(args, "all", False) else [a for a in everything if a not in HERDS]
     unknown = [a for a in only if a not in GUIDANCE_TARGETS and a not in STABILIZATION_TARGETS]
     if unknown:
         raise ValueError(f"gbr bench --only {','.join(unknown)}: not a benchmarked problem; choose from {', '.join([*GUIDANCE_TARGETS, *STABILIZATION_TARGETS])}")
@@ -412,7 +418,7 @@ def main(args) -> int:
         result["peer"] = bench_peer(result["guidance"], repeats, wall_limit=wall, blas=peer_blas)
     result["wall_s"] = time.perf_counter() - t0
     path = out / "bench.json"
-    if path.exists() and getattr(args, "only", None):  # a partial run updates the rows it ran
+    if path.exists() and set(only) != set(everything):  # a partial run updates the rows it ran
         old = json.loads(path.read_text())
         for key in ("guidance", "stabilization"):
             ran = {(r["problem"], r.get("transcription")) for r in result[key]}

@@ -1,6 +1,7 @@
 """Figures in the paper's visual language (Ko & Zuazua, Figures 1-19).
 
-Drivers are blue, evaders red, the evaders' barycenter black.  A path starts
+Drivers are blue and green, evaders red and orange (the Okabe-Ito colours, told apart by
+readers with a colour-vision deficiency), the evaders' barycenter black.  A path starts
 at a square and ends at a circle; smaller circles mark the positions at the
 integer times (Figures 6, 7).  Controls are drawn as steps against physical
 time, since row ``k`` of a trajectory's controls acts on ``[t_k, t_{k+1})``.
@@ -37,13 +38,16 @@ from models.trajectory import Trajectory  # noqa: E402
 
 __all__ = [
     "plot_trajectory", "plot_herd", "plot_kernels", "plot_comparison", "plot_waypoints", "plot_all", "plot_scaling",
-    "draw_agents", "draw_controls", "mark_times", "DPI",
+    "draw_agents", "draw_controls", "draw_closest_approach", "stabilization_windows", "mark_times", "DPI",
 ]
 
 DPI = 120
-# Shades of blue per driver and of red per evader (a herd's evaders all share the first red).
-DRIVER_COLORS = ("#1f4fd1", "#57b4f0", "#0b1d66", "#7b68ee", "#2a9d8f", "#4682b4")
-EVADER_COLORS = ("#d62728", "#ff8c42", "#8b0000", "#e377c2")
+# Okabe-Ito colours (colour-blind safe): the cool ones for drivers, the warm ones for evaders
+# (a herd's evaders all share the first).  Drivers also differ in dash pattern and width in the
+# control strips, where equal controls would otherwise hide one another.
+DRIVER_COLORS = ("#0072B2", "#56B4E9", "#009E73", "#CC79A7", "#000000", "#999999")
+DRIVER_DASHES = ("-", (0, (5, 2)), (0, (1.5, 1.5)), (0, (6, 2, 1.5, 2)))
+EVADER_COLORS = ("#D55E00", "#E69F00", "#8B0000", "#F0E442")
 BARYCENTER_COLOR = "black"
 VARIANT_STYLES = ("-", "--", ":", "-.")
 # Paths of herds (more evaders than this) are drawn thin, in one colour, without time marks.
@@ -162,7 +166,7 @@ def draw_target(ax, target, label="target"):
         return
     x, y = np.asarray(target, dtype=float).ravel()[:2]
     ax.plot([x], [y], marker="*", markersize=15, color="gold", markeredgecolor="black", linestyle="none",
-            label=label, gid="target", zorder=5.5)
+            label=label, gid="target", zorder=20)  # above every path and end marker
 
 
 def draw_agents(ax, dense, *, window=None, marks=(), target=None, linestyle="-", driver_linestyle=None,
@@ -252,8 +256,10 @@ def draw_controls(ax, traj, which, *, linestyle="-", suffix="", labels=True):
     for j in range(M):
         name = "" if M == 1 else f"driver {j + 1}"
         label = (f"{name} {suffix}".strip() or None) if labels else None
-        ax.plot(traj.times, values[:, j], drawstyle="steps-post", linestyle=linestyle, color=_driver_color(j),
-                linewidth=1.5, label=label, gid=f"{which}:{j}{suffix}")
+        # Later drivers thinner and (unless a variant's style is given) dashed, so equal lines all show.
+        style = DRIVER_DASHES[j % len(DRIVER_DASHES)] if linestyle == "-" else linestyle
+        ax.plot(traj.times, values[:, j], drawstyle="steps-post", linestyle=style, color=_driver_color(j),
+                linewidth=max(2.6 - 0.5 * j, 1.0), label=label, gid=f"{which}:{j}{suffix}", zorder=3 - 0.1 * j)
     symbol = {"kappa_p": r"$\kappa^p$", "kappa_c": r"$\kappa^c$"}[which]
     ax.set_ylabel(symbol)
     ax.set_xlabel("t")
@@ -300,8 +306,34 @@ def _controls_column(fig, spec, traj_items):
 # --------------------------------------------------------------------------- figures
 
 
+def stabilization_windows(final_time: float, split: float | None = None) -> list:
+    """The two plane panels of a stabilisation figure, ``[0, split]`` and ``[split, t_f]``.
+
+    ``split``: where the paper's caption cuts (``problems.catalog.caption_split``); without
+    one, a quarter of the horizon rounded to 0.1.
+    """
+    if split is None:
+        split = round(final_time / 4, 1)
+    if not 0.0 < split < final_time:
+        raise ValueError(f"time window split {split:g} must lie inside (0, {final_time:g})")
+    return [(0.0, float(split)), (float(split), float(final_time))]
+
+
+def draw_closest_approach(ax, traj, target, tolerance, window=None):
+    """Mark where the evaders' barycenter comes closest to ``target`` (:meth:`Trajectory.closest_approach`), if inside ``window``."""
+    approach = traj.closest_approach(target, tolerance)
+    t = approach["time"]
+    if window is not None and not window[0] <= t <= window[1]:
+        return None
+    point = _hermite(traj, np.array([t])).reshape(-1, 4)[traj.model.n_drivers:, :2].mean(axis=0)
+    what = "first pass" if approach["first_pass"] else "closest approach"
+    ax.plot([point[0]], [point[1]], marker="X", markersize=10, color="black", markeredgecolor="white", linestyle="none",
+            label=f"{what}: t = {t:.4g}, {approach['distance']:.3g} away", gid="closest", zorder=19)
+    return approach
+
+
 def plot_trajectory(traj, target=None, title=None, path=None, integer_marks=True, time_windows=None,
-                    driver_linestyle=None):
+                    driver_linestyle=None, reach_tolerance=None):
     """Paths in the plane (left) and the controls of every driver against time (right).
 
     Parameters
@@ -314,6 +346,7 @@ def plot_trajectory(traj, target=None, title=None, path=None, integer_marks=True
     time_windows : list of (a, b), optional
         One plane panel per window, as in the stabilisation Figures 11-15.
     driver_linestyle : e.g. ``"--"`` for the stabilisation figures' dashed drivers
+    reach_tolerance : with ``target``, mark the closest approach (the first pass within it, gid ``"closest"``)
 
     Returns
     -------
@@ -331,6 +364,8 @@ def plot_trajectory(traj, target=None, title=None, path=None, integer_marks=True
         a, b = draw_agents(ax, dense, window=window, marks=marks, target=target, driver_linestyle=driver_linestyle,
                            labels=True)
         ax.set_title("trajectories" if window is None else f"trajectories, $t \\in [{a:g}, {b:g}]$")
+        if target is not None and reach_tolerance is not None:
+            draw_closest_approach(ax, traj, target, reach_tolerance, window)
         if k == 0:
             _marker_legend(ax, _marks_label(marks))
     _controls_column(fig, grid[0, n], [(traj, "-", "")])
@@ -520,7 +555,7 @@ def plot_all(traj, kind="guidance", target=None, path_prefix="", thresholds=None
 
     Always ``trajectory.png`` (:func:`plot_trajectory`); for
     ``kind="stabilization"`` (or ``"stabilisation"``) with dashed drivers and,
-    unless ``time_windows`` is given, two windows ``[0, t_f/4]``, ``[t_f/4, t_f]``
+    unless ``time_windows`` is given, the two windows of :func:`stabilization_windows`
     and no integer marks; ``herd.png`` (:func:`plot_herd`) when there is more
     than one evader.  ``path_prefix`` is a folder (existing, or ending with a
     separator) or a file prefix (``out/run`` gives ``out/run_trajectory.png``).
@@ -534,8 +569,7 @@ def plot_all(traj, kind="guidance", target=None, path_prefix="", thresholds=None
         raise ValueError(f"unknown plot kind {kind!r}: use 'guidance' or 'stabilization'")
     stabilize = kind != "guidance"
     if stabilize and time_windows is None:
-        split = round(traj.final_time / 4, 1)
-        time_windows = [(0.0, split), (split, traj.final_time)]
+        time_windows = stabilization_windows(traj.final_time)
     paths = {"trajectory": name_of("trajectory")}
     plot_trajectory(traj, target=target, title=title, path=paths["trajectory"], integer_marks=not stabilize,
                     time_windows=time_windows, driver_linestyle="--" if stabilize else None)
@@ -559,8 +593,11 @@ def plot_scaling(study: dict, path=None):
         ns = np.array([r["N"] for r in rows], float)
         ys = np.array([r[key] for r in rows], float)
         ax.loglog(ns, ys, "o-", color=DRIVER_COLORS[0], label="converged")
-        if failed:
-            ax.loglog([r["N"] for r in failed], [r[key] for r in failed], "x", color=EVADER_COLORS[0], ms=9, label="not converged")
+        if failed:  # a run stopped unconverged only bounds its cost from below: an upward arrow, not a point
+            fx, fy = [r["N"] for r in failed], [r[key] for r in failed]
+            ax.loglog(fx, fy, "_", color=EVADER_COLORS[0], ms=12, mew=2, label="not converged (at least this)", gid="bound")
+            for x, y in zip(fx, fy):
+                ax.annotate("", xy=(x, y * 2.0), xytext=(x, y), arrowprops={"arrowstyle": "->", "color": EVADER_COLORS[0], "lw": 1.5})
         if exp_key in study and len(ns) >= 2:
             fit = np.exp(np.polyval(np.polyfit(np.log(ns), np.log(ys), 1), np.log(ns)))
             ax.loglog(ns, fit, ":", color="gray", label=f"fit: N^{study[exp_key]:.2f}")

@@ -199,11 +199,11 @@ def plot_run(spec, traj, out: Path) -> None:
     if spec.n_evaders > 2:
         rel = (spec.tables["schedule"] or {}).get("release")
         plots.plot_herd(traj, target=target, thresholds=rel, path=out / "herd.png", title=title)
-    windows = None
-    if spec.kind == "stabilization":
-        tf = traj.final_time
-        windows = [(0.0, tf / 4), (tf / 4, tf)]
-    plots.plot_trajectory(traj, target=target, title=title, path=out / "trajectory.png", time_windows=windows)
+    if spec.kind == "stabilization":  # the caption's two windows; the target is a set point, not a pass
+        windows = plots.stabilization_windows(traj.final_time, catalog.caption_split(spec.figure, traj.final_time))
+        plots.plot_trajectory(traj, target=target, title=title, path=out / "trajectory.png", time_windows=windows)
+    else:
+        plots.plot_trajectory(traj, target=target, title=title, path=out / "trajectory.png", reach_tolerance=spec.reach_tolerance)
 
 
 # Rows of a simulation's output: at least its two ends; at most what a CSV of a herd can hold sensibly.
