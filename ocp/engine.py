@@ -19,6 +19,7 @@ from models import SimulationError, simulate_intervals
 
 from . import blas
 from .derivatives import jit_available, nlp_derivatives
+from .evaluation import resimulated
 from .options import SolverOptions, nlpsol_options
 from .solution import ACCEPTABLE_STATUS, Solution
 from .warmstart import grid_averages
@@ -199,16 +200,18 @@ def verify(sol: Solution) -> dict:
     The two differ when the optimal trajectory is unstable: an open-loop
     re-simulation then drifts away from it however fine the grid (Figure 12's
     drivers pin the evader at the target from both sides, an unstable balance).
+    ``resimulated``: the cost terms, final error, miss and reached of the re-simulation
+    (:func:`ocp.evaluation.resimulated`): the solution judged by its controls.
     ``waypoint_misses`` (waypoints problems): the re-simulated barycenter's distance
     to each waypoint at its arrival time.
     """
     try:
-        traj = sol.sample(sol.times)
+        traj, numbers = resimulated(sol)
     except SimulationError as exc:
         return {"max_position_error": float("inf"), "max_interval_error": float("inf"), "error": str(exc)}
     L = sol.layout
     out = {"max_position_error": L.position_gap(sol.states, traj.states), "final_position_error": L.position_gap(sol.states[-1], traj.states[-1]),
-           "max_interval_error": _interval_error(sol), "integrator": "cvodes"}
+           "max_interval_error": _interval_error(sol), "integrator": "cvodes", "resimulated": numbers}
     ends = sol.phase_ends
     if ends is not None:  # waypoints: the re-simulated barycenter's distance to each waypoint at its arrival time
         misses = np.linalg.norm(traj.barycenter()[ends] - sol.problem.waypoints, axis=1)

@@ -464,7 +464,7 @@ def _multiphase_trajectory(sol: Solution) -> WaypointTrajectory:
 
 def solve_waypoints(problem: WaypointsProblem, method=None, solver: SolverOptions | None = None, kappa_c: float = 1.0,
                     warm_start=None, kind_defaults: dict | None = None, off_bang_off: WaypointTrajectory | None = None,
-                    progress=None) -> dict:
+                    progress=None, primary: str = "multiphase") -> dict:
     """A waypoints problem both ways: the concatenated off-bang-off control, and the multi-phase OCP warm-started from it.
 
     Parameters
@@ -478,15 +478,16 @@ def solve_waypoints(problem: WaypointsProblem, method=None, solver: SolverOption
     off_bang_off : a :func:`concatenated_off_bang_off` of this problem computed before (default: computed here, with
         ``kappa_c``, kappa_p the pursuit upper bound and the problem's reach tolerance)
     progress : ``progress(event, **info)``, as for :func:`ocp.solve` (the chain is the phase "off-bang-off chain")
+    primary : "multiphase" (default) or "off-bang-off": which trajectory is ``chosen`` (the paper's method is the chain)
 
     Returns
     -------
     dict
         ``off_bang_off`` and ``multiphase`` (WaypointTrajectory), ``solution`` (the multi-phase
         :class:`ocp.Solution`), ``comparison`` (:func:`compare_waypoint_methods`), ``summary``
-        (the comparison plus which trajectory is ``chosen``) and ``trajectory``: the multi-phase
-        re-simulation when it converged and passes every waypoint within the reach tolerance,
-        else the off-bang-off one.
+        (the comparison plus which trajectory is ``chosen``) and ``trajectory``: with ``primary =
+        "multiphase"`` the multi-phase re-simulation when it converged and passes every waypoint within
+        the reach tolerance, else the off-bang-off one; with ``"off-bang-off"`` the chain's.
     """
     if not isinstance(problem, WaypointsProblem):
         raise TypeError(f"solve_waypoints solves a WaypointsProblem, not a {type(problem).__name__}")
@@ -500,7 +501,9 @@ def solve_waypoints(problem: WaypointsProblem, method=None, solver: SolverOption
                         progress=progress)
     b = _multiphase_trajectory(sol)
     comparison = compare_waypoint_methods(a, b)
-    chosen = b if b.success and np.all(b.misses <= problem.reach_tolerance) else a
+    if primary not in ("multiphase", "off-bang-off"):
+        raise ValueError(f'primary = {primary!r}: use "multiphase" or "off-bang-off"')
+    chosen = b if primary == "multiphase" and b.success and np.all(b.misses <= problem.reach_tolerance) else a
     return {
         "off_bang_off": a,
         "multiphase": b,

@@ -61,11 +61,16 @@ PAPER_NUMBERS: dict[str, dict[str, float]] = {
     "fig5": {"running_unweighted": 7.0682, "final_time": 8.5467},
     "fig5-escobedo": {"kappa_c": 1.5662, "final_time": 5.1727},
     "fig6": {"running_unweighted": 4.8546, "final_time": 8.4470},
+    "fig6-tf": {"running_unweighted": 4.8546},
     "fig7": {"final_time": 6.9884, "running_unweighted": 6.9923},
     "fig8a": {"final_time": 10.1166, "running_unweighted": 3.0268},
     "fig8b": {"final_time": 6.9578, "running_unweighted": 5.6042},
+    "fig8a-tf": {"running_unweighted": 3.0268},
+    "fig8b-tf": {"running_unweighted": 5.6042},
+    "fig8b-tf-k100": {"running_unweighted": 5.6042},
     "fig11": {"final_error": 0.12362, "running_unweighted": 229.0},
     "fig12": {"final_error": 0.01340, "running_unweighted": 187.7},
+    "fig12-fine": {"final_error": 0.01340, "running_unweighted": 187.7},
     "fig13": {"final_error": 0.001306, "running_unweighted": 13.94},
     "fig13-sum": {"final_error": 0.001306, "running_unweighted": 13.94},
     "fig16a": {"running_unweighted": 6.0734, "final_time": 7.582},
@@ -158,8 +163,31 @@ def _fig4():
              "multi_target: one evader led through 6 waypoints by concatenated off-bang-off controls; "
              "initial data not given by the paper: as simus1 (u_d = (-3, 0), u_e = (0, 0)); picture only",
              SIMUS1_DRIVERS, ORIGIN)
-    d["objective"] = {"kind": "waypoints", "waypoints": [[3.0, 3.0], [4.5, 5.0], [6.0, 1.0], [9.0, 3.0], [7.5, 5.0], [6.0, 7.0]]}
+    # The paper's method is the chain; the multi-phase OCP it warm-starts is solved beside it (fig4-multiphase reports that).
+    d["objective"] = {"kind": "waypoints", "waypoints": [[3.0, 3.0], [4.5, 5.0], [6.0, 1.0], [9.0, 3.0], [7.5, 5.0], [6.0, 7.0]],
+                      "primary": "off-bang-off"}
     d["controls"] = {"pursuit": [1.0, 1.0], "circumvention": [-5.0, 5.0]}  # kappa_p = 1, as in the off-bang-off construction
+    return d
+
+
+def _fig4_multiphase():
+    d = _fig4()
+    d["name"], d["figure"] = "multi-target-multiphase", "fig4-multiphase"
+    d["description"] = ("multi_target as fig4, reporting the multi-phase OCP through the 6 waypoints (time and running cost priced), "
+                        "warm-started from the paper's off-bang-off chain")
+    d["objective"]["primary"] = "multiphase"
+    return d
+
+
+def _fixed_time(factory, alias, final_time, intervals=None):
+    """A guidance experiment with t_f fixed at the paper's value: like for like with its printed running cost."""
+    d = factory()
+    if intervals is not None:  # a driver passes an evader faster than K = 100 resolves (fig8b-tf-k100's local error 0.16)
+        d["method"] = {"intervals": intervals}
+    base = d["figure"]
+    d["name"], d["figure"] = d["name"] + "-fixed-time", alias
+    d["description"] = f"{d['description'].split(';')[0]}; t_f fixed at the paper's {final_time} (a like-for-like variant of {base})"
+    d["horizon"] = {"final_time": final_time}
     return d
 
 
@@ -268,6 +296,16 @@ def _fig12():
     return d | _stabilization([1.0, 1.0], 0.01, 60.0, intervals=200)
 
 
+def _fig12_fine():
+    # Evidence for fig12's note: a local error 2000 times smaller leaves the re-simulation drifting as far.
+    d = _fig12()
+    d["name"], d["figure"] = "stabilize-two-drivers-fine", "fig12-fine"
+    d["description"] = ("simus8-1 as fig12, by multiple shooting with 16 RK4 substeps per interval (K = 200): a transcription error "
+                        "near 1e-7, to show that the open-loop drift comes from the unstable balance, not the grid")
+    d["method"] = {"transcription": "multiple-shooting", "intervals": 200, "substeps": 16}
+    return d
+
+
 FOUR_DRIVERS = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]
 
 
@@ -362,19 +400,28 @@ _ENTRIES = [
     _Entry("fig1a", "multi-left", "circumvention with kappa_c = 1: the herd rotates", _fig1a),
     _Entry("fig1b", "multi-right", "circumvention, then pursuit from t = 10: linear motion", _fig1b),
     _Entry("fig3", "simus1", "off-bang-off control fitted to reach (-1, 1)", _fig3),
-    _Entry("fig4", "multi_target", "one evader led through six waypoints", _fig4),
+    _Entry("fig4", "multi_target", "one evader led through six waypoints by off-bang-off controls", _fig4),
+    _Entry("fig4-multiphase", "multi_target-multiphase", "as fig4, the multi-phase optimum", _fig4_multiphase),
     _Entry("fig5", "simus2", "constant control fitted to reach (-1, 1)", _fig5),
     _Entry("fig5-escobedo", "simus2-escobedo", "the caption's constant control, escobedo-2016 kernels", _fig5_escobedo),
     _Entry("fig6", "simus3", "minimum running cost, one driver", _fig6),
+    _Entry("fig6-tf", "simus3-fixed", "as fig6, t_f fixed at the paper's 8.447", lambda: _fixed_time(_fig6, "fig6-tf", 8.447)),
     _Entry("fig7", "simus4", "minimum time, one driver", _fig7),
     _Entry("fig8a", "simus5-running", "minimum running cost, two drivers", lambda: _two_drivers("a")),
+    _Entry("fig8a-tf", "simus5-running-fixed", "as fig8a, t_f fixed at the paper's 10.1166",
+           lambda: _fixed_time(lambda: _two_drivers("a"), "fig8a-tf", 10.1166)),
     _Entry("fig8b", "simus5-time", "minimum time, two drivers", lambda: _two_drivers("b")),
+    _Entry("fig8b-tf", "simus5-time-fixed", "as fig8b, t_f fixed at the paper's 6.9578 (K = 300)",
+           lambda: _fixed_time(lambda: _two_drivers("b"), "fig8b-tf", 6.9578, intervals=300)),
+    _Entry("fig8b-tf-k100", "simus5-time-fixed-k100", "as fig8b-tf on K = 100: not verified (evidence)",
+           lambda: _fixed_time(lambda: _two_drivers("b"), "fig8b-tf-k100", 6.9578)),
     _Entry("fig9a", "simus6-running", "minimum running cost, two drivers from opposite sides", lambda: _opposite_drivers("a")),
     _Entry("fig9b", "simus6-time", "minimum time, two drivers from opposite sides", lambda: _opposite_drivers("b")),
     _Entry("fig10a", "simus7-running", "minimum running cost, two drivers and two evaders", lambda: _two_by_two("a")),
     _Entry("fig10b", "simus7-time", "minimum time, two drivers and two evaders", lambda: _two_by_two("b")),
     _Entry("fig11", "simus8-0", "stabilisation at (1, 1), one driver", _fig11),
     _Entry("fig12", "simus8-1", "stabilisation at (1, 1), two drivers", _fig12),
+    _Entry("fig12-fine", "simus8-1-fine", "as fig12 on a 2000 times finer local error (evidence)", _fig12_fine),
     _Entry("fig13", "simus8", "stabilisation at (1, 1), four drivers", _fig13),
     _Entry("fig13-sum", "simus8-summed", "as fig13, the drivers' cost terms summed (the paper's numbers)", _fig13_sum),
     _Entry("fig14", "simus9", "stabilisation of a 16-evader herd by four drivers", _fig14),

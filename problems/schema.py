@@ -46,8 +46,10 @@ UNIFORM_KEYS = ("uniform", "count", "seed", "min_separation")
 OBJECTIVE_KEYS = {
     "guidance": ("kind", "target", "delta_running", "delta_time", "driver_terms", "reach_tolerance"),
     "stabilization": ("kind", "target", "delta_running", "delta_state", "driver_terms", "reach_tolerance"),
-    "waypoints": ("kind", "waypoints", "delta_running", "delta_time", "reach_tolerance"),
+    "waypoints": ("kind", "waypoints", "delta_running", "delta_time", "reach_tolerance", "primary"),
 }
+# A waypoints problem's reported trajectory: the multi-phase optimum, or the paper's off-bang-off chain (its method).
+WAYPOINT_PRIMARY = ("multiphase", "off-bang-off")
 HORIZON_KEYS = ("final_time", "bounds")
 CONTROL_KEYS = ("pursuit", "circumvention")
 WARM_START_KEYS = {
@@ -65,9 +67,12 @@ SCHEDULE_KEYS = {
     "constant": ("kind", "final_time", "kappa_p", "kappa_c"),
     "off-bang-off": ("kind", "final_time", "kappa_p", "kappa_c", "t_on", "t_off"),
     "piecewise": ("kind", "final_time", "times", "kappa_p", "kappa_c"),
-    "feedback": ("kind", "final_time", "gain", "release"),
+    "feedback": ("kind", "final_time", "gain", "release", "stop"),
 }
 TRANSCRIPTIONS = ("collocation", "multiple-shooting")
+# Where a feedback run ends: at its control time (the barycenter's first pass within the reach tolerance,
+# final_time then a cap), or at final_time whatever happens.
+FEEDBACK_STOPS = ("arrival", "horizon")
 SCHEMES = ("radau", "legendre")
 FORMS = ("second-order", "first-order")
 HESSIANS = ("exact", "limited-memory")
@@ -466,6 +471,7 @@ def _check_objective(raw) -> dict:
     out = {"kind": kind}
     if kind == "waypoints":
         out["waypoints"] = _points(_required(raw, "waypoints", "objective", "give waypoints = [[x1, y1], [x2, y2], ...]"), "objective.waypoints", "the points to pass, in order")
+        out["primary"] = _choice(raw.get("primary", WAYPOINT_PRIMARY[0]), "objective.primary", WAYPOINT_PRIMARY)
     else:
         out["target"] = _point(_required(raw, "target", "objective", "give target = [x, y]"), "objective.target")
     weight = " (a weight of the cost)"
@@ -697,6 +703,7 @@ def _check_schedule(raw, n_drivers, objective) -> dict:
         out["gain"] = _nonneg(raw.get("gain", 3.0), "schedule.gain")
         if "release" in raw:
             out["release"] = _release(raw["release"], "schedule.release")
+        out["stop"] = _choice(raw.get("stop", FEEDBACK_STOPS[0]), "schedule.stop", FEEDBACK_STOPS)
         if objective is None or "target" not in objective:
             raise _Invalid("schedule.kind", 'schedule.kind = "feedback" steers to objective.target: add [objective] with target = [x, y]')
     return out

@@ -194,3 +194,47 @@ def test_feedback_against_the_optimal_control():
     assert opt["cost"]["total"] <= fb["cost"]["total"]
     assert opt["final_time"] < fb["final_time"]
     assert opt["running_unweighted"] < fb["running_unweighted"]
+
+
+def test_fig16a_readings_of_the_paper_cost(monkeypatch, tmp_path):
+    """The readings study at the paper's gain: its closest-approach running cost is the run's own, none matches."""
+    import json
+
+    from problems.app import feedback_readings as fr
+
+    monkeypatch.setattr(fr, "GAINS", (3.0,))
+    spec, traj = run("fig16a", samples_per_time=500)
+    readings = fr.fig16a_readings(spec)
+    rows = {r["reading"]: r for r in readings["rows"]}
+    own = rows["int kappa_c^2 up to the closest approach"]
+    approach = traj.closest_approach(spec.target, spec.reach_tolerance)
+    assert own["time"] == pytest.approx(approach["time"], abs=1e-6)
+    assert own["cost"] == pytest.approx(traj.running_cost(until=approach["time"]), rel=1e-6)
+    # |kappa_c| <= gain, so its integral is at most gain * time, and at least int kappa_c^2 / gain
+    absolute = rows["int |kappa_c| up to the closest approach"]["cost"]
+    assert own["cost"] / 3.0 - 1e-6 <= absolute <= 3.0 * own["time"]
+    assert readings["matches"] == [] and not any(r["cost_matches"] for r in readings["rows"])
+    fr.write_readings(tmp_path, readings)
+    assert json.loads((tmp_path / "readings.json").read_text())["paper"]["cost"] == 6.0734
+    assert "None of these readings matches both numbers." in (tmp_path / "readings.md").read_text()
+
+
+@pytest.mark.parametrize("stop", ["arrival", "horizon"])
+def test_a_feedback_run_ends_at_its_control_time(stop, tmp_path):
+    import json
+
+    from problems.app.cli import run_here
+    from problems.tomlfile import dumps
+
+    d = catalog.get("fig16a").to_dict()
+    d["schedule"]["stop"] = stop
+    path = tmp_path / "f.toml"
+    path.write_text(dumps(d))
+    assert run_here(["simulate", str(path), "--out", str(tmp_path / "out"), "--no-plot", "--quiet"]) == 0
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    if stop == "arrival":
+        assert s["horizon"] == {"stop": "arrival", "cap": 12.0, "arrived": True}
+        assert s["final_time"] == pytest.approx(s["closest_approach"]["time"], abs=1e-6)
+        assert s["miss"] == pytest.approx(s["closest_approach"]["distance"], abs=1e-6) and s["reached"]
+    else:
+        assert "horizon" not in s and s["final_time"] == 12.0 and not s["reached"]

@@ -356,3 +356,26 @@ def test_fig11_meets_the_papers_pair_read_as_a_squared_final_error():
     assert sol.final_error == pytest.approx(0.12362, rel=0.03)
     assert sol.running_unweighted == pytest.approx(229.0, rel=0.02)
     assert sol.miss > 2.5 * 0.12362  # read as a distance, the paper's number would be far off
+
+
+def test_simpson_grid_integrates_cubics_exactly():
+    from ocp.evaluation import simpson_grid
+
+    times = np.array([0.0, 0.3, 1.0, 1.1, 2.0])
+    grid, nodes, weights = simpson_grid(times, 4)
+    assert grid.size == 4 * 4 + 1 and np.array_equal(grid[nodes], times)
+    assert weights @ grid**3 == pytest.approx(4.0, rel=1e-13) and weights.sum() == pytest.approx(2.0, rel=1e-14)
+
+
+def test_a_verified_solution_is_confirmed_by_its_resimulated_terms(pair_solutions):
+    """The re-simulated terms (verification.resimulated) agree with the transcription's when the solve verifies;
+    the running term, a function of the controls alone, is the same number."""
+    for name in ("second-order", "multiple-shooting"):
+        sol = pair_solutions[name]
+        again = sol.verification["resimulated"]
+        assert sol.verified
+        assert again["cost"]["running"] == sol.cost["running"]
+        for term in ("evaders", "state", "total"):
+            assert again["cost"][term] == pytest.approx(sol.cost[term], rel=2e-4), (name, term)
+        assert again["final_error"] == pytest.approx(sol.final_error, rel=1e-3, abs=1e-9)
+        assert again["miss"] == pytest.approx(sol.miss, abs=1e-3)

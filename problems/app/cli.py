@@ -84,9 +84,10 @@ def cmd_list(args) -> int:
 
     rows = catalog.entries()
     if not args.verbose:
-        print(f"{'alias':<14}{'size':<6}{'kind':<15}title")
+        width = max(len(r["alias"]) for r in rows) + 2
+        print(f"{'alias':<{width}}{'size':<6}{'kind':<15}title")
         for r in rows:
-            print(f"{r['alias']:<14}{r['size']:<6}{r['kind']:<15}{r['title']}"[:100])
+            print(f"{r['alias']:<{width}}{r['size']:<6}{r['kind']:<15}{r['title']}"[:100])
     else:
         for r in rows:
             print(f"{r['alias']}  (also: {r['name']}, the paper's {r['label']})  {r['size']} {r['kind']}")

@@ -56,11 +56,24 @@ def _ours(summary: dict, key: str):
     return summary.get(key)
 
 
+def _resimulated(summary: dict, key: str):
+    """The number as the re-simulated controls give it (``verification.resimulated``); a simulation's own
+    numbers are already those of its controls, and t_f and the running cost depend on the controls alone."""
+    again = (summary.get("verification") or {}).get("resimulated") if isinstance(summary.get("verification"), dict) else None
+    if again is None or key not in ("final_error", "miss"):
+        return _ours(summary, key)
+    return again.get(key)
+
+
 def _run_one(alias: str, out: Path, args) -> dict:
     """One experiment into ``out/alias``, replaced whole when it has finished (:mod:`problems.app.staging`)."""
     spec = catalog.get(alias)
     with staged(out / alias) as stage:
         summary, _ = run_solve(spec, args, stage)
+        if alias == "fig16a":  # every reading of the paper's feedback cost that was tried, beside the run
+            from .feedback_readings import fig16a_readings, write_readings
+
+            write_readings(stage, fig16a_readings(spec))
     return summary
 
 
@@ -198,16 +211,20 @@ def _readme(summaries: dict, paper: dict) -> str:
         "",
         "## The paper's numbers beside ours",
         "",
-        "| experiment | quantity | paper | gbr | gap |",
-        "|---|---|---|---|---|",
+        "| experiment | quantity | paper | gbr (its solution) | gbr (its controls re-simulated) | gap (re-simulated) | verified |",
+        "|---|---|---|---|---|---|---|",
     ]
     for alias in order:
         s = summaries[alias]
         for key, value in paper.get(alias, {}).items():
-            ours = _ours(s, key)
-            gap = "–" if ours is None else f"{100 * (ours - value) / value:+.2f} %"
-            lines.append(f"| {alias} | {key} | {value:g} | {_fmt(ours)} | {gap} |")
+            ours, again = _ours(s, key), _resimulated(s, key)
+            gap = "–" if again is None else f"{100 * (again - value) / value:+.2f} %"
+            lines.append(f"| {alias} | {key} | {value:g} | {_fmt(ours)} | {_fmt(again)} | {gap} | {_verified(s)} |")
     lines += [
+        "",
+        "A solution's own numbers are its transcription's; the re-simulated ones are what its piecewise-constant",
+        "controls do when CVODES simulates them from x0 (`verification.resimulated`): the numbers gbr stands by.",
+        "They differ only where the solve is not verified (**NO**). The gap is the re-simulated number's.",
         "",
         "`final_time` is the paper's control time t_f; `running_unweighted` its running cost (1/M) Σ∫κc² dt; `final_error` its",
         "final position error, read as (1/N) Σ|u_ei(t_f) − u_f|² (the squared distance: Figure 11's pair fits it, see fig11);",
@@ -223,8 +240,8 @@ def _readme(summaries: dict, paper: dict) -> str:
         "",
         "## Every experiment",
         "",
-        "| experiment | size | kind | status | verified | J | t_f | running (unweighted) | miss | final error | iterations | seconds | re-simulation gap | local gap |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| experiment | size | kind | status | verified | J | J re-simulated | t_f | running (unweighted) | miss | miss re-simulated | final error | final error re-simulated | iterations | seconds | re-simulation gap | local gap |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for alias in order:
         s = summaries[alias]
@@ -232,9 +249,12 @@ def _readme(summaries: dict, paper: dict) -> str:
         secs = sum(s.get("seconds", {}).values()) if isinstance(s.get("seconds"), dict) else None
         verification = s.get("verification") if isinstance(s.get("verification"), dict) else {}
         gap, local = verification.get("max_position_error"), verification.get("max_interval_error")
+        again = verification.get("resimulated") or {}
+        J_again = (again.get("cost") or {}).get("total")
         lines.append(
-            f"| {alias} | {s.get('size', '–')} | {s.get('kind', '–')} | {s.get('status')} | {_verified(s)} | {_fmt(J)} | {_fmt(s.get('final_time'))} | "
-            f"{_fmt(s.get('running_unweighted'))} | {_fmt(s.get('miss'))} | {_fmt(s.get('final_error'))} | {_fmt(s.get('iterations'))} | {_fmt(secs)} | {_fmt(gap)} | {_fmt(local)} |"
+            f"| {alias} | {s.get('size', '–')} | {s.get('kind', '–')} | {s.get('status')} | {_verified(s)} | {_fmt(J)} | {_fmt(J_again)} | {_fmt(s.get('final_time'))} | "
+            f"{_fmt(s.get('running_unweighted'))} | {_fmt(s.get('miss'))} | {_fmt(again.get('miss'))} | {_fmt(s.get('final_error'))} | {_fmt(again.get('final_error'))} | "
+            f"{_fmt(s.get('iterations'))} | {_fmt(secs)} | {_fmt(gap)} | {_fmt(local)} |"
         )
     missing = [a for a in catalog.aliases() if a not in summaries]
     if missing:

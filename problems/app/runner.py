@@ -149,7 +149,14 @@ def run_simulate(spec, args, out: Path, progress=None):
     progress.start("simulation")
     t0 = time.perf_counter()
     traj = simulate(spec.model(), spec.initial_state(), schedule, tf, samples=samples)
-    extra = {"seconds": {"solve": time.perf_counter() - t0}}
+    extra = {}
+    stop = (spec.tables["schedule"] or {}).get("stop")
+    if stop == "arrival":  # a feedback run ends at its control time, when it has one within the cap
+        approach = traj.closest_approach(spec.target, spec.reach_tolerance)
+        extra["horizon"] = {"stop": stop, "cap": tf, "arrived": approach["first_pass"]}
+        if approach["first_pass"]:
+            traj = simulate(spec.model(), spec.initial_state(), schedule, approach["time"], samples=samples)
+    extra["seconds"] = {"solve": time.perf_counter() - t0}
     if paper_numbers(spec):
         extra["paper"] = paper_numbers(spec)
     summary = simulation_summary(traj, spec.name, spec.kind, spec.target, spec.reach_tolerance, extra)
@@ -172,7 +179,7 @@ def run_waypoints(spec, args, out: Path, progress=None):
     solver = spec.solver(max_iter=getattr(args, "max_iter", None), verbose=getattr(args, "verbose", False),
                          memory_limit_gb=getattr(args, "memory_limit", None))
     t0 = time.perf_counter()
-    result = solve_waypoints(problem, method, solver, progress=progress)
+    result = solve_waypoints(problem, method, solver, progress=progress, primary=spec.tables["objective"]["primary"])
     traj = result["trajectory"]
     extra = {"seconds": {"solve": time.perf_counter() - t0}, "waypoints": result["summary"]}
     summary = simulation_summary(traj, spec.name, "waypoints", None, spec.reach_tolerance, extra)
