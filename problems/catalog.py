@@ -179,13 +179,13 @@ def _fig4_multiphase():
     return d
 
 
-def _fixed_time(factory, alias, final_time, intervals=None):
+def _fixed_time(factory, alias, final_time, intervals=None, suffix="-fixed-time"):
     """A guidance experiment with t_f fixed at the paper's value: like for like with its printed running cost."""
     d = factory()
     if intervals is not None:  # a driver passes an evader faster than K = 100 resolves (fig8b-tf-k100's local error 0.16)
         d["method"] = {"intervals": intervals}
     base = d["figure"]
-    d["name"], d["figure"] = d["name"] + "-fixed-time", alias
+    d["name"], d["figure"] = d["name"] + suffix, alias
     d["description"] = f"{d['description'].split(';')[0]}; t_f fixed at the paper's {final_time} (a like-for-like variant of {base})"
     d["horizon"] = {"final_time": final_time}
     return d
@@ -414,7 +414,7 @@ _ENTRIES = [
     _Entry("fig8b-tf", "simus5-time-fixed", "as fig8b, t_f fixed at the paper's 6.9578 (K = 300)",
            lambda: _fixed_time(lambda: _two_drivers("b"), "fig8b-tf", 6.9578, intervals=300)),
     _Entry("fig8b-tf-k100", "simus5-time-fixed-k100", "as fig8b-tf on K = 100: not verified (evidence)",
-           lambda: _fixed_time(lambda: _two_drivers("b"), "fig8b-tf-k100", 6.9578)),
+           lambda: _fixed_time(lambda: _two_drivers("b"), "fig8b-tf-k100", 6.9578, suffix="-fixed-time-k100")),
     _Entry("fig9a", "simus6-running", "minimum running cost, two drivers from opposite sides", lambda: _opposite_drivers("a")),
     _Entry("fig9b", "simus6-time", "minimum time, two drivers from opposite sides", lambda: _opposite_drivers("b")),
     _Entry("fig10a", "simus7-running", "minimum running cost, two drivers and two evaders", lambda: _two_by_two("a")),
