@@ -6,6 +6,7 @@ from .schedules import ConstantSchedule, FeedbackSchedule, OffBangOffSchedule, P
 from .feedback import FeedbackLaw, HerdingFeedback, herd_radius
 from .simulation import SimulationError, Simulator, advance, simulate, simulate_intervals
 from .analysis import CircumventionOrbit, analyze, circumvention_orbit, circumvention_radius, pursuit_radius, pursuit_velocity, stability_bound
+from .plant import Plant, PlantRun, scaled_kernels
 from .trajectory import Trajectory, csv_header, final_error, miss, read_trajectory_csv, write_trajectory_csv
 
 __all__ = [
@@ -14,5 +15,6 @@ __all__ = [
     "FeedbackLaw", "HerdingFeedback", "herd_radius",
     "simulate", "simulate_intervals", "advance", "Simulator", "SimulationError",
     "analyze", "pursuit_radius", "stability_bound", "circumvention_radius", "circumvention_orbit", "CircumventionOrbit", "pursuit_velocity",
+    "Plant", "PlantRun", "scaled_kernels",
     "Trajectory", "csv_header", "write_trajectory_csv", "read_trajectory_csv", "miss", "final_error",
 ]

@@ -12,6 +12,18 @@ import numpy as np
 __all__ = ["Trajectory", "csv_header", "write_trajectory_csv", "read_trajectory_csv", "atomic_write_text", "miss", "final_error"]
 
 
+def _first_crossing(times, excess, inclusive: bool = False) -> float | None:
+    """The first time ``excess`` (sampled at ``times``) becomes positive (or zero, ``inclusive``), linear between rows; None if never."""
+    t, e = np.asarray(times, float), np.asarray(excess, float)
+    above = np.flatnonzero(e >= 0 if inclusive else e > 0)
+    if above.size == 0:
+        return None
+    k = above[0]
+    if k == 0:
+        return float(t[0])
+    return float(t[k - 1] + (0.0 - e[k - 1]) / (e[k] - e[k - 1]) * (t[k] - t[k - 1]))
+
+
 def miss(evaders, target) -> float:
     """Largest evader distance to ``target``; ``evaders`` (N, 2)."""
     return float(np.max(np.linalg.norm(np.asarray(evaders, float) - np.asarray(target, float), axis=1)))
@@ -148,15 +160,14 @@ class Trajectory:
 
     def first_radius_exceeds(self, threshold: float) -> float | None:
         """The first time the herd radius exceeds ``threshold`` (linear between rows), or None if it never does."""
-        t, radius = np.asarray(self.times, float), self.herd_radius()
-        above = np.flatnonzero(radius > threshold)
-        if above.size == 0:
-            return None
-        k = above[0]
-        if k == 0:
-            return float(t[0])
-        r0, r1 = radius[k - 1], radius[k]
-        return float(t[k - 1] + (threshold - r0) / (r1 - r0) * (t[k] - t[k - 1]))
+        return _first_crossing(self.times, self.herd_radius() - threshold)
+
+    def first_within(self, target, tolerance: float) -> float | None:
+        """The first time the evaders' barycenter is within ``tolerance`` of ``target`` (linear between rows), or None.
+
+        The time a closed loop or a feedback law reaches the target; :meth:`closest_approach` is its arrival."""
+        distance = np.linalg.norm(self.barycenter() - np.asarray(target, float).ravel(), axis=1)
+        return _first_crossing(self.times, tolerance - distance, inclusive=True)
 
     def closest_approach(self, target, tolerance: float) -> dict:
         """When the evaders' barycenter comes closest to ``target``: gbr's one rule for it.

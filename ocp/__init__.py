@@ -7,10 +7,12 @@ Importing it compiles nothing and changes nothing: ``ocp.blas.activate()`` (whic
 from . import blas
 from .barycenter import BarycenterWarmStart, herd_clusters
 from .methods import METHODS, DirectCollocation, MultipleShooting, Transcription
+from .multistart import MultiStartWarmStart
 from .options import SolverOptions
 from .problem import ControlBounds, GuidanceProblem, Horizon, StabilizationProblem, WaypointsProblem
 from .solution import Solution
 from .engine import verify
+from .reduced import SingleShooting
 from .solve import recommended, solve
 from .warmstart import (
     ConstantWarmStart,
@@ -29,9 +31,9 @@ from .waypoints import WaypointWarmStart, solve_waypoints
 
 __all__ = [
     "blas", "GuidanceProblem", "StabilizationProblem", "WaypointsProblem", "Horizon", "ControlBounds",
-    "MultipleShooting", "DirectCollocation", "Transcription", "METHODS",
+    "MultipleShooting", "DirectCollocation", "SingleShooting", "Transcription", "METHODS",
     "SolverOptions", "solve", "recommended", "verify", "Solution",
     "WarmStart", "ConstantWarmStart", "OffBangOffWarmStart", "PiecewiseWarmStart", "FeedbackWarmStart",
-    "SolutionWarmStart", "BarycenterWarmStart", "NoWarmStart", "WarmStartError", "fit_off_bang_off", "interval_averages", "grid_averages",
+    "SolutionWarmStart", "BarycenterWarmStart", "MultiStartWarmStart", "NoWarmStart", "WarmStartError", "fit_off_bang_off", "interval_averages", "grid_averages",
     "herd_clusters", "WaypointWarmStart", "solve_waypoints",
 ]

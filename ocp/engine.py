@@ -24,7 +24,7 @@ from .options import SolverOptions, nlpsol_options
 from .solution import ACCEPTABLE_STATUS, Solution
 from .warmstart import grid_averages
 
-__all__ = ["solve_problem", "build_solver", "verify", "LOCAL_ERROR_WARNING"]
+__all__ = ["solve_problem", "build_solver", "verify", "finish", "LOCAL_ERROR_WARNING"]
 
 # Above this local re-simulation error (largest position gap at an interval's end) a solve
 # says that its states are not a trajectory of the model.
@@ -150,9 +150,15 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
              "solver": solver.describe() | {"ipopt_defaults": dict(tr.ipopt_added), "blas": blas.status()["active"]}, "n_variables": int(w.size), "n_constraints": int(tr.lbg.size)},
     )
     report("phase", name="verification")
+    return finish(sol, solver, seconds)
+
+
+def finish(sol: Solution, solver: SolverOptions, seconds: dict) -> Solution:
+    """Verify a solution (:func:`verify`, timed into ``seconds["verify"]``) and add the warnings every solve gives."""
     t0 = time.perf_counter()
     sol.verification = verify(sol) | {"tolerance": float(solver.verify_tolerance)}
     seconds["verify"] = time.perf_counter() - t0
+    sol.seconds = seconds
     if sol.success and not sol.verified:
         sol.warnings.append(f"the solve converged but is not verified: a re-simulation of its controls drifts "
                             f"{sol.verification.get('max_position_error', float('inf')):.3g} from its states (tolerance "

@@ -24,6 +24,12 @@ def estimate(problem, method) -> dict:
     """``{"n_variables", "bytes"}``: the NLP's size and the peak memory of its solve, before it is built."""
     nx, M = problem.model.n_states, problem.model.n_drivers
     K = int(method.intervals) * int(getattr(problem, "n_phases", 1))
+    if method.name == "single-shooting":
+        # Only the controls are unknowns; the reverse sweep keeps the rollout's states at every RK4 stage
+        # (about 10 vectors of n_x per substep), and the L-BFGS memory its pairs.
+        n_variables = 2 * M * K
+        stages = K * (int(method.substeps) + 1) * 10
+        return {"n_variables": int(n_variables), "bytes": float(_BASE + 8.0 * (stages * nx + 2 * int(method.memory) * n_variables))}
     if method.name == "collocation":
         d = int(method.degree)
         rows = nx // 2 if method.form == "second-order" else nx

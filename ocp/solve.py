@@ -18,13 +18,20 @@ from .engine import solve_problem
 from .methods import DirectCollocation
 from .options import SolverOptions, check_ipopt_options
 from .problem import StabilizationProblem, WaypointsProblem
+from .reduced import SingleShooting, solve_single_shooting
 from .resources import check_resources
 from .solution import Solution
 from .tuning import problem_defaults
 from .warmstart import ConstantWarmStart, SolutionWarmStart
 from .waypoints import DEFAULT_METHOD as WAYPOINTS_METHOD, WaypointWarmStart
 
-__all__ = ["solve", "recommended", "default_warm_start"]
+__all__ = ["solve", "recommended", "default_warm_start", "SINGLE_SHOOTING_FROM"]
+
+# The herd size from which a stabilisation is solved in the reduced space by default.  Measured side by
+# side (gbr bench --scale, the same load; docs/large-herds.md): 4 x 4 a tie (15.0 s against collocation's
+# 15.4 s), 4 x 16 single shooting 87 s against 131 s, 4 x 64 single shooting converges (acceptably) where
+# collocation did not in 6000 s.
+SINGLE_SHOOTING_FROM = 16
 
 
 def recommended(problem):
@@ -36,6 +43,10 @@ def recommended(problem):
     * Stabilisation: the same transcription; the constant warm start kappa_c = 0 over the
       whole horizon for one evader (the fit reaches a worse local solution of Figure 13),
       for a herd the barycenter warm start (:class:`ocp.barycenter.BarycenterWarmStart`).
+
+    :func:`solve` without a method takes the reduced space (:class:`ocp.reduced.SingleShooting`, same K)
+    instead for a stabilisation of :data:`SINGLE_SHOOTING_FROM` evaders or more, where it is faster
+    (docs/large-herds.md); this function keeps returning a transcription, which the MPC loop (:mod:`ocp.mpc`) needs.
     """
     if isinstance(problem, WaypointsProblem):
         return WAYPOINTS_METHOD, SolverOptions(), WaypointWarmStart()
@@ -59,7 +70,8 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
     Parameters
     ----------
     problem : GuidanceProblem or StabilizationProblem
-    method : MultipleShooting or DirectCollocation (default: :func:`recommended`)
+    method : MultipleShooting, DirectCollocation or SingleShooting (default: :func:`recommended`; for a
+        stabilisation of :data:`SINGLE_SHOOTING_FROM` evaders or more, SingleShooting)
     warm_start : a warm start of :mod:`ocp.warmstart` or :mod:`ocp.barycenter` (default: :func:`recommended`)
     solver : SolverOptions (default: :func:`recommended`)
     continuation : None, int or sequence of int
@@ -79,7 +91,11 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
     """
     if method is None or solver is None or warm_start is None:
         rec = recommended(problem)
+        if method is None and isinstance(problem, StabilizationProblem) and problem.model.n_evaders >= SINGLE_SHOOTING_FROM:
+            rec = (SingleShooting(int(rec[0].intervals)), *rec[1:])
         method, solver, warm_start = method or rec[0], solver or rec[1], warm_start or rec[2]
+    if method.name == SingleShooting.name:
+        method.check(problem, solver)  # a problem it cannot solve fails now
     check_ipopt_options(solver.options)  # a bad option fails now, not after the build
     check_resources(problem, method, solver.memory_limit_gb)  # nor a problem too large for the machine
     with blas.solve_threads():  # the warm starts' small IPOPT fits too: one thread, and the same rounding, throughout
@@ -98,6 +114,8 @@ def _solve(problem, method, warm_start, solver, continuation, progress) -> Solut
             warm_start = _ContinuationWarmStart(sol, tuple(steps))
         solver = _refining(solver)
         seconds["continuation"] = time.perf_counter() - t0
+    if method.name == SingleShooting.name:
+        return solve_single_shooting(problem, method, warm_start, solver, seconds, progress)
     return solve_problem(problem, method, warm_start, solver, problem_defaults(problem), seconds, progress)
 
 

@@ -10,7 +10,8 @@ is feasible up to the integration error.
   given, ``(kappa_c, t_f)`` are found by a small NLP that puts the evaders'
   barycenter on the target (what the paper did with fmincon).
 * :class:`OffBangOffWarmStart` -- kappa_c on over ``[t_on, t_off)``; ``t_off`` and
-  ``t_f`` found by a small NLP when not given (the paper's Figure 3).
+  ``t_f`` found by a small NLP when not given (the paper's Figure 3), with ``turns``
+  extra rotations before the switch-off when asked.
 * :class:`PiecewiseWarmStart` -- controls given by hand.
 * :class:`FeedbackWarmStart` -- the feedback law of Section 5, run until its
   closest approach (:meth:`models.Trajectory.closest_approach`).
@@ -93,6 +94,11 @@ class WarmStart:
 
     def describe(self) -> dict:
         return {"kind": self.kind}
+
+    def for_solve(self, method, solver, progress=None) -> "WarmStart":
+        """This warm start as the solve by ``method`` with ``solver`` uses it: itself, unless it solves
+        (:class:`ocp.multistart.MultiStartWarmStart` takes the outer solve's method, options and progress)."""
+        return self
 
 
 def final_time_in_bounds(problem, t: float, what: str) -> float:
@@ -225,20 +231,34 @@ class ConstantWarmStart(WarmStart):
 
 @dataclass(frozen=True)
 class OffBangOffWarmStart(WarmStart):
-    """kappa_c on over ``[t_on, t_off)``, kappa_p constant; ``t_off``, ``t_f`` fitted when not given."""
+    """kappa_c on over ``[t_on, t_off)``, kappa_p constant; ``t_off``, ``t_f`` fitted when not given.
+
+    ``turns``: with a fitted ``t_off``, the fit's n-th family of switching times that land the
+    barycenter on the target, by arrival (0: the earliest, the paper's; 1, 2: one or two more
+    rotations of the driver about the herd before it lets go) -- other local optima to start from.
+    """
 
     t_on: float = 2.0
     kappa_c: float = 1.0
     t_off: float | None = None
     final_time: float | None = None
+    turns: int = 0
     kind = "off-bang-off"
 
+    def __post_init__(self):
+        if isinstance(self.turns, bool) or int(self.turns) != self.turns or self.turns < 0:
+            raise ValueError(f"off-bang-off warm start: turns = {self.turns!r} must be an integer >= 0")
+
     def describe(self):
-        return {"kind": self.kind, "t_on": self.t_on, "kappa_c": self.kappa_c, "t_off": self.t_off, "final_time": self.final_time}
+        out = {"kind": self.kind, "t_on": self.t_on, "kappa_c": self.kappa_c, "t_off": self.t_off, "final_time": self.final_time}
+        if self.turns:
+            out["turns"] = int(self.turns)
+        return out
 
     def fit(self, problem) -> tuple[float, float]:
         """``(t_off, t_f)`` minimising the barycenter's miss (scan over t_off, then IPOPT)."""
-        return fit_off_bang_off(problem.model, problem.x0, problem.target, self.t_on, self.kappa_c, problem.controls.pursuit[1], problem.horizon.bounds)
+        return fit_off_bang_off(problem.model, problem.x0, problem.target, self.t_on, self.kappa_c, problem.controls.pursuit[1], problem.horizon.bounds,
+                                int(self.turns))
 
     def initial(self, problem):
         kp_val = problem.controls.pursuit[1]
@@ -252,10 +272,13 @@ class OffBangOffWarmStart(WarmStart):
         return tf, OffBangOffSchedule(self.t_on, min(t_off, tf), self.kappa_c, kp_val)
 
 
-def fit_off_bang_off(model, x0, target, t_on, kappa_c, kappa_p=1.0, final_time_bounds=(0.5, 30.0)) -> tuple[float, float]:
+def fit_off_bang_off(model, x0, target, t_on, kappa_c, kappa_p=1.0, final_time_bounds=(0.5, 30.0), turns: int = 0) -> tuple[float, float]:
     """Switching-off time and final time of an off-bang-off control that bring the barycenter to ``target``.
 
     Returns ``(t_off, t_f)`` with ``t_on <= t_off <= t_f`` and ``t_f`` within the bounds.
+    ``turns``: the switching times that come close form families (runs of neighbouring t_off,
+    one per rotation of the driver before it lets go); 0 takes the family with the earliest
+    arrival, ``n`` the one with the (n+1)-th earliest.
     """
     t_lo, t_hi = final_time_bounds
     target = np.asarray(target, float)
@@ -284,10 +307,13 @@ def fit_off_bang_off(model, x0, target, t_on, kappa_c, kappa_p=1.0, final_time_b
         dist = np.linalg.norm(np.asarray(_barycenter(model, X3)).T - target, axis=1)
         dist[times < t_lo] = np.inf
         j = int(np.argmin(dist))
-        passes.append((dist[j], t_offs[k], times[j]))
+        passes.append((dist[j], t_offs[k], times[j], k))
     # The earliest final time among the passes that come close: fewer turns, as in the paper.
     near_passes = [p for p in passes if p[0] < close]
-    best = min(near_passes, key=lambda p: p[2]) if near_passes else min(passes, default=(np.inf, None, None))
+    if turns:
+        best = _nth_family(near_passes, max(1, n2 // 240), turns)
+    else:
+        best = min(near_passes, key=lambda p: p[2]) if near_passes else min(passes, default=(np.inf, None, None))
     if best[1] is None:
         raise WarmStartError("off-bang-off warm start: no switching time gave a finite simulation; give t_off and final_time")
     t_off0, tf0 = best[1], best[2]
@@ -307,6 +333,24 @@ def fit_off_bang_off(model, x0, target, t_on, kappa_c, kappa_p=1.0, final_time_b
     if tf < t_lo or tf > t_hi:
         t_off, tf = t_off0, tf0
     return float(t_off), float(tf)
+
+
+def _nth_family(near_passes, step: int, turns: int):
+    """The earliest-arriving pass of the ``turns``-th family (by arrival) of close passes; a family is a
+    run of switching times one scan step apart."""
+    families, run = [], []
+    for p in near_passes:  # in scan order (increasing t_off)
+        if run and p[3] - run[-1][3] > step:
+            families.append(run)
+            run = []
+        run.append(p)
+    if run:
+        families.append(run)
+    firsts = sorted((min(f, key=lambda p: p[2]) for f in families), key=lambda p: p[2])
+    if turns >= len(firsts):
+        raise WarmStartError(f"off-bang-off warm start: turns = {turns}, but only {len(firsts)} famil{'y' if len(firsts) == 1 else 'ies'} of "
+                             "switching times bring the barycenter to the target within the t_f bounds; ask for fewer turns or widen horizon.bounds")
+    return firsts[turns]
 
 
 @dataclass(frozen=True)

@@ -89,7 +89,9 @@ def caption_split(figure, final_time: float) -> float | None:
 
 SIMUS1_DRIVERS = [[-3.0, 0.0]]
 ORIGIN = [[0.0, 0.0]]
-HERD16 = {"uniform": [[-0.2, 0.2], [-0.2, 0.2]], "count": 16, "seed": 0}
+# The paper's herd: 16 evaders uniform in [-0.2, 0.2]^2, at least 0.04 apart (without it, seed 0 puts two evaders
+# 0.006 apart, and their short-range repulsion throws one out of the herd at once).
+HERD16 = {"uniform": [[-0.2, 0.2], [-0.2, 0.2]], "count": 16, "seed": 0, "min_separation": 0.04}
 PENTAGON = [[round(0.1 * math.cos(math.radians(90 + 72 * k)), 4), round(0.1 * math.sin(math.radians(90 + 72 * k)), 4)] for k in range(5)]
 RUNNING, TIME = "running cost", "minimum time"
 

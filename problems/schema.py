@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ocp.mpc import DEFAULT_GUIDANCE_STEP as DEFAULT_MPC_STEP, HORIZONS as MPC_HORIZONS, RECEDING_WINDOW_FRACTION
 from ocp.problem import DRIVER_TERMS
 
 __all__ = ["ProblemFileError", "check_document", "KINDS", "MAX_EVADERS", "TABLES", "DRIVER_TERMS"]
@@ -37,7 +38,7 @@ DEFAULT_SOLVER = {"max_iter": 3000, "tol": 1e-8, "hessian": "exact", "derivative
                   "verify_tolerance": 1e-3}
 MAX_INTERVALS = 100_000  # K per problem: beyond, the NLP outgrows any machine this runs on
 
-TABLES = ("model", "agents", "objective", "horizon", "controls", "warm_start", "method", "solver", "schedule")
+TABLES = ("model", "agents", "objective", "horizon", "controls", "warm_start", "method", "solver", "schedule", "plant", "mpc")
 TOP_KEYS = ("name", "description", "figure") + TABLES
 MODEL_KEYS = ("kernels", "friction", "flocking")
 FRICTION_KEYS = ("drivers", "evaders")
@@ -54,22 +55,30 @@ HORIZON_KEYS = ("final_time", "bounds")
 CONTROL_KEYS = ("pursuit", "circumvention")
 WARM_START_KEYS = {
     "constant": ("kind", "kappa_c", "final_time", "signs"),
-    "off-bang-off": ("kind", "t_on", "kappa_c", "t_off", "final_time"),
+    "off-bang-off": ("kind", "t_on", "kappa_c", "t_off", "final_time", "turns"),
     "piecewise": ("kind", "times", "kappa_p", "kappa_c"),
     "feedback": ("kind", "gain", "release", "final_time"),
     "solution": ("kind", "path"),
     "barycenter": ("kind", "intervals", "kappa_c", "representatives"),
     "none": ("kind",),
+    "multi-start": ("kind", "starts", "defaults", "max_iter", "time_limit"),
 }
+# A start of warm_start.starts: a [warm_start] table of its own kind (not multi-start), plus IPOPT options for its solve.
+START_KEYS = ("options",)
 METHOD_KEYS = ("transcription", "intervals", "degree", "scheme", "form", "substeps", "integrator", "start_grading")
 SOLVER_KEYS = ("max_iter", "tol", "hessian", "derivatives", "parallel", "jit", "options", "verify_tolerance", "memory_limit_gb")
+# [plant] and [mpc]: the closed loop of `gbr mpc` (ocp.mpc, models.plant).
+PLANT_KEYS = ("friction", "kernel_gains", "acceleration_noise", "measurement_noise", "seed")
+KERNEL_GAIN_KEYS = ("f_d", "f_e", "psi_d", "psi_e")
+MPC_KEYS = ("step", "horizon", "window", "duration", "max_iter", "step_time_limit")
 SCHEDULE_KEYS = {
     "constant": ("kind", "final_time", "kappa_p", "kappa_c"),
     "off-bang-off": ("kind", "final_time", "kappa_p", "kappa_c", "t_on", "t_off"),
     "piecewise": ("kind", "final_time", "times", "kappa_p", "kappa_c"),
     "feedback": ("kind", "final_time", "gain", "release", "stop"),
 }
-TRANSCRIPTIONS = ("collocation", "multiple-shooting")
+# single-shooting: the reduced space of the controls, for fixed-horizon (stabilisation) problems (ocp.reduced).
+TRANSCRIPTIONS = ("collocation", "multiple-shooting", "single-shooting")
 # Where a feedback run ends: at its control time (the barycenter's first pass within the reach tolerance,
 # final_time then a cap), or at final_time whatever happens.
 FEEDBACK_STOPS = ("arrival", "horizon")
@@ -440,19 +449,74 @@ def _check_model(raw, n_drivers, n_evaders) -> dict:
     from models import KERNEL_SETS
 
     out = {"kernels": _choice(raw.get("kernels", DEFAULT_KERNELS), "model.kernels", tuple(KERNEL_SETS))}
-    friction = raw.get("friction", DEFAULT_FRICTION)
+    out["friction"] = _check_friction(raw.get("friction", DEFAULT_FRICTION), "model", n_drivers, n_evaders)
+    out["flocking"] = _bool(raw.get("flocking", True), "model.flocking")
+    return out
+
+
+def _check_friction(friction, table, n_drivers, n_evaders):
+    """``[table].friction``: one number, or ``{drivers, evaders}`` of one number or one per agent each."""
     fr = lambda v, k: _nonneg(v, k, " (friction is a damping coefficient)")  # noqa: E731
     if isinstance(friction, dict):
-        _check_keys(friction, "model.friction", FRICTION_KEYS)
-        out["friction"] = {
-            "drivers": _per_agent(friction.get("drivers", DEFAULT_FRICTION), "model.friction.drivers", n_drivers, "driver", fr),
-            "evaders": _per_agent(friction.get("evaders", DEFAULT_FRICTION), "model.friction.evaders", n_evaders, "evader", fr),
+        _check_keys(friction, f"{table}.friction", FRICTION_KEYS)
+        return {
+            "drivers": _per_agent(friction.get("drivers", DEFAULT_FRICTION), f"{table}.friction.drivers", n_drivers, "driver", fr),
+            "evaders": _per_agent(friction.get("evaders", DEFAULT_FRICTION), f"{table}.friction.evaders", n_evaders, "evader", fr),
         }
-    elif isinstance(friction, list):
-        _fail("model.friction", "is an array; give one number, or a table [model.friction] with drivers = ... and evaders = ...", friction)
+    if isinstance(friction, list):
+        _fail(f"{table}.friction", f"is an array; give one number, or a table [{table}.friction] with drivers = ... and evaders = ...", friction)
+    return fr(friction, f"{table}.friction")
+
+
+def _check_plant(raw, model, n_drivers, n_evaders, objective) -> dict:
+    """``[plant]``: what the herd of a closed-loop run really is (models.plant); defaults: the model's, no noise."""
+    if objective is None or objective["kind"] not in ("guidance", "stabilization"):
+        raise _Invalid("plant", "[plant] is the plant of a closed loop (gbr mpc), which needs an [objective] of kind \"guidance\" or "
+                                "\"stabilization\"; add one or remove [plant]")
+    _check_keys(raw, "plant", PLANT_KEYS)
+    out = {"friction": _check_friction(raw["friction"], "plant", n_drivers, n_evaders) if "friction" in raw else model["friction"]}
+    gains = raw.get("kernel_gains", {})
+    if not isinstance(gains, dict):
+        _fail("plant.kernel_gains", "is not a table; give kernel_gains = { f_e = 1.1 } (any of f_d, f_e, psi_d, psi_e; 1 where not given)", gains)
+    _check_keys(gains, "plant.kernel_gains", KERNEL_GAIN_KEYS)
+    out["kernel_gains"] = {k: _nonneg(gains.get(k, 1.0), f"plant.kernel_gains.{k}", " (a factor on the kernel)") for k in KERNEL_GAIN_KEYS}
+    for key in ("acceleration_noise", "measurement_noise"):
+        out[key] = _nonneg(raw.get(key, 0.0), f"plant.{key}", " (a standard deviation)")
+    out["seed"] = _int(raw.get("seed", 0), "plant.seed", 0)
+    return out
+
+
+def _check_mpc(raw, objective, horizon, method) -> dict:
+    """``[mpc]``: the loop of gbr mpc (ocp.mpc.MPCOptions), its defaults by kind filled in."""
+    kind = None if objective is None else objective["kind"]
+    if kind not in ("guidance", "stabilization"):
+        raise _Invalid("mpc", "[mpc] closes the loop around an [objective] of kind \"guidance\" or \"stabilization\"; add one or remove [mpc]")
+    _check_keys(raw, "mpc", MPC_KEYS)
+    stab = kind == "stabilization"
+    if not stab and horizon is not None and horizon["final_time"] != "free":
+        raise _Invalid("horizon.final_time", 'horizon.final_time is fixed, but the loop of a guidance problem shrinks a free t_f toward the target; '
+                                             'write horizon.final_time = "free" (with bounds) or remove [mpc]')
+    tf = horizon["final_time"] if stab else None
+    out = {"horizon": _choice(raw.get("horizon", "receding" if stab else "shrinking"), "mpc.horizon", MPC_HORIZONS)}
+    if out["horizon"] == "receding" and not stab:
+        _fail("mpc.horizon", 'is for stabilisation; a guidance loop shrinks its free t_f toward the target: give "shrinking"', out["horizon"])
+    out["step"] = _positive(raw.get("step", tf / method["intervals"] if stab else DEFAULT_MPC_STEP), "mpc.step", " (seconds between two solves)")
+    longest = tf if stab else (horizon or {"bounds": DEFAULT_BOUNDS})["bounds"][1]
+    if out["step"] >= longest:
+        _fail("mpc.step", f"is not shorter than the horizon ({longest!r}); give a step of a fraction of it", out["step"])
+    if out["horizon"] == "receding":
+        out["window"] = _positive(raw.get("window", tf / RECEDING_WINDOW_FRACTION), "mpc.window", " (the length of the receding horizon)")
+        out["duration"] = _positive(raw.get("duration", tf), "mpc.duration", " (how long the loop runs)")
+        if out["window"] < out["step"]:
+            _fail("mpc.window", f"is shorter than mpc.step = {out['step']!r}; give a window of at least one step", out["window"])
     else:
-        out["friction"] = fr(friction, "model.friction")
-    out["flocking"] = _bool(raw.get("flocking", True), "model.flocking")
+        for key in ("window", "duration"):
+            if key in raw:
+                raise _Invalid(f"mpc.{key}", f'mpc.{key} belongs to mpc.horizon = "receding"; remove it or set horizon = "receding"')
+    if "max_iter" in raw:
+        out["max_iter"] = _int(raw["max_iter"], "mpc.max_iter", 0)
+    if "step_time_limit" in raw:
+        out["step_time_limit"] = _positive(raw["step_time_limit"], "mpc.step_time_limit", " (seconds of IPOPT per step)")
     return out
 
 
@@ -573,6 +637,10 @@ def _check_warm_start(raw, n_drivers, n_evaders, bounds, model, controls, warnin
             out["t_off"] = _num(raw["t_off"], "warm_start.t_off")
             if out["t_off"] < out["t_on"]:
                 _fail("warm_start.t_off", f"is before warm_start.t_on = {out['t_on']!r}; give t_on <= t_off", out["t_off"])
+        if "turns" in raw:
+            out["turns"] = _int(raw["turns"], "warm_start.turns", 0)
+            if "t_off" in raw:
+                raise _Invalid("warm_start.turns", "warm_start.turns picks among fitted switching times; remove t_off (or turns)")
         if "final_time" in raw:
             out["final_time"] = _positive(raw["final_time"], "warm_start.final_time")
             if out["final_time"] < out.get("t_off", out["t_on"]):
@@ -605,11 +673,45 @@ def _check_warm_start(raw, n_drivers, n_evaders, bounds, model, controls, warnin
                 raise _Invalid("warm_start.representatives", f"warm_start.representatives = {n} is not fewer than the herd's {n_evaders} evaders; "
                                f"give fewer (1 is the barycenter)")
             out["representatives"] = n
+    elif kind == "multi-start":
+        out["defaults"] = _bool(raw.get("defaults", True), "warm_start.defaults")
+        if "max_iter" in raw:
+            out["max_iter"] = _int(raw["max_iter"], "warm_start.max_iter", 0)
+        if "time_limit" in raw:
+            out["time_limit"] = _positive(raw["time_limit"], "warm_start.time_limit", " (seconds per start)")
+        starts = _list(raw.get("starts", []), "warm_start.starts", 'a list of tables, e.g. [{kind = "constant", signs = [1, -1]}]')
+        out["starts"] = [_check_start(entry, i, n_drivers, n_evaders, bounds, model, controls, warnings) for i, entry in enumerate(starts)]
+        if not out["starts"] and not out["defaults"]:
+            raise _Invalid("warm_start.starts", "warm_start.starts is empty and warm_start.defaults = false: no start to solve from; give starts or set defaults = true")
     return out
 
 
-def _check_method(raw, waypoints: bool = False) -> dict:
-    """``[method]`` with its defaults; ``waypoints``: those of a waypoints problem (:data:`WAYPOINTS_METHOD`)."""
+def _check_start(entry, i, n_drivers, n_evaders, bounds, model, controls, warnings) -> dict:
+    """One table of ``warm_start.starts``: checked as a ``[warm_start]`` table, its keys named ``warm_start.starts[i].key``."""
+    key = f"warm_start.starts[{i}]"
+    if not isinstance(entry, dict):
+        _fail(key, 'is not a table; give e.g. {kind = "feedback", gain = 3.0}', entry)
+    if entry.get("kind", "constant") == "multi-start":
+        raise _Invalid(f"{key}.kind", f'{key}.kind = "multi-start": a start cannot itself be a multi-start; give another kind')
+    inner = {k: v for k, v in entry.items() if k not in START_KEYS}
+    try:
+        out = _check_warm_start(inner, n_drivers, n_evaders, bounds, model, controls, warnings)
+    except _Invalid as exc:
+        # The checker names keys "warm_start.x"; inside the list they are "warm_start.starts[i].x".
+        raise _Invalid((exc.key or "").replace("warm_start", key, 1), exc.message.replace("warm_start.", f"{key}.").replace("[warm_start]", key)) from None
+    if "options" in entry:
+        try:  # checked as solver.options are: the same IPOPT names, types and ranges
+            options = _check_solver({"options": entry["options"]})["options"]
+        except _Invalid as exc:
+            raise _Invalid(exc.key.replace("solver.options", f"{key}.options", 1), exc.message.replace("solver.options", f"{key}.options")) from None
+        if options:
+            out["options"] = options
+    return out
+
+
+def _check_method(raw, waypoints: bool = False, kind: str | None = None) -> dict:
+    """``[method]`` with its defaults; ``waypoints``: those of a waypoints problem (:data:`WAYPOINTS_METHOD`);
+    ``kind``: the objective's, when known (single shooting needs a fixed horizon without end conditions)."""
     raw = {} if raw is None else raw
     _check_keys(raw, "method", METHOD_KEYS)
     merged = dict(DEFAULT_METHOD) | (WAYPOINTS_METHOD if waypoints else {}) | raw
@@ -623,6 +725,9 @@ def _check_method(raw, waypoints: bool = False) -> dict:
         "integrator": _choice(merged["integrator"], "method.integrator", INTEGRATORS),
         "start_grading": _grading(merged["start_grading"]),
     }
+    if out["transcription"] == "single-shooting" and kind not in (None, "stabilization"):
+        raise _Invalid("method.transcription", f'method.transcription = "single-shooting" solves stabilisation problems (a fixed horizon, '
+                       f'box-constrained controls); this objective is "{kind}": use "collocation" or "multiple-shooting"')
 
     return out
 
@@ -754,11 +859,14 @@ def check_document(data, source: str = "<dict>") -> dict:
     bounds = _free_bounds(horizon, objective)
     warm = None if raw_warm is None else _check_warm_start(raw_warm, n_drivers, n_evaders, bounds, model, controls, warnings)
     waypoints = objective is not None and objective["kind"] == "waypoints" and raw_schedule is None
-    method = _check_method(_table(data, "method"), waypoints)
+    method = _check_method(_table(data, "method"), waypoints, None if objective is None else objective["kind"])
     solver = _check_solver(_table(data, "solver"))
     schedule = None if raw_schedule is None else _check_schedule(raw_schedule, n_drivers, objective)
+    raw_plant, raw_mpc = _table(data, "plant"), _table(data, "mpc")
+    plant = None if raw_plant is None else _check_plant(raw_plant, model, n_drivers, n_evaders, objective)
+    mpc = None if raw_mpc is None else _check_mpc(raw_mpc, objective, horizon, method)
     tables = {"model": model, "agents": agents, "objective": objective, "horizon": horizon, "controls": controls,
-              "warm_start": warm, "method": method, "solver": solver, "schedule": schedule}
+              "warm_start": warm, "method": method, "solver": solver, "schedule": schedule, "plant": plant, "mpc": mpc}
     return {"name": name, "tables": tables, "description": description, "figure": figure, "warnings": warnings}
 
 

@@ -32,7 +32,7 @@ class ProblemSpec:
     tables : dict
         Table name -> dict of plain validated Python values (floats, ints, str,
         bool, lists; defaults filled in), or None for an absent optional table
-        (``objective``, ``horizon``, ``warm_start``, ``schedule``).  ``model``,
+        (``objective``, ``horizon``, ``warm_start``, ``schedule``, ``plant``, ``mpc``).  ``model``,
         ``controls``, ``method`` and ``solver`` are always present, with every key.
         ``spec["objective"]`` is ``spec.tables["objective"]``.  Treat them as
         read-only: the builders cache the model.
@@ -180,7 +180,7 @@ class ProblemSpec:
     def method(self, transcription=None, intervals=None, degree=None, substeps=None, scheme=None, integrator=None, form=None):
         """The transcription of ``[method]``, with optional overrides (e.g. from the command line).
 
-        Returns :class:`ocp.DirectCollocation` or :class:`ocp.MultipleShooting`.
+        Returns :class:`ocp.DirectCollocation`, :class:`ocp.MultipleShooting` or :class:`ocp.reduced.SingleShooting`.
         """
         from ocp import DirectCollocation, MultipleShooting
 
@@ -197,16 +197,23 @@ class ProblemSpec:
             grading = None if m["start_grading"] == "auto" else m["start_grading"]
             if m["transcription"] == "multiple-shooting":
                 return MultipleShooting(m["intervals"], m["substeps"], m["integrator"], grading)
+            if m["transcription"] == "single-shooting":
+                from ocp.reduced import SingleShooting
+
+                return SingleShooting(m["intervals"], m["substeps"], grading)
             return DirectCollocation(m["intervals"], m["degree"], m["scheme"], m["form"], grading)
         except ValueError as exc:
             raise self._error("method", f"method: {exc}") from None
 
     def warm_start(self):
         """The warm start of ``[warm_start]`` (:mod:`ocp.warmstart`); without the table, the constant-control fit."""
+        return self._warm_start(self.tables["warm_start"])
+
+    def _warm_start(self, w):
+        """The warm start of one checked ``[warm_start]`` table (or of one of a multi-start's ``starts``)."""
         from ocp import (BarycenterWarmStart, ConstantWarmStart, FeedbackWarmStart, NoWarmStart, OffBangOffWarmStart, PiecewiseWarmStart,
                          SolutionWarmStart)
 
-        w = self.tables["warm_start"]
         if w is None:
             return ConstantWarmStart()
         kind = w["kind"]
@@ -215,7 +222,7 @@ class ProblemSpec:
             signs = w.get("signs")
             return ConstantWarmStart(tuple(kc) if isinstance(kc, list) else kc, w.get("final_time"), None if signs is None else tuple(signs))
         if kind == "off-bang-off":
-            return OffBangOffWarmStart(w["t_on"], w["kappa_c"], w.get("t_off"), w.get("final_time"))
+            return OffBangOffWarmStart(w["t_on"], w["kappa_c"], w.get("t_off"), w.get("final_time"), w.get("turns", 0))
         if kind == "piecewise":
             return PiecewiseWarmStart(tuple(w["times"]), np.array(w["kappa_p"], float), np.array(w["kappa_c"], float))
         if kind == "feedback":
@@ -230,7 +237,19 @@ class ProblemSpec:
             return SolutionWarmStart(path)
         if kind == "barycenter":
             return BarycenterWarmStart(w["intervals"], w["kappa_c"], w.get("representatives", 1))
+        if kind == "multi-start":
+            return self._multi_start(w)
         return NoWarmStart()
+
+    def _multi_start(self, w):
+        """``[warm_start] kind = "multi-start"``: each table of ``starts`` built as a ``[warm_start]`` of its own."""
+        from ocp.multistart import MultiStartWarmStart, Start
+
+        starts = []
+        for entry in w["starts"]:
+            one = self._warm_start({k: v for k, v in entry.items() if k != "options"})
+            starts.append(Start(one, dict(entry.get("options", {}))))
+        return MultiStartWarmStart(tuple(starts), w["defaults"], w.get("max_iter"), w.get("time_limit"))
 
     def solver(self, max_iter=None, verbose=False, memory_limit_gb=None):
         """:class:`ocp.SolverOptions` of ``[solver]`` (``max_iter`` and ``memory_limit_gb`` override the file's)."""
@@ -274,6 +293,31 @@ class ProblemSpec:
         except ValueError as exc:
             raise self._error("schedule", f"schedule: {exc}") from None
         return sched, s["final_time"]
+
+    def plant(self):
+        """The :class:`models.Plant` of ``[plant]`` (gbr mpc); without the table, the model itself, noiseless."""
+        from models import Plant
+
+        p = self.tables["plant"]
+        if p is None:
+            return Plant(self.model())
+        fr = p["friction"]
+        d_fr, e_fr = (fr["drivers"], fr["evaders"]) if isinstance(fr, dict) else (fr, fr)
+        try:
+            return Plant.from_model(self.model(), d_fr, e_fr, p["kernel_gains"], p["acceleration_noise"], p["measurement_noise"], p["seed"])
+        except ValueError as exc:
+            raise self._error("plant", f"plant: {exc}") from None
+
+    def mpc_options(self):
+        """The :class:`ocp.mpc.MPCOptions` of ``[mpc]``; without the table, the defaults of its kind (README, Problem files)."""
+        from ocp.mpc import MPCOptions
+
+        m = self.tables["mpc"]
+        if m is None:
+            doc = self.to_dict()
+            doc["mpc"] = {}
+            m = validate(doc, self.source, self.base_dir).tables["mpc"]  # the one place the defaults are filled in
+        return MPCOptions(m["step"], m["horizon"], m.get("window"), m.get("duration"), m.get("max_iter"), m.get("step_time_limit"))
 
 
 def validate(data, source: str = "<dict>", base_dir=None) -> ProblemSpec:

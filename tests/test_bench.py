@@ -145,7 +145,8 @@ def test_bench_passes_the_blas_choice_to_its_children(argv, gbr_blas, peer_blas,
     blas_first = argv[:2] if argv[:1] == ["--blas"] else []
     rest = argv if not blas_first else argv[2:]
     assert run_here([*blas_first, "bench", "--only", "fig7", "--repeats", "1", "--out", str(tmp_path), *rest]) == 0
-    assert {b for p, b in calls if p is None} == {gbr_blas} and {b for p, b in calls if p is not None} == {peer_blas}
+    # gbr's own children (its solves, its MPC loop) on gbr's BLAS, the peer's on the peer's
+    assert {b for p, b in calls if p in (None, "mpc")} == {gbr_blas} and {b for p, b in calls if p not in (None, "mpc")} == {peer_blas}
 
 
 def test_the_tuning_note_is_its_measurements_and_backs_the_defaults():

@@ -131,9 +131,13 @@ def test_seeded_herd_is_deterministic():
     np.testing.assert_array_equal(first.initial_state(), second.initial_state())
     np.testing.assert_array_equal(parse(dumps(first)).initial_state(), first.initial_state())
     evaders = first.positions()[1]
-    u = np.random.default_rng(0).uniform(size=(16, 2))
-    np.testing.assert_array_equal(evaders, -0.2 + 0.4 * u)
     assert np.all(np.abs(evaders) <= 0.2)
+    # a well-posed herd: no two evaders closer than 0.04 (seed 0's plain draw has a pair 0.006 apart)
+    gaps = np.linalg.norm(evaders[:, None] - evaders[None, :], axis=-1)[np.triu_indices(16, 1)]
+    assert gaps.min() >= 0.04
+    # drawn in order by rejection: the first evader is the plain draw's first
+    u = np.random.default_rng(0).uniform(size=(16, 2))
+    np.testing.assert_array_equal(evaders[0], -0.2 + 0.4 * u[0])
     # the same herd in every 16-evader problem
     for alias in ("fig15", "fig17", "fig18", "fig19"):
         np.testing.assert_array_equal(catalog.get(alias).positions()[1], evaders)

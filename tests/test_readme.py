@@ -32,6 +32,7 @@ def fragments() -> dict[str, str]:
     peer = {r["transcription"]: r for r in bench["peer"]["rows"]}
     fig5, fig11, fig13, fig13s = (_summary(a) for a in ("fig5", "fig11", "fig13", "fig13-sum"))
     c, m = peer["collocation"], peer["multiple-shooting"]
+    closed = {r["variant"]: r for r in json.loads((RESULTS / "fig12-mpc" / "comparison.json").read_text())["variants"]}
     return {
         "fig14 time": f"solves in well under a minute ({fig14['total_s']:.0f} s on 2 cores",
         "fig7 iterations": f"(Figure 7: {_summary('fig7')['iterations']}, `results/fig7`)",
@@ -42,6 +43,7 @@ def fragments() -> dict[str, str]:
         "fig11": f"gives {fig11['final_error']:.4f} and {fig11['running_unweighted']:.1f} against the paper's",
         "fig13-sum": f"error {fig13s['final_error']:.6f} and running {fig13s['running_unweighted']:.2f} against the paper's",
         "fig13": f"(`fig13`) is {fig13['final_error']:.1e} and {fig13['running_unweighted']:.2f}",
+        "fig12-mpc": f"the open-loop plan ends {closed['open loop']['miss']:.1f} from the target, the loop within {closed['MPC']['miss']:.0e} of it",
     }
 
 
@@ -66,3 +68,30 @@ def test_the_readmes_python_example_runs_and_plots(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     exec(compile(code, "README.md", "exec"), {})
     assert (tmp_path / "fig7.png").stat().st_size > 10_000
+
+
+def test_results_notes_read_their_numbers_from_the_summaries():
+    """results/README.md's prose takes every number it cites from a summary.json that gbr reproduce writes."""
+    from problems import catalog
+    from problems.app import reproduce
+
+    summaries = {path.parent.name: json.loads(path.read_text()) for path in RESULTS.glob("*/summary.json")}
+    for alias in reproduce.NOTES:
+        cited = {m.group(1) for m in reproduce._PLACEHOLDER.finditer(reproduce.NOTES[alias])}
+        assert cited <= set(catalog.aliases()), (alias, cited - set(catalog.aliases()))
+        text = reproduce._note(alias, summaries)
+        assert "not in this run" not in text, (alias, text)
+    # a placeholder that names a missing number says so instead of inventing one
+    assert "not in this run" in reproduce._note("fig4", {})
+
+
+def test_results_readme_lists_each_experiments_local_optima():
+    from problems.app import reproduce
+
+    starts = [{"start": {"kind": "constant"}, "J": 0.9796, "success": True}, {"start": {"kind": "feedback"}, "J": 1.0692, "success": True},
+              {"start": {"kind": "off-bang-off"}, "J": None, "success": False}, {"start": {"kind": "constant"}, "J": 0.97960000001, "success": True}]
+    lines = reproduce._optima({"fig10b": {"warm_start": {"kind": "multi-start", "starts": starts, "chosen": 0}},
+                               "fig7": {"warm_start": {"kind": "constant"}}})
+    rows = [line for line in lines if line.startswith("| fig")]
+    assert rows == ["| fig10b | 4 | 1 | 0.9796, 1.0692 | 0.9796 | 0 (constant) |"]  # one optimum counted once; fig7 was not multi-started
+    assert reproduce._optima({}) == []

@@ -197,3 +197,22 @@ def test_csv_header_many_agents():
             expected += [f"{kind}{a}_{c}" for c in ("x", "y", "vx", "vy")]
     expected += ["kappa_p1", "kappa_p2", "kappa_c1", "kappa_c2"]
     assert csv_header(layout) == expected
+
+
+def test_first_within_and_first_radius_exceeds_interpolate_between_rows():
+    """A barycenter moving at unit speed towards the target: it is within 0.25 from t = 0.75 on (linear between rows)."""
+    from models import HerdingModel, Trajectory
+
+    model = HerdingModel(1, 2)
+    t = np.linspace(0.0, 2.0, 5)
+    states = np.zeros((5, model.n_states))
+    L = model.layout
+    for k, tk in enumerate(t):
+        for i, dy in enumerate((-0.1 * tk, 0.1 * tk)):  # the herd spreads: radius 0.1 t
+            states[k, L.evader_position(i)] = [tk, dy]
+    traj = Trajectory(t, states, np.ones((5, 1)), np.zeros((5, 1)), model)
+    assert traj.first_within([1.0, 0.0], 0.25) == pytest.approx(0.75)
+    assert traj.first_within([1.0, 0.0], 0.0) == pytest.approx(1.0)  # touching counts
+    assert traj.first_within([5.0, 0.0], 0.25) is None
+    assert traj.first_radius_exceeds(0.15) == pytest.approx(1.5)
+    assert traj.first_radius_exceeds(0.2) is None  # reaching the threshold is not exceeding it

@@ -258,9 +258,14 @@ def test_a_herd_solves_from_the_barycenter_warm_start():
 
 
 def test_grading_follows_the_initial_stiffness():
-    fig13, fig14 = catalog.get("fig13").problem(), catalog.get("fig14").problem()
-    # fig14's seeded herd has two evaders 0.006 apart; fig13 has no close agents
+    from problems.tomlfile import from_dict
+
+    plain = catalog.get("fig14").to_dict()
+    plain["agents"]["evaders"]["min_separation"] = 0.0
+    fig13, fig14 = catalog.get("fig13").problem(), from_dict(plain).problem()
+    # the plain seed-0 draw has two evaders 0.006 apart; fig13 has no close agents, nor fig14's separated herd
     assert initial_stiffness(fig14) > 100 * initial_stiffness(fig13)
+    assert initial_stiffness(catalog.get("fig14").problem()) < initial_stiffness(fig14) / 10
     assert DirectCollocation().grading(fig13) == 0 and MultipleShooting().grading(fig13) == 0
     assert DirectCollocation().grading(fig14) >= 6
     assert DirectCollocation(start_grading=2).grading(fig14) == 2

@@ -1,4 +1,4 @@
-"""``gbr animate RESULT_DIR``: an animation of a solve's or a simulation's output folder.
+"""``gbr animate RESULT_DIR``: an animation of a solve's, a simulation's or a closed loop's (``gbr mpc``) output folder.
 
 Reads the folder's ``trajectory.csv`` (and ``summary.json`` when there is one) and writes a GIF
 (Pillow, through matplotlib's :class:`~matplotlib.animation.PillowWriter`) or, when ``ffmpeg``
@@ -431,7 +431,7 @@ def animate(result_dir, path=None, fps=DEFAULT_FPS, duration=DEFAULT_DURATION, f
 
 def configure_parser(p) -> None:
     """The arguments of ``gbr animate`` on the sub-parser ``p``; sets ``func`` to :func:`cmd_animate`."""
-    p.add_argument("result", metavar="RESULT_DIR", help="an output folder of gbr solve or gbr simulate (trajectory.csv, summary.json)")
+    p.add_argument("result", metavar="RESULT_DIR", help="an output folder of gbr solve, gbr simulate or gbr mpc (trajectory.csv, summary.json)")
     p.add_argument("--fps", type=float, default=DEFAULT_FPS, help=f"frames per second (default {DEFAULT_FPS})")
     p.add_argument("--duration", type=float, default=DEFAULT_DURATION, metavar="S",
                    help=f"seconds of animation, the run's time mapped onto them: fps x S frames, at most {MAX_FRAMES} "

@@ -7,10 +7,12 @@ with both transcriptions, the same way (:mod:`problems.app.peer`); bench.json's
 ``peer`` section has those rows and each one's ``rockit_over_gbr`` (the ratio of
 the totals).
 ``gbr bench --scale`` solves the Figure 14 set-up (4 drivers, a seeded uniform
-herd in [-0.2, 0.2]^2, stabilisation at (1, 1), t_f = 40) for N = 4 ... 64
-evaders and writes ``results/scaling.csv``, ``results/scaling.json`` and
-``results/scaling.png`` (log-log time and peak memory against N, with fitted
-exponents).
+herd in [-0.2, 0.2]^2, stabilisation at (1, 1), t_f = 40) for N = 4 ... 128
+evaders, each by single shooting (the reduced space, :mod:`ocp.reduced`) and by
+collocation (``--methods`` picks), and writes ``scaling.csv``, ``scaling.json``
+(rows, and per method the fitted exponents of the converged rows) and
+``scaling.png`` (log-log time and peak memory against N; ``scaling-collocation.png``
+for collocation).
 
 Each solve runs in a child process, so that its peak memory (the child's
 maximum resident set size) is its own, and so that one solve's caches do not
@@ -22,6 +24,10 @@ under MUMPS, as the ``gbr`` command does), unless ``gbr --blas casadi bench`` (o
 ``GBR_BLAS=casadi``); a rockit child does not, so rockit runs as a rockit user would,
 on casadi's own BLAS, unless ``gbr bench --peer-blas numpy``.  Every row's ``blas``
 says whether the shim was on in its process (``ocp.blas.status()["active"]``).
+
+The MPC rows (bench.json's ``mpc``): the closed loop of :mod:`ocp.mpc` on fig7 (K = 40, Δt = 0.1) and fig13
+(its receding 10-s window, Δt = 0.4), no mismatch; each step's IPOPT time, median and maximum (issue 20's
+targets: 50 ms and 0.5 s).
 
 Targets (2 cores): issue 3 -- Figure 7 build + solve <= 1 s with either
 transcription, Figures 8-9 <= 2 s, Figure 10 <= 5 s; issue 5 -- Figure 13 <= 5 s,
@@ -50,13 +56,17 @@ STABILIZATION_TARGETS = {"fig11": None, "fig12": None, "fig13": 5.0, "fig14": 60
 # The herds take a minute or more each: `gbr bench` leaves them out (a quick look in about two minutes), --all runs them.
 HERDS = ("fig14", "fig15")
 TRANSCRIPTIONS = ("collocation", "multiple-shooting")
-SCALE_SIZES = (4, 8, 16, 32, 64)
+SCALE_SIZES = (4, 8, 16, 32, 64, 128)
+# The methods of the scale study (issue 18): the reduced space beside collocation.
+SCALE_METHODS = ("single-shooting", "collocation")
 SCALE_TARGET = {"N": 64, "seconds": 600.0, "peak_gb": 8.0}
 SLOW_SECONDS = 120.0
 # Where a bench writes unless told (--out results updates the tracked results/).
 DEFAULT_OUT = Path("out") / "bench"
 # The problem also timed in a peer tool (rockit, when installed): issue 3's comparison.
 PEER_PROBLEM = "fig7"
+# The closed loop's real-time targets: median step solve of fig7 at a step of 0.1 and of fig13 at 0.4 (ocp.mpc).
+MPC_BENCH = {"fig7": {"step": 0.1, "intervals": 40, "median_s": 0.05}, "fig13": {"step": 0.4, "intervals": None, "median_s": 0.5}}
 # A solve of the benchmark stops here (IPOPT's max_wall_time), so one bad case cannot hold up the rest.
 WALL_LIMIT = 900.0
 
@@ -128,6 +138,14 @@ def _child(queue, spec_dict, wall_limit, peer=None, blas="numpy"):
             from ocp import blas as shim
 
             shim.activate()
+        if peer == "mpc":  # not a peer: the closed loop of ocp.mpc on gbr's own BLAS
+            from ocp import blas as shim
+            from ocp.mpc import bench_mpc
+
+            spec = from_dict(spec_dict)
+            row = bench_mpc(spec.problem(), spec.plant(), spec.mpc_options(), spec.method(), spec.warm_start(), spec.solver())
+            queue.put(row | {"peak_gb": _peak_gb(), "blas": bool(shim.status()["active"])})
+            return
         queue.put(_solve_once(spec_dict, wall_limit) if peer is None else _solve_peer_once(spec_dict, peer, wall_limit))
     except BaseException as exc:  # report, do not hang the parent
         queue.put({"error": f"{type(exc).__name__}: {exc}"})
@@ -276,16 +294,40 @@ def bench_stabilization(aliases, repeats: int = 3, quiet: bool = False, wall_lim
     return rows
 
 
+def bench_closed_loop(aliases, wall_limit: float = WALL_LIMIT, blas: str = "numpy") -> list[dict]:
+    """The MPC loop's step solve times on the real-time targets (:data:`MPC_BENCH`), no mismatch: one loop
+    each, in its own process (its rows are medians over the loop's steps already)."""
+    rows = []
+    for alias in aliases:
+        target = MPC_BENCH[alias]
+        spec = catalog.get(alias, {"intervals": target["intervals"]} if target["intervals"] else None)
+        r = _timed(spec.to_dict() | {"mpc": {"step": target["step"]}}, 1, wall_limit, peer="mpc", blas=blas)
+        row = {"problem": alias, "step": target["step"], "target_s": target["median_s"], **r}
+        if "median_s" in row:
+            row["met"] = bool(row["median_s"] is not None and row["median_s"] <= target["median_s"])
+        rows.append(row)
+        if "error" in row:
+            print(f"mpc {alias:<7} ERROR {row['error']}", flush=True)
+        elif "median_s" in row:
+            print(f"mpc {alias:<7} step {row['step']:g}: {row['steps']} steps, step solve median {row['median_s'] * 1e3:.1f} ms, max "
+                  f"{row['max_s'] * 1e3:.1f} ms (target {row['target_s'] * 1e3:g} ms {'met' if row['met'] else 'NOT met'}), "
+                  f"{row['failed_steps']} failed", flush=True)
+    return rows
+
+
 # --------------------------------------------------------------------------- the scale study
 
 
-def scale_spec(n_evaders: int) -> dict:
-    """Figure 14's problem with ``n_evaders`` evaders (the same seeded uniform herd in [-0.2, 0.2]^2)."""
+def scale_spec(n_evaders: int, transcription: str = "collocation") -> dict:
+    """Figure 14's problem with ``n_evaders`` evaders (the same seeded uniform herd in [-0.2, 0.2]^2), solved by ``transcription``."""
     d = catalog.get("fig14").to_dict()
     d["name"] = f"stabilize-herd-{n_evaders}"
     d.pop("figure", None)
     d["description"] = f"the scale study: Figure 14's set-up with {n_evaders} evaders"
     d["agents"]["evaders"]["count"] = int(n_evaders)
+    # The plain uniform draw (the study's herds since it began): 128 evaders cannot keep fig14's 0.04 apart in the square.
+    d["agents"]["evaders"]["min_separation"] = 0.0
+    d["method"] = {**d.get("method", {}), "transcription": transcription}
     return d
 
 
@@ -298,73 +340,114 @@ def fit_exponent(ns, values) -> float:
     return sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sxx if sxx > 0 else math.nan
 
 
-SCALE_COLUMNS = ("N", "n_variables", "n_constraints", "status", "iterations", "build_s", "warm_start_s", "solve_s", "total_s",
-                 "seconds_per_iteration", "peak_gb", "J", "miss", "max_position_error", "max_interval_error", "measured")
+SCALE_COLUMNS = ("transcription", "N", "n_variables", "n_constraints", "status", "converged", "iterations", "build_s", "warm_start_s", "solve_s",
+                 "total_s", "seconds_per_iteration", "peak_gb", "J", "J_vs_collocation", "miss", "max_position_error", "max_interval_error",
+                 "verified", "measured")
+
+
+def _scale_row(n: int, transcription: str, r: dict) -> dict:
+    if "error" in r:
+        return {"transcription": transcription, "N": n, "status": "error", "converged": False, "error": r["error"]}
+    s = r["seconds"]
+    v_ok = r["max_position_error"] <= 1e-3 and r["max_interval_error"] <= 1e-3
+    return {"transcription": transcription, "N": n, "n_variables": r["n_variables"], "n_constraints": r["n_constraints"], "status": r["status"],
+            "converged": bool(r["status"] == "Solve_Succeeded"), "iterations": r["iterations"], "build_s": s.get("build", 0.0),
+            "warm_start_s": s.get("warm_start", 0.0), "solve_s": s.get("solve", 0.0), "total_s": _work_seconds(s),
+            "seconds_per_iteration": s.get("solve", 0.0) / max(1, r["iterations"]), "peak_gb": r["peak_gb"], "J": r["cost"]["total"],
+            "miss": r["miss"], "max_position_error": r["max_position_error"], "max_interval_error": r["max_interval_error"], "verified": v_ok,
+            "success": r["success"], "timing": r["timing"], "blas": r.get("blas"), "method": r.get("method")}
+
+
+def _scale_line(row: dict) -> str:
+    head = f"{row['transcription']:<16} N = {row['N']:3d}:"
+    if "error" in row:
+        return f"{head} ERROR {row['error']}"
+    mark = "" if row["converged"] else "  NOT CONVERGED"
+    vs = f" ({row['J_vs_collocation']:+.1e} vs collocation)" if row.get("J_vs_collocation") is not None else ""
+    return (f"{head} {row['status']}{mark}, {row['iterations']} it, total {row['total_s']:.1f} s ({row['seconds_per_iteration']:.3f} s/it), "
+            f"peak {row['peak_gb']:.2f} GB, J {row['J']:.6f}{vs}, gaps {row['max_position_error']:.1e} / {row['max_interval_error']:.1e}")
+
+
+def _exponents(rows) -> dict:
+    good = [r for r in rows if r.get("converged")]
+    if len(good) < 2:
+        return {}
+    ns = [r["N"] for r in good]
+    return {"time_exponent": fit_exponent(ns, [r["total_s"] for r in good]), "memory_exponent": fit_exponent(ns, [r["peak_gb"] for r in good]),
+            "iteration_time_exponent": fit_exponent(ns, [r["seconds_per_iteration"] for r in good]), "fitted_on": ns}
 
 
 def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_limit: float = WALL_LIMIT, plot: bool = True,
-              blas: str = "numpy") -> dict:
-    """Solve :func:`scale_spec` for each N once (isolated), write scaling.csv/.json/.png; return the study.
+              blas: str = "numpy", methods=("collocation",)) -> dict:
+    """Solve :func:`scale_spec` for each N and method once (isolated), write scaling.csv/.json/.png; return the study.
 
-    Rows of other sizes already in ``out_dir/scaling.json`` are kept (each row says when it was
-    ``measured``), so ``--sizes 64`` re-measures one size without re-running the others.
+    Rows of other (N, method) pairs already in ``out_dir/scaling.json`` are kept (each row says when it was
+    ``measured``), so ``--sizes 64`` re-measures one size without re-running the others.  A row that did not
+    reach the tolerance is ``converged = false`` and says so on its line; only converged rows enter the fits.
+    ``J_vs_collocation``: a row's J relative to collocation's converged J at the same N.  ``methods``: the
+    transcriptions (``gbr bench --scale`` runs :data:`SCALE_METHODS`); the study's top-level exponents and
+    ``target_met`` are the first method's, ``study["methods"]`` has each one's.
     """
     from models.trajectory import atomic_write_text
 
     out = Path(out_dir)
     rows = []
     for n in sizes:
-        t0 = time.perf_counter()
-        r = run_isolated(scale_spec(n), wall_limit, blas=blas)
-        if "error" in r:
-            row = {"N": n, "status": "error", "error": r["error"]}
-        else:
-            s = r["seconds"]
-            total = _work_seconds(s)
-            row = {"N": n, "n_variables": r["n_variables"], "n_constraints": r["n_constraints"], "status": r["status"],
-                   "iterations": r["iterations"], "build_s": s.get("build", 0.0), "warm_start_s": s.get("warm_start", 0.0),
-                   "solve_s": s.get("solve", 0.0), "total_s": total, "seconds_per_iteration": s.get("solve", 0.0) / max(1, r["iterations"]),
-                   "peak_gb": r["peak_gb"], "J": r["cost"]["total"], "miss": r["miss"], "max_position_error": r["max_position_error"],
-                   "max_interval_error": r["max_interval_error"], "success": r["success"], "timing": r["timing"], "blas": r.get("blas")}
-        _stamp(row, wall_limit)
-        rows.append(row)
-        if not quiet:
-            if "error" in row:
-                print(f"N = {n:3d}: ERROR {row['error']}", flush=True)
-            else:
-                print(f"N = {n:3d}: {row['status']}, {row['iterations']} it, total {row['total_s']:.1f} s "
-                      f"({row['seconds_per_iteration']:.2f} s/it), peak {row['peak_gb']:.2f} GB, J {row['J']:.4f}, "
-                      f"local gap {row['max_interval_error']:.1e}  [{time.perf_counter() - t0:.0f} s wall]", flush=True)
+        for transcription in methods:
+            t0 = time.perf_counter()
+            row = _scale_row(n, transcription, run_isolated(scale_spec(n, transcription), wall_limit, blas=blas))
+            _stamp(row, wall_limit)
+            row["wall_s"] = time.perf_counter() - t0
+            rows.append(row)
+            if not quiet:
+                print(_scale_line(row), flush=True)
     previous = out / "scaling.json"
-    if previous.exists():  # a partial run (--sizes) replaces the rows it ran and keeps the others
-        ran = {r["N"] for r in rows}
-        kept = [r for r in json.loads(previous.read_text()).get("rows", []) if r.get("N") not in ran]
-        rows = sorted(kept + rows, key=lambda r: r["N"])
-    good = [r for r in rows if r.get("success")]
-    study = {"rows": rows, "target": SCALE_TARGET, "set_up": "fig14 with N evaders (seeded uniform herd in [-0.2, 0.2]^2), 4 drivers"}
-    if len(good) >= 2:
-        study["time_exponent"] = fit_exponent([r["N"] for r in good], [r["total_s"] for r in good])
-        study["memory_exponent"] = fit_exponent([r["N"] for r in good], [r["peak_gb"] for r in good])
-        study["iteration_time_exponent"] = fit_exponent([r["N"] for r in good], [r["seconds_per_iteration"] for r in good])
-    big = next((r for r in rows if r["N"] == SCALE_TARGET["N"]), None)
-    if big is not None and "error" not in big:
-        study["target_met"] = bool(big["success"] and big["total_s"] <= SCALE_TARGET["seconds"] and big["peak_gb"] <= SCALE_TARGET["peak_gb"])
+    if previous.exists():  # a partial run replaces the rows it ran and keeps the others (rows before issue 18 are collocation's)
+        ran = {(r["N"], r["transcription"]) for r in rows}
+        kept = [{"transcription": "collocation", **r} for r in json.loads(previous.read_text()).get("rows", [])]
+        kept = [r for r in kept if (r.get("N"), r["transcription"]) not in ran]
+        for r in kept:
+            r.setdefault("converged", r.get("status") == "Solve_Succeeded")
+        rows = kept + rows
+    order = list(methods)
+    rows.sort(key=lambda r: (order.index(r["transcription"]) if r["transcription"] in order else len(order), r["transcription"], r["N"]))
+    reference = {r["N"]: r["J"] for r in rows if r["transcription"] == "collocation" and r.get("converged")}
+    for r in rows:
+        r["J_vs_collocation"] = (r["J"] - reference[r["N"]]) / reference[r["N"]] if "J" in r and r["N"] in reference else None
+    names = list(methods) + sorted({r["transcription"] for r in rows} - set(methods))
+    study = {"rows": rows, "target": SCALE_TARGET, "set_up": "fig14 with N evaders (seeded uniform herd in [-0.2, 0.2]^2), 4 drivers",
+             "methods": {t: _exponents([r for r in rows if r["transcription"] == t]) for t in names}}
+    for t in names:
+        big = next((r for r in rows if r["transcription"] == t and r["N"] == SCALE_TARGET["N"] and "error" not in r), None)
+        if big is not None:
+            study["methods"][t]["target_met"] = bool(big["converged"] and big["verified"] and big["total_s"] <= SCALE_TARGET["seconds"]
+                                                     and big["peak_gb"] <= SCALE_TARGET["peak_gb"])
+    study.update({k: v for k, v in study["methods"][names[0]].items() if k != "fitted_on"})
     lines = [",".join(SCALE_COLUMNS)]
     for r in rows:
         lines.append(",".join(_csv_cell(r.get(c, "")) for c in SCALE_COLUMNS))
     atomic_write_text(out / "scaling.csv", "\n".join(lines) + "\n")
     write_json(out / "scaling.json", study)
-    if plot and len(good) >= 1:
+    if plot:
         from .plots import plot_scaling
 
-        plot_scaling(study, out / "scaling.png")
+        for t in names:  # one picture per method: scaling.png (the first), scaling-<method>.png
+            part = [r for r in rows if r["transcription"] == t]
+            if any(r.get("converged") for r in part):
+                sub = {"rows": [r | {"success": r.get("converged")} for r in part], "target": SCALE_TARGET, **study["methods"][t]}
+                plot_scaling(sub, out / ("scaling.png" if t == names[0] else f"scaling-{t}.png"))
     if not quiet:
-        exps = ", ".join(f"{k} {study[k]:.2f}" for k in ("time_exponent", "memory_exponent", "iteration_time_exponent") if k in study)
-        print(f"wrote {out / 'scaling.csv'} ({exps})")
+        for t in names:
+            e = study["methods"][t]
+            exps = ", ".join(f"{k} {e[k]:.2f}" for k in ("time_exponent", "memory_exponent", "iteration_time_exponent") if k in e)
+            print(f"{t}: {exps or 'fewer than two converged rows, no fit'}")
+        print(f"wrote {out / 'scaling.csv'}")
     return study
 
 
 def _csv_cell(v) -> str:
+    if v is None:  # e.g. J_vs_collocation where collocation has no converged row at that N
+        return ""
     if isinstance(v, float):
         return repr(v)
     return str(v)
@@ -399,7 +482,11 @@ def main(args) -> int:
             raise ValueError(f"--sizes {args.sizes}: give evader counts separated by commas, e.g. 4,8,16") from None
         if any(n < 1 for n in sizes):
             raise ValueError(f"--sizes {args.sizes}: every evader count must be >= 1")
-        run_scale(sizes, out_dir=out, wall_limit=wall, blas=blas)
+        methods = [m.strip() for m in args.methods.split(",")] if getattr(args, "methods", None) else SCALE_METHODS
+        unknown = [m for m in methods if m not in ("collocation", "multiple-shooting", "single-shooting")]
+        if unknown:
+            raise ValueError(f"--methods {args.methods}: {', '.join(unknown)} is not a transcription; use collocation, multiple-shooting, single-shooting")
+        run_scale(sizes, out_dir=out, wall_limit=wall, blas=blas, methods=methods)
         return 0
     everything = list(GUIDANCE_TARGETS) + list(STABILIZATION_TARGETS)
     if getattr(args, "only", None):
@@ -416,11 +503,12 @@ def main(args) -> int:
     result["stabilization"] = bench_stabilization([a for a in only if a in STABILIZATION_TARGETS], repeats, wall_limit=wall, blas=blas)
     if PEER_PROBLEM in only:
         result["peer"] = bench_peer(result["guidance"], repeats, wall_limit=wall, blas=peer_blas)
+    result["mpc"] = bench_closed_loop([a for a in only if a in MPC_BENCH], wall, blas)
     result["wall_s"] = time.perf_counter() - t0
     path = out / "bench.json"
     if path.exists() and set(only) != set(everything):  # a partial run updates the rows it ran
         old = json.loads(path.read_text())
-        for key in ("guidance", "stabilization"):
+        for key in ("guidance", "stabilization", "mpc"):
             ran = {(r["problem"], r.get("transcription")) for r in result[key]}
             result[key] = [r for r in old.get(key, []) if (r["problem"], r.get("transcription")) not in ran] + result[key]
         # fig7 not run this time, or rockit not installed now: an earlier measured comparison stands.

@@ -1,6 +1,6 @@
 """``gbr``: the command line (argument parsing and printing; the runs are :mod:`problems.app.runner`'s).
 
-The commands that solve (``solve``, ``compare``, ``reproduce``, ``bench``) first call
+The commands that solve (``solve``, ``mpc``, ``compare``, ``reproduce``, ``bench``) first call
 :func:`ocp.blas.activate` (IPOPT's MUMPS on numpy's OpenBLAS) unless ``--blas casadi``
 or ``GBR_BLAS=casadi``; ``list``, ``show``, ``simulate`` and ``analyze`` leave it alone.
 
@@ -20,6 +20,7 @@ import traceback
 from pathlib import Path
 
 from .animate import cmd_animate, configure_parser as configure_animate
+from .mpc import configure_parser as configure_mpc
 from .sweep import cmd_sweep, configure_parser as configure_sweep
 from .errors import BadInput
 from .progress import Progress
@@ -29,14 +30,15 @@ from .staging import prepare, staged
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_NOT_VERIFIED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 BLAS_CHOICES = ("numpy", "casadi")
 # The commands that run IPOPT: ocp.blas.activate() comes before them (it must precede the first solver).
-SOLVING_COMMANDS = ("solve", "compare", "reproduce", "bench")
+SOLVING_COMMANDS = ("solve", "compare", "reproduce", "bench", "mpc")
 
 EXAMPLES = {
     "list": "gbr list",
     "show": "gbr show fig7 > my.toml     # edit it, then: gbr solve my.toml",
     "solve": "gbr solve fig7 --method multiple-shooting --intervals 200 --out out/fig7",
     "simulate": "gbr simulate fig3 --out out/fig3 --samples 2001",
-    "compare": "gbr compare fig8 --out out/fig8      # running cost vs minimum time",
+    "compare": "gbr compare fig8 --out out/fig8      # running cost vs minimum time; gbr compare fig12-mpc: open loop vs MPC",
+    "mpc": "gbr mpc fig12 --out out/fig12-mpc        # closed loop on the problem's [plant]; then: gbr animate out/fig12-mpc",
     "analyze": "gbr analyze --kappa-c 1 --nu 2        # r_p, bound, r_c, r_d, r_e",
     "reproduce": "gbr reproduce --only fig3,fig7 --out results",
     "sweep": "gbr sweep fig18-seeds          # or: gbr sweep fig7 --vary objective.delta_time=0.001,0.01,0.1",
@@ -178,7 +180,41 @@ def cmd_compare(args) -> int:
     out = prepare(args.out or default_folder(args.problem))
     with staged(out) as stage:
         summary = compare(args.problem, args, stage)
-    return EXIT_OK if all(r["success"] for r in summary["variants"]) else EXIT_NOT_CONVERGED
+    return EXIT_OK if all(r.get("success", True) for r in summary["variants"]) else EXIT_NOT_CONVERGED
+
+
+def cmd_mpc(args) -> int:
+    """``gbr mpc``: the closed loop (:mod:`problems.app.mpc`); exit 3 when its first solve does not converge (nothing written)."""
+    from ocp.mpc import MPCError
+
+    from .mpc import run_mpc_spec, with_overrides
+
+    spec = with_overrides(load_spec(args.problem, method_overrides(args)), args)
+    for w in spec.warnings:
+        print(f"gbr: warning: {w}", file=sys.stderr)
+    out = prepare(args.out or Path(f"{default_out(args, spec)}-mpc"))
+    progress = Progress(args.quiet, False)
+    say(args, f"closing the loop on {_label(args, spec)} ({spec.size}, {spec.kind}) -> {_shown(out)}")
+    try:
+        with staged(out) as stage:
+            summary, _ = run_mpc_spec(spec, args, stage, progress)
+    except MPCError as exc:
+        progress.end()
+        print(f"gbr: {exc}; nothing was written", file=sys.stderr)
+        return EXIT_NOT_CONVERGED
+    progress.end()
+    for w in summary["warnings"]:
+        print(f"gbr: warning: {w}", file=sys.stderr)
+    if not args.quiet:
+        fmt = lambda v: "–" if v is None else f"{v:.6g}"  # noqa: E731
+        steps = summary["step_solve_seconds"]
+        line = (f"{_label(args, spec)}: {summary['status']}; J {fmt(summary['cost']['total'])}, t_end {fmt(summary['final_time'])}, "
+                f"miss {fmt(summary['miss'])}, at the target from t = {fmt(summary['time_to_target'])}, herd radius <= {fmt(summary['max_herd_radius'])}; "
+                f"step solves: median {fmt(steps['median'])} s, max {fmt(steps['max'])} s")
+        if summary.get("open_loop"):
+            line += f"; open loop on the plant: J {fmt(summary['open_loop']['cost']['total'])}, miss {fmt(summary['open_loop']['miss'])}"
+        print(line, flush=True)
+    return EXIT_OK
 
 
 def cmd_analyze(args) -> int:
@@ -229,7 +265,7 @@ def _common(p, solver=True):
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     p.add_argument("--samples", type=int, default=1001, help="simulation output nodes (default 1001)")
     if solver:
-        p.add_argument("--method", dest="transcription", choices=["collocation", "multiple-shooting"], help="transcription (default: the problem's)")
+        p.add_argument("--method", dest="transcription", choices=["collocation", "multiple-shooting", "single-shooting"], help="transcription (default: the problem's)")
         p.add_argument("--intervals", type=int, metavar="K", help="control intervals")
         p.add_argument("--degree", type=int, metavar="d", help="collocation degree")
         p.add_argument("--substeps", type=int, metavar="m", help="RK4 steps per interval (multiple shooting)")
@@ -272,9 +308,14 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, solver=False)
     p = add("sweep", "a grid of solves or simulations over problem-file keys, on Dask (pip install -e \".[sweep]\")", cmd_sweep)
     configure_sweep(p)
-    p = add("animate", "write an animation (GIF; MP4 when ffmpeg is installed) of a solve or simulate output folder", cmd_animate)
+    p = add("animate", "write an animation (GIF; MP4 when ffmpeg is installed) of a solve, simulate or mpc output folder", cmd_animate)
     configure_animate(p)
-    p = add("compare", "solve the running-cost and the minimum-time variants of one scenario side by side", cmd_compare)
+    p = add("mpc", "receding-horizon control of a problem on its [plant]; write trajectory.csv, summary.json, steps.csv, plots", cmd_mpc)
+    p.add_argument("problem", metavar="NAME|FILE")
+    _common(p)
+    configure_mpc(p)
+    p = add("compare", "solve the running-cost and the minimum-time variants of one scenario side by side "
+                       "(fig12-mpc, fig16a-mpc, fig18-mpc: open loop or a feedback law against MPC on one mismatched plant)", cmd_compare)
     p.add_argument("problem", metavar="NAME|FILE")
     p.add_argument("--delta-time", type=float, help="delta_2 of the minimum-time variant (default: the paper's 0.01)")
     p.add_argument("--feedback", action="store_true", help="also run the feedback law of Section 5 on the scenario")
@@ -296,9 +337,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=1, metavar="N",
                    help="runs of each solve, each in a fresh process; the rows give their medians (default 1: a quick look)")
     p.add_argument("--all", action="store_true", help="also the herds fig14 and fig15 (a minute or two each; left out by default)")
-    p.add_argument("--scale", action="store_true", help="the 4-driver scale study N = 4 ... 64 (results/scaling.csv)")
+    p.add_argument("--scale", action="store_true", help="the 4-driver scale study N = 4 ... 128 (results/scaling.csv)")
+    p.add_argument("--methods", metavar="NAME,...", help="transcriptions of the scale study (default single-shooting,collocation)")
     p.add_argument("--tuning", action="store_true", help="the measurements behind gbr's IPOPT defaults (results/tuning.md; --only names studies)")
-    p.add_argument("--sizes", metavar="N,...", help="evader counts of the scale study (default 4,8,16,32,64)")
+    p.add_argument("--sizes", metavar="N,...", help="evader counts of the scale study (default 4,8,16,32,64,128)")
     p.add_argument("--wall-limit", type=float, default=900.0, metavar="S", help="stop any one solve after S seconds (IPOPT max_wall_time; default 900)")
     p.add_argument("--only", metavar="figN,...", help="a comma-separated subset of the benchmarked problems (with --tuning: of the studies)")
     p.add_argument("--out", metavar="DIR", help="where bench.json (scaling.*, tuning.*) go (default out/bench; results/ only when asked)")
@@ -322,7 +364,7 @@ def activate_blas(args) -> None:
 
 
 # Commands that run in a child process, so that an interrupt ends them at once in any phase.
-INTERRUPTIBLE = ("solve", "simulate", "compare", "reproduce", "bench")
+INTERRUPTIBLE = ("solve", "simulate", "compare", "reproduce", "bench", "mpc")
 
 
 def main(argv=None) -> int:

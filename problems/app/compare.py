@@ -4,7 +4,9 @@ A bare two-variant alias (``fig8``) runs its ``a`` (running cost) and ``b``
 (minimum time) problems.  Any other guidance problem is run twice: with
 ``delta_time = 0`` (running cost) and with ``delta_time`` = ``--delta-time``
 (default 0.01, the paper's), ``delta_running`` unchanged.  ``--feedback`` adds
-the feedback law of Section 5 run to its closest approach.
+the feedback law of Section 5 run to its closest approach.  The named closed-loop comparisons
+(``fig12-mpc``: open loop against MPC; ``fig16a-mpc``, ``fig18-mpc``: the feedback laws against MPC, all
+on a plant whose evaders have 1 % more friction than the model) are :mod:`problems.app.mpc`'s.
 """
 
 from __future__ import annotations
@@ -105,7 +107,17 @@ def default_folder(ref: str) -> Path:
 
 
 def compare(ref: str, args, out: Path | None = None) -> dict:
-    """Solve both variants, print the table, write comparison.csv/.json and comparison.png; return the JSON."""
+    """Solve both variants, print the table, write comparison.csv/.json and comparison.png; return the JSON.
+
+    A named closed-loop comparison (``fig12-mpc``, ``fig16a-mpc``, ``fig18-mpc``) goes to :func:`problems.app.mpc.compare_closed_loop`."""
+    from .mpc import COMPARISONS, compare_closed_loop
+
+    if ref in COMPARISONS:
+        out = out or default_folder(ref)
+        out.mkdir(parents=True, exist_ok=True)
+        result = compare_closed_loop(ref, args, out)
+        say(args, _table(result["variants"], result["columns"]))
+        return result
     pairs = variants(ref, getattr(args, "delta_time", None), method_overrides(args))
     base = pairs[0][1]
     out = out or default_folder(ref)
@@ -140,9 +152,9 @@ def compare(ref: str, args, out: Path | None = None) -> dict:
     return result
 
 
-def _table(rows) -> str:
+def _table(rows, columns=COLUMNS) -> str:
     fmt = lambda v: "-" if v is None else (f"{v:.6g}" if isinstance(v, float) else str(v))  # noqa: E731
-    keys = [c for c in COLUMNS if c != "variant"]
+    keys = [c for c in columns if c != "variant"]
     width = max(len(r["variant"]) for r in rows) + 2
     lines = [f"{'':<20}" + "".join(f"{r['variant']:>{max(width, 16)}}" for r in rows)]
     for k in keys:

@@ -43,10 +43,8 @@ def fig16a_readings(spec) -> dict:
         law = HerdingFeedback(tuple(target), gain=gain)
         traj = simulate(model, x0, FeedbackSchedule(law), horizon, samples=int(horizon * _SAMPLES_PER_UNIT) + 1)
         approach = traj.closest_approach(target, spec.reach_tolerance)
-        d = np.linalg.norm(traj.barycenter() - target, axis=1)
-        inside = np.flatnonzero(d <= spec.reach_tolerance)
         t_c = approach["time"]
-        entered = float(traj.times[inside[0]]) if inside.size else None
+        entered = traj.first_within(target, spec.reach_tolerance)
         # (reading, its control time, its cost, whether that time is the run's own or the paper's imposed)
         for reading, time, cost, own_time in (
             ("int kappa_c^2 up to the closest approach", t_c, traj.running_cost(until=t_c), True),

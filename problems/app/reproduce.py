@@ -7,6 +7,7 @@ ours, with the relative gap; a paragraph per disagreement says why.
 from __future__ import annotations
 
 import json
+import re
 import time
 from pathlib import Path
 
@@ -17,8 +18,13 @@ from ..catalog import PAPER_NUMBERS
 from .errors import BadInput
 from .output import write_json
 from .progress import Items
+from ..tomlfile import from_dict
 from .runner import run_solve
+from .mpc import COMPARISONS
 from .staging import staged
+
+# The named closed-loop comparisons, run after the experiments.
+CLOSED_LOOP = tuple(COMPARISONS)
 
 __all__ = ["reproduce", "NOTES"]
 
@@ -27,22 +33,47 @@ NOTES = {
     "fig3": "The paper fitted t_off and t_f with fmincon on 1000 time steps; we fit the same two numbers (scan, then IPOPT on an RK4 roll-out) and simulate with CVODES. The small gap is the paper's rounding and its coarser integration.",
     "fig5": "The caption's pair (kappa_c = 1.5662, t_f = 5.1727) does not reach (-1, 1) with the paper's kernels (it ends near (-0.11, 0.50)); it belongs to the escobedo-2016 kernels (see fig5-escobedo). With the paper's kernels the constant control that reaches the target is kappa_c = 0.9094, t_f = 8.555, which matches the paper's text (running cost 7.0682, t_f 8.5467) to within 0.1 %.",
     "fig5-escobedo": "The caption's pair simulated with the escobedo-2016 kernels (as in the DyCon toolbox) lands on (-1, 1); gbr refits it.",
-    "fig6": "With delta_2 = 0 the final time has no price: a longer horizon allows a smaller kappa_c, so IPOPT drives t_f to its upper bound (12 here, reported as an active bound) and finds a lower running cost than the paper's 4.8546, which is a local solution near its warm start.",
-    "fig8a": "As for fig6: delta_2 = 0, so t_f runs to its upper bound (15) with a far lower running cost than the paper's local solution (t_f 10.1166, running 3.0268).",
-    "fig8b": "Our optimum has t_f 6.878 (paper 6.9578) and running cost 6.925 (paper 5.6042), J = 0.07580. The paper's pair would cost at least 0.07518 (it does not give its terminal term), less than ours, but it is not a trajectory of our model: with t_f fixed at 6.9578 the least running cost is 6.307 (K = 300 collocation and K = 200 multiple shooting agree, local gap 1e-9), and 6.229 with the drivers' kappa_c costs summed as in fig13-sum (fig8b with the summed cost has its free-t_f optimum at t_f 7.030, running 5.846). A K = 100 solve at that fixed t_f reaches running 5.55 only by letting a driver pass an evader between nodes (local gap 0.16): the paper's pair may come from such a coarse grid.",
+    "fig6": "With delta_2 = 0 the final time has no price: a longer horizon allows a smaller kappa_c, so IPOPT drives t_f to its upper bound ({fig6.final_time:.4g}, reported as an active bound) and finds running cost {fig6.running_unweighted:.4g}, below the paper's 4.8546; the free-time runs of fig6, fig8a, fig9a and fig10a are products of that bound. Like for like, fig6-tf fixes t_f at the paper's 8.447: running {fig6-tf.running_unweighted:.5g}, so at the paper's own t_f our optimum is still cheaper than the paper's (a local solution near its warm start).",
+    "fig6-tf": "fig6 with t_f fixed at the paper's 8.447 (see fig6).",
+    "fig8a": "As for fig6: delta_2 = 0, so t_f runs to its upper bound ({fig8a.final_time:.4g}) with running cost {fig8a.running_unweighted:.4g}; at the paper's t_f = 10.1166 (fig8a-tf) the running cost is {fig8a-tf.running_unweighted:.5g} against the paper's 3.0268.",
+    "fig8a-tf": "fig8a with t_f fixed at the paper's 10.1166 (see fig8a).",
+    "fig8b": "Our optimum has t_f {fig8b.final_time:.4g} (paper 6.9578) and running cost {fig8b.running_unweighted:.4g} (paper 5.6042), J = {fig8b.cost.total:.5g}. The paper's pair would cost at least 0.07518 (it does not give its terminal term), less than ours, but it is not a trajectory of our model: with t_f fixed at 6.9578 (fig8b-tf, K = 300, local gap {fig8b-tf.verification.max_interval_error:.1g}) the least running cost is {fig8b-tf.running_unweighted:.4g}. A K = 100 solve at that fixed t_f (fig8b-tf-k100) reaches running {fig8b-tf-k100.running_unweighted:.4g} only by letting a driver pass an evader between nodes (local gap {fig8b-tf-k100.verification.max_interval_error:.2g}, verified: no; its controls re-simulated miss the target by {fig8b-tf-k100.verification.resimulated.miss:.3g}): the paper's pair may come from such a coarse grid.",
+    "fig8b-tf": "fig8b with t_f fixed at the paper's 6.9578, on K = 300 (see fig8b).",
+    "fig8b-tf-k100": "fig8b-tf on K = 100: converged, not verified (see fig8b).",
     "fig9a": "The paper gives pictures only; the caption's target (0, -3) is used (its text says (-3, 0)); delta_2 = 0 lets t_f run to its bound.",
     "fig10a": "Pictures only in the paper; the caption's target (2, 0) is used (its text says (0, 0)). delta_2 = 0, so t_f runs to its bound 15. The warm start is a mirrored constant control (kappa_c = -c for the upper driver, +c for the lower, c = 0.18 and t_f = 10.85 fitted): pure pursuit (kappa_c = 0) puts the drivers between the evaders and splits the herd, a common kappa_c turns both drivers the same way. The evaders merge on the way (1.0 apart, a bounce at about 0.06 against the 1/r^3 short-range repulsion, then the flocking distance 0.1), which made IPOPT's first steps multiply the infeasibility by 1e4 and wander for hundreds of iterations into spurious optima (local gap 0.64 in an earlier run); gbr's guidance default theta_max_fact = 1 and the objective scaling of running-cost problems (x 100) make it converge in a few dozen iterations with both transcriptions, to the same J. The two evaders end 0.1 apart, so the miss cannot go below about 0.04 (reached at the 0.05 tolerance).",
-    "fig10b": "Pictures only in the paper. Warm start and solver defaults as for fig10a. Both transcriptions reach J = 0.97960 at t_f = 8.173 (the price of time, delta_2 = 0.1, is large next to the terminal miss: the optimum stops the herd short, miss 0.106, reached = false at the 0.05 tolerance). An earlier run from pure pursuit with IPOPT's defaults had found a lower J = 0.7953 (t_f 5.61) after 2056 iterations; we did not find it again from the mirrored warm start, so this J is a local optimum, not the best known.",
+    "fig10b": "Pictures only in the paper. Warm start and solver defaults as for fig10a. gbr reproduce solves it from every default start and the mirrored one (the local optima table above): J = {fig10b.cost.total:.5g} at t_f = {fig10b.final_time:.4g} (the price of time, delta_2 = 0.1, is large next to the terminal miss: the optimum stops the herd short, miss {fig10b.miss:.3g}, reached = {fig10b.reached}). An earlier run from pure pursuit with IPOPT's default theta_max_fact = 1e4 had found J = 0.7953 (t_f 5.61) after 2056 iterations, with an older gbr; the same start today (a side run on 2026-12-16, not stored: it takes the whole 900-s wall limit) stops after 2001 iterations at J 1.162, unconverged, and with gbr's theta_max_fact = 1 it converges to the same 0.9796 in 89 iterations. So 0.7953 is not reproduced, and 0.9796 is the best optimum gbr knows; the issue's target (J <= 0.80) is not met.",
     "fig11": "The paper's \"final position error\" is read as (1/N) sum_i |u_ei(t_f) - u_f|^2 (our `final_error`, the terminal term of OCP0) and its running cost as (1/M) sum int kappa_c^2, the cost being the integral one of Section 4.2 (velocities in the delta_3 terms). With one driver nothing else can differ, and our optimum (second-order Radau, K = 200, 72 iterations in about 2 s) is close to the paper's solution: final error 0.1267 against 0.12362 (+2.5 %), running cost 226.5 against 229.0 (-1.1 %); read as a distance the final error would be 0.356, 2.9 times the paper's. Seven different warm starts (constant kappa_c = 0, +-0.5, 1, feedback with gains 1 and 3) all end at the same J = 17.218; at K = 400 the pair is 0.1267, 227.3.",
-    "fig12": "Read as for fig11. Ours is far cheaper than the paper's on both reported terms (running 64.8 against 187.7, final error 2e-14 against 0.0134): the two drivers settle symmetrically on either side of the target and pin the evader there with kappa_c = 0 (no rodeo). That balance is unstable: a CVODES re-simulation of the controls from x0 drifts away from it after t = 35 (re-simulation gap 0.22 at t_f), while each interval simulated from the solution's own state agrees with it to 3.3e-4 (the local gap). The paper's rotating drivers are a different, costlier local solution; the summed driver terms (as fig13-sum) pin the evader too (running 56.2, J 16.987, from constant kappa_c = 0, 1, 2, +-3 and feedback warm starts with gains 1 and 3 alike).",
+    "fig12": "Read as for fig11. The transcription's solution is far cheaper than the paper's (running {fig12.running_unweighted:.4g} against 187.7, final error {fig12.final_error:.1g} against 0.0134): the two drivers settle symmetrically on either side of the target and pin the evader there with kappa_c = 0 (no rodeo). That balance is unstable, and no open-loop plan holds it: a CVODES re-simulation of the controls from x0 drifts {fig12.verification.max_position_error:.2g} away (local gap {fig12.verification.max_interval_error:.2g}), and fig12-fine, whose local gap is {fig12-fine.verification.max_interval_error:.1g}, drifts {fig12-fine.verification.max_position_error:.2g}: the drift does not shrink with the transcription's error, so it is the instability amplifying any error, the integrator's own included. gbr's answer for fig12 is therefore the re-simulated one, unverified: final error {fig12.verification.resimulated.final_error:.3g} and J {fig12.verification.resimulated.cost.total:.5g} (fig12-fine: {fig12-fine.verification.resimulated.final_error:.3g}, {fig12-fine.verification.resimulated.cost.total:.5g}); the closed loop (`gbr mpc`, fig12-mpc) holds the evader at the target.",
+    "fig12-fine": "fig12 by multiple shooting with 16 RK4 substeps per interval (see fig12).",
     "fig13": "Read as for fig11, with the cost as the paper prints it (driver sums divided by M). Our optimum (20 iterations, under 3 s) has J = 23.288 with final error 8.0e-5 (paper 0.001306) and running cost 28.59 (paper 13.94): a 16 times smaller final error for twice the running cost. Six of seven warm starts (constant kappa_c = 0, +-0.5, alternating +-1, feedback with gains 1 and 3) end at this same J; the seventh (kappa_c = 1) at a worse 27.59. The paper's pair is the optimum of the cost with the driver sums not divided by M (fig13-sum: 0.001310 and 13.99); that solution costs J = 24.85 under the printed cost (evaders 18.19, state 5.26, running 1.40, integrated from its dense trajectory), 6.7 % more than ours, so on the printed cost ours is no worse than the paper's.",
     "fig13-sum": "fig13 with the driver sums of the cost not divided by M (driver_terms = \"sum\": delta_1 sum_j int kappa_c_j^2 and delta_3 sum_j int |u_dj - u_f|^2 + |u_dj'|^2), K = 200. This reproduces the paper's pair: final error 0.001310 against 0.001306 (+0.3 %), running cost 13.99 against 13.94 (+0.3 %), reached from constant kappa_c = 0, +-0.5 and 1 alike; the pair moves with the grid by more than that gap (K = 100: 0.001253, 14.24; K = 400: 0.001283, 14.11). So the paper's optimiser most likely summed the drivers' terms, while the running cost it reports is their mean, (1/M) sum_j int kappa_c_j^2 (the sum would be 56); fig13 keeps the printed cost.",
-    "fig14": "Pictures only in the paper. Warm start: the 4 x 1 problem with the herd replaced by its barycenter (solved in about a second), its controls simulated with the whole herd; the seeded herd has two evaders 0.006 apart, so the first interval is graded (8 halvings) to follow their initial repulsion. The drivers surround the herd at about 0.53 from its barycenter, as in the paper's picture; the miss (largest evader distance to the target, 0.14) is the herd's own spread.",
-    "fig15": "Pictures only in the paper. As fig14 without flocking: the herd does not hold together as tightly (miss 0.39) and costs more (J 24.88 against 23.35).",
-    "fig16a": "The law as printed (feedback1, gain 3) gives a closest approach at t = 7.25 with int kappa_c^2 = 14.35, not the paper's 7.582 / 6.0734; we report what the law gives and did not tune it.",
+    "fig14": "Pictures only in the paper. The herd is the seeded uniform draw in [-0.2, 0.2]^2 with evaders at least 0.04 apart (`min_separation`; the plain draw of seed 0 put two evaders 0.006 apart, and their repulsion threw one out at once). Warm start: the 4 x 1 problem with the herd replaced by its barycenter, its controls simulated with the whole herd. J = {fig14.cost.total:.5g}; the miss (largest evader distance to the target, {fig14.miss:.3g}) is the herd's own spread.",
+    "fig15": "Pictures only in the paper. As fig14 without flocking: J = {fig15.cost.total:.5g} (fig14: {fig14.cost.total:.5g}), miss {fig15.miss:.3g}.",
+    "fig16a": "The law as printed (feedback1, gain 3) first passes within the tolerance at t = {fig16a.closest_approach.time:.4g} with int kappa_c^2 = {fig16a.closest_approach.running_unweighted:.4g}, not the paper's 7.582 / 6.0734; the run ends there (its control time). Every other reading we tried (int |kappa_c|, up to the paper's 7.582, other gains, the first entry into the tolerance) is in fig16a/readings.md: none matches both numbers.",
+    "fig4": "The paper's method, and gbr's primary result: the off-bang-off chain (kappa_p = 1, kappa_c = +-1 on a fitted window of each leg), through all six waypoints with misses at most {fig4.waypoints.off-bang-off.max_miss:.1g} at t_f = {fig4.waypoints.off-bang-off.final_time:.4g} (running cost {fig4.waypoints.off-bang-off.running_unweighted:.4g}). The multi-phase OCP it warm-starts prices time and running cost (fig4-multiphase): t_f {fig4-multiphase.waypoints.multiphase.final_time:.4g}, running {fig4-multiphase.waypoints.multiphase.running_unweighted:.4g}, largest miss {fig4-multiphase.waypoints.multiphase.max_miss:.2g}. The paper gives no initial data; gbr uses simus1's.",
+    "fig4-multiphase": "The multi-phase optimum through fig4's waypoints (see fig4).",
     "fig1a": "The paper gives no initial data; gbr puts the driver at (-3, 0) and five evaders on a pentagon of radius 0.1.",
-    "fig17": "The paper gives no initial data for the driver; gbr puts it at (-1, -1). The herd is the seeded uniform draw in [-0.2, 0.2]^2.",
+    "fig17": "The paper gives no initial data for the driver; gbr puts it at (-1, -1). The herd is fig14's (uniform in [-0.2, 0.2]^2, seed 0, at least 0.04 apart). The run ends when the barycenter first passes within the tolerance of (4, 4), or at t = 25.",
 }
+
+
+_PLACEHOLDER = re.compile(r"\{([\w\-]+)\.([\w.\-]+)(?::([^}]+))?\}")
+
+
+def _note(alias: str, summaries: dict) -> str:
+    """NOTES[alias] with every ``{experiment.key.path:format}`` read from that experiment's summary.json."""
+
+    def value(match):
+        source, path, fmt = match.group(1), match.group(2), match.group(3) or ""
+        v = summaries.get(source)
+        for key in path.split("."):
+            v = v.get(key) if isinstance(v, dict) else None
+        if v is None:
+            return f"(not in this run: {source}.{path})"
+        return format(v, fmt)
+
+    return _PLACEHOLDER.sub(value, NOTES[alias])
 
 
 def _ours(summary: dict, key: str):
@@ -68,6 +99,8 @@ def _resimulated(summary: dict, key: str):
 def _run_one(alias: str, out: Path, args) -> dict:
     """One experiment into ``out/alias``, replaced whole when it has finished (:mod:`problems.app.staging`)."""
     spec = catalog.get(alias)
+    if spec.kind == "guidance":
+        spec = _multi_started(spec)
     with staged(out / alias) as stage:
         summary, _ = run_solve(spec, args, stage)
         if alias == "fig16a":  # every reading of the paper's feedback cost that was tried, beside the run
@@ -75,6 +108,38 @@ def _run_one(alias: str, out: Path, args) -> dict:
 
             write_readings(stage, fig16a_readings(spec))
     return summary
+
+
+def _multi_started(spec):
+    """A guidance experiment solved from gbr's default starts and its own warm start, keeping the best optimum
+    (:class:`ocp.multistart.MultiStartWarmStart`): `gbr solve` keeps the single catalogue start, fast; here the best counts."""
+    d = spec.to_dict()
+    own = d.get("warm_start")
+    d["warm_start"] = {"kind": "multi-start", "starts": [own] if own else []}
+    return from_dict(d)
+
+
+def _optima(summaries: dict) -> list[str]:
+    """The spread of local optima of each multi-started experiment: what every start reached."""
+    lines = []
+    for alias in [a for a in catalog.aliases() if a in summaries]:
+        w = summaries[alias].get("warm_start") or {}
+        if w.get("kind") != "multi-start" or "starts" not in w:
+            continue
+        runs = w["starts"]
+        found = sorted({float(f"{r['J']:.6g}") for r in runs if r.get("success") and r.get("J") is not None})
+        chosen = w.get("chosen")
+        kind = (runs[chosen].get("start") or {}).get("kind", "?") if chosen is not None else "–"
+        failed = sum(1 for r in runs if not r.get("success"))
+        lines.append(f"| {alias} | {len(runs)} | {failed} | {', '.join(f'{j:g}' for j in found) or '–'} | "
+                     f"{_fmt(found[0]) if found else '–'} | {chosen if chosen is not None else '–'} ({kind}) |")
+    if not lines:
+        return []
+    return ["## Local optima: every guidance experiment from several starts", "",
+            "`gbr reproduce` solves each guidance experiment from gbr's default starts and its own warm start in turn",
+            "(`warm_start.kind = \"multi-start\"`, docs/outputs.md) and keeps the best; the optima the starts reached:", "",
+            "| experiment | starts | not converged | J of the optima reached | best | chosen start |", "|---|---|---|---|---|---|",
+            *lines, ""]
 
 
 def _kernels_figure(out: Path) -> None:
@@ -91,7 +156,7 @@ def reproduce(out: Path, only=None, args=None) -> int:
     """Run the experiments (all, or the aliases in ``only``); write results/README.md. Exit 0, or 3 if a solve failed."""
     aliases = catalog.aliases()
     if only:
-        unknown = [a for a in only if a not in aliases and a != "fig2"]
+        unknown = [a for a in only if a not in aliases and a != "fig2" and a not in CLOSED_LOOP]
         if unknown:
             raise BadInput(f"--only: unknown experiment(s) {', '.join(unknown)}; `gbr list` shows the aliases")
         aliases = [a for a in aliases if a in only]
@@ -115,10 +180,52 @@ def reproduce(out: Path, only=None, args=None) -> int:
             failed.append(alias)
         if not quiet:
             print(f"{summary.get('status')} in {time.perf_counter() - t0:.1f} s {items.finished()}", flush=True)
+    for name in [c for c in CLOSED_LOOP if not only or c in only]:
+        t0 = time.perf_counter()
+        if not quiet:
+            print(f"{name} ...", flush=True)
+        try:
+            _run_closed_loop(name, out, args)
+        except Exception as exc:  # noqa: BLE001 - as for the experiments: say so, go on
+            failed.append(name)
+            print(f"{name}: error: {exc}", flush=True)
+        if not quiet:
+            print(f"{name} in {time.perf_counter() - t0:.1f} s", flush=True)
     merged = previous | summaries
     write_json(out / "index.json", {a: _brief(s) for a, s in merged.items()})
-    atomic_write_text(out / "README.md", _readme(merged, PAPER_NUMBERS) + _studies(out))
+    atomic_write_text(out / "README.md", _readme(merged, PAPER_NUMBERS) + _studies(out) + _closed_loop(out))
     return 3 if failed else 0
+
+
+def _run_closed_loop(name: str, out: Path, args) -> None:
+    """A named closed-loop comparison (:mod:`problems.app.mpc`) into ``out/name``, replaced whole when it has finished."""
+    from .mpc import compare_closed_loop
+
+    with staged(out / name) as stage:
+        compare_closed_loop(name, args, stage)
+
+
+def _closed_loop(out: Path) -> str:
+    """The closed-loop section of results/README.md, from each comparison's comparison.json."""
+    lines = []
+    for name in CLOSED_LOOP:
+        path = out / name / "comparison.json"
+        if not path.is_file():
+            continue
+        data = json.loads(path.read_text())
+        if not lines:
+            lines += ["## Closed loop: open loop and feedback laws against MPC on a mismatched plant (`gbr compare NAME-mpc`)", "",
+                      "Every run acts on the same plant, whose evaders have 1 % more friction than the model the plans are made with.",
+                      "J is the problem's cost of the plant's trajectory (a feedback law's at its closest approach, as `gbr compare --feedback`",
+                      "judges it); time to target: the first time the evaders' barycenter is within the reach tolerance; herd radius: the",
+                      "largest max_i |u_ei − u_ec| of the run; step solve: the median and largest IPOPT time of one MPC step.", "",
+                      "| comparison | run | J | t_end | time to target | largest herd radius | final miss | failed steps | step solve median / max [s] |",
+                      "|---|---|---|---|---|---|---|---|---|"]
+        for r in data["variants"]:
+            steps = "–" if r.get("step_solve_median_s") is None else f"{r['step_solve_median_s']:.3f} / {r['step_solve_max_s']:.3f}"
+            lines.append(f"| {name} | {r['variant']} | {_fmt(r['J'])} | {_fmt(r['final_time'])} | {_fmt(r['time_to_target'])} | "
+                         f"{_fmt(r['max_herd_radius'])} | {_fmt(r['miss'])} | {_fmt(r.get('failed_steps'))} | {steps} |")
+    return "\n".join(lines + [""]) + "\n" if lines else ""
 
 
 def _previous_summaries(out: Path) -> dict:
@@ -169,18 +276,30 @@ def _studies(out: Path) -> str:
             lines.append(f"| {row['problem']} | {row['transcription']} | {row['total_s']:.2f} | {_fmt(row.get('target_s'))} | "
                          f"{'–' if row.get('target_s') is None else ('yes' if row.get('met') else 'no')} | {row['iterations']} | {row['peak_gb']:.2f} | {row['status']} | {row['runs']} |")
         lines.append("")
+        if data.get("mpc"):
+            lines += ["MPC (`gbr bench`'s `mpc` rows: the closed loop of `ocp.mpc`, no mismatch; one IPOPT solve per step):", "",
+                      "| problem | step [s] | intervals | steps | step solve median [s] | max [s] | target median [s] | met | failed steps |",
+                      "|---|---|---|---|---|---|---|---|---|"]
+            for row in data["mpc"]:
+                if "error" in row:
+                    lines.append(f"| {row['problem']} | error: {row['error']} | | | | | | | |")
+                    continue
+                lines.append(f"| {row['problem']} | {row['step']:g} | {_fmt(row.get('intervals'))} | {row['steps']} | {row['median_s']:.3f} | {row['max_s']:.3f} | "
+                             f"{row['target_s']:g} | {'yes' if row['met'] else 'no'} | {row['failed_steps']} |")
+            lines.append("")
     scaling = out / "scaling.json"
     if scaling.is_file():
         study = json.loads(scaling.read_text())
         lines += ["## Scale study (`gbr bench --scale`): Figure 14's set-up with N evaders", "",
                   "![scaling](scaling.png)", "",
-                  "| N | variables | status | iterations | total [s] | s / iteration | peak memory [GB] | J | miss | local gap | measured (UTC) |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "| method | N | variables | status | iterations | total [s] | s / iteration | peak memory [GB] | J | miss | local gap | measured (UTC) |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in study["rows"]:
+            method = r.get("transcription", "collocation")  # rows from before issue 18 are collocation's
             if "error" in r:
-                lines.append(f"| {r['N']} | | error: {r['error']} | | | | | | | | |")
+                lines.append(f"| {method} | {r['N']} | | error: {r['error']} | | | | | | | | |")
                 continue
-            lines.append(f"| {r['N']} | {r['n_variables']} | {r['status']} | {r['iterations']} | {r['total_s']:.1f} | "
+            lines.append(f"| {method} | {r['N']} | {r['n_variables']} | {r['status']} | {r['iterations']} | {r['total_s']:.1f} | "
                          f"{r['seconds_per_iteration']:.2f} | {r['peak_gb']:.2f} | {r['J']:.4f} | {r['miss']:.4f} | {r['max_interval_error']:.1e} | "
                          f"{r.get('measured', '–')}{_run_note(r)} |")
         exps = [f"{name} N^{study[key]:.2f}" for key, name in (("time_exponent", "total time"), ("iteration_time_exponent", "time per iteration"),
@@ -259,8 +378,8 @@ def _readme(summaries: dict, paper: dict) -> str:
     missing = [a for a in catalog.aliases() if a not in summaries]
     if missing:
         lines += ["", f"Not in this run (no results folder yet): {', '.join(missing)}."]
-    lines += ["", "## Where we differ from the paper, and why", ""]
+    lines += ["", *_optima(summaries), "## Where we differ from the paper, and why", ""]
     for alias in order:
         if alias in NOTES:
-            lines += [f"**{alias}.** {NOTES[alias]}", ""]
+            lines += [f"**{alias}.** {_note(alias, summaries)}", ""]
     return "\n".join(lines) + "\n"

@@ -91,7 +91,8 @@ def run_solve(spec, args, out: Path, progress=None) -> tuple[dict, object]:
     warm = spec.warm_start()
     solver = spec.solver(max_iter=getattr(args, "max_iter", None), verbose=getattr(args, "verbose", False),
                          memory_limit_gb=getattr(args, "memory_limit", None))
-    sol = solve(problem, method, warm, solver, progress=progress)
+    # A warm start that solves (multi-start) solves its starts as this solve is set up.
+    sol = solve(problem, method, warm.for_solve(method, solver, progress), solver, progress=progress)
     progress.start("writing")
     summary = write_solution(out, sol, spec.name, paper_numbers(spec))
     _plots(spec, sol.trajectory(), out, args, progress)

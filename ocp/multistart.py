@@ -1,0 +1,212 @@
+"""A warm start that solves from several starts in turn and keeps the best local optimum.
+
+The guidance problems of the paper have several local optima (fig10b: J = 0.9796 from the
+mirrored constant control, 0.7953 from pure pursuit); which one IPOPT finds depends on the
+warm start.  :class:`MultiStartWarmStart` runs the whole solve from each start of a list, keeps
+the best and hands its controls to the outer solve, which then starts at that optimum.  Like
+:mod:`ocp.barycenter` it sits above :mod:`ocp.engine`, since it runs solves of its own.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+import warnings
+from dataclasses import dataclass, field, replace
+from typing import Callable, Mapping
+
+from .engine import solve_problem
+from .methods import DirectCollocation
+from .options import SolverOptions, check_ipopt_options
+from .barycenter import BarycenterWarmStart
+from .tuning import problem_defaults
+from .warmstart import ConstantWarmStart, FeedbackWarmStart, OffBangOffWarmStart, SolutionWarmStart, WarmStart, WarmStartError
+
+__all__ = ["MultiStartWarmStart", "Start", "default_starts", "CHOICE_RULE"]
+
+# J's this close (relative) count as the same optimum: IPOPT's tolerance leaves differences of this order between two runs to one optimum.
+J_TIE = 1e-6
+CHOICE_RULE = ("the lowest J among the starts that converged and are verified; if none is verified, the lowest J among those that "
+               "converged; J's within 1e-6 (relative) of it are the same optimum, and the earliest such start is kept; "
+               "if none converged, the first start's own guess (a warning)")
+
+
+@dataclass(frozen=True)
+class Start:
+    """One start of a multi-start: a warm start and IPOPT options for its solve alone.
+
+    ``options`` override the outer solve's ``SolverOptions.options`` for this start's solve (e.g.
+    ``{"theta_max_fact": 1e4}``, IPOPT's own default, which lets the first steps go further).
+    """
+
+    warm_start: WarmStart
+    options: Mapping = field(default_factory=dict)
+
+    def describe(self) -> dict:
+        out = self.warm_start.describe()
+        if self.options:
+            out["options"] = dict(self.options)
+        return out
+
+
+def default_starts(problem) -> tuple[Start, ...]:
+    """The default starts for ``problem``'s kind.
+
+    Guidance: the constant-control fit with each sign pattern over the drivers (driver 1's sign
+    fixed at +1: a pattern and its negative fit the same controls), the off-bang-off fit with
+    kappa_c = +1 and -1 and 0, 1, 2 extra turns, the feedback law (gain 3) and pure pursuit
+    (kappa_c = 0, t_f mid-bounds when free).  Stabilisation: the constant kappa_c = 0 over the
+    horizon, the constant-control fit and, for a herd, the barycenter warm start.
+    """
+    M = problem.model.n_drivers
+    if problem.kind == "stabilization":
+        starts = [ConstantWarmStart(0.0, problem.final_time), ConstantWarmStart()]
+        if problem.model.n_evaders > 1:
+            starts.append(BarycenterWarmStart())
+        return tuple(Start(w) for w in starts)
+    if problem.kind != "guidance":
+        raise WarmStartError(f"multi-start warm start: no default starts for a {problem.kind} problem; give starts")
+    starts = [ConstantWarmStart(signs=None if all(s == 1 for s in signs) else signs)
+              for signs in ((1,) + rest for rest in itertools.product((1, -1), repeat=M - 1))]
+    starts += [OffBangOffWarmStart(kappa_c=kc, turns=n) for kc in (1.0, -1.0) for n in (0, 1, 2)]
+    lo, hi = problem.horizon.bounds
+    starts += [FeedbackWarmStart(), ConstantWarmStart(0.0, 0.5 * (lo + hi) if problem.horizon.free else problem.horizon.final_time)]
+    return tuple(Start(w) for w in starts)
+
+
+@dataclass(frozen=True)
+class MultiStartWarmStart(WarmStart):
+    """Solve from each start in turn; warm-start the outer solve from the best solution.
+
+    The best: the lowest J (the total cost) among the starts that converged and whose
+    re-simulation is verified; if none is verified, the lowest J among those that converged;
+    ties (J's within :data:`J_TIE`, relative) go to the earlier start.  If no start converged, the first start's own guess is
+    used, with a warning.  A start whose guess or solve fails (an error, or IPOPT not
+    converging) is recorded, not fatal.
+
+    Each start is solved by the outer solve's method and solver options (given here, or taken
+    by :meth:`for_solve`, which ``gbr solve`` calls) with the IPOPT defaults of the problem's
+    kind (:func:`ocp.tuning.problem_defaults`), as the outer solve is; without them,
+    ``DirectCollocation()`` and ``SolverOptions()``.  The outer solve then re-solves from the
+    best solution's controls (its states re-simulated from them), which lands at that start's optimum
+    up to the tolerance or, on a flat optimum (a running cost with t_f at its bound), slightly lower.
+
+    Parameters
+    ----------
+    starts : sequence of WarmStart or Start
+        User-given starts, solved after the default ones.
+    defaults : bool
+        Begin with :func:`default_starts` of the problem.
+    max_iter : int, optional
+        IPOPT's iteration limit for each start (default: the solver's ``max_iter``).
+    time_limit : float, optional
+        IPOPT's wall-clock limit in seconds for each start (``max_wall_time``; default: none).
+    method, solver, progress
+        The outer solve's transcription, :class:`SolverOptions` and progress callback
+        (``progress("phase", name="start i/n: ...")`` before each start's solve; its IPOPT
+        iterations are passed on).
+
+    ``describe()`` (summary.json's ``warm_start``) lists every start's description, J,
+    status, iterations, seconds and t_f under ``starts``, and the chosen one's index (0-based)
+    under ``chosen``.
+    """
+
+    starts: tuple = ()
+    defaults: bool = True
+    max_iter: int | None = None
+    time_limit: float | None = None
+    method: object = field(default=None, compare=False)
+    solver: SolverOptions | None = field(default=None, compare=False)
+    progress: Callable | None = field(default=None, compare=False, repr=False)
+    # What the last initial() found: the records of the starts and the chosen index.
+    _record: dict = field(default_factory=dict, compare=False, repr=False)
+    kind = "multi-start"
+
+    def __post_init__(self):
+        starts = tuple(s if isinstance(s, Start) else Start(s) for s in self.starts)
+        for s in starts:
+            if not isinstance(s.warm_start, WarmStart) or isinstance(s.warm_start, MultiStartWarmStart):
+                raise WarmStartError(f"multi-start warm start: a start must be a warm start other than multi-start, not {s.warm_start!r}")
+        object.__setattr__(self, "starts", starts)
+        if not starts and not self.defaults:
+            raise WarmStartError("multi-start warm start: no starts (defaults = false and starts empty); give starts or set defaults = true")
+        if self.max_iter is not None and (isinstance(self.max_iter, bool) or int(self.max_iter) != self.max_iter or self.max_iter < 0):
+            raise WarmStartError(f"multi-start warm start: max_iter = {self.max_iter!r} must be an integer >= 0")
+        if self.time_limit is not None and not float(self.time_limit) > 0:
+            raise WarmStartError(f"multi-start warm start: time_limit = {self.time_limit!r} must be > 0 seconds")
+        for s in starts:
+            check_ipopt_options(dict(s.options))  # a bad option fails now, not after the first starts' solves
+
+    def for_solve(self, method, solver, progress=None):
+        """A copy that solves its starts with the outer solve's ``method``, ``solver`` and ``progress`` (those given here win)."""
+        return replace(self, method=self.method or method, solver=self.solver or solver, progress=self.progress or progress, _record={})
+
+    def all_starts(self, problem) -> tuple[Start, ...]:
+        """The starts in the order they are solved: the defaults (when on), then the given ones."""
+        return (default_starts(problem) if self.defaults else ()) + self.starts
+
+    def _options(self, start: Start) -> SolverOptions:
+        """The outer solve's options with this run's per-start limits and the start's own IPOPT options."""
+        solver = self.solver or SolverOptions()
+        options = {**solver.options, **start.options}
+        if self.time_limit is not None:
+            options["max_wall_time"] = float(self.time_limit)
+        return replace(solver, max_iter=solver.max_iter if self.max_iter is None else int(self.max_iter), options=options, verbose=False)
+
+    def initial(self, problem):
+        if problem.kind == "waypoints":
+            raise WarmStartError("multi-start warm start: not for waypoints problems (they are warm-started by the off-bang-off chain)")
+        report = self.progress or (lambda event, **info: None)
+        method = self.method or DirectCollocation()
+        starts = self.all_starts(problem)
+        # Only the IPOPT iterations of each start's solve go on: its own phases (build, solve, ...) would hide which start it is.
+        iterations = (lambda event, **info: report(event, **info) if event == "iteration" else None) if self.progress else None
+        records, solutions = [], []
+        for i, start in enumerate(starts):
+            report("phase", name=f"start {i + 1}/{len(starts)}: {start.warm_start.kind}")
+            t0 = time.perf_counter()
+            entry = {"start": start.describe()}
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)  # a start's warnings are its record's, not the outer solve's
+                    sol = solve_problem(problem, method, start.warm_start, self._options(start), problem_defaults(problem), progress=iterations)
+            except (WarmStartError, ValueError, ArithmeticError, RuntimeError) as exc:
+                # A start that cannot be built or simulated is one fewer candidate, not the end of the run.
+                entry |= {"J": None, "status": f"error: {' '.join(str(exc).split())}", "iterations": 0, "final_time": None, "success": False, "verified": False}
+                sol = None
+            else:
+                entry |= {"J": float(sol.cost["total"]), "status": sol.status, "iterations": int(sol.iterations), "final_time": float(sol.final_time),
+                          "success": bool(sol.success), "verified": bool(sol.verified)}
+            entry["seconds"] = time.perf_counter() - t0
+            records.append(entry)
+            solutions.append(sol)
+        chosen = _choose(records)
+        self._record.clear()
+        self._record.update(starts=records, chosen=chosen)
+        report("phase", name="warm start")
+        if chosen is None:
+            warnings.warn("multi-start warm start: no start converged; the outer solve starts from the first start's own guess", RuntimeWarning, stacklevel=2)
+            return starts[0].warm_start.initial(problem)
+        return SolutionWarmStart(solutions[chosen]).initial(problem)
+
+    def describe(self) -> dict:
+        out = {"kind": self.kind, "defaults": bool(self.defaults), "max_iter": self.max_iter, "time_limit": self.time_limit, "rule": CHOICE_RULE}
+        if self._record:
+            out["starts"] = list(self._record["starts"])
+            out["chosen"] = self._record["chosen"]
+        else:  # not run yet: the given starts only (the defaults depend on the problem)
+            out["starts"] = [{"start": s.describe()} for s in self.starts]
+        return out
+
+
+def _choose(records: list[dict]) -> int | None:
+    """Index of the best record by :data:`CHOICE_RULE`, or None when none converged.
+
+    J's within :data:`J_TIE` (relative) of the lowest are one optimum reached from two starts
+    (they differ in rounding only): the earlier start is kept, so the choice does not hang on the last digit.
+    """
+    for pool in ([i for i, r in enumerate(records) if r["success"] and r["verified"]], [i for i, r in enumerate(records) if r["success"]]):
+        if pool:
+            low = min(records[i]["J"] for i in pool)
+            return min(i for i in pool if records[i]["J"] <= low + J_TIE * abs(low))
+    return None
