@@ -184,7 +184,7 @@ def _fig4_multiphase():
 def _fixed_time(factory, alias, final_time, intervals=None, suffix="-fixed-time"):
     """A guidance experiment with t_f fixed at the paper's value: like for like with its printed running cost."""
     d = factory()
-    if intervals is not None:  # a driver passes an evader faster than K = 100 resolves (fig8b-tf-k100's local error 0.16)
+    if intervals is not None:  # a finer grid than the base experiment's (fig8b-tf: K = 300, checked by fig8b-tf-k100)
         d["method"] = {"intervals": intervals}
     base = d["figure"]
     d["name"], d["figure"] = d["name"] + suffix, alias
@@ -309,6 +309,9 @@ def _fig12_fine():
 
 
 FOUR_DRIVERS = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]
+# The herds are solved in the reduced space: at 4 x 16 it reaches collocation's optimum (J within 1e-6)
+# in less than half the time (docs/large-herds.md); K = 100 with 4 RK4 substeps.
+HERD_METHOD = {"transcription": "single-shooting", "intervals": 100, "substeps": 4}
 
 
 def _fig13():
@@ -335,13 +338,13 @@ def _fig14():
     d = _doc("stabilize-herd", "fig14",
              "simus9: stabilisation at (1, 1), 4x16, drivers as simus8, 16 evaders uniform in [-0.2, 0.2]^2 (seed 0), "
              "friction 10, delta_1 = delta_3 = 0.1, t_f = 40; warm start: the barycenter's 4x1 solution; pictures only", FOUR_DRIVERS, HERD16, friction=10.0)
-    return d | _stabilization([1.0, 1.0], 0.1, 40.0, herd=True)
+    return d | _stabilization([1.0, 1.0], 0.1, 40.0, herd=True) | {"method": HERD_METHOD}
 
 
 def _fig15():
     d = _doc("stabilize-herd-no-flocking", "fig15",
              "simus10: as simus9 (fig14) without flocking (psi_e = 0); pictures only", FOUR_DRIVERS, HERD16, friction=10.0, flocking=False)
-    return d | _stabilization([1.0, 1.0], 0.1, 40.0, herd=True)
+    return d | _stabilization([1.0, 1.0], 0.1, 40.0, herd=True) | {"method": HERD_METHOD}
 
 
 def _fig16(variant):
@@ -415,7 +418,7 @@ _ENTRIES = [
     _Entry("fig8b", "simus5-time", "minimum time, two drivers", lambda: _two_drivers("b")),
     _Entry("fig8b-tf", "simus5-time-fixed", "as fig8b, t_f fixed at the paper's 6.9578 (K = 300)",
            lambda: _fixed_time(lambda: _two_drivers("b"), "fig8b-tf", 6.9578, intervals=300)),
-    _Entry("fig8b-tf-k100", "simus5-time-fixed-k100", "as fig8b-tf on K = 100: not verified (evidence)",
+    _Entry("fig8b-tf-k100", "simus5-time-fixed-k100", "as fig8b-tf on K = 100 (the grid check)",
            lambda: _fixed_time(lambda: _two_drivers("b"), "fig8b-tf-k100", 6.9578, suffix="-fixed-time-k100")),
     _Entry("fig9a", "simus6-running", "minimum running cost, two drivers from opposite sides", lambda: _opposite_drivers("a")),
     _Entry("fig9b", "simus6-time", "minimum time, two drivers from opposite sides", lambda: _opposite_drivers("b")),

@@ -184,5 +184,9 @@ def test_bench_default_leaves_out_the_herds(tmp_path, monkeypatch, capsys):
     assert {r["problem"] for r in quick["guidance"]} == set(bench.GUIDANCE_TARGETS)
     ran = capsys.readouterr().out.split("bench.json")[1]  # the second run's lines
     assert "fig13 " in ran and not any(f"{h} " in ran for h in bench.HERDS)
+    # one transcription per problem, but fig7 by both (rockit's comparison needs them)
+    assert "fig8a   collocation" in ran and "fig8a   multiple-shooting" not in ran
+    assert "fig7    collocation" in ran and "fig7    multiple-shooting" in ran
+    assert len([r for r in quick["guidance"] if r["transcription"] == "multiple-shooting"]) == len(bench.GUIDANCE_TARGETS)  # kept from --all
     # the herds' rows of the --all run are kept beside the new ones
     assert sorted(r["problem"] for r in quick["stabilization"]) == sorted(bench.STABILIZATION_TARGETS)

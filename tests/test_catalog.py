@@ -57,7 +57,10 @@ def test_named_problem_round_trips_and_builds(alias, tmp_path):
     model = spec.model()
     x0 = spec.initial_state()
     assert x0.shape == (model.n_states,) and np.all(x0[2::4] == 0) and np.all(x0[3::4] == 0)  # zero initial velocities
-    assert isinstance(spec.method(), (DirectCollocation, MultipleShooting))
+    from ocp.reduced import SingleShooting
+
+    # the herds are solved in the reduced space (docs/large-herds.md), the others by a transcription
+    assert isinstance(spec.method(), SingleShooting if alias in ("fig14", "fig15") else (DirectCollocation, MultipleShooting))
     spec.solver()
     objective = spec["objective"]
     if objective is not None and objective["kind"] != "waypoints":

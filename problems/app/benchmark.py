@@ -53,7 +53,8 @@ __all__ = ["main", "bench_guidance", "bench_stabilization", "bench_peer", "run_s
 
 GUIDANCE_TARGETS = {"fig7": 1.0, "fig8a": 2.0, "fig8b": 2.0, "fig9a": 2.0, "fig9b": 2.0, "fig10a": 5.0, "fig10b": 5.0}
 STABILIZATION_TARGETS = {"fig11": None, "fig12": None, "fig13": 5.0, "fig14": 60.0, "fig15": 60.0}
-# The herds take a minute or more each: `gbr bench` leaves them out (a quick look in about two minutes), --all runs them.
+# The herds take a minute each: `gbr bench` leaves them out, and runs the other problems with one transcription
+# (collocation; fig7 with both, for the peer), a quick look in about two minutes; --all runs everything.
 HERDS = ("fig14", "fig15")
 TRANSCRIPTIONS = ("collocation", "multiple-shooting")
 SCALE_SIZES = (4, 8, 16, 32, 64, 128)
@@ -216,10 +217,13 @@ def _line(row: dict) -> str:
 # --------------------------------------------------------------------------- the named problems
 
 
-def bench_guidance(aliases, repeats: int = 5, quiet: bool = False, wall_limit: float = WALL_LIMIT, blas: str = "numpy") -> list[dict]:
-    rows, items = [], Items(len(aliases) * len(TRANSCRIPTIONS))
+def bench_guidance(aliases, repeats: int = 5, quiet: bool = False, wall_limit: float = WALL_LIMIT, blas: str = "numpy",
+                   both: bool = True) -> list[dict]:
+    """Each guidance problem with both transcriptions, or (``both`` false) with collocation only, fig7 always with both (the peer's)."""
+    pairs = [(a, t) for a in aliases for t in TRANSCRIPTIONS if both or a == PEER_PROBLEM or t == TRANSCRIPTIONS[0]]
+    rows, items = [], Items(len(pairs))
     for alias in aliases:
-        for transcription in TRANSCRIPTIONS:
+        for transcription in [t for a, t in pairs if a == alias]:
             spec = catalog.get(alias, {"transcription": transcription})
             row = {"problem": alias, "transcription": transcription, **_timed(spec.to_dict(), repeats, wall_limit, blas=blas)}
             target = GUIDANCE_TARGETS.get(alias)
@@ -499,7 +503,9 @@ def main(args) -> int:
     t0 = time.perf_counter()
     result = {"repeats": repeats, "slow_seconds": SLOW_SECONDS, "wall_limit_s": WALL_LIMIT}
     result["wall_limit_s"] = wall
-    result["guidance"] = bench_guidance([a for a in only if a in GUIDANCE_TARGETS], repeats, wall_limit=wall, blas=blas)
+    # The quick look runs each problem once (collocation); --all and --only run both transcriptions.
+    both = bool(getattr(args, "all", False) or getattr(args, "only", None))
+    result["guidance"] = bench_guidance([a for a in only if a in GUIDANCE_TARGETS], repeats, wall_limit=wall, blas=blas, both=both)
     result["stabilization"] = bench_stabilization([a for a in only if a in STABILIZATION_TARGETS], repeats, wall_limit=wall, blas=blas)
     if PEER_PROBLEM in only:
         result["peer"] = bench_peer(result["guidance"], repeats, wall_limit=wall, blas=peer_blas)
