@@ -515,8 +515,10 @@ def main(args) -> int:
     if path.exists() and set(only) != set(everything):  # a partial run updates the rows it ran
         old = json.loads(path.read_text())
         for key in ("guidance", "stabilization", "mpc"):
-            ran = {(r["problem"], r.get("transcription")) for r in result[key]}
-            result[key] = [r for r in old.get(key, []) if (r["problem"], r.get("transcription")) not in ran] + result[key]
+            # a guidance row per transcription; a stabilisation (or MPC) problem has one row, with its own method
+            row_key = (lambda r: (r["problem"], r.get("transcription"))) if key == "guidance" else (lambda r: r["problem"])
+            ran = {row_key(r) for r in result[key]}
+            result[key] = [r for r in old.get(key, []) if row_key(r) not in ran] + result[key]
         # fig7 not run this time, or rockit not installed now: an earlier measured comparison stands.
         if "peer" in old and "rows" in old["peer"] and "rows" not in result.get("peer", {}):
             result["peer"] = old["peer"]
