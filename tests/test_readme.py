@@ -96,3 +96,15 @@ def test_results_readme_lists_each_experiments_local_optima():
     rows = [line for line in lines if line.startswith("| fig")]
     assert rows == ["| fig10b | 4 | 1 | 0.9796, 1.0692 | 0.9796 | 0 (constant) |"]  # one optimum counted once; fig7 was not multi-started
     assert reproduce._optima({}) == []
+
+
+def test_results_readme_summarises_the_seed_studies(tmp_path):
+    from problems.app import reproduce
+
+    folder = tmp_path / "sweeps" / "fig18-seeds"
+    folder.mkdir(parents=True)
+    rows = ["agents.evaders.seed,status,t_radius_exceeds"] + [f"{k},done,{t}" for k, t in enumerate((4.0, 5.0, 6.0, 7.0, 8.0))] + ["5,done,", "6,failed,"]
+    (folder / "table.csv").write_text("\n".join(rows) + "\n")
+    text = reproduce._seed_studies(tmp_path)
+    assert "| fig18-seeds | 6 of 7 | first time the herd radius passes 0.3 | 5 | 6 [4.5, 7.5] | ≈ 5 |" in text
+    assert reproduce._seed_studies(tmp_path / "nothing") == ""

@@ -193,7 +193,7 @@ def reproduce(out: Path, only=None, args=None) -> int:
             print(f"{name} in {time.perf_counter() - t0:.1f} s", flush=True)
     merged = previous | summaries
     write_json(out / "index.json", {a: _brief(s) for a, s in merged.items()})
-    atomic_write_text(out / "README.md", _readme(merged, PAPER_NUMBERS) + _studies(out) + _closed_loop(out))
+    atomic_write_text(out / "README.md", _readme(merged, PAPER_NUMBERS) + _studies(out) + _seed_studies(out) + _closed_loop(out))
     return 3 if failed else 0
 
 
@@ -311,6 +311,42 @@ def _studies(out: Path) -> str:
             lines += ["", f"Target (N = {t['N']}: <= {t['seconds']:.0f} s and <= {t['peak_gb']:.0f} GB): {'met' if study['target_met'] else 'NOT met'}."]
         lines.append("")
     return "\n".join(lines) + ("\n" if lines else "")
+
+
+# The paper's reading of Figures 18 and 19: when the herd radius first passes 0.3 (Section 5).
+SEED_STUDY_PAPER = {"fig18-seeds": 5.0, "fig19-seeds": 12.0}
+
+
+def _quartiles(values) -> str:
+    import statistics
+
+    if len(values) < 4:
+        return ", ".join(f"{v:.4g}" for v in values) or "–"
+    q1, q2, q3 = statistics.quantiles(values, n=4)
+    return f"{q2:.4g} [{q1:.4g}, {q3:.4g}]"
+
+
+def _seed_studies(out: Path) -> str:
+    """The seed sweeps (`gbr sweep fig14-seeds`, `fig18-seeds`, `fig19-seeds`) from their table.csv: medians and quartiles."""
+    import csv
+
+    lines = []
+    for name, column, what in (("fig18-seeds", "t_radius_exceeds", "first time the herd radius passes 0.3"),
+                               ("fig19-seeds", "t_radius_exceeds", "first time the herd radius passes 0.3"),
+                               ("fig14-seeds", "J", "J")):
+        table = out / "sweeps" / name / "table.csv"
+        if not table.is_file():
+            continue
+        rows = list(csv.DictReader(table.open()))
+        done = [r for r in rows if r.get("status") == "done"]
+        values = [float(r[column]) for r in done if r.get(column) not in (None, "")]
+        paper = SEED_STUDY_PAPER.get(name)
+        lines.append(f"| {name} | {len(done)} of {len(rows)} | {what} | {len(values)} | {_quartiles(values)} | {'–' if paper is None else f'≈ {paper:g}'} |")
+    if not lines:
+        return ""
+    return "\n".join(["## Seed studies (`gbr sweep`; the herd uniform in [-0.2, 0.2]^2, at least 0.04 apart)", "",
+                      "| sweep | points done | quantity | points with a value | median [quartiles] | paper |", "|---|---|---|---|---|---|",
+                      *lines, "", "A point without a value: the radius never passed 0.3 before the run ended (its arrival or t = 25).", ""]) + "\n"
 
 
 def _run_note(row: dict) -> str:
