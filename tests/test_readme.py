@@ -28,7 +28,8 @@ def fragments() -> dict[str, str]:
     """What the README says, each built from the result it reports."""
     bench = _bench()
     fig14 = _row(bench["stabilization"], "fig14")
-    scale = {r["N"]: r for r in json.loads((RESULTS / "scaling.json").read_text())["rows"]}
+    # collocation's rows (rows from before the reduced space have no transcription: they are collocation's)
+    scale = {r["N"]: r for r in json.loads((RESULTS / "scaling.json").read_text())["rows"] if r.get("transcription", "collocation") == "collocation"}
     peer = {r["transcription"]: r for r in bench["peer"]["rows"]}
     fig5, fig11, fig13, fig13s = (_summary(a) for a in ("fig5", "fig11", "fig13", "fig13-sum"))
     c, m = peer["collocation"], peer["multiple-shooting"]
