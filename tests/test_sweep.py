@@ -255,7 +255,7 @@ def test_failing_points_are_recorded(cluster, tmp_path):
 
 
 def test_interrupt_then_resume_runs_only_the_missing_points(cluster, tmp_path, capsys):
-    out, values = tmp_path / "out", "schedule.kappa_c=0.6:1.0:0.1"  # 4 points
+    out, values = tmp_path / "out", "schedule.kappa_c=0.6:1.4:0.1"  # 8 points: on 2 workers some are left when Ctrl-C lands
 
     def ctrl_c_after_the_first_point():
         deadline = time.monotonic() + 60
@@ -270,7 +270,7 @@ def test_interrupt_then_resume_runs_only_the_missing_points(cluster, tmp_path, c
     watcher.join()
     assert status == 130 and "interrupted" in capsys.readouterr().err
     kept = sorted(p for p in (out / "points").iterdir() if not p.name.startswith("."))
-    assert 1 <= len(kept) < 4
+    assert 1 <= len(kept) < 8
     for p in kept:  # every folder that is there is whole
         assert json.loads((p / "point.json").read_text())["status"] == "done" and (p / "summary.json").is_file()
     assert json.loads((out / "sweep.json").read_text())["counts"]["done"] == len(kept)
@@ -282,11 +282,11 @@ def test_interrupt_then_resume_runs_only_the_missing_points(cluster, tmp_path, c
     log = tmp_path / "launches.log"
     sweep = sw.load_sweep("fig5", [values], overrides={"command": "simulate"})
     res = sw.run_sweep(sweep, out, scheduler=cluster.scheduler_address, quiet=True, plots=False, python=_launcher(tmp_path, log))
-    assert (res["exit"], res["skipped"], res["ran"], _launches(log)) == (0, len(kept), 4 - len(kept), 4 - len(kept))
+    assert (res["exit"], res["skipped"], res["ran"], _launches(log)) == (0, len(kept), 8 - len(kept), 8 - len(kept))
     assert all((out / "points" / k / "point.json").stat().st_mtime_ns == t for k, t in mtimes.items())  # not re-run
     rows = _table(out)
     assert sorted(p.name for p in (out / "points").iterdir()) == sorted(r["key"] for r in rows)  # no staging folder left
-    assert [r["status"] for r in rows] == ["done"] * 4
+    assert [r["status"] for r in rows] == ["done"] * 8
 
 
 def test_a_point_that_kills_its_worker(cluster, tmp_path):
