@@ -172,11 +172,16 @@ def _fig4():
     return d
 
 
+def _variant(base: dict, name: str, alias: str, description: str) -> dict:
+    """A variant of a catalogue document: its own name, alias and description (the caller changes the rest)."""
+    base["name"], base["figure"], base["description"] = name, alias, description
+    return base
+
+
 def _fig4_multiphase():
-    d = _fig4()
-    d["name"], d["figure"] = "multi-target-multiphase", "fig4-multiphase"
-    d["description"] = ("multi_target as fig4, reporting the multi-phase OCP through the 6 waypoints (time and running cost priced), "
-                        "warm-started from the paper's off-bang-off chain")
+    d = _variant(_fig4(), "multi-target-multiphase", "fig4-multiphase",
+                 "multi_target as fig4, reporting the multi-phase OCP through the 6 waypoints (time and running cost priced), "
+                 "warm-started from the paper's off-bang-off chain")
     d["objective"]["primary"] = "multiphase"
     return d
 
@@ -300,10 +305,9 @@ def _fig12():
 
 def _fig12_fine():
     # Evidence for fig12's note: a local error 2000 times smaller leaves the re-simulation drifting as far.
-    d = _fig12()
-    d["name"], d["figure"] = "stabilize-two-drivers-fine", "fig12-fine"
-    d["description"] = ("simus8-1 as fig12, by multiple shooting with 16 RK4 substeps per interval (K = 200): a transcription error "
-                        "near 1e-7, to show that the open-loop drift comes from the unstable balance, not the grid")
+    d = _variant(_fig12(), "stabilize-two-drivers-fine", "fig12-fine",
+                 "simus8-1 as fig12, by multiple shooting with 16 RK4 substeps per interval (K = 200): a transcription error "
+                 "near 1e-7, to show that the open-loop drift comes from the unstable balance, not the grid")
     d["method"] = {"transcription": "multiple-shooting", "intervals": 200, "substeps": 16}
     return d
 
@@ -325,10 +329,9 @@ def _fig13_sum():
     # The paper's Figure 13 pair (final error 0.001306, running 13.94) is the optimum of the cost
     # with the driver sums not divided by M (at K = 200: 0.001310, 13.99); the printed cost's
     # optimum (fig13) is 8.0e-5, 28.59.  K = 200 as fig11/fig12 (at K = 100: 0.001253, 14.24).
-    d = _fig13()
-    d["name"], d["figure"] = "stabilize-four-drivers-summed", "fig13-sum"
-    d["description"] = ("simus8 as fig13 with the driver sums of the cost not divided by M (driver_terms = \"sum\": delta_1 sum_j int kappa_c_j^2 "
-                        "and delta_3 sum_j int |u_dj - u_f|^2 + |u_dj'|^2), K = 200; paper: final error 0.001306, running 13.94")
+    d = _variant(_fig13(), "stabilize-four-drivers-summed", "fig13-sum",
+                 "simus8 as fig13 with the driver sums of the cost not divided by M (driver_terms = \"sum\": delta_1 sum_j int kappa_c_j^2 "
+                 "and delta_3 sum_j int |u_dj - u_f|^2 + |u_dj'|^2), K = 200; paper: final error 0.001306, running 13.94")
     d["objective"]["driver_terms"] = "sum"
     d["method"]["intervals"] = 200
     return d
