@@ -36,6 +36,7 @@ __all__ = [
     "circumvention_orbit",
     "pursuit_velocity",
     "analyze",
+    "QUANTITIES",
 ]
 
 # Where roots are looked for.  The kernels are singular at 0 and tend to constants
@@ -296,6 +297,26 @@ def pursuit_velocity(kernels: KernelSet, direction, nu: float, kappa_p: float = 
     r_p = pursuit_radius(kernels, kappa_p)
     u_star = r_p * d / norm
     return -float(kappa_p) * float(kernels.f_d(r_p)) * u_star / nu
+
+
+# What each entry of analyze() is, in a few words (``gbr analyze`` prints them beside the numbers).
+QUANTITIES = {
+    "kernels": "the kernel set",
+    "nu": "friction of both agents",
+    "kappa_p": "pursuit control (constant)",
+    "kappa_c": "circumvention control (constant)",
+    "r_p": "pursuit distance |u_d - u_e|: f(r_p) = 0",
+    "gamma_m": "the kernels' gamma_m = lim f_d (in the stability bound)",
+    "stability_bound": "nu sqrt(kappa_p gamma_m): circumvention settles on an orbit when |kappa_c| is below it",
+    "pursuit_speed": "speed of both agents in the pursuit mode",
+    "r_c": "circumvention distance: f(r_c) = (kappa_c / nu)^2",
+    "omega": "angular velocity of the orbit, kappa_c / nu [rad per time unit]",
+    "r_d": "radius of the driver's circle about the common centre",
+    "r_e": "radius of the evader's circle about the common centre",
+    "phase_e": "phase of the evader's position about the centre, relative to u = u_d - u_e [rad]",
+    "phase_d": "phase of the driver's position about the centre, relative to u [rad]",
+    "note": "why the orbit entries are empty",
+}
 
 
 def analyze(kernels: KernelSet, nu: float = 2.0, kappa_p: float = 1.0, kappa_c: float = 1.0) -> dict:

@@ -32,7 +32,8 @@ and IPOPT's BLAS calls land in this library:
 The cache is ``$XDG_CACHE_HOME/gbr`` (``~/.cache/gbr``), used only when it is
 this user's and not writable by others (else the library is built into a
 private temporary directory for the process); its key covers both BLAS files
-and this module, and a new build removes the stale ones.
+and this module, and a new build removes the stale ones of its own installation (another
+virtual environment's build stays).
 
 Nothing happens on import: the ``gbr`` command calls :func:`activate` before its
 first solve, a library user calls ``ocp.blas.activate()`` before creating any
@@ -213,6 +214,11 @@ def _cache_dir() -> str | None:
     return None
 
 
+def _install(real: str, fast: str) -> str:
+    """Which installation a build is for (the paths of both BLAS files): two virtual environments keep a build each."""
+    return hashlib.sha256(f"{real}\0{fast}".encode()).hexdigest()[:8]
+
+
 def _key(real: str, fast: str) -> str:
     """What the cached library depends on: both BLAS files and this module's own text."""
     parts = [real, str(os.stat(real).st_mtime_ns), fast, str(os.stat(fast).st_mtime_ns)]
@@ -225,7 +231,8 @@ def _build(real: str, fast: str, notify=None) -> str:
     cache = _cache_dir()
     # No private cache: build into this process's own temporary directory (never a shared, guessable path).
     directory = cache or tempfile.mkdtemp(prefix="gbr-blas-")
-    library = os.path.join(directory, f"blas-shim-{_key(real, fast)}.so")
+    install = _install(real, fast)
+    library = os.path.join(directory, f"blas-shim-{install}-{_key(real, fast)}.so")
     if os.path.exists(library):
         return library
     defined = _nm("--defined-only", real)
@@ -248,8 +255,8 @@ def _build(real: str, fast: str, notify=None) -> str:
             subprocess.run([compiler, "-O2", "-shared", "-fPIC", c_file, "-o", part, f"-Wl,-soname,{SONAME}", "-ldl"],
                            check=True, capture_output=True, timeout=300)
         os.replace(part, library)  # atomic: a concurrent build sees all of one library or none
-        for stale in glob.glob(os.path.join(directory, "blas-shim-*.so")):
-            if stale != library:  # built for another casadi, numpy or gbr (a process still using one keeps its mapping)
+        for stale in glob.glob(os.path.join(directory, f"blas-shim-{install}-*.so")):
+            if stale != library:  # this installation's build for an older casadi, numpy or gbr (a process using one keeps its mapping)
                 os.remove(stale)
     finally:
         if os.path.exists(part):

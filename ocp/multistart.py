@@ -56,13 +56,21 @@ def default_starts(problem) -> tuple[Start, ...]:
     fixed at +1: a pattern and its negative fit the same controls), the off-bang-off fit with
     kappa_c = +1 and -1 and 0, 1, 2 extra turns, the feedback law (gain 3) and pure pursuit
     (kappa_c = 0, t_f mid-bounds when free).  Stabilisation: the constant kappa_c = 0 over the
-    horizon, the constant-control fit and, for a herd, the barycenter warm start.
+    horizon, the constant-control fit and, for a herd, the barycenter warm start (each start of a
+    herd costs a full solve); with one evader also the constants kappa_c = +-0.5 and 1, the
+    alternating +-1 over the drivers (two or more) and the feedback law with gains 1 and 3.
     """
     M = problem.model.n_drivers
     if problem.kind == "stabilization":
-        starts = [ConstantWarmStart(0.0, problem.final_time), ConstantWarmStart()]
+        tf = problem.final_time
+        starts = [ConstantWarmStart(0.0, tf), ConstantWarmStart()]
         if problem.model.n_evaders > 1:
             starts.append(BarycenterWarmStart())
+        else:
+            starts += [ConstantWarmStart(kc, tf) for kc in (0.5, -0.5, 1.0)]
+            if M > 1:
+                starts.append(ConstantWarmStart(tuple(1.0 if j % 2 == 0 else -1.0 for j in range(M)), tf))
+            starts += [FeedbackWarmStart(gain) for gain in (1.0, 3.0)]
         return tuple(Start(w) for w in starts)
     if problem.kind != "guidance":
         raise WarmStartError(f"multi-start warm start: no default starts for a {problem.kind} problem; give starts")

@@ -11,8 +11,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["SolverOptions", "METIS_ABOVE", "MUMPS_DEFAULTS", "mumps_ordering", "nlpsol_options", "check_ipopt_options", "IpoptOptionError"]
+__all__ = ["SolverOptions", "VERIFY_TOLERANCE", "METIS_ABOVE", "MUMPS_DEFAULTS", "mumps_ordering", "nlpsol_options", "check_ipopt_options", "IpoptOptionError"]
 
+
+# A solve is verified when one re-simulation of its controls from x0 stays this close to it (ocp.evaluation).
+VERIFY_TOLERANCE = 1e-3
 
 @dataclass(frozen=True)
 class SolverOptions:
@@ -64,7 +67,7 @@ class SolverOptions:
     parallel: int = 1
     jit: bool = False
     memory_limit_gb: float | None = None
-    verify_tolerance: float = 1e-3
+    verify_tolerance: float = VERIFY_TOLERANCE
 
     def __post_init__(self):
         if int(self.max_iter) < 0:

@@ -433,4 +433,6 @@ def solve_single_shooting(problem, method: SingleShooting, warm_start, solver, s
              "optimality_error": error, "timing": {"evaluations": float(objective.evaluations), "seconds_per_evaluation": seconds["solve"] / max(1, objective.evaluations)},
              "solver": solver.describe() | {"hessian": "limited-memory", "limited_memory_max_history": int(method.memory)}},
     )
+    seconds["solve"] = time.perf_counter() - t_solve  # the rollout of the optimum included, as the phase display counts it
+    report("phase", name="verification")
     return finish(sol, solver, seconds)

@@ -9,6 +9,8 @@ import numpy as np
 from models import PiecewiseSchedule, Trajectory, advance, simulate
 from models import final_error as _final_error, miss as _miss
 
+from .options import VERIFY_TOLERANCE
+
 __all__ = ["Solution", "SUCCESS_STATUSES", "ACCEPTABLE_STATUS"]
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -68,11 +70,12 @@ class Solution:
         """The controls reproduce the states: a CVODES re-simulation from x0 stays within ``verification["tolerance"]``
         (``SolverOptions.verify_tolerance``) of them at every node."""
         gap = self.verification.get("max_position_error", float("inf"))
-        return bool(gap <= self.verification.get("tolerance", 1e-3))
+        return bool(gap <= self.verification.get("tolerance", VERIFY_TOLERANCE))
 
     def __repr__(self) -> str:
         M, N = self.model.n_drivers, self.model.n_evaders
-        return (f"<Solution {self.problem.name} {M}x{N} {self.problem.kind}: {self.status}, {self.iterations} iterations, "
+        name = "" if self.problem.name == self.problem.kind else f"{self.problem.name} "  # an unnamed problem is named by its kind
+        return (f"<Solution {name}{M}x{N} {self.problem.kind}: {self.status}, {self.iterations} iterations, "
                 f"J {self.cost.get('total', float('nan')):.6g}, t_f {self.final_time:.6g}, "
                 f"{'verified' if self.verified else 'not verified'}>")
 
@@ -206,6 +209,30 @@ class Solution:
             out[name] = {"lower": float(np.mean(values <= lo + tol)), "upper": float(np.mean(values >= hi - tol))}
         return out
 
+    def arcs(self) -> dict:
+        """The switching structure: per control and driver, the arcs ``[t_start, t_end, where]`` on which the control
+        sits at its ``"lower"`` or ``"upper"`` bound or ``"between"`` them (consecutive intervals merged; the
+        bounds' tolerance is :meth:`active_bounds`'s).  A fixed control has no arcs."""
+        out = {}
+        times = np.asarray(self.times, float)
+        for name, values, (lo, hi) in (("kappa_p", self.kappa_p[:-1], self.problem.controls.pursuit),
+                                       ("kappa_c", self.kappa_c[:-1], self.problem.controls.circumvention)):
+            if hi - lo <= 0:
+                continue
+            tol = _ACTIVE_TOL * max(1.0, hi - lo)
+            where = np.where(values <= lo + tol, "lower", np.where(values >= hi - tol, "upper", "between"))
+            drivers = []
+            for column in np.atleast_2d(where.T):
+                arcs = []
+                for i, label in enumerate(column):
+                    if arcs and arcs[-1][2] == label:
+                        arcs[-1][1] = float(times[i + 1])
+                    else:
+                        arcs.append([float(times[i]), float(times[i + 1]), str(label)])
+                drivers.append(arcs)
+            out[name] = drivers
+        return out
+
     def time_bound_notes(self) -> list:
         """Warnings for time variables at a bound: a free t_f, or waypoint phase durations."""
         bounds = self.active_bounds()
@@ -218,3 +245,9 @@ class Solution:
 
     def max_abs(self, name: str = "kappa_c") -> float:
         return float(np.max(np.abs(getattr(self, name)[:-1])))
+
+    def mean_control(self, name: str = "kappa_c") -> list[float]:
+        """Each driver's time average of a control over [0, t_f] (of kappa_c: its sign is the way the driver circles)."""
+        dt = np.diff(np.asarray(self.times, float))
+        values = np.atleast_2d(np.asarray(getattr(self, name), float)[:-1].T)
+        return [float(v @ dt / dt.sum()) for v in values]

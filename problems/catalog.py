@@ -73,12 +73,16 @@ PAPER_NUMBERS: dict[str, dict[str, float]] = {
     "fig12-fine": {"final_error": 0.01340, "running_unweighted": 187.7},
     "fig13": {"final_error": 0.001306, "running_unweighted": 13.94},
     "fig13-sum": {"final_error": 0.001306, "running_unweighted": 13.94},
+    "fig11-k400": {"final_error": 0.12362, "running_unweighted": 229.0},
+    "fig13-sum-k100": {"final_error": 0.001306, "running_unweighted": 13.94},
+    "fig13-sum-k400": {"final_error": 0.001306, "running_unweighted": 13.94},
     "fig16a": {"running_unweighted": 6.0734, "final_time": 7.582},
 }
 
 # Where the paper's captions cut the stabilisation figures' two plane panels ("over the
 # subintervals of time t in [0, 10] and [10, 60]", Figures 11-15).
-CAPTION_SPLITS = {"fig11": 10.0, "fig12": 25.0, "fig13": 15.0, "fig13-sum": 15.0, "fig14": 15.0, "fig15": 20.0}
+CAPTION_SPLITS = {"fig11": 10.0, "fig11-k400": 10.0, "fig12": 25.0, "fig12-fine": 25.0, "fig13": 15.0, "fig13-sum": 15.0, "fig13-sum-k100": 15.0,
+                  "fig13-sum-k400": 15.0, "fig14": 15.0, "fig15": 20.0}
 
 
 def caption_split(figure, final_time: float) -> float | None:
@@ -195,6 +199,15 @@ def _fixed_time(factory, alias, final_time, intervals=None, suffix="-fixed-time"
     d["name"], d["figure"] = d["name"] + suffix, alias
     d["description"] = f"{d['description'].split(';')[0]}; t_f fixed at the paper's {final_time} (a like-for-like variant of {base})"
     d["horizon"] = {"final_time": final_time}
+    return d
+
+
+def _grid(factory, alias, intervals):
+    """An experiment on another grid (K intervals): the grid checks its note cites."""
+    d = factory()
+    base = d["figure"]
+    d = _variant(d, f"{d['name']}-k{intervals}", alias, f"{d['description'].split(';')[0]}; on K = {intervals} (the grid check of {base})")
+    d["method"] = {**d.get("method", {}), "intervals": intervals}
     return d
 
 
@@ -326,9 +339,8 @@ def _fig13():
 
 
 def _fig13_sum():
-    # The paper's Figure 13 pair (final error 0.001306, running 13.94) is the optimum of the cost
-    # with the driver sums not divided by M (at K = 200: 0.001310, 13.99); the printed cost's
-    # optimum (fig13) is 8.0e-5, 28.59.  K = 200 as fig11/fig12 (at K = 100: 0.001253, 14.24).
+    # The paper's Figure 13 pair is the optimum of the cost with the driver sums not divided by M
+    # (results/README.md); K = 200 as fig11 and fig12 (fig13-sum-k100 and -k400 are its grid checks).
     d = _variant(_fig13(), "stabilize-four-drivers-summed", "fig13-sum",
                  "simus8 as fig13 with the driver sums of the cost not divided by M (driver_terms = \"sum\": delta_1 sum_j int kappa_c_j^2 "
                  "and delta_3 sum_j int |u_dj - u_f|^2 + |u_dj'|^2), K = 200; paper: final error 0.001306, running 13.94")
@@ -428,10 +440,13 @@ _ENTRIES = [
     _Entry("fig10a", "simus7-running", "minimum running cost, two drivers and two evaders", lambda: _two_by_two("a")),
     _Entry("fig10b", "simus7-time", "minimum time, two drivers and two evaders", lambda: _two_by_two("b")),
     _Entry("fig11", "simus8-0", "stabilisation at (1, 1), one driver", _fig11),
+    _Entry("fig11-k400", "simus8-0-k400", "as fig11 on K = 400 (the grid check)", lambda: _grid(_fig11, "fig11-k400", 400)),
     _Entry("fig12", "simus8-1", "stabilisation at (1, 1), two drivers", _fig12),
     _Entry("fig12-fine", "simus8-1-fine", "as fig12 on a 2000 times finer local error (evidence)", _fig12_fine),
     _Entry("fig13", "simus8", "stabilisation at (1, 1), four drivers", _fig13),
     _Entry("fig13-sum", "simus8-summed", "as fig13, the drivers' cost terms summed (the paper's numbers)", _fig13_sum),
+    _Entry("fig13-sum-k100", "simus8-summed-k100", "as fig13-sum on K = 100 (the grid check)", lambda: _grid(_fig13_sum, "fig13-sum-k100", 100)),
+    _Entry("fig13-sum-k400", "simus8-summed-k400", "as fig13-sum on K = 400 (the grid check)", lambda: _grid(_fig13_sum, "fig13-sum-k400", 400)),
     _Entry("fig14", "simus9", "stabilisation of a 16-evader herd by four drivers", _fig14),
     _Entry("fig15", "simus10", "as fig14 without flocking", _fig15),
     _Entry("fig16a", "feedback0-one", "the feedback law, one driver", lambda: _fig16("a")),

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ocp.mpc import DEFAULT_GUIDANCE_STEP as DEFAULT_MPC_STEP, HORIZONS as MPC_HORIZONS, RECEDING_WINDOW_FRACTION
+from ocp.options import VERIFY_TOLERANCE
 from ocp.problem import DRIVER_TERMS
 
 __all__ = ["ProblemFileError", "check_document", "KINDS", "MAX_EVADERS", "TABLES", "DRIVER_TERMS"]
@@ -35,7 +36,7 @@ DEFAULT_METHOD = {"transcription": "collocation", "intervals": 100, "degree": 3,
 # A waypoints problem (objective.kind = "waypoints", no [schedule]): method.intervals counts per waypoint (phase).
 WAYPOINTS_METHOD = {"transcription": "multiple-shooting", "intervals": 30}
 DEFAULT_SOLVER = {"max_iter": 3000, "tol": 1e-8, "hessian": "exact", "derivatives": "structured", "parallel": 1, "jit": False,
-                  "verify_tolerance": 1e-3}
+                  "verify_tolerance": VERIFY_TOLERANCE}
 MAX_INTERVALS = 100_000  # K per problem: beyond, the NLP outgrows any machine this runs on
 
 TABLES = ("model", "agents", "objective", "horizon", "controls", "warm_start", "method", "solver", "schedule", "plant", "mpc")

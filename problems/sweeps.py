@@ -10,6 +10,10 @@ dicts, so that a named sweep and a file are validated and run by the same code.
 * ``fig18-seeds``, ``fig19-seeds``: the feedback law with the release hysteresis (1 and 3 drivers,
   16 evaders), simulated for 30 seeds: when the herd's radius first passes 0.3 (the paper:
   near t = 5 for Figure 18, t = 12 for Figure 19), how large it gets, when the barycenter arrives.
+* ``fig10b-tf``: Figure 10b's minimum-time problem with t_f fixed on a grid 4.5 ... 10: the least J at each
+  t_f, which bounds where a better optimum than the free-time one could lie.
+* ``tf-bound``: the running-cost experiments with delta_2 = 0 (fig6, fig8a, fig9a, fig10a) for upper bounds
+  12 ... 24 of their free t_f: t_f ends at the bound, and the running cost falls as the bound grows.
 * ``reachable-set``: for the 1 x 1 set-up, (i) the evader's position at t = 13.0421 (Figure 3's
   final time) under off-bang-off controls (kappa_p = 1, kappa_c = 1 on [t_on, t_off]) over a grid
   of switching times, and (ii) Figure 7's minimum-time guidance problem (delta = (0.001, 0.01),
@@ -25,7 +29,7 @@ import difflib
 
 from .schema import ProblemFileError
 
-__all__ = ["get", "names", "entries", "has", "UnknownSweepError", "REPRODUCE"]
+__all__ = ["get", "names", "entries", "has", "UnknownSweepError", "REPRODUCE", "TF_BOUND_EXPERIMENTS"]
 
 
 class UnknownSweepError(ProblemFileError):
@@ -33,7 +37,7 @@ class UnknownSweepError(ProblemFileError):
 
 
 # The named sweeps `gbr reproduce` runs by default (fig14-seeds is long: ~15 min on 2 cores).
-REPRODUCE = ("fig18-seeds", "fig19-seeds", "reachable-set")
+REPRODUCE = ("fig18-seeds", "fig19-seeds", "reachable-set", "fig10b-tf", "tf-bound")
 
 _SEEDS = 30
 
@@ -89,7 +93,36 @@ def _reachable_set():
     }
 
 
+def _fig10b_tf():
+    # The lower envelope of fig10b's cost over fixed final times: where (and whether) an optimum below the free-time one could lie.
+    return {
+        "name": "fig10b-tf",
+        "description": "fig10b (2x2, minimum time) with t_f fixed at 4.5, 5.0, ..., 10.0: the least J gbr finds at each t_f",
+        "base": "fig10b",
+        "command": "solve",
+        "wall_limit": 600,
+        "axes": {"horizon.final_time": {"range": [4.5, 10.5, 0.5]}},
+    }
+
+
+# The running-cost experiments whose free t_f has no price (delta_2 = 0): t_f runs to its upper bound.
+TF_BOUND_EXPERIMENTS = ("fig6", "fig8a", "fig9a", "fig10a")
+
+
+def _tf_bound():
+    # How the free-time answers of the delta_2 = 0 experiments depend on the chosen upper bound of t_f.
+    return {
+        "name": "tf-bound",
+        "description": "fig6, fig8a, fig9a, fig10a (running cost, delta_2 = 0) with the upper bound of t_f at 12, 15, 18, 21, 24: "
+                       "where t_f ends and what the running cost is",
+        "parts": {alias: {"base": alias, "command": "solve", "wall_limit": 600, "axes": {"horizon.bounds.1": [12.0, 15.0, 18.0, 21.0, 24.0]}}
+                  for alias in TF_BOUND_EXPERIMENTS},
+    }
+
+
 _FACTORIES = {
+    "fig10b-tf": _fig10b_tf,
+    "tf-bound": _tf_bound,
     "fig14-seeds": _fig14_seeds,
     "fig18-seeds": lambda: _feedback_seeds("fig18", 1),
     "fig19-seeds": lambda: _feedback_seeds("fig19", 3),

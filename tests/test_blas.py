@@ -191,3 +191,21 @@ def test_importing_a_package_compiles_nothing_writes_nothing_and_keeps_the_envir
     assert float(took) <= 1.5
     assert (threads_kept, env_kept, shim_loaded, ipopt_blas_loaded) == ("True", "True", "False", "False")
     assert not cache.exists() and os.listdir(tmp_path) == []  # no cache, no file in the working directory
+
+
+@needs_shim
+def test_a_build_removes_its_own_installations_stale_builds_only(tmp_path, monkeypatch):
+    """Two virtual environments share ~/.cache/gbr: each keeps its build (they used to delete each other's)."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    real, fast = blas._paths()
+    cache = tmp_path / "gbr"
+    cache.mkdir(mode=0o700)
+    install = blas._install(real, fast)
+    older = cache / f"blas-shim-{install}-0000000000000000.so"  # this installation, an older casadi, numpy or gbr
+    other = cache / "blas-shim-ffffffff-1111111111111111.so"  # another virtual environment's
+    older.write_bytes(b"old")
+    other.write_bytes(b"other")
+    library = blas._build(real, fast)
+    assert os.path.basename(library) == f"blas-shim-{install}-{blas._key(real, fast)}.so" and os.path.getsize(library) > 1000
+    assert not older.exists() and other.read_bytes() == b"other"
+    assert blas._build(real, fast) == library  # built once

@@ -125,6 +125,10 @@ def test_analyze_prints_the_section_2_radii(capsys):
     assert main(["analyze", "--kappa-c", "1", "--nu", "2"]) == 0
     out = capsys.readouterr().out
     assert "1.1547" in out and "1.58424" in out and "0.840168" in out
+    from models.analysis import QUANTITIES
+
+    lines = out.splitlines()
+    assert len(lines) == 14 and all(QUANTITIES[line.split(":")[0].strip()] in line for line in lines)  # every number says what it is
     assert main(["analyze", "--kappa-c", "3", "--nu", "1"]) == 0
     assert "bound" in capsys.readouterr().out
 

@@ -81,6 +81,11 @@ def test_default_starts():
     assert pursuit.kappa_c == 0.0 and pursuit.final_time == pytest.approx(7.75)
     herd = default_starts(catalog.get("fig14").problem())
     assert [s.warm_start.kind for s in herd] == ["constant", "constant", "barycenter"]
+    # One evader, four drivers (fig13): the constants 0, fit, +-0.5, 1, the alternating pattern, the feedback law with gains 1 and 3.
+    four = default_starts(catalog.get("fig13").problem())
+    assert [s.warm_start.kappa_c for s in four if s.warm_start.kind == "constant"] == [0.0, None, 0.5, -0.5, 1.0, (1.0, -1.0, 1.0, -1.0)]
+    assert [s.warm_start.gain for s in four if s.warm_start.kind == "feedback"] == [1.0, 3.0]
+    assert all(s.warm_start.final_time == 40.0 for s in four if s.warm_start.kind == "constant" and s.warm_start.kappa_c is not None)
 
 
 def test_bad_starts_are_refused_at_construction():

@@ -50,6 +50,12 @@ def test_fig7_reaches_the_papers_local_solution(fig7_solutions, name):
     assert sol.verification["max_position_error"] < 1e-4
     # kappa_p stays at its upper bound, as the paper reports for the minimum-time strategy
     assert sol.active_bounds()["kappa_p"]["upper"] > 0.9
+    # The switching structure says where: full pursuit from t = 0, then (the last few tenths) a release before t_f
+    arcs = sol.arcs()
+    (first, *rest), = arcs["kappa_p"]
+    assert first[:1] == [0.0] and first[2] == "upper" and first[1] > 0.9 * sol.final_time
+    assert all(a[0] == b[1] for b, a in zip([first, *rest], rest)) and [first, *rest][-1][1] == pytest.approx(sol.final_time)
+    assert sum(a[1] - a[0] for a in [first, *rest] if a[2] == "upper") / sol.final_time == pytest.approx(sol.active_bounds()["kappa_p"]["upper"], abs=0.02)
     assert sol.iterations < 100
 
 

@@ -279,3 +279,6 @@ def test_scaling_draws_unconverged_rows_as_bounds(tmp_path):
         assert list(measured.get_xdata()) == [4, 8]  # the unconverged N = 16 is not drawn as a measurement
         assert _line(ax, "bound").tolist() == [[16, rows[2][key]]]
         assert len(ax.texts) == 1  # its arrow: at least this much
+    assert "Radau" in fig._suptitle.get_text()  # rows without a transcription are collocation's
+    rows = [r | {"transcription": "single-shooting"} for r in rows]
+    assert "single shooting" in plots.plot_scaling(study | {"rows": rows})._suptitle.get_text()

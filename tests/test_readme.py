@@ -30,15 +30,21 @@ def fragments() -> dict[str, str]:
     fig14 = _row(bench["stabilization"], "fig14")
     # collocation's rows (rows from before the reduced space have no transcription: they are collocation's)
     scale = {r["N"]: r for r in json.loads((RESULTS / "scaling.json").read_text())["rows"] if r.get("transcription", "collocation") == "collocation"}
+    reduced = {r["N"]: r for r in json.loads((RESULTS / "scaling.json").read_text())["rows"] if r.get("transcription") == "single-shooting"}
     peer = {r["transcription"]: r for r in bench["peer"]["rows"]}
     fig5, fig11, fig13, fig13s = (_summary(a) for a in ("fig5", "fig11", "fig13", "fig13-sum"))
     c, m = peer["collocation"], peer["multiple-shooting"]
     closed = {r["variant"]: r for r in json.loads((RESULTS / "fig12-mpc" / "comparison.json").read_text())["variants"]}
     return {
         "fig14 time": f"solves in well under a minute ({fig14['total_s']:.0f} s on 2 cores",
-        "fig7 time": f"solves in about a second ({_row(bench['guidance'], 'fig7', 'collocation')['total_s']:.2f} s, `gbr bench`)",
+        "fig7 time": f"solves in under a second ({_row(bench['guidance'], 'fig7', 'collocation')['total_s']:.2f} s, `gbr bench`)",
         "fig7 iterations": f"(Figure 7: {_summary('fig7')['iterations']}, `results/fig7`)",
         "scale": f"N = 16 evaders in {scale[16]['total_s']:.0f} s, N = 32 in {scale[32]['total_s'] / 60:.1f} min",
+        "reduced": (f"solves N = 16 in {reduced[16]['total_s']:.0f} s, N = 32 in {reduced[32]['total_s'] / 60:.1f} min and N = 64 in "
+                    f"{reduced[64]['total_s'] / 60:.1f} min (peak memory {reduced[64]['peak_gb']:.2f} GB), each to IPOPT's acceptable level"
+                    f"{'' if all(reduced[n]['status'] == 'Solved_To_Acceptable_Level' for n in (16, 32, 64)) else ' (the status moved)'}"),
+        "reduced 64": (f"(re-simulation gap {reduced[64]['max_position_error']:.1e}), so that row is "
+                       f"{'verified' if reduced[64]['verified'] else 'not verified'}"),
         "peer": (f"rockit takes {c['total_s']:.1f} s by collocation and {m['total_s']:.1f} s by multiple shooting,\n"
                  f"against gbr's {c['gbr_total_s']:.2f} s and {m['gbr_total_s']:.2f} s ({c['rockit_over_gbr']:.0f}× and {m['rockit_over_gbr']:.0f}×)"),
         "fig5": f"κc ≈ {fig5['fit']['kappa_c']:.4f}, t_f ≈ {fig5['fit']['final_time']:.3f}",
@@ -81,10 +87,29 @@ def test_results_notes_read_their_numbers_from_the_summaries():
     for alias in reproduce.NOTES:
         cited = {m.group(1) for m in reproduce._PLACEHOLDER.finditer(reproduce.NOTES[alias])}
         assert cited <= set(catalog.aliases()), (alias, cited - set(catalog.aliases()))
-        text = reproduce._note(alias, summaries)
+        text = reproduce._note(alias, reproduce._with_readings(summaries))
         assert "not in this run" not in text, (alias, text)
     # a placeholder that names a missing number says so instead of inventing one
     assert "not in this run" in reproduce._note("fig4", {})
+
+
+def test_the_notes_readings_of_the_switching_structure_and_the_printed_cost():
+    from problems.app import reproduce
+
+    fig9a = {"final_time": 10.0, "arcs": {"kappa_p": [[[0.0, 1.5, "between"], [1.5, 10.0, "upper"]], [[0.0, 10.0, "upper"]]]}}
+    fig11 = {"arcs": {"kappa_p": [[[0.0, 2.0, "upper"], [2.0, 3.0, "lower"], [3.0, 5.0, "upper"], [5.0, 6.0, "between"], [6.0, 8.5, "lower"],
+                                   [8.5, 9.0, "upper"]]]}}
+    fig13 = {"cost": {"total": 20.0}}
+    fig13_sum = {"size": "4x1", "running_unweighted": 10.0, "cost": {"evaders": 10.0, "running": 4.0, "state": 8.0, "total": 22.0}}
+    r = reproduce._readings({"fig9a": fig9a, "fig11": fig11, "fig13": fig13, "fig13-sum": fig13_sum})
+    assert r["fig9a"] == {"pursuit_on_0_3": [0.5, 1.0], "pursuit_on": [0.85, 1.0]}
+    assert r["fig11"] == {"longest_release": [6.0, 8.5]}  # the longest arc at kappa_p = 0
+    assert r["fig13-sum"] == {"printed_cost": {"evaders": 10.0, "running": 1.0, "state": 2.0, "total": 13.0, "over_fig13": 13.0 / 20.0 - 1.0},
+                              "running_summed": 40.0}
+    # list entries are read by index; an index past the end is a missing number, said as such
+    summaries = {"fig8a": {"mean_controls": {"kappa_c": [-0.2, 0.1]}}}
+    assert "-0.200 and +0.100" in reproduce._note_text("{fig8a.mean_controls.kappa_c.0:+.3f} and {fig8a.mean_controls.kappa_c.1:+.3f}", summaries)
+    assert "not in this run" in reproduce._note_text("{fig8a.mean_controls.kappa_c.2:+.3f}", summaries)
 
 
 def test_results_readme_lists_each_experiments_local_optima():
@@ -109,3 +134,28 @@ def test_results_readme_summarises_the_seed_studies(tmp_path):
     text = reproduce._seed_studies(tmp_path)
     assert "| fig18-seeds | 6 of 7 | first time the herd radius passes 0.3 | 5 | 6 [4.5, 7.5] | ≈ 5 |" in text
     assert reproduce._seed_studies(tmp_path / "nothing") == ""
+
+
+def test_results_readme_sections_of_the_fixed_time_and_bound_sweeps(tmp_path):
+    from problems import sweeps
+    from problems.app import reproduce
+
+    fixed = tmp_path / "sweeps" / "fig10b-tf"
+    fixed.mkdir(parents=True)
+    (fixed / "table.csv").write_text("horizon.final_time,key,status,J,miss,verified\n8.0,a,done,0.9809,0.1,true\n5.5,b,done,4.2,2.0,true\n"
+                                     "4.5,c,not converged,,,\n")
+    text = reproduce._fixed_time_sweep(tmp_path)
+    rows = [line for line in text.splitlines() if line.startswith("| 4") or line.startswith("| 5") or line.startswith("| 8")]
+    assert rows == ["| 4.5 | not converged | – | – | – |", "| 5.5 | done | 4.2 | 2 | true |", "| 8 | done | 0.9809 | 0.1 | true |"]
+    assert "The least J on the grid: 0.9809 at t_f = 8." in text
+    for alias in sweeps.TF_BOUND_EXPERIMENTS[:2]:
+        part = tmp_path / "sweeps" / "tf-bound" / alias
+        part.mkdir(parents=True)
+        (part / "table.csv").write_text("horizon.bounds.1,key,status,final_time,running_unweighted\n15.0,a,done,15.0,4.0\n12.0,b,done,11.5,5.0\n")
+    rows = [line for line in reproduce._bound_sweep(tmp_path).splitlines() if line.startswith("| fig")]
+    first, second = sweeps.TF_BOUND_EXPERIMENTS[:2]
+    assert rows == [f"| {first} | 12 | 11.5 | no | 5 | done |", f"| {first} | 15 | 15 | yes | 4 | done |",
+                    f"| {second} | 12 | 11.5 | no | 5 | done |", f"| {second} | 15 | 15 | yes | 4 | done |"]
+    assert reproduce._fixed_time_sweep(tmp_path / "none") == "" and reproduce._bound_sweep(tmp_path / "none") == ""
+    # both sweeps are named, run by `gbr reproduce --sweeps`, and cover the experiments the notes cite
+    assert {"fig10b-tf", "tf-bound"} <= set(sweeps.REPRODUCE) and set(sweeps.get("tf-bound")["parts"]) == set(sweeps.TF_BOUND_EXPERIMENTS)

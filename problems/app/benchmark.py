@@ -44,6 +44,8 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+from ocp.options import VERIFY_TOLERANCE
+
 from .. import catalog
 from ..tomlfile import from_dict
 from .output import write_json
@@ -290,7 +292,7 @@ def bench_stabilization(aliases, repeats: int = 3, quiet: bool = False, wall_lim
         row = {"problem": alias, "transcription": spec.method().name, **_timed(spec.to_dict(), repeats, wall_limit, blas=blas)}
         target = STABILIZATION_TARGETS.get(alias)
         row["target_s"] = target
-        row["met"] = "error" not in row and row["success"] and row["total_s"] <= (target or math.inf) and row["max_interval_error"] <= 1e-3
+        row["met"] = "error" not in row and row["success"] and row["total_s"] <= (target or math.inf) and row["max_interval_error"] <= VERIFY_TOLERANCE
         _stamp(row, wall_limit)
         rows.append(row)
         if not quiet:
@@ -353,7 +355,7 @@ def _scale_row(n: int, transcription: str, r: dict) -> dict:
     if "error" in r:
         return {"transcription": transcription, "N": n, "status": "error", "converged": False, "error": r["error"]}
     s = r["seconds"]
-    v_ok = r["max_position_error"] <= 1e-3 and r["max_interval_error"] <= 1e-3
+    v_ok = r["max_position_error"] <= VERIFY_TOLERANCE and r["max_interval_error"] <= VERIFY_TOLERANCE
     return {"transcription": transcription, "N": n, "n_variables": r["n_variables"], "n_constraints": r["n_constraints"], "status": r["status"],
             "converged": bool(r["status"] == "Solve_Succeeded"), "iterations": r["iterations"], "build_s": s.get("build", 0.0),
             "warm_start_s": s.get("warm_start", 0.0), "solve_s": s.get("solve", 0.0), "total_s": _work_seconds(s),

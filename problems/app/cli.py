@@ -35,7 +35,7 @@ SOLVING_COMMANDS = ("solve", "compare", "reproduce", "bench", "mpc")
 EXAMPLES = {
     "list": "gbr list",
     "show": "gbr show fig7 > my.toml     # edit it, then: gbr solve my.toml",
-    "solve": "gbr solve fig7 --method multiple-shooting --intervals 200 --out out/fig7",
+    "solve": "gbr solve fig7 --method multiple-shooting --intervals 200      # -> out/fig7-multiple-shooting-K200",
     "simulate": "gbr simulate fig3 --out out/fig3 --samples 2001",
     "compare": "gbr compare fig8 --out out/fig8      # running cost vs minimum time; gbr compare fig12-mpc: open loop vs MPC",
     "mpc": "gbr mpc fig12 --out out/fig12-mpc        # closed loop on the problem's [plant]; then: gbr animate out/fig12-mpc",
@@ -69,7 +69,7 @@ def _print_summary(args, summary: dict, label: str | None = None) -> None:
         if "max_interval_error" in v:
             checks += f", local gap {v['max_interval_error']:.2g}"
         if "verified" in summary:
-            checks += ", verified" if summary["verified"] else f", NOT verified (tolerance {summary.get('verify_tolerance', 1e-3):g})"
+            checks += ", verified" if summary["verified"] else f", NOT verified (tolerance {summary['verify_tolerance']:g})"
         parts.append(checks)
     names = {"build": "build", "warm_start": "warm start", "solve": "solve", "verify": "verification", "continuation": "continuation", "fit": "fit"}
     if summary.get("kind") in ("simulation", "feedback"):
@@ -180,6 +180,7 @@ def cmd_compare(args) -> int:
     out = prepare(args.out or default_folder(args.problem))
     with staged(out) as stage:
         summary = compare(args.problem, args, stage)
+    say(args, f"wrote {_shown(out)}")
     return EXIT_OK if all(r.get("success", True) for r in summary["variants"]) else EXIT_NOT_CONVERGED
 
 
@@ -219,6 +220,7 @@ def cmd_mpc(args) -> int:
 
 def cmd_analyze(args) -> int:
     from models import analyze, kernel_set
+    from models.analysis import QUANTITIES
 
     kernels, nu = args.kernels, args.nu
     if args.problem:
@@ -232,20 +234,22 @@ def cmd_analyze(args) -> int:
     except ValueError as exc:
         raise BadInput(str(exc)) from None
     for k, v in result.items():
-        print(f"{k:>16}: {v:.6g}" if isinstance(v, float) else f"{k:>16}: {v}")
+        value = f"{v:.6g}" if isinstance(v, float) else "–" if v is None else str(v)
+        print(f"{k:>16}: {value:<16} {QUANTITIES.get(k, '')}".rstrip() if k != "note" else f"{k:>16}: {value}")
     return EXIT_OK
 
 
 def cmd_reproduce(args) -> int:
-    from .reproduce import reproduce
+    from .reproduce import check_only, reproduce
 
     only = [s.strip() for s in args.only.split(",")] if args.only else None
-    code = reproduce(Path(args.out), only, args)
-    if getattr(args, "sweeps", False):
+    check_only(only)  # before the sweeps, which take minutes
+    code = 0
+    if getattr(args, "sweeps", False):  # first, so that the README the experiments write has their sections
         from .sweep import reproduce_sweeps
 
-        code = max(code, reproduce_sweeps(Path(args.out), None, args))
-    return code
+        code = reproduce_sweeps(Path(args.out), None, args)
+    return max(code, reproduce(Path(args.out), only, args))
 
 
 def cmd_bench(args) -> int:
@@ -257,9 +261,12 @@ def cmd_bench(args) -> int:
 # --------------------------------------------------------------------------- parser
 
 
-def _common(p, solver=True):
-    p.add_argument("--out", metavar="DIR", help="output folder, replaced whole when the run ends (default: out/<alias or file "
-                                                "name>, with the method options given here appended, e.g. out/fig7-multiple-shooting-K200)")
+SOLVE_OUT_HELP = ("output folder, replaced whole when the run ends (default: out/<alias or file name>, with the method options given "
+                  "here appended, e.g. out/fig7-multiple-shooting-K200)")
+
+
+def _common(p, solver=True, out_help=SOLVE_OUT_HELP):
+    p.add_argument("--out", metavar="DIR", help=out_help)
     p.add_argument("--no-plot", action="store_true", help="write no PNG")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -299,7 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="store_true", help="each problem's other names and long description")
     p = add("show", "print a problem as a TOML problem file", cmd_show)
     p.add_argument("problem", metavar="NAME|FILE")
-    p.add_argument("--debug", action="store_true")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
     p = add("solve", "solve a named problem or a problem file; write trajectory.csv, summary.json, plots", cmd_solve)
     p.add_argument("problem", metavar="NAME|FILE")
     _common(p)
@@ -322,18 +329,20 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p = add("analyze", "the one-driver quantities of Section 2 (r_p, bound, r_c, r_d, r_e, phases)", cmd_analyze)
     p.add_argument("problem", nargs="?", metavar="FILE", help="take kernels and friction from a problem")
-    p.add_argument("--kernels", default="ko-zuazua-2020")
-    p.add_argument("--nu", type=float, default=2.0)
-    p.add_argument("--kappa-p", type=float, default=1.0)
-    p.add_argument("--kappa-c", type=float, default=1.0)
-    p.add_argument("--debug", action="store_true")
+    p.add_argument("--kernels", default="ko-zuazua-2020", help="kernel set: ko-zuazua-2020 (the paper's, default) or escobedo-2016")
+    p.add_argument("--nu", type=float, default=2.0, help="friction of both agents (default 2)")
+    p.add_argument("--kappa-p", type=float, default=1.0, help="constant pursuit control (default 1)")
+    p.add_argument("--kappa-c", type=float, default=1.0, help="constant circumvention control (default 1)")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
     p = add("reproduce", "run every experiment of the paper into results/ with a comparison table", cmd_reproduce)
     p.add_argument("--only", metavar="figN,...", help="a comma-separated subset")
-    p.add_argument("--sweeps", action="store_true", help="also the named sweeps fig18-seeds, fig19-seeds, reachable-set into "
+    p.add_argument("--sweeps", action="store_true", help="also the named sweeps fig18-seeds, fig19-seeds, reachable-set, fig10b-tf, tf-bound into "
                                                          "<out>/sweeps (the sweep extra; several minutes)")
-    _common(p)
+    _common(p, out_help="the results folder (default: results); each experiment's folder is replaced whole when it has finished, "
+                        "then README.md and index.json are rewritten")
     p.set_defaults(out="results")
-    p = add("bench", "time build and solve (median of runs) and write results/bench.json", cmd_bench)
+    p = add("bench", "time the named problems' build and solve (one run each, or medians with --repeats) and write bench.json "
+                     "(default out/bench)", cmd_bench)
     p.add_argument("--repeats", type=int, default=1, metavar="N",
                    help="runs of each solve, each in a fresh process; the rows give their medians (default 1: a quick look)")
     p.add_argument("--all", action="store_true", help="both transcriptions of every guidance problem and the herds fig14, fig15 (the quick default: collocation, no herds)")
@@ -346,7 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="where bench.json (scaling.*, tuning.*) go (default out/bench; results/ only when asked)")
     p.add_argument("--peer-blas", choices=BLAS_CHOICES, default="casadi",
                    help="the BLAS of the rockit peer's solves: casadi (default, as a rockit user runs it) or numpy (gbr's, as --blas numpy)")
-    p.add_argument("--debug", action="store_true")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
     return parser
 
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from models import final_error, miss, write_trajectory_csv
 from models.trajectory import atomic_write_text
+from ocp.options import VERIFY_TOLERANCE
 
 __all__ = ["write_json", "objective_summary", "solution_summary", "simulation_summary", "write_solution", "write_simulation", "jsonable"]
 
@@ -71,9 +72,11 @@ def solution_summary(sol, name: str, paper: dict | None = None) -> dict:
         "drivers_final": L.driver_positions(sol.states[-1]).tolist(),
         "verification": dict(sol.verification),
         "verified": sol.verified,
-        "verify_tolerance": float(sol.verification.get("tolerance", 1e-3)),
+        "verify_tolerance": float(sol.verification.get("tolerance", VERIFY_TOLERANCE)),
         "active_bounds": sol.active_bounds(),
+        "arcs": sol.arcs(),
         "max_abs_kappa_c": sol.max_abs("kappa_c"),
+        "mean_controls": {name: sol.mean_control(name) for name in ("kappa_p", "kappa_c")},
         "warm_start": sol.warm_start,
         "warnings": list(sol.warnings),
     }

@@ -579,6 +579,10 @@ def plot_all(traj, kind="guidance", target=None, path_prefix="", thresholds=None
     return paths
 
 
+SCALE_METHOD_NAMES = {"collocation": "second-order Radau collocation", "multiple-shooting": "multiple shooting",
+                      "single-shooting": "single shooting, the reduced space"}
+
+
 def plot_scaling(study: dict, path=None):
     """The scale study: solve time and peak memory against the number of evaders, log-log, with fitted exponents."""
     rows = [r for r in study["rows"] if r.get("success")]
@@ -610,7 +614,9 @@ def plot_scaling(study: dict, path=None):
         ax.set_xticks(ticks, [str(n) for n in ticks])
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8, loc="upper left")
-    fig.suptitle("Scale study: Figure 14's stabilisation with N evaders (second-order Radau, K = 100)")
+    methods = {r.get("transcription", "collocation") for r in study["rows"]}  # rows from before issue 18 are collocation's
+    method = ", ".join(SCALE_METHOD_NAMES.get(m, m) for m in sorted(methods))
+    fig.suptitle(f"Scale study: Figure 14's stabilisation with N evaders ({method}, K = 100)")
     fig.tight_layout()
     return _save(fig, path)
 

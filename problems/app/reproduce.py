@@ -33,21 +33,21 @@ NOTES = {
     "fig3": "The paper fitted t_off and t_f with fmincon on 1000 time steps; we fit the same two numbers (scan, then IPOPT on an RK4 roll-out) and simulate with CVODES. The small gap is the paper's rounding and its coarser integration.",
     "fig5": "The caption's pair (kappa_c = 1.5662, t_f = 5.1727) does not reach (-1, 1) with the paper's kernels (it ends near (-0.11, 0.50)); it belongs to the escobedo-2016 kernels (see fig5-escobedo). With the paper's kernels the constant control that reaches the target is kappa_c = 0.9094, t_f = 8.555, which matches the paper's text (running cost 7.0682, t_f 8.5467) to within 0.1 %.",
     "fig5-escobedo": "The caption's pair simulated with the escobedo-2016 kernels (as in the DyCon toolbox) lands on (-1, 1); gbr refits it.",
-    "fig6": "With delta_2 = 0 the final time has no price: a longer horizon allows a smaller kappa_c, so IPOPT drives t_f to its upper bound ({fig6.final_time:.4g}, reported as an active bound) and finds running cost {fig6.running_unweighted:.4g}, below the paper's 4.8546; the free-time runs of fig6, fig8a, fig9a and fig10a are products of that bound. Like for like, fig6-tf fixes t_f at the paper's 8.447: running {fig6-tf.running_unweighted:.5g}, so at the paper's own t_f our optimum is still cheaper than the paper's (a local solution near its warm start).",
+    "fig6": "With delta_2 = 0 the final time has no price: a longer horizon allows a smaller kappa_c, so IPOPT drives t_f to its upper bound ({fig6.final_time:.4g}, reported as an active bound) and finds running cost {fig6.running_unweighted:.4g}, below the paper's 4.8546; the free-time runs of fig6, fig8a, fig9a and fig10a are products of that bound (the tf-bound sweep below solves each for upper bounds 12 ... 24). Like for like, fig6-tf fixes t_f at the paper's 8.447: running {fig6-tf.running_unweighted:.5g}, so at the paper's own t_f our optimum is still cheaper than the paper's (a local solution near its warm start).",
     "fig6-tf": "fig6 with t_f fixed at the paper's 8.447 (see fig6).",
-    "fig8a": "As for fig6: delta_2 = 0, so t_f runs to its upper bound ({fig8a.final_time:.4g}) with running cost {fig8a.running_unweighted:.4g}; at the paper's t_f = 10.1166 (fig8a-tf) the running cost is {fig8a-tf.running_unweighted:.5g} against the paper's 3.0268.",
+    "fig8a": "As for fig6: delta_2 = 0, so t_f runs to its upper bound ({fig8a.final_time:.4g}) with running cost {fig8a.running_unweighted:.4g}; at the paper's t_f = 10.1166 (fig8a-tf) the running cost is {fig8a-tf.running_unweighted:.5g} against the paper's 3.0268. The paper describes trajectories like the one-driver case; ours is a pincer: the drivers circle opposite ways (time-averaged kappa_c {fig8a.mean_controls.kappa_c.0:+.3f} and {fig8a.mean_controls.kappa_c.1:+.3f}; at the paper's t_f, {fig8a-tf.mean_controls.kappa_c.0:+.3f} and {fig8a-tf.mean_controls.kappa_c.1:+.3f}).",
     "fig8a-tf": "fig8a with t_f fixed at the paper's 10.1166 (see fig8a).",
     "fig8b": "gbr's best optimum (multi-start) has t_f {fig8b.final_time:.4g} (paper 6.9578) and running cost {fig8b.running_unweighted:.4g} (paper 5.6042), J = {fig8b.cost.total:.5g}. At the paper's t_f (fig8b-tf, K = 300) the least running cost gbr finds is {fig8b-tf.running_unweighted:.4g}, and on K = 100 (fig8b-tf-k100) {fig8b-tf-k100.running_unweighted:.4g}, both verified: the paper's 5.6042 is not a grid effect of our model. The paper's pair would cost at least 0.07518 (it does not give its terminal term), less than our J, yet none of the multi-start's starts reaches it: it is another local optimum that gbr's starts do not find, or a trajectory of a slightly different model. (Before the multi-start, a single start on K = 100 had reached running 5.55 at that t_f only by letting a driver pass an evader between nodes, local gap 0.16, not verified.)",
     "fig8b-tf": "fig8b with t_f fixed at the paper's 6.9578, on K = 300 (see fig8b).",
     "fig8b-tf-k100": "fig8b-tf on K = 100, the grid check of fig8b-tf (see fig8b).",
-    "fig9a": "The paper gives pictures only; the caption's target (0, -3) is used (its text says (-3, 0)); delta_2 = 0 lets t_f run to its bound.",
-    "fig10a": "Pictures only in the paper; the caption's target (2, 0) is used (its text says (0, 0)). delta_2 = 0, so t_f runs to its bound 15. The warm start is a mirrored constant control (kappa_c = -c for the upper driver, +c for the lower, c = 0.18 and t_f = 10.85 fitted): pure pursuit (kappa_c = 0) puts the drivers between the evaders and splits the herd, a common kappa_c turns both drivers the same way. The evaders merge on the way (1.0 apart, a bounce at about 0.06 against the 1/r^3 short-range repulsion, then the flocking distance 0.1), which made IPOPT's first steps multiply the infeasibility by 1e4 and wander for hundreds of iterations into spurious optima (local gap 0.64 in an earlier run); gbr's guidance default theta_max_fact = 1 and the objective scaling of running-cost problems (x 100) make it converge in a few dozen iterations with both transcriptions, to the same J. The two evaders end 0.1 apart, so the miss cannot go below about 0.04 (reached at the 0.05 tolerance).",
-    "fig10b": "Pictures only in the paper. Warm start and solver defaults as for fig10a. gbr reproduce solves it from every default start and the mirrored one (the local optima table above): J = {fig10b.cost.total:.5g} at t_f = {fig10b.final_time:.4g} (the price of time, delta_2 = 0.1, is large next to the terminal miss: the optimum stops the herd short, miss {fig10b.miss:.3g}, reached = {fig10b.reached}). An earlier run from pure pursuit with IPOPT's default theta_max_fact = 1e4 had found J = 0.7953 (t_f 5.61) after 2056 iterations, with an older gbr; the same start today (a side run on 2026-12-16, not stored: it takes the whole 900-s wall limit) stops after 2001 iterations at J 1.162, unconverged, and with gbr's theta_max_fact = 1 it converges to the same 0.9796 in 89 iterations. So 0.7953 is not reproduced, and 0.9796 is the best optimum gbr knows; the issue's target (J <= 0.80) is not met.",
-    "fig11": "The paper's \"final position error\" is read as (1/N) sum_i |u_ei(t_f) - u_f|^2 (our `final_error`, the terminal term of OCP0) and its running cost as (1/M) sum int kappa_c^2, the cost being the integral one of Section 4.2 (velocities in the delta_3 terms). With one driver nothing else can differ, and our optimum (second-order Radau, K = 200, 72 iterations in about 2 s) is close to the paper's solution: final error 0.1267 against 0.12362 (+2.5 %), running cost 226.5 against 229.0 (-1.1 %); read as a distance the final error would be 0.356, 2.9 times the paper's. Seven different warm starts (constant kappa_c = 0, +-0.5, 1, feedback with gains 1 and 3) all end at the same J = 17.218; at K = 400 the pair is 0.1267, 227.3.",
+    "fig9a": "The paper gives pictures only; the caption's target (0, -3) is used (its text says (-3, 0)); delta_2 = 0 lets t_f run to its bound ({fig9a.final_time:.4g}). No run at the paper's t_f: the paper prints none for fig9a and fig10a, and the figures of its source are empty placeholders, so there is nothing to read it from. The paper says all pursuit controls are 1; ours (driver 1, driver 2) are at 1 for {fig9a.readings.pursuit_on_0_3.0:.0%} and {fig9a.readings.pursuit_on_0_3.1:.0%} of [0, 3] and for {fig9a.readings.pursuit_on.0:.0%} and {fig9a.readings.pursuit_on.1:.0%} of [0, t_f]: with running cost only, slack pursuit is free.",
+    "fig10a": "Pictures only in the paper; the caption's target (2, 0) is used (its text says (0, 0)). delta_2 = 0, so t_f runs to its bound ({fig10a.final_time:.4g}); as for fig9a, the paper prints no t_f to fix. The warm start is a mirrored constant control (kappa_c = -c for the upper driver, +c for the lower, c and t_f fitted): pure pursuit (kappa_c = 0) puts the drivers between the evaders and splits the herd, a common kappa_c turns both drivers the same way. The evaders merge on the way (1.0 apart, a bounce against the 1/r^3 short-range repulsion, then the flocking distance 0.1), which makes IPOPT's first steps with its default theta_max_fact = 1e4 multiply the infeasibility and wander (results/tuning.md, theta_max_fact: both transcriptions stop at the wall-clock limit); gbr's guidance default theta_max_fact = 1 and the objective scaling of running-cost problems (x 100) make it converge (results/tuning.md has both settings' iterations), J = {fig10a.cost.total:.5g}. The two evaders end 0.1 apart, so the miss ({fig10a.miss:.3g}) cannot go below about half that (reached at the 0.05 tolerance).",
+    "fig10b": "Pictures only in the paper. Warm start and solver defaults as for fig10a. gbr reproduce solves it from every default start and the mirrored one (the local optima table above): J = {fig10b.cost.total:.5g} at t_f = {fig10b.final_time:.4g} (the price of time, delta_2 = 0.1, is large next to the terminal miss: the optimum stops the herd short, miss {fig10b.miss:.3g}, reached = {fig10b.reached}). An earlier gbr once reported J = 0.7953 (t_f 5.61) from pure pursuit with IPOPT's default theta_max_fact = 1e4, not stored; today that setting does not converge on fig10b in either transcription (results/tuning.md, theta_max_fact), and the pure-pursuit start with gbr's defaults reaches the optimum above. With t_f fixed at 4.5, 5, ..., 10 (the fig10b-tf sweep below), no t_f near 5.61 comes close to 0.80: a herd 4 from the target cannot get there in that time. The target J <= 0.80 is not met: {fig10b.cost.total:.5g} is the best optimum gbr finds.",
+    "fig11": "The paper's \"final position error\" is read as (1/N) sum_i |u_ei(t_f) - u_f|^2 (our `final_error`, the terminal term of OCP0) and its running cost as (1/M) sum int kappa_c^2, the cost being the integral one of Section 4.2 (velocities in the delta_3 terms). With one driver nothing else can differ, and our optimum (second-order Radau, K = 200) is close to the paper's solution: final error {fig11.final_error:.4g} against 0.12362, running cost {fig11.running_unweighted:.4g} against 229.0; read as a distance the final error would be {fig11.miss:.3g} (the miss). The best of the starts of the local optima table (constants kappa_c = 0, +-0.5, 1, the fit, the feedback law with gains 1 and 3) is J = {fig11.cost.total:.5g}; on K = 400 (fig11-k400) the pair is {fig11-k400.final_error:.4g}, {fig11-k400.running_unweighted:.4g}. The paper's driver stops tracking from t = 9 to 15; ours has kappa_p = 0 from t = {fig11.readings.longest_release.0:.3g} to {fig11.readings.longest_release.1:.3g} (its longest arc without pursuit; pursuit below 1 until near t_f after it).",
     "fig12": "Read as for fig11. The transcription's solution is far cheaper than the paper's (running {fig12.running_unweighted:.4g} against 187.7, final error {fig12.final_error:.1g} against 0.0134): the two drivers settle symmetrically on either side of the target and pin the evader there with kappa_c = 0 (no rodeo). That balance is unstable, and no open-loop plan holds it: a CVODES re-simulation of the controls from x0 drifts {fig12.verification.max_position_error:.2g} away (local gap {fig12.verification.max_interval_error:.2g}), and fig12-fine, whose local gap is {fig12-fine.verification.max_interval_error:.1g}, drifts {fig12-fine.verification.max_position_error:.2g}: the drift does not shrink with the transcription's error, so it is the instability amplifying any error, the integrator's own included. gbr's answer for fig12 is therefore the re-simulated one, unverified: final error {fig12.verification.resimulated.final_error:.3g} and J {fig12.verification.resimulated.cost.total:.5g} (fig12-fine: {fig12-fine.verification.resimulated.final_error:.3g}, {fig12-fine.verification.resimulated.cost.total:.5g}); the closed loop (`gbr mpc`, fig12-mpc) holds the evader at the target.",
     "fig12-fine": "fig12 by multiple shooting with 16 RK4 substeps per interval (see fig12).",
-    "fig13": "Read as for fig11, with the cost as the paper prints it (driver sums divided by M). Our optimum (20 iterations, under 3 s) has J = 23.288 with final error 8.0e-5 (paper 0.001306) and running cost 28.59 (paper 13.94): a 16 times smaller final error for twice the running cost. Six of seven warm starts (constant kappa_c = 0, +-0.5, alternating +-1, feedback with gains 1 and 3) end at this same J; the seventh (kappa_c = 1) at a worse 27.59. The paper's pair is the optimum of the cost with the driver sums not divided by M (fig13-sum: 0.001310 and 13.99); that solution costs J = 24.85 under the printed cost (evaders 18.19, state 5.26, running 1.40, integrated from its dense trajectory), 6.7 % more than ours, so on the printed cost ours is no worse than the paper's.",
-    "fig13-sum": "fig13 with the driver sums of the cost not divided by M (driver_terms = \"sum\": delta_1 sum_j int kappa_c_j^2 and delta_3 sum_j int |u_dj - u_f|^2 + |u_dj'|^2), K = 200. This reproduces the paper's pair: final error 0.001310 against 0.001306 (+0.3 %), running cost 13.99 against 13.94 (+0.3 %), reached from constant kappa_c = 0, +-0.5 and 1 alike; the pair moves with the grid by more than that gap (K = 100: 0.001253, 14.24; K = 400: 0.001283, 14.11). So the paper's optimiser most likely summed the drivers' terms, while the running cost it reports is their mean, (1/M) sum_j int kappa_c_j^2 (the sum would be 56); fig13 keeps the printed cost.",
+    "fig13": "Read as for fig11, with the cost as the paper prints it (driver sums divided by M). Our best optimum (every start's J in the local optima table) has J = {fig13.cost.total:.5g} with final error {fig13.final_error:.2g} (paper 0.001306) and running cost {fig13.running_unweighted:.4g} (paper 13.94): a much smaller final error for twice the running cost. The paper's pair is the optimum of the cost with the driver sums not divided by M (fig13-sum: {fig13-sum.final_error:.4g} and {fig13-sum.running_unweighted:.4g}); that solution costs J = {fig13-sum.readings.printed_cost.total:.4g} under the printed cost (evaders {fig13-sum.readings.printed_cost.evaders:.4g}, state {fig13-sum.readings.printed_cost.state:.3g}, running {fig13-sum.readings.printed_cost.running:.3g}), {fig13-sum.readings.printed_cost.over_fig13:+.1%} against ours, so on the printed cost ours is no worse than the paper's.",
+    "fig13-sum": "fig13 with the driver sums of the cost not divided by M (driver_terms = \"sum\": delta_1 sum_j int kappa_c_j^2 and delta_3 sum_j int |u_dj - u_f|^2 + |u_dj'|^2), K = 200. This reproduces the paper's pair: final error {fig13-sum.final_error:.4g} against 0.001306, running cost {fig13-sum.running_unweighted:.4g} against 13.94 (the best of the local optima table's starts); the pair moves with the grid by more than that gap (fig13-sum-k100: {fig13-sum-k100.final_error:.4g}, {fig13-sum-k100.running_unweighted:.4g}; fig13-sum-k400: {fig13-sum-k400.final_error:.4g}, {fig13-sum-k400.running_unweighted:.4g}). So the paper's optimiser most likely summed the drivers' terms, while the running cost it reports is their mean, (1/M) sum_j int kappa_c_j^2 (the sum would be {fig13-sum.readings.running_summed:.3g}); fig13 keeps the printed cost.",
     "fig14": "Pictures only in the paper. The herd is the seeded uniform draw in [-0.2, 0.2]^2 with evaders at least 0.04 apart (`min_separation`; the plain draw of seed 0 put two evaders 0.006 apart, and their repulsion threw one out at once). Warm start: the 4 x 1 problem with the herd replaced by its barycenter, its controls simulated with the whole herd. J = {fig14.cost.total:.5g}; the miss (largest evader distance to the target, {fig14.miss:.3g}) is the herd's own spread.",
     "fig15": "Pictures only in the paper. As fig14 without flocking: J = {fig15.cost.total:.5g} (fig14: {fig14.cost.total:.5g}), miss {fig15.miss:.3g}.",
     "fig16a": "The law as printed (feedback1, gain 3) first passes within the tolerance at t = {fig16a.closest_approach.time:.4g} with int kappa_c^2 = {fig16a.closest_approach.running_unweighted:.4g}, not the paper's 7.582 / 6.0734; the run ends there (its control time). Every other reading we tried (int |kappa_c|, up to the paper's 7.582, other gains, the first entry into the tolerance) is in fig16a/readings.md: none matches both numbers.",
@@ -63,17 +63,59 @@ _PLACEHOLDER = re.compile(r"\{([\w\-]+)\.([\w.\-]+)(?::([^}]+))?\}")
 
 def _note(alias: str, summaries: dict) -> str:
     """NOTES[alias] with every ``{experiment.key.path:format}`` read from that experiment's summary.json."""
+    return _note_text(NOTES[alias], summaries)
+
+
+def _note_text(text: str, summaries: dict) -> str:
+    """``text`` with every ``{experiment.key.path:format}`` read from ``summaries`` (a missing one says so)."""
 
     def value(match):
         source, path, fmt = match.group(1), match.group(2), match.group(3) or ""
         v = summaries.get(source)
-        for key in path.split("."):
-            v = v.get(key) if isinstance(v, dict) else None
+        for key in path.split("."):  # a list is indexed by a number: mean_controls.kappa_c.0 is driver 1's
+            v = v.get(key) if isinstance(v, dict) else v[int(key)] if isinstance(v, list) and key.isdigit() and int(key) < len(v) else None
         if v is None:
             return f"(not in this run: {source}.{path})"
         return format(v, fmt)
 
-    return _PLACEHOLDER.sub(value, NOTES[alias])
+    return _PLACEHOLDER.sub(value, text)
+
+
+def _time_at(arcs, where: str, t0: float, t1: float) -> float:
+    """How long, within [t0, t1], a driver's arcs (summary.json's ``arcs``) sit at ``where``."""
+    return sum(max(0.0, min(b, t1) - max(a, t0)) for a, b, w in arcs if w == where)
+
+
+def _readings(summaries: dict) -> dict:
+    """The numbers the notes read off the solutions beyond their summaries' own keys, computed here from them:
+    fig9a's pursuit at its bound (the paper: all pursuit controls are 1), fig11's longest arc without pursuit (the
+    paper: no tracking from t = 9 to 15), fig13-sum's solution priced by the printed cost (fig13's)."""
+    out = {}
+    s = summaries.get("fig9a", {})
+    if "arcs" in s:
+        tf = s["final_time"]
+        out["fig9a"] = {"pursuit_on_0_3": [_time_at(a, "upper", 0.0, 3.0) / 3.0 for a in s["arcs"]["kappa_p"]],
+                        "pursuit_on": [_time_at(a, "upper", 0.0, tf) / tf for a in s["arcs"]["kappa_p"]]}
+    s = summaries.get("fig11", {})
+    off = [[a, b] for a, b, w in s.get("arcs", {}).get("kappa_p", [[]])[0] if w == "lower"]  # kappa_p = 0: no tracking
+    if off:
+        out["fig11"] = {"longest_release": max(off, key=lambda r: r[1] - r[0])}
+    s, printed = summaries.get("fig13-sum", {}), summaries.get("fig13", {})
+    if isinstance(s.get("cost"), dict) and "size" in s:
+        M = int(s["size"].split("x")[0])
+        c = s["cost"]
+        mean = {"evaders": c["evaders"], "running": c["running"] / M, "state": c["state"] / M}
+        mean["total"] = sum(mean.values())
+        if isinstance(printed.get("cost"), dict):
+            mean["over_fig13"] = mean["total"] / printed["cost"]["total"] - 1.0
+        out["fig13-sum"] = {"printed_cost": mean, "running_summed": M * s["running_unweighted"]}
+    return out
+
+
+def _with_readings(summaries: dict) -> dict:
+    """The summaries, each with its ``readings`` (:func:`_readings`) where it has some: what the notes read from."""
+    readings = _readings(summaries)
+    return {a: s | ({"readings": readings[a]} if a in readings else {}) for a, s in summaries.items()}
 
 
 def _ours(summary: dict, key: str):
@@ -99,7 +141,7 @@ def _resimulated(summary: dict, key: str):
 def _run_one(alias: str, out: Path, args) -> dict:
     """One experiment into ``out/alias``, replaced whole when it has finished (:mod:`problems.app.staging`)."""
     spec = catalog.get(alias)
-    if spec.kind == "guidance":
+    if _multi_starts(spec):
         spec = _multi_started(spec)
     with staged(out / alias) as stage:
         summary, _ = run_solve(spec, args, stage)
@@ -110,8 +152,14 @@ def _run_one(alias: str, out: Path, args) -> dict:
     return summary
 
 
+def _multi_starts(spec) -> bool:
+    """Which experiments `gbr reproduce` multi-starts: every guidance experiment and every stabilisation of one evader
+    (a herd's start is a minute-long solve; its one start is the barycenter's)."""
+    return spec.kind == "guidance" or (spec.kind == "stabilization" and spec.n_evaders == 1)
+
+
 def _multi_started(spec):
-    """A guidance experiment solved from gbr's default starts and its own warm start, keeping the best optimum
+    """An experiment solved from gbr's default starts and its own warm start, keeping the best optimum
     (:class:`ocp.multistart.MultiStartWarmStart`): `gbr solve` keeps the single catalogue start, fast; here the best counts."""
     d = spec.to_dict()
     own = d.get("warm_start")
@@ -135,8 +183,8 @@ def _optima(summaries: dict) -> list[str]:
                      f"{_fmt(found[0]) if found else '–'} | {chosen if chosen is not None else '–'} ({kind}) |")
     if not lines:
         return []
-    return ["## Local optima: every guidance experiment from several starts", "",
-            "`gbr reproduce` solves each guidance experiment from gbr's default starts and its own warm start in turn",
+    return ["## Local optima: every guidance experiment and one-evader stabilisation from several starts", "",
+            "`gbr reproduce` solves each of them from gbr's default starts and its own warm start in turn",
             "(`warm_start.kind = \"multi-start\"`, docs/outputs.md) and keeps the best; the optima the starts reached:", "",
             "| experiment | starts | not converged | J of the optima reached | best | chosen start |", "|---|---|---|---|---|---|",
             *lines, ""]
@@ -152,13 +200,18 @@ def _kernels_figure(out: Path) -> None:
     plot_kernels([KO_ZUAZUA_2020, ESCOBEDO_2016], path=out / "fig2" / "kernels-both.png")
 
 
+def check_only(only) -> None:
+    """``--only``'s names must be experiments (or fig2, or a closed-loop comparison): a one-line error otherwise."""
+    unknown = [a for a in only or () if a not in catalog.aliases() and a != "fig2" and a not in CLOSED_LOOP]
+    if unknown:
+        raise BadInput(f"--only: unknown experiment(s) {', '.join(unknown)}; `gbr list` shows the aliases")
+
+
 def reproduce(out: Path, only=None, args=None) -> int:
     """Run the experiments (all, or the aliases in ``only``); write results/README.md. Exit 0, or 3 if a solve failed."""
+    check_only(only)
     aliases = catalog.aliases()
     if only:
-        unknown = [a for a in only if a not in aliases and a != "fig2" and a not in CLOSED_LOOP]
-        if unknown:
-            raise BadInput(f"--only: unknown experiment(s) {', '.join(unknown)}; `gbr list` shows the aliases")
         aliases = [a for a in aliases if a in only]
     out.mkdir(parents=True, exist_ok=True)
     quiet = getattr(args, "quiet", False)
@@ -193,7 +246,8 @@ def reproduce(out: Path, only=None, args=None) -> int:
             print(f"{name} in {time.perf_counter() - t0:.1f} s", flush=True)
     merged = previous | summaries
     write_json(out / "index.json", {a: _brief(s) for a, s in merged.items()})
-    atomic_write_text(out / "README.md", _readme(merged, PAPER_NUMBERS) + _studies(out) + _seed_studies(out) + _closed_loop(out))
+    atomic_write_text(out / "README.md", _readme(merged, PAPER_NUMBERS) + _studies(out) + _seed_studies(out) + _fixed_time_sweep(out)
+                       + _bound_sweep(out) + _closed_loop(out))
     return 3 if failed else 0
 
 
@@ -349,6 +403,59 @@ def _seed_studies(out: Path) -> str:
                       *lines, "", "A point without a value: the radius never passed 0.3 before the run ended (its arrival or t = 25).", ""]) + "\n"
 
 
+def _fixed_time_sweep(out: Path, name: str = "fig10b-tf") -> str:
+    """fig10b at fixed final times (`gbr sweep fig10b-tf`), from its table.csv: the least J at each t_f."""
+    import csv
+
+    table = out / "sweeps" / name / "table.csv"
+    if not table.is_file():
+        return ""
+    rows = sorted(csv.DictReader(table.open()), key=lambda r: float(r["horizon.final_time"]))
+    lines = ["## fig10b at fixed final times (`gbr sweep fig10b-tf`)", "",
+             "Each point solves fig10b with t_f fixed (its catalogue warm start at that t_f); J includes the price of time 0.1 t_f.", "",
+             "| t_f | status | J | miss | verified |", "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {float(r['horizon.final_time']):g} | {r['status']} | {_fmt(_float(r.get('J')))} | {_fmt(_float(r.get('miss')))} | "
+                     f"{r.get('verified') or '–'} |")
+    done = [r for r in rows if r["status"] == "done" and _float(r.get("J")) is not None]
+    if done:
+        best = min(done, key=lambda r: float(r["J"]))
+        lines += ["", f"The least J on the grid: {float(best['J']):.5g} at t_f = {float(best['horizon.final_time']):g}."]
+    return "\n".join(lines + [""]) + "\n"
+
+
+def _bound_sweep(out: Path, name: str = "tf-bound") -> str:
+    """The delta_2 = 0 experiments against the upper bound of their free t_f (`gbr sweep tf-bound`), from each part's table.csv."""
+    import csv
+
+    from ..sweeps import TF_BOUND_EXPERIMENTS
+
+    lines = []
+    for alias in TF_BOUND_EXPERIMENTS:
+        table = out / "sweeps" / name / alias / "table.csv"
+        if not table.is_file():
+            continue
+        for r in sorted(csv.DictReader(table.open()), key=lambda r: float(r["horizon.bounds.1"])):
+            bound, tf = float(r["horizon.bounds.1"]), _float(r.get("final_time"))
+            at = "–" if tf is None else ("yes" if abs(tf - bound) <= 1e-6 * bound else "no")
+            lines.append(f"| {alias} | {bound:g} | {_fmt(tf)} | {at} | {_fmt(_float(r.get('running_unweighted')))} | {r['status']} |")
+    if not lines:
+        return ""
+    return "\n".join(["## Free final time against its upper bound (`gbr sweep tf-bound`)", "",
+                      "With delta_2 = 0 the final time has no price, so a longer horizon buys a smaller running cost: each experiment",
+                      "solved (its catalogue warm start) with the upper bound of t_f at each value; the running cost is the paper's",
+                      "(1/M) sum_j int kappa_c_j^2.", "",
+                      "| experiment | upper bound | t_f | at the bound | running (unweighted) | status |", "|---|---|---|---|---|---|",
+                      *lines, ""]) + "\n"
+
+
+def _float(text):
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return None
+
+
 def _run_note(row: dict) -> str:
     """A run stopped by its wall-clock limit says which limit; a row's ``note`` (conditions of the run, added by hand) follows."""
     out = f" (stopped at the {row['wall_limit_s']:.0f}-s limit)" if row.get("status") == "Maximum_WallTime_Exceeded" and "wall_limit_s" in row else ""
@@ -415,7 +522,8 @@ def _readme(summaries: dict, paper: dict) -> str:
     if missing:
         lines += ["", f"Not in this run (no results folder yet): {', '.join(missing)}."]
     lines += ["", *_optima(summaries), "## Where we differ from the paper, and why", ""]
+    read = _with_readings(summaries)
     for alias in order:
         if alias in NOTES:
-            lines += [f"**{alias}.** {_note(alias, summaries)}", ""]
+            lines += [f"**{alias}.** {_note(alias, read)}", ""]
     return "\n".join(lines) + "\n"
