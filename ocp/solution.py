@@ -16,7 +16,7 @@ __all__ = ["Solution", "SUCCESS_STATUSES", "ACCEPTABLE_STATUS"]
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 ACCEPTABLE_STATUS = "Solved_To_Acceptable_Level"
 # Relative distance under which a variable counts as at its bound.
-_ACTIVE_TOL = 1e-4  # interior-point iterates stop about tol-scaled short of a bound
+ACTIVE_TOLERANCE = 1e-4  # interior-point iterates stop about tol-scaled short of a bound
 
 
 @dataclass
@@ -189,13 +189,13 @@ class Solution:
             lo, hi = self.problem.duration_bounds
             scale = max(1.0, abs(hi))
             out["final_time"] = None
-            out["durations"] = ["upper" if hi - T <= _ACTIVE_TOL * scale else "lower" if T - lo <= _ACTIVE_TOL * scale else None
+            out["durations"] = ["upper" if hi - T <= ACTIVE_TOLERANCE * scale else "lower" if T - lo <= ACTIVE_TOLERANCE * scale else None
                                 for T in self.durations]
         elif getattr(self.problem.horizon, "free", False):
             h = self.problem.horizon
             lo, hi = h.bounds
             scale = max(1.0, abs(hi))
-            out["final_time"] = "upper" if hi - self.final_time <= _ACTIVE_TOL * scale else "lower" if self.final_time - lo <= _ACTIVE_TOL * scale else None
+            out["final_time"] = "upper" if hi - self.final_time <= ACTIVE_TOLERANCE * scale else "lower" if self.final_time - lo <= ACTIVE_TOLERANCE * scale else None
         else:
             out["final_time"] = "fixed"
         for name, values, (lo, hi) in (
@@ -205,7 +205,7 @@ class Solution:
             if hi - lo <= 0:
                 out[name] = {"fixed": True}
                 continue
-            tol = _ACTIVE_TOL * max(1.0, hi - lo)
+            tol = ACTIVE_TOLERANCE * max(1.0, hi - lo)
             out[name] = {"lower": float(np.mean(values <= lo + tol)), "upper": float(np.mean(values >= hi - tol))}
         return out
 
@@ -219,7 +219,7 @@ class Solution:
                                        ("kappa_c", self.kappa_c[:-1], self.problem.controls.circumvention)):
             if hi - lo <= 0:
                 continue
-            tol = _ACTIVE_TOL * max(1.0, hi - lo)
+            tol = ACTIVE_TOLERANCE * max(1.0, hi - lo)
             where = np.where(values <= lo + tol, "lower", np.where(values >= hi - tol, "upper", "between"))
             drivers = []
             for column in np.atleast_2d(where.T):

@@ -233,6 +233,15 @@ def _fig5_escobedo():
     return d
 
 
+def _fig5_caption():
+    # Evidence for fig5's note: the caption's pair simulated with the paper's own kernels misses (-1, 1).
+    d = _doc("constant-control-caption", "fig5-caption",
+             "simus2 caption's constant control kappa_c = 1.5662 for t_f = 5.1727 simulated with the paper's kernels "
+             "(ko-zuazua-2020): where the evader ends", SIMUS1_DRIVERS, ORIGIN)
+    d["schedule"] = {"kind": "constant", "final_time": 5.1727, "kappa_p": 1.0, "kappa_c": 1.5662}
+    return d
+
+
 def _fig6():
     d = _doc("min-running-cost", "fig6",
              "simus3: 1x1, minimum running cost delta = (0.001, 0), target (-1, 1); t_f free in [0.5, 12] "
@@ -424,6 +433,7 @@ _ENTRIES = [
     _Entry("fig4-multiphase", "multi_target-multiphase", "as fig4, the multi-phase optimum", _fig4_multiphase),
     _Entry("fig5", "simus2", "constant control fitted to reach (-1, 1)", _fig5),
     _Entry("fig5-escobedo", "simus2-escobedo", "the caption's constant control, escobedo-2016 kernels", _fig5_escobedo),
+    _Entry("fig5-caption", "simus2-caption", "the caption's constant control with the paper's kernels (evidence)", _fig5_caption),
     _Entry("fig6", "simus3", "minimum running cost, one driver", _fig6),
     _Entry("fig6-tf", "simus3-fixed", "as fig6, t_f fixed at the paper's 8.447", lambda: _fixed_time(_fig6, "fig6-tf", 8.447)),
     _Entry("fig7", "simus4", "minimum time, one driver", _fig7),

@@ -13,7 +13,7 @@ dicts, so that a named sweep and a file are validated and run by the same code.
 * ``fig10b-tf``: Figure 10b's minimum-time problem with t_f fixed on a grid 4.5 ... 10: the least J at each
   t_f, which bounds where a better optimum than the free-time one could lie.
 * ``tf-bound``: the running-cost experiments with delta_2 = 0 (fig6, fig8a, fig9a, fig10a) for upper bounds
-  12 ... 24 of their free t_f: t_f ends at the bound, and the running cost falls as the bound grows.
+  12 ... 24 of their free t_f: where t_f ends and the running cost at each bound.
 * ``reachable-set``: for the 1 x 1 set-up, (i) the evader's position at t = 13.0421 (Figure 3's
   final time) under off-bang-off controls (kappa_p = 1, kappa_c = 1 on [t_on, t_off]) over a grid
   of switching times, and (ii) Figure 7's minimum-time guidance problem (delta = (0.001, 0.01),

@@ -20,12 +20,12 @@ LABELS = {
     "fig6": "simus3", "fig7": "simus4", "fig8a": "simus5", "fig8b": "simus5", "fig9a": "simus6", "fig9b": "simus6",
     "fig10a": "simus7", "fig10b": "simus7", "fig11": "simus8-0", "fig12": "simus8-1", "fig13": "simus8", "fig13-sum": "simus8",
     "fig4-multiphase": "multi_target", "fig6-tf": "simus3", "fig8a-tf": "simus5", "fig8b-tf": "simus5", "fig8b-tf-k100": "simus5", "fig12-fine": "simus8-1",
-    "fig11-k400": "simus8-0", "fig13-sum-k100": "simus8", "fig13-sum-k400": "simus8",
+    "fig11-k400": "simus8-0", "fig13-sum-k100": "simus8", "fig13-sum-k400": "simus8", "fig5-caption": "simus2",
     "fig14": "simus9", "fig15": "simus10", "fig16a": "feedback0", "fig16b": "feedback0", "fig17": "feedback1", "fig18": "feedback3", "fig19": "feedback4",
 }
 KIND = {
     "fig1a": "simulation", "fig1b": "simulation", "fig3": "simulation", "fig4": "waypoints", "fig4-multiphase": "waypoints", "fig5": "simulation",
-    "fig5-escobedo": "simulation", "fig11": "stabilization", "fig12": "stabilization", "fig12-fine": "stabilization", "fig13": "stabilization",
+    "fig5-escobedo": "simulation", "fig5-caption": "simulation", "fig11": "stabilization", "fig12": "stabilization", "fig12-fine": "stabilization", "fig13": "stabilization",
     "fig11-k400": "stabilization", "fig13-sum-k100": "stabilization", "fig13-sum-k400": "stabilization",
     "fig13-sum": "stabilization", "fig14": "stabilization", "fig15": "stabilization", "fig16a": "feedback", "fig16b": "feedback", "fig17": "feedback",
     "fig18": "feedback", "fig19": "feedback",
@@ -40,7 +40,8 @@ def test_every_figure_of_the_design_is_named():
     expected |= {f"fig{n}" for n in range(11, 16)} | {"fig17", "fig18", "fig19"} | {"fig13-sum"}
     # like-for-like and evidence variants: t_f fixed at the paper's value, fig4's multi-phase optimum, fig12 on a fine grid,
     # the grid checks of fig11 and fig13-sum
-    expected |= {"fig4-multiphase", "fig6-tf", "fig8a-tf", "fig8b-tf", "fig8b-tf-k100", "fig12-fine", "fig11-k400", "fig13-sum-k100", "fig13-sum-k400"}
+    expected |= {"fig4-multiphase", "fig6-tf", "fig8a-tf", "fig8b-tf", "fig8b-tf-k100", "fig12-fine", "fig11-k400", "fig13-sum-k100", "fig13-sum-k400",
+                 "fig5-caption"}
     assert set(ALIASES) == expected and set(LABELS) == expected
     assert len(set(catalog.names())) == len(ALIASES)
 

@@ -40,7 +40,7 @@ def fragments() -> dict[str, str]:
         "fig7 time": f"solves in under a second ({_row(bench['guidance'], 'fig7', 'collocation')['total_s']:.2f} s, `gbr bench`)",
         "fig7 iterations": f"(Figure 7: {_summary('fig7')['iterations']}, `results/fig7`)",
         "scale": f"N = 16 evaders in {scale[16]['total_s']:.0f} s, N = 32 in {scale[32]['total_s'] / 60:.1f} min",
-        "reduced": (f"solves N = 16 in {reduced[16]['total_s']:.0f} s, N = 32 in {reduced[32]['total_s'] / 60:.1f} min and N = 64 in "
+        "reduced": (f"solves N = 16 in {reduced[16]['total_s']:.0f} s, N = 32 in {reduced[32]['total_s']:.0f} s and N = 64 in "
                     f"{reduced[64]['total_s'] / 60:.1f} min (peak memory {reduced[64]['peak_gb']:.2f} GB), each to IPOPT's acceptable level"
                     f"{'' if all(reduced[n]['status'] == 'Solved_To_Acceptable_Level' for n in (16, 32, 64)) else ' (the status moved)'}"),
         "reduced 64": (f"(re-simulation gap {reduced[64]['max_position_error']:.1e}), so that row is "

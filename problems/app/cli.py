@@ -57,7 +57,8 @@ def _print_summary(args, summary: dict, label: str | None = None) -> None:
     parts = [f"{label or summary.get('name')}: {summary.get('status')}"]
     if summary.get("iterations") is not None and "iterations" in summary:
         parts[0] += f" in {summary['iterations']} iterations"
-    words = (("cost", "J"), ("final_time", "t_f"), ("running_unweighted", "running cost"), ("miss", "miss"), ("final_error", "final error"))
+    # "running cost" is the paper's (1/M) sum_j int kappa_c_j^2, unweighted: the symbol says so beside J, which weighs it by delta_1
+    words = (("cost", "J"), ("final_time", "t_f"), ("running_unweighted", "running cost ∫κc²"), ("miss", "miss"), ("final_error", "final error"))
     values = [f"J {fmt(summary['cost']['total'])}" if key == "cost" else f"{label} {fmt(summary[key])}"
               for key, label in words if key in summary]
     if "reached" in summary:
