@@ -166,6 +166,18 @@ def test_commands_that_do_not_solve_leave_the_blas_alone():
     assert run.stdout.strip().splitlines()[-1] == "not activated"
 
 
+def test_bad_input_to_a_solve_is_refused_before_the_blas_is_touched():
+    import subprocess
+    import sys
+
+    script = ("from problems.app.cli import run_here; from ocp import blas; "
+              "assert run_here(['solve', 'fig77']) == 2 and run_here(['solve', 'fig7', '--intervals', '-3']) == 2 "
+              "and run_here(['mpc', 'fig8']) == 2; print(blas.status()['reason'])")
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip().splitlines()[-1] == "not activated" and run.stderr.count("gbr: error:") == 3
+
+
 def test_blas_option_is_global_and_checked(capsys):
     with pytest.raises(SystemExit):
         main(["--blas", "mkl", "solve", "fig7"])

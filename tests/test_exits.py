@@ -203,3 +203,17 @@ def test_messages_name_the_file_or_key_and_the_fix(tmp_path, capsys):
         err = capsys.readouterr().err
         errors = [line for line in err.splitlines() if line.startswith("gbr: error:")]  # beside the phases done so far
         assert len(errors) == 1 and message in errors[0] and "Traceback" not in err, (args, err)
+
+
+def test_an_interrupted_runs_scratch_folders_are_removed_by_its_parent(tmp_path):
+    """The staging folder and prepare()'s probe of a killed child, found by the child's pid; another process's stay."""
+    from problems.app.interrupts import _remove_staging
+    from problems.app.staging import SCRATCH_KINDS, staging_prefix
+
+    out = tmp_path / "out"
+    mine = [tmp_path / f"{staging_prefix(out, 4242, kind)}x" for kind in SCRATCH_KINDS]
+    other = tmp_path / f"{staging_prefix(out, 4243, 'probe')}x"
+    for folder in [*mine, other]:
+        folder.mkdir()
+    _remove_staging(4242, [out])
+    assert not any(f.exists() for f in mine) and other.is_dir()

@@ -405,6 +405,8 @@ def _run(args) -> int:
     from ..schema import ProblemFileError
 
     try:
+        if args.command in ("solve", "mpc"):  # a bad problem or option is refused before the BLAS shim is built
+            load_spec(args.problem, method_overrides(args))
         activate_blas(args)
         return int(args.func(args) or 0)
     except (ProblemFileError, BadInput) as exc:

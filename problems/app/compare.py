@@ -127,6 +127,7 @@ def compare(ref: str, args, out: Path | None = None) -> dict:
     for label, spec in pairs:
         sub = out / label.replace(" ", "-")
         say(args, f"solving {label}: {spec.figure or spec.name} ...")
+        progress.label = label
         summary, sol = run_solve(spec, args, sub, progress)
         rows.append(_row(label, summary))
         trajs[label] = sol.trajectory() if hasattr(sol, "trajectory") else sol
@@ -152,11 +153,16 @@ def compare(ref: str, args, out: Path | None = None) -> dict:
     return result
 
 
+# How the printed table names its rows (comparison.csv keeps the column names): J's terms say what they are.
+ROW_NAMES = {"J": "J (total)", "terminal": "J: terminal term", "running": "J: running term", "time": "J: time term",
+             "running_unweighted": "running cost ∫κc²", "max_abs_kappa_c": "max |κc|"}
+
+
 def _table(rows, columns=COLUMNS) -> str:
     fmt = lambda v: "-" if v is None else (f"{v:.6g}" if isinstance(v, float) else str(v))  # noqa: E731
     keys = [c for c in columns if c != "variant"]
     width = max(len(r["variant"]) for r in rows) + 2
     lines = [f"{'':<20}" + "".join(f"{r['variant']:>{max(width, 16)}}" for r in rows)]
     for k in keys:
-        lines.append(f"{k:<20}" + "".join(f"{fmt(r[k]):>{max(width, 16)}}" for r in rows))
+        lines.append(f"{ROW_NAMES.get(k, k):<20}" + "".join(f"{fmt(r[k]):>{max(width, 16)}}" for r in rows))
     return "\n".join(lines)

@@ -21,6 +21,8 @@ import sys
 import threading
 from pathlib import Path
 
+from .staging import SCRATCH_KINDS
+
 
 __all__ = ["phase", "current_phase", "run_interruptible", "EXIT_INTERRUPTED"]
 
@@ -133,5 +135,6 @@ def _remove_staging(pid: int, destinations) -> None:
         dest = Path(dest).expanduser().absolute()
         for folder in (dest.parent, dest):
             if folder.is_dir():
-                for leftover in folder.glob(f".*.staging-{pid}-*"):
-                    shutil.rmtree(leftover, ignore_errors=True)
+                for kind in SCRATCH_KINDS:
+                    for leftover in folder.glob(f".*.{kind}-{pid}-*"):
+                        shutil.rmtree(leftover, ignore_errors=True)

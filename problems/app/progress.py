@@ -39,6 +39,8 @@ class Progress:
         self.tty = _stderr_is_a_terminal() if stream is None else bool(getattr(stream, "isatty", lambda: False)())
         self.name, self.t0, self.last_line = None, 0.0, 0.0
         self.seconds: dict[str, float] = {}
+        # Whose phases these are, when one command runs several solves (gbr compare): each line says so.
+        self.label: str | None = None
 
     def __call__(self, event: str, **info) -> None:
         if event == "phase":
@@ -52,7 +54,7 @@ class Progress:
         self.end()
         self.name, self.t0 = name, time.perf_counter()
         if self.tty and not self.quiet:
-            self._write(f"\r\033[K{name} ...")
+            self._write(f"\r\033[K{self._whose(name)} ...")
 
     def end(self) -> None:
         if self.name is None:
@@ -60,7 +62,8 @@ class Progress:
         took = time.perf_counter() - self.t0
         self.seconds[self.name] = self.seconds.get(self.name, 0.0) + took
         if not self.quiet:
-            self._write(f"\r\033[K{self.name} {took:.2f} s\n" if self.tty else f"{self.name} {took:.2f} s\n")
+            line = f"{self._whose(self.name)} {took:.2f} s\n"
+            self._write(f"\r\033[K{line}" if self.tty else line)
         self.name = None
 
     def iteration(self, iteration: int, objective: float, infeasibility: float, elapsed: float) -> None:
@@ -68,10 +71,13 @@ class Progress:
             return
         text = f"IPOPT iteration {iteration}: objective {objective:.6g}, constraint violation {infeasibility:.2g}, {elapsed:.1f} s"
         if self.tty:
-            self._write(f"\r\033[K{self.name or 'solve'}: {text}")
+            self._write(f"\r\033[K{self._whose(self.name or 'solve')}: {text}")
         elif elapsed - self.last_line >= _EVERY:
             self.last_line = elapsed
             self._write(f"  {text}\n")
+
+    def _whose(self, phase: str) -> str:
+        return phase if self.label is None else f"{self.label}: {phase}"
 
     def _write(self, text: str) -> None:
         self.stream.write(text)

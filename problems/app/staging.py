@@ -24,15 +24,20 @@ from models.trajectory import current_umask
 
 from .errors import BadInput
 
-__all__ = ["prepare", "staged", "staging_prefix", "GBR_FILES"]
+__all__ = ["prepare", "staged", "staging_prefix", "GBR_FILES", "SCRATCH_KINDS"]
 
 # What marks a folder as one of gbr's outputs (safe to replace as a whole).
 GBR_FILES = ("summary.json", "comparison.json", "index.json")
 
 
-def staging_prefix(path: Path, pid: int | None = None) -> str:
-    """The name prefix of the staging folders of ``path`` made by process ``pid`` (this one by default)."""
-    return f".{path.name}.staging-{os.getpid() if pid is None else pid}-"
+# The scratch folders a run makes beside its output: the staging folder, and the probe of prepare(). An interrupted
+# run's are removed by its parent (problems.app.interrupts), found by these names and the run's pid.
+SCRATCH_KINDS = ("staging", "probe")
+
+
+def staging_prefix(path: Path, pid: int | None = None, kind: str = "staging") -> str:
+    """The name prefix of the scratch folders (``kind``) of ``path`` made by process ``pid`` (this one by default)."""
+    return f".{path.name}.{kind}-{os.getpid() if pid is None else pid}-"
 
 
 def prepare(path) -> Path:
@@ -52,7 +57,7 @@ def prepare(path) -> Path:
                        "gbr replaces its output folder whole")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        probe = tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.probe-")
+        probe = tempfile.mkdtemp(dir=path.parent, prefix=staging_prefix(path, kind="probe"))
         os.rmdir(probe)
     except (NotADirectoryError, FileExistsError):
         raise BadInput(f"--out {given}: a part of the path is a file, not a folder; give another folder") from None
