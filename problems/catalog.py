@@ -199,6 +199,8 @@ def _fixed_time(factory, alias, final_time, intervals=None, suffix="-fixed-time"
     d["name"], d["figure"] = d["name"] + suffix, alias
     d["description"] = f"{d['description'].split(';')[0]}; t_f fixed at the paper's {final_time} (a like-for-like variant of {base})"
     d["horizon"] = {"final_time": final_time}
+    if "final_time" in d.get("warm_start", {}):  # the warm start covers the fixed horizon
+        d["warm_start"]["final_time"] = final_time
     return d
 
 
@@ -274,7 +276,9 @@ def _two_drivers(variant):
                  "simus5 (minimum time): 2x1, u_d = (-3, +-0.5), target (-1, 1), delta = (0.001, 0.01), t_f free in [0.5, 15]; "
                  "paper: t_f 6.9578, running 5.6042", [[-3.0, 0.5], [-3.0, -0.5]], ORIGIN)
         d |= _guidance([-1.0, 1.0], 0.001, 0.01, [0.5, 15.0])
-    d["warm_start"] = {"kind": "constant"}
+    # fig8b starts from pure pursuit (t_f mid-bounds): of the multi-start's starts it reaches the best optimum known
+    # (results/README.md, local optima), where the constant-control fit stops at a worse one.
+    d["warm_start"] = {"kind": "constant"} if variant == "a" else {"kind": "constant", "kappa_c": 0.0, "final_time": 7.75}
     return d
 
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "results"
 
@@ -101,7 +103,10 @@ def test_the_notes_readings_of_the_switching_structure_and_the_printed_cost():
                                    [8.5, 9.0, "upper"]]]}}
     fig13 = {"cost": {"total": 20.0}}
     fig13_sum = {"size": "4x1", "running_unweighted": 10.0, "cost": {"evaders": 10.0, "running": 4.0, "state": 8.0, "total": 22.0}}
-    r = reproduce._readings({"fig9a": fig9a, "fig11": fig11, "fig13": fig13, "fig13-sum": fig13_sum})
+    fig8b = {"objective": {"delta_running": 0.001, "delta_time": 0.01}, "paper": {"running_unweighted": 5.0, "final_time": 7.0},
+             "cost": {"total": 0.07}}
+    r = reproduce._readings({"fig8b": fig8b, "fig9a": fig9a, "fig11": fig11, "fig13": fig13, "fig13-sum": fig13_sum})
+    assert r["fig8b"] == {"paper_cost_at_least": pytest.approx(0.075), "than_ours": "more than"}
     assert r["fig9a"] == {"pursuit_on_0_3": [0.5, 1.0], "pursuit_on": [0.85, 1.0]}
     assert r["fig11"] == {"longest_release": [6.0, 8.5]}  # the longest arc at kappa_p = 0
     assert r["fig13-sum"] == {"printed_cost": {"evaders": 10.0, "running": 1.0, "state": 2.0, "total": 13.0, "over_fig13": 13.0 / 20.0 - 1.0},
@@ -116,11 +121,14 @@ def test_results_readme_lists_each_experiments_local_optima():
     from problems.app import reproduce
 
     starts = [{"start": {"kind": "constant"}, "J": 0.9796, "success": True}, {"start": {"kind": "feedback"}, "J": 1.0692, "success": True},
-              {"start": {"kind": "off-bang-off"}, "J": None, "success": False}, {"start": {"kind": "constant"}, "J": 0.97960000001, "success": True}]
+              {"start": {"kind": "off-bang-off"}, "J": None, "success": False, "status": "Maximum_Iterations_Exceeded"},
+              {"start": {"kind": "off-bang-off"}, "J": None, "success": False, "status": "error: off-bang-off warm start: turns = 2, ..."},
+              {"start": {"kind": "constant"}, "J": 0.97960000001, "success": True}]
     lines = reproduce._optima({"fig10b": {"warm_start": {"kind": "multi-start", "starts": starts, "chosen": 0}},
                                "fig7": {"warm_start": {"kind": "constant"}}})
     rows = [line for line in lines if line.startswith("| fig")]
-    assert rows == ["| fig10b | 4 | 1 | 0.9796, 1.0692 | 0.9796 | 0 (constant) |"]  # one optimum counted once; fig7 was not multi-started
+    # one optimum counted once; a start that raised is an error, not a failure to converge; fig7 was not multi-started
+    assert rows == ["| fig10b | 5 | 1 | 1 | 0.9796, 1.0692 | 0.9796 | 0 (constant) |"]
     assert reproduce._optima({}) == []
 
 

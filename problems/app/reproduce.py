@@ -39,7 +39,7 @@ NOTES = {
     "fig6-tf": "fig6 with t_f fixed at the paper's 8.447 (see fig6).",
     "fig8a": "As for fig6: delta_2 = 0, so t_f runs to its upper bound ({fig8a.final_time:.4g}) with running cost {fig8a.running_unweighted:.4g}; at the paper's t_f = 10.1166 (fig8a-tf) the running cost is {fig8a-tf.running_unweighted:.5g} against the paper's 3.0268. The paper describes trajectories like the one-driver case; ours is a pincer: the drivers circle opposite ways (time-averaged kappa_c {fig8a.mean_controls.kappa_c.0:+.3f} and {fig8a.mean_controls.kappa_c.1:+.3f}; at the paper's t_f, {fig8a-tf.mean_controls.kappa_c.0:+.3f} and {fig8a-tf.mean_controls.kappa_c.1:+.3f}).",
     "fig8a-tf": "fig8a with t_f fixed at the paper's 10.1166 (see fig8a).",
-    "fig8b": "gbr's best optimum (multi-start) has t_f {fig8b.final_time:.4g} (paper 6.9578) and running cost {fig8b.running_unweighted:.4g} (paper 5.6042), J = {fig8b.cost.total:.5g}. At the paper's t_f (fig8b-tf, K = 300) the least running cost gbr finds is {fig8b-tf.running_unweighted:.4g}, and on K = 100 (fig8b-tf-k100) {fig8b-tf-k100.running_unweighted:.4g}, both verified: the paper's 5.6042 is not a grid effect of our model. The paper's pair would cost at least 0.07518 (it does not give its terminal term), less than our J, yet none of the multi-start's starts reaches it: it is another local optimum that gbr's starts do not find, or a trajectory of a slightly different model.",
+    "fig8b": "gbr's best optimum (multi-start) has t_f {fig8b.final_time:.4g} (paper 6.9578) and running cost {fig8b.running_unweighted:.4g} (paper 5.6042), J = {fig8b.cost.total:.5g}. At the paper's t_f (fig8b-tf, K = 300) the least running cost gbr finds is {fig8b-tf.running_unweighted:.4g}, and on K = 100 (fig8b-tf-k100) {fig8b-tf-k100.running_unweighted:.4g}, both verified: the paper's 5.6042 is not a grid effect of our model. The paper's pair would cost at least {fig8b.readings.paper_cost_at_least:.5g} (delta_1 times its running cost plus delta_2 times its t_f; it does not give its terminal term), {fig8b.readings.than_ours} our J: on the printed cost the paper's pair is no better, and no start of the multi-start reaches it; it is another local optimum, or a trajectory of a slightly different model.",
     "fig8b-tf": "fig8b with t_f fixed at the paper's 6.9578, on K = 300 (see fig8b).",
     "fig8b-tf-k100": "fig8b-tf on K = 100, the grid check of fig8b-tf (see fig8b).",
     "fig9a": "The paper gives pictures only; the caption's target (0, -3) is used (its text says (-3, 0)); delta_2 = 0 lets t_f run to its bound ({fig9a.final_time:.4g}). No run at the paper's t_f: the paper prints none for fig9a and fig10a, and the figures of its source are empty placeholders, so there is nothing to read it from. The paper says all pursuit controls are 1; ours (driver 1, driver 2) are at 1 for {fig9a.readings.pursuit_on_0_3.0:.0%} and {fig9a.readings.pursuit_on_0_3.1:.0%} of [0, 3] and for {fig9a.readings.pursuit_on.0:.0%} and {fig9a.readings.pursuit_on.1:.0%} of [0, t_f]: with running cost only, slack pursuit is free.",
@@ -90,7 +90,7 @@ def _time_at(arcs, where: str, t0: float, t1: float) -> float:
 
 def _readings(summaries: dict) -> dict:
     """The numbers the notes read off the solutions beyond their summaries' own keys, computed here from them:
-    fig9a's pursuit at its bound (the paper: all pursuit controls are 1), fig11's longest arc without pursuit (the
+    fig8b's paper pair priced by the cost, fig9a's pursuit at its bound (the paper: all pursuit controls are 1), fig11's longest arc without pursuit (the
     paper: no tracking from t = 9 to 15), fig13-sum's solution priced by the printed cost (fig13's)."""
     out = {}
     s = summaries.get("fig9a", {})
@@ -102,6 +102,11 @@ def _readings(summaries: dict) -> dict:
     off = [[a, b] for a, b, w in s.get("arcs", {}).get("kappa_p", [[]])[0] if w == "lower"]  # kappa_p = 0: no tracking
     if off:
         out["fig11"] = {"longest_release": max(off, key=lambda r: r[1] - r[0])}
+    s = summaries.get("fig8b", {})
+    if {"objective", "paper", "cost"} <= set(s):  # the paper's pair priced by the cost, without its (unprinted) terminal term
+        o, paper = s["objective"], s["paper"]
+        bound = o["delta_running"] * paper["running_unweighted"] + o["delta_time"] * paper["final_time"]
+        out["fig8b"] = {"paper_cost_at_least": bound, "than_ours": "more than" if bound > s["cost"]["total"] else "less than"}
     s, printed = summaries.get("fig13-sum", {}), summaries.get("fig13", {})
     if isinstance(s.get("cost"), dict) and "size" in s:
         M = int(s["size"].split("x")[0])
@@ -180,15 +185,18 @@ def _optima(summaries: dict) -> list[str]:
         found = sorted({float(f"{r['J']:.6g}") for r in runs if r.get("success") and r.get("J") is not None})
         chosen = w.get("chosen")
         kind = (runs[chosen].get("start") or {}).get("kind", "?") if chosen is not None else "–"
-        failed = sum(1 for r in runs if not r.get("success"))
-        lines.append(f"| {alias} | {len(runs)} | {failed} | {', '.join(f'{j:g}' for j in found) or '–'} | "
+        # a start that raised (mostly a guess that cannot be made: an off-bang-off fit with more turns than the bounds
+        # allow) is an error, not IPOPT failing to converge
+        errors = sum(1 for r in runs if str(r.get("status", "")).startswith("error:"))
+        failed = sum(1 for r in runs if not r.get("success")) - errors
+        lines.append(f"| {alias} | {len(runs)} | {errors} | {failed} | {', '.join(f'{j:g}' for j in found) or '–'} | "
                      f"{_fmt(found[0]) if found else '–'} | {chosen if chosen is not None else '–'} ({kind}) |")
     if not lines:
         return []
     return ["## Local optima: every guidance experiment and one-evader stabilisation from several starts", "",
             "`gbr reproduce` solves each of them from gbr's default starts and its own warm start in turn",
             "(`warm_start.kind = \"multi-start\"`, docs/outputs.md) and keeps the best; the optima the starts reached:", "",
-            "| experiment | starts | not converged | J of the optima reached | best | chosen start |", "|---|---|---|---|---|---|",
+            "| experiment | starts | errors | not converged | J of the optima reached | best | chosen start |", "|---|---|---|---|---|---|---|",
             *lines, ""]
 
 
