@@ -123,12 +123,13 @@ def test_results_readme_lists_each_experiments_local_optima():
     starts = [{"start": {"kind": "constant"}, "J": 0.9796, "success": True}, {"start": {"kind": "feedback"}, "J": 1.0692, "success": True},
               {"start": {"kind": "off-bang-off"}, "J": None, "success": False, "status": "Maximum_Iterations_Exceeded"},
               {"start": {"kind": "off-bang-off"}, "J": None, "success": False, "status": "error: off-bang-off warm start: turns = 2, ..."},
-              {"start": {"kind": "constant"}, "J": 0.97960000001, "success": True}]
+              {"start": {"kind": "constant"}, "J": 0.97960000001, "success": True},
+              {"start": {"kind": "feedback"}, "J": 0.5, "success": True, "verified": False}]
     lines = reproduce._optima({"fig10b": {"warm_start": {"kind": "multi-start", "starts": starts, "chosen": 0}},
                                "fig7": {"warm_start": {"kind": "constant"}}})
     rows = [line for line in lines if line.startswith("| fig")]
     # one optimum counted once; a start that raised is an error, not a failure to converge; fig7 was not multi-started
-    assert rows == ["| fig10b | 5 | 1 | 1 | 0.9796, 1.0692 | 0.9796 | 0 (constant) |"]
+    assert rows == ["| fig10b | 6 | 1 | 1 | 0.5*, 0.9796, 1.0692 | 0.9796 | 0 (constant) |"]  # the best is the chosen (verified) one
     assert reproduce._optima({}) == []
 
 

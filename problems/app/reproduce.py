@@ -35,15 +35,15 @@ NOTES = {
     "fig5": "The caption's pair (kappa_c = 1.5662, t_f = 5.1727) does not reach (-1, 1) with the paper's kernels: simulated with them (fig5-caption) the evader ends at ({fig5-caption.evaders_final.0.0:.2f}, {fig5-caption.evaders_final.0.1:.2f}); it belongs to the escobedo-2016 kernels (see fig5-escobedo). With the paper's kernels the constant control that reaches the target is kappa_c = {fig5.fit.kappa_c:.4f}, t_f = {fig5.fit.final_time:.4g}, which matches the paper's text (running cost 7.0682, t_f 8.5467; the table above has the gaps).",
     "fig5-caption": "The caption's pair simulated with the paper's kernels (see fig5).",
     "fig5-escobedo": "The caption's pair simulated with the escobedo-2016 kernels (as in the DyCon toolbox) lands on (-1, 1); gbr refits it.",
-    "fig6": "With delta_2 = 0 the final time has no price: a longer horizon allows a smaller kappa_c, so IPOPT drives t_f to its upper bound ({fig6.final_time:.4g}, reported as an active bound) and finds running cost {fig6.running_unweighted:.4g}, below the paper's 4.8546; the free-time runs of fig6, fig8a, fig9a and fig10a are products of that bound (the tf-bound sweep below solves each for upper bounds 12 ... 24). Like for like, fig6-tf fixes t_f at the paper's 8.447: running {fig6-tf.running_unweighted:.5g}, so at the paper's own t_f our optimum is still cheaper than the paper's (a local solution near its warm start).",
+    "fig6": "With delta_2 = 0 the final time has no price: a longer horizon allows a smaller kappa_c, so IPOPT drives t_f to its upper bound ({fig6.final_time:.4g}, reported as an active bound) and finds running cost {fig6.running_unweighted:.4g}, below the paper's 4.8546; the free-time runs of fig6, fig8a, fig9a and fig10a are products of that bound (the tf-bound sweep below solves each for upper bounds 12 ... 24). Like for like, fig6-tf fixes t_f at the paper's 8.447: running {fig6-tf.running_unweighted:.5g}, so at the paper's own t_f gbr's optimum is cheaper than the paper's solution, which must be another, worse local optimum.",
     "fig6-tf": "fig6 with t_f fixed at the paper's 8.447 (see fig6).",
     "fig8a": "As for fig6: delta_2 = 0, so t_f runs to its upper bound ({fig8a.final_time:.4g}) with running cost {fig8a.running_unweighted:.4g}; at the paper's t_f = 10.1166 (fig8a-tf) the running cost is {fig8a-tf.running_unweighted:.5g} against the paper's 3.0268. The paper describes trajectories like the one-driver case; ours is a pincer: the drivers circle opposite ways (time-averaged kappa_c {fig8a.mean_controls.kappa_c.0:+.3f} and {fig8a.mean_controls.kappa_c.1:+.3f}; at the paper's t_f, {fig8a-tf.mean_controls.kappa_c.0:+.3f} and {fig8a-tf.mean_controls.kappa_c.1:+.3f}).",
     "fig8a-tf": "fig8a with t_f fixed at the paper's 10.1166 (see fig8a).",
-    "fig8b": "gbr's best optimum (multi-start) has t_f {fig8b.final_time:.4g} (paper 6.9578) and running cost {fig8b.running_unweighted:.4g} (paper 5.6042), J = {fig8b.cost.total:.5g}. At the paper's t_f (fig8b-tf, K = 300) the least running cost gbr finds is {fig8b-tf.running_unweighted:.4g}, and on K = 100 (fig8b-tf-k100) {fig8b-tf-k100.running_unweighted:.4g}, both verified: the paper's 5.6042 is not a grid effect of our model. The paper's pair would cost at least {fig8b.readings.paper_cost_at_least:.5g} (delta_1 times its running cost plus delta_2 times its t_f; it does not give its terminal term), {fig8b.readings.than_ours} our J: on the printed cost the paper's pair is no better, and no start of the multi-start reaches it; it is another local optimum, or a trajectory of a slightly different model.",
+    "fig8b": "gbr's best optimum (multi-start) has t_f {fig8b.final_time:.4g} (paper 6.9578) and running cost {fig8b.running_unweighted:.4g} (paper 5.6042), J = {fig8b.cost.total:.5g}. At the paper's t_f (fig8b-tf, K = 300) the least running cost gbr finds is {fig8b-tf.running_unweighted:.4g}, and on K = 100 (fig8b-tf-k100) {fig8b-tf-k100.running_unweighted:.4g}, both verified: the paper's 5.6042 is not a grid effect of our model (the local optima table lists lower optima on K = 100 that are not verified: their controls do not reproduce them). The paper's pair would cost at least {fig8b.readings.paper_cost_at_least:.5g} (delta_1 times its running cost plus delta_2 times its t_f; it does not give its terminal term), {fig8b.readings.than_ours} our J: on the printed cost the paper's pair is no better, and no start of the multi-start reaches it; it is another local optimum, or a trajectory of a slightly different model.",
     "fig8b-tf": "fig8b with t_f fixed at the paper's 6.9578, on K = 300 (see fig8b).",
     "fig8b-tf-k100": "fig8b-tf on K = 100, the grid check of fig8b-tf (see fig8b).",
     "fig9a": "The paper gives pictures only; the caption's target (0, -3) is used (its text says (-3, 0)); delta_2 = 0 lets t_f run to its bound ({fig9a.final_time:.4g}). No run at the paper's t_f: the paper prints none for fig9a and fig10a, and the figures of its source are empty placeholders, so there is nothing to read it from. The paper says all pursuit controls are 1; ours (driver 1, driver 2) are at 1 for {fig9a.readings.pursuit_on_0_3.0:.0%} and {fig9a.readings.pursuit_on_0_3.1:.0%} of [0, 3] and for {fig9a.readings.pursuit_on.0:.0%} and {fig9a.readings.pursuit_on.1:.0%} of [0, t_f]: with running cost only, slack pursuit is free.",
-    "fig10a": "Pictures only in the paper; the caption's target (2, 0) is used (its text says (0, 0)). delta_2 = 0, so t_f runs to its bound ({fig10a.final_time:.4g}); as for fig9a, the paper prints no t_f to fix. The warm start is a mirrored constant control (kappa_c = -c for the upper driver, +c for the lower, c and t_f fitted): pure pursuit (kappa_c = 0) puts the drivers between the evaders and splits the herd, a common kappa_c turns both drivers the same way. The evaders merge on the way (1.0 apart, a bounce against the 1/r^3 short-range repulsion, then the flocking distance 0.1), which makes IPOPT's first steps with its default theta_max_fact = 1e4 multiply the infeasibility and wander (results/tuning.md, theta_max_fact: both transcriptions stop at the wall-clock limit); gbr's guidance default theta_max_fact = 1 and the objective scaling of running-cost problems (x 100) make it converge (results/tuning.md has both settings' iterations), J = {fig10a.cost.total:.5g}. The two evaders end 0.1 apart, so the miss ({fig10a.miss:.3g}) cannot go below about half that (reached at the 0.05 tolerance).",
+    "fig10a": "Pictures only in the paper; the caption's target (2, 0) is used (its text says (0, 0)). delta_2 = 0, so t_f runs to its bound ({fig10a.final_time:.4g}); as for fig9a, the paper prints no t_f to fix. The warm start is a mirrored constant control (kappa_c = -c for the upper driver, +c for the lower, c and t_f fitted): pure pursuit (kappa_c = 0) puts the drivers between the evaders and splits the herd, a common kappa_c turns both drivers the same way. The evaders, which start 1.0 apart, close in on each other on the way (a bounce against the 1/r^3 short-range repulsion, then they settle near the flocking distance), which makes IPOPT's first steps with its default theta_max_fact = 1e4 multiply the infeasibility and wander (results/tuning.md, theta_max_fact: both transcriptions stop at the wall-clock limit); gbr's guidance default theta_max_fact = 1 and the objective scaling of running-cost problems (x 100) make it converge (results/tuning.md has both settings' iterations), J = {fig10a.cost.total:.5g}. The two evaders end {fig10a.readings.evader_separation:.3g} apart, so the miss, the larger of their distances to the target ({fig10a.miss:.3g}), cannot go below half that (reached at the 0.05 tolerance).",
     "fig10b": "Pictures only in the paper. Warm start and solver defaults as for fig10a. gbr reproduce solves it from every default start and the mirrored one (the local optima table above): J = {fig10b.cost.total:.5g} at t_f = {fig10b.final_time:.4g} (the price of time, delta_2 = 0.1, is large next to the terminal miss: the optimum stops the herd short, miss {fig10b.miss:.3g}, reached = {fig10b.reached}). An earlier gbr once reported J = 0.7953 (t_f 5.61) from pure pursuit with IPOPT's default theta_max_fact = 1e4, not stored; today that setting does not converge on fig10b in either transcription (results/tuning.md, theta_max_fact), and the pure-pursuit start with gbr's defaults reaches the optimum above. With t_f fixed at 4.5, 5, ..., 10 (the fig10b-tf sweep below), no t_f near 5.61 comes close to 0.80: a herd 4 from the target cannot get there in that time. The price of time alone is 0.1 t_f, so J <= 0.80 needs t_f < 8 with almost no miss and running cost, and every point of the sweep below t_f = 8 costs more than 1. The target J <= 0.80 is not met: {fig10b.cost.total:.5g} is the best optimum gbr finds.",
     "fig11": "The paper's \"final position error\" is read as (1/N) sum_i |u_ei(t_f) - u_f|^2 (our `final_error`, the terminal term of OCP0) and its running cost as (1/M) sum int kappa_c^2, the cost being the integral one of Section 4.2 (velocities in the delta_3 terms). With one driver nothing else can differ, and our optimum (second-order Radau, K = 200) is close to the paper's solution: final error {fig11.final_error:.4g} against 0.12362, running cost {fig11.running_unweighted:.4g} against 229.0; read as a distance the final error would be {fig11.miss:.3g} (the miss). The best of the starts of the local optima table (constants kappa_c = 0, +-0.5, 1, the fit, the feedback law with gains 1 and 3) is J = {fig11.cost.total:.5g}; on K = 400 (fig11-k400) the pair is {fig11-k400.final_error:.4g}, {fig11-k400.running_unweighted:.4g}. The paper's driver stops tracking from t = 9 to 15; ours has kappa_p = 0 from t = {fig11.readings.longest_release.0:.3g} to {fig11.readings.longest_release.1:.3g} (its longest arc without pursuit; pursuit below 1 until near t_f after it).",
     "fig12": "Read as for fig11. The transcription's solution is far cheaper than the paper's (running {fig12.running_unweighted:.4g} against 187.7, final error {fig12.final_error:.1g} against 0.0134): the two drivers settle symmetrically on either side of the target and pin the evader there with kappa_c = 0 (no rodeo). That balance is unstable, and no open-loop plan holds it: a CVODES re-simulation of the controls from x0 drifts {fig12.verification.max_position_error:.2g} away (local gap {fig12.verification.max_interval_error:.2g}), and fig12-fine, whose local gap is {fig12-fine.verification.max_interval_error:.1g}, drifts {fig12-fine.verification.max_position_error:.2g}: the drift shrinks far less than the transcription's error, so it is the instability amplifying any error, the integrator's own included. gbr's answer for fig12 is therefore the re-simulated one, unverified: final error {fig12.verification.resimulated.final_error:.3g} and J {fig12.verification.resimulated.cost.total:.5g} (fig12-fine: {fig12-fine.verification.resimulated.final_error:.3g}, {fig12-fine.verification.resimulated.cost.total:.5g}); the closed loop (`gbr mpc`, fig12-mpc) holds the evader at the target.",
@@ -53,7 +53,7 @@ NOTES = {
     "fig14": "Pictures only in the paper. The herd is the seeded uniform draw in [-0.2, 0.2]^2 with evaders at least 0.04 apart (`min_separation`; the plain draw of seed 0 put two evaders much closer, and their short-range repulsion threw one out at once). Warm start: the 4 x 1 problem with the herd replaced by its barycenter, its controls simulated with the whole herd. J = {fig14.cost.total:.5g}; the miss (largest evader distance to the target, {fig14.miss:.3g}) is the herd's own spread.",
     "fig15": "Pictures only in the paper. As fig14 without flocking: J = {fig15.cost.total:.5g} (fig14: {fig14.cost.total:.5g}), miss {fig15.miss:.3g}.",
     "fig16a": "The law as printed (feedback1, gain 3) first passes within the tolerance at t = {fig16a.closest_approach.time:.4g} with int kappa_c^2 = {fig16a.closest_approach.running_unweighted:.4g}, not the paper's 7.582 / 6.0734; the run ends there (its control time). Every other reading we tried (int |kappa_c|, up to the paper's 7.582, other gains, the first entry into the tolerance) is in fig16a/readings.md: none matches both numbers.",
-    "fig4": "The paper's method, and gbr's primary result: the off-bang-off chain (kappa_p = 1, kappa_c = +-1 on a fitted window of each leg), through all six waypoints with misses at most {fig4.waypoints.off-bang-off.max_miss:.1g} at t_f = {fig4.waypoints.off-bang-off.final_time:.4g} (running cost {fig4.waypoints.off-bang-off.running_unweighted:.4g}). The multi-phase OCP it warm-starts prices time and running cost (fig4-multiphase): t_f {fig4-multiphase.waypoints.multiphase.final_time:.4g}, running {fig4-multiphase.waypoints.multiphase.running_unweighted:.4g}, largest miss {fig4-multiphase.waypoints.multiphase.max_miss:.2g}. The paper gives no initial data; gbr uses simus1's.",
+    "fig4": "The paper's method, and gbr's primary result: the off-bang-off chain (kappa_p = 1, kappa_c = +-1 on a fitted window of each leg), through all six waypoints with misses at most {fig4.waypoints.off-bang-off.max_miss:.2g} at t_f = {fig4.waypoints.off-bang-off.final_time:.4g} (running cost {fig4.waypoints.off-bang-off.running_unweighted:.4g}). The multi-phase OCP it warm-starts prices time and running cost (fig4-multiphase): t_f {fig4-multiphase.waypoints.multiphase.final_time:.4g}, running {fig4-multiphase.waypoints.multiphase.running_unweighted:.4g}, largest miss {fig4-multiphase.waypoints.multiphase.max_miss:.2g}. The paper gives no initial data; gbr uses simus1's.",
     "fig4-multiphase": "The multi-phase optimum through fig4's waypoints (see fig4).",
     "fig1a": "The paper gives no initial data; gbr puts the driver at (-3, 0) and five evaders on a pentagon of radius 0.1.",
     "fig17": "The paper gives no initial data for the driver; gbr puts it at (-1, -1). The herd is fig14's (uniform in [-0.2, 0.2]^2, seed 0, at least 0.04 apart). The run ends when the barycenter first passes within the tolerance of (4, 4), or at t = 25.",
@@ -102,6 +102,10 @@ def _readings(summaries: dict) -> dict:
     off = [[a, b] for a, b, w in s.get("arcs", {}).get("kappa_p", [[]])[0] if w == "lower"]  # kappa_p = 0: no tracking
     if off:
         out["fig11"] = {"longest_release": max(off, key=lambda r: r[1] - r[0])}
+    s = summaries.get("fig10a", {})
+    if len(s.get("evaders_final", [])) == 2:
+        (x1, y1), (x2, y2) = s["evaders_final"]
+        out["fig10a"] = {"evader_separation": ((x1 - x2) ** 2 + (y1 - y2) ** 2) ** 0.5}
     s = summaries.get("fig8b", {})
     if {"objective", "paper", "cost"} <= set(s):  # the paper's pair priced by the cost, without its (unprinted) terminal term
         o, paper = s["objective"], s["paper"]
@@ -182,20 +186,28 @@ def _optima(summaries: dict) -> list[str]:
         if w.get("kind") != "multi-start" or "starts" not in w:
             continue
         runs = w["starts"]
-        found = sorted({float(f"{r['J']:.6g}") for r in runs if r.get("success") and r.get("J") is not None})
+        # each optimum once (6 digits), marked * when no start that reached it is verified
+        reached = {}
+        for r in runs:
+            if r.get("success") and r.get("J") is not None:
+                key = float(f"{r['J']:.6g}")
+                reached[key] = reached.get(key, False) or bool(r.get("verified", True))
+        found = [f"{j:g}" + ("" if ok else "*") for j, ok in sorted(reached.items())]
         chosen = w.get("chosen")
         kind = (runs[chosen].get("start") or {}).get("kind", "?") if chosen is not None else "–"
         # a start that raised (mostly a guess that cannot be made: an off-bang-off fit with more turns than the bounds
         # allow) is an error, not IPOPT failing to converge
         errors = sum(1 for r in runs if str(r.get("status", "")).startswith("error:"))
         failed = sum(1 for r in runs if not r.get("success")) - errors
-        lines.append(f"| {alias} | {len(runs)} | {errors} | {failed} | {', '.join(f'{j:g}' for j in found) or '–'} | "
-                     f"{_fmt(found[0]) if found else '–'} | {chosen if chosen is not None else '–'} ({kind}) |")
+        best = _fmt(runs[chosen].get("J")) if chosen is not None else "–"  # the choice rule's: verified optima first
+        lines.append(f"| {alias} | {len(runs)} | {errors} | {failed} | {', '.join(found) or '–'} | {best} | "
+                     f"{chosen if chosen is not None else '–'} ({kind}) |")
     if not lines:
         return []
     return ["## Local optima: every guidance experiment and one-evader stabilisation from several starts", "",
             "`gbr reproduce` solves each of them from gbr's default starts and its own warm start in turn",
-            "(`warm_start.kind = \"multi-start\"`, docs/outputs.md) and keeps the best; the optima the starts reached:", "",
+            "(`warm_start.kind = \"multi-start\"`, docs/outputs.md) and keeps the best verified one; the optima the starts reached",
+            "(* : converged, but no start that reached it is verified: its controls do not reproduce it):", "",
             "| experiment | starts | errors | not converged | J of the optima reached | best | chosen start |", "|---|---|---|---|---|---|---|",
             *lines, ""]
 
@@ -355,6 +367,8 @@ def _studies(out: Path) -> str:
     if scaling.is_file():
         study = json.loads(scaling.read_text())
         lines += ["## Scale study (`gbr bench --scale`): Figure 14's set-up with N evaders", "",
+                  "The herd is the plain seeded uniform draw (no minimum separation: 128 evaders cannot keep fig14's 0.04 apart in",
+                  "the square), so its N = 16 row is not fig14's herd.", "",
                   "![scaling](scaling.png)", "",
                   "| method | N | variables | status | iterations | total [s] | s / iteration | peak memory [GB] | J | miss | local gap | measured (UTC) |",
                   "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -370,9 +384,12 @@ def _studies(out: Path) -> str:
                                                                ("memory_exponent", "peak memory")) if key in study]
         if exps:
             lines += ["", "Fitted over the converged sizes: " + ", ".join(exps) + "."]
-        if "target_met" in study:
-            t = study["target"]
-            lines += ["", f"Target (N = {t['N']}: <= {t['seconds']:.0f} s and <= {t['peak_gb']:.0f} GB): {'met' if study['target_met'] else 'NOT met'}."]
+        t = study["target"]
+        verdicts = [f"{name} {'met' if e['target_met'] else 'NOT met'}" for name, e in study.get("methods", {}).items() if "target_met" in e]
+        if not verdicts and "target_met" in study:  # a study from before the methods were split
+            verdicts = ["met" if study["target_met"] else "NOT met"]
+        if verdicts:
+            lines += ["", f"Target (N = {t['N']}: converged, verified, <= {t['seconds']:.0f} s and <= {t['peak_gb']:.0f} GB): " + "; ".join(verdicts) + "."]
         lines.append("")
     return "\n".join(lines) + ("\n" if lines else "")
 
@@ -454,7 +471,9 @@ def _bound_sweep(out: Path, name: str = "tf-bound") -> str:
     return "\n".join(["## Free final time against its upper bound (`gbr sweep tf-bound`)", "",
                       "With delta_2 = 0 the final time has no price: each experiment solved from its catalogue warm start (one start,",
                       "not the multi-start) with the upper bound of t_f at each value; at the bound: t_f ends there (within the tolerance",
-                      "of summary.json's active_bounds). The running cost is the paper's (1/M) sum_j int kappa_c_j^2.", "",
+                      "of summary.json's active_bounds). The running cost is the paper's (1/M) sum_j int kappa_c_j^2. With one start a",
+                      "point may stop at a worse local optimum than the multi-started experiments (compare fig8a at bound 12 with",
+                      "fig8a-tf, whose t_f is fixed below it).", "",
                       "| experiment | upper bound | t_f | at the bound | running (unweighted) | status |", "|---|---|---|---|---|---|",
                       *lines, ""]) + "\n"
 
@@ -496,7 +515,8 @@ def _readme(summaries: dict, paper: dict) -> str:
         "",
         "A solution's own numbers are its transcription's; the re-simulated ones are what its piecewise-constant",
         "controls do when CVODES simulates them from x0 (`verification.resimulated`): the numbers gbr stands by.",
-        "They differ only where the solve is not verified (**NO**). The gap is the re-simulated number's.",
+        "They differ noticeably only where the solve is not verified (**NO**); elsewhere by no more than the verification",
+        "tolerance allows. The gap is the re-simulated number's.",
         "",
         "`final_time` is the paper's control time t_f; `running_unweighted` its running cost (1/M) Σ∫κc² dt; `final_error` its",
         "final position error, read as (1/N) Σ|u_ei(t_f) − u_f|² (the squared distance: Figure 11's pair fits it, see fig11);",
