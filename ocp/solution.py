@@ -11,12 +11,17 @@ from models import final_error as _final_error, miss as _miss
 
 from .options import VERIFY_TOLERANCE
 
-__all__ = ["Solution", "SUCCESS_STATUSES", "ACCEPTABLE_STATUS"]
+__all__ = ["Solution", "SUCCESS_STATUSES", "ACCEPTABLE_STATUS", "ACTIVE_TOLERANCE", "near_bound"]
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 ACCEPTABLE_STATUS = "Solved_To_Acceptable_Level"
 # Relative distance under which a variable counts as at its bound.
 ACTIVE_TOLERANCE = 1e-4  # interior-point iterates stop about tol-scaled short of a bound
+
+
+def near_bound(gap: float, scale: float) -> bool:
+    """A value ``gap`` short of its bound counts as at it (relative to ``max(1, |scale|)``): gbr's one rule for active bounds."""
+    return gap <= ACTIVE_TOLERANCE * max(1.0, abs(scale))
 
 
 @dataclass
@@ -187,26 +192,27 @@ class Solution:
         out = {}
         if self.phase_ends is not None:
             lo, hi = self.problem.duration_bounds
-            scale = max(1.0, abs(hi))
             out["final_time"] = None
-            out["durations"] = ["upper" if hi - T <= ACTIVE_TOLERANCE * scale else "lower" if T - lo <= ACTIVE_TOLERANCE * scale else None
-                                for T in self.durations]
+            out["durations"] = ["upper" if near_bound(hi - T, hi) else "lower" if near_bound(T - lo, hi) else None for T in self.durations]
         elif getattr(self.problem.horizon, "free", False):
             h = self.problem.horizon
             lo, hi = h.bounds
-            scale = max(1.0, abs(hi))
-            out["final_time"] = "upper" if hi - self.final_time <= ACTIVE_TOLERANCE * scale else "lower" if self.final_time - lo <= ACTIVE_TOLERANCE * scale else None
+            T = self.final_time
+            out["final_time"] = "upper" if near_bound(hi - T, hi) else "lower" if near_bound(T - lo, hi) else None
         else:
             out["final_time"] = "fixed"
-        for name, values, (lo, hi) in (
-            ("kappa_p", self.kappa_p[:-1], self.problem.controls.pursuit),
-            ("kappa_c", self.kappa_c[:-1], self.problem.controls.circumvention),
-        ):
-            if hi - lo <= 0:
-                out[name] = {"fixed": True}
-                continue
-            tol = ACTIVE_TOLERANCE * max(1.0, hi - lo)
-            out[name] = {"lower": float(np.mean(values <= lo + tol)), "upper": float(np.mean(values >= hi - tol))}
+        for name, masks in self._at_bounds().items():
+            out[name] = {"fixed": True} if masks is None else {where: float(np.mean(mask)) for where, mask in masks.items()}
+        return out
+
+    def _at_bounds(self) -> dict:
+        """Per control, which intervals sit at its lower and at its upper bound (boolean (K, M) masks), or None when its
+        bounds are equal (a fixed control)."""
+        out = {}
+        for name, values, (lo, hi) in (("kappa_p", self.kappa_p[:-1], self.problem.controls.pursuit),
+                                       ("kappa_c", self.kappa_c[:-1], self.problem.controls.circumvention)):
+            span = hi - lo
+            out[name] = None if span <= 0 else {"lower": near_bound(values - lo, span), "upper": near_bound(hi - values, span)}
         return out
 
     def arcs(self) -> dict:
@@ -215,12 +221,10 @@ class Solution:
         bounds' tolerance is :meth:`active_bounds`'s).  A fixed control has no arcs."""
         out = {}
         times = np.asarray(self.times, float)
-        for name, values, (lo, hi) in (("kappa_p", self.kappa_p[:-1], self.problem.controls.pursuit),
-                                       ("kappa_c", self.kappa_c[:-1], self.problem.controls.circumvention)):
-            if hi - lo <= 0:
+        for name, masks in self._at_bounds().items():
+            if masks is None:
                 continue
-            tol = ACTIVE_TOLERANCE * max(1.0, hi - lo)
-            where = np.where(values <= lo + tol, "lower", np.where(values >= hi - tol, "upper", "between"))
+            where = np.where(masks["lower"], "lower", np.where(masks["upper"], "upper", "between"))
             drivers = []
             for column in np.atleast_2d(where.T):
                 arcs = []

@@ -31,6 +31,8 @@ EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_NOT_VERIFIED, E
 BLAS_CHOICES = ("numpy", "casadi")
 # The commands that run IPOPT: ocp.blas.activate() comes before them (it must precede the first solver).
 SOLVING_COMMANDS = ("solve", "compare", "reproduce", "bench", "mpc")
+# Of those, the ones that load and check their problem first and then activate it themselves (cmd_solve, cmd_mpc).
+CHECK_THEN_ACTIVATE = ("solve", "mpc")
 
 EXAMPLES = {
     "list": "gbr list",
@@ -127,6 +129,7 @@ def cmd_solve(args) -> int:
     for w in spec.warnings:
         print(f"gbr: warning: {w}", file=sys.stderr)
     out = prepare(args.out or default_out(args, spec))
+    activate_blas(args)  # once the problem and the folder are known good: bad input never builds the shim
     progress = Progress(args.quiet, args.verbose)
     say(args, f"solving {_label(args, spec)} ({spec.size}, {spec.kind}) -> {_shown(out)}")
     with staged(out) as stage:
@@ -195,6 +198,7 @@ def cmd_mpc(args) -> int:
     for w in spec.warnings:
         print(f"gbr: warning: {w}", file=sys.stderr)
     out = prepare(args.out or Path(f"{default_out(args, spec)}-mpc"))
+    activate_blas(args)  # as gbr solve: after its input is checked
     progress = Progress(args.quiet, False)
     say(args, f"closing the loop on {_label(args, spec)} ({spec.size}, {spec.kind}) -> {_shown(out)}")
     try:
@@ -405,9 +409,8 @@ def _run(args) -> int:
     from ..schema import ProblemFileError
 
     try:
-        if args.command in ("solve", "mpc"):  # a bad problem or option is refused before the BLAS shim is built
-            load_spec(args.problem, method_overrides(args))
-        activate_blas(args)
+        if args.command not in CHECK_THEN_ACTIVATE:
+            activate_blas(args)
         return int(args.func(args) or 0)
     except (ProblemFileError, BadInput) as exc:
         if args.debug:

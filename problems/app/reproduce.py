@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from models.trajectory import atomic_write_text
-from ocp.solution import ACTIVE_TOLERANCE
+from ocp.solution import near_bound
 
 from .. import catalog
 from ..catalog import PAPER_NUMBERS
@@ -409,16 +409,13 @@ def _quartiles(values) -> str:
 
 def _seed_studies(out: Path) -> str:
     """The seed sweeps (`gbr sweep fig14-seeds`, `fig18-seeds`, `fig19-seeds`) from their table.csv: medians and quartiles."""
-    import csv
-
     lines = []
     for name, column, what in (("fig18-seeds", "t_radius_exceeds", "first time the herd radius passes 0.3"),
                                ("fig19-seeds", "t_radius_exceeds", "first time the herd radius passes 0.3"),
                                ("fig14-seeds", "J", "J")):
-        table = out / "sweeps" / name / "table.csv"
-        if not table.is_file():
+        rows = _sweep_table(out, name)
+        if rows is None:
             continue
-        rows = list(csv.DictReader(table.open()))
         done = [r for r in rows if r.get("status") == "done"]
         values = [float(r[column]) for r in done if r.get(column) not in (None, "")]
         paper = SEED_STUDY_PAPER.get(name)
@@ -432,12 +429,10 @@ def _seed_studies(out: Path) -> str:
 
 def _fixed_time_sweep(out: Path, name: str = "fig10b-tf") -> str:
     """fig10b at fixed final times (`gbr sweep fig10b-tf`), from its table.csv: the least J at each t_f."""
-    import csv
-
-    table = out / "sweeps" / name / "table.csv"
-    if not table.is_file():
+    rows = _sweep_table(out, name)
+    if rows is None:
         return ""
-    rows = sorted(csv.DictReader(table.open()), key=lambda r: float(r["horizon.final_time"]))
+    rows.sort(key=lambda r: float(r["horizon.final_time"]))
     lines = ["## fig10b at fixed final times (`gbr sweep fig10b-tf`)", "",
              "Each point solves fig10b with t_f fixed (its catalogue warm start at that t_f); J includes the price of time 0.1 t_f.", "",
              "| t_f | status | J | miss | verified |", "|---|---|---|---|---|"]
@@ -453,18 +448,13 @@ def _fixed_time_sweep(out: Path, name: str = "fig10b-tf") -> str:
 
 def _bound_sweep(out: Path, name: str = "tf-bound") -> str:
     """The delta_2 = 0 experiments against the upper bound of their free t_f (`gbr sweep tf-bound`), from each part's table.csv."""
-    import csv
-
     from ..sweeps import TF_BOUND_EXPERIMENTS
 
     lines = []
     for alias in TF_BOUND_EXPERIMENTS:
-        table = out / "sweeps" / name / alias / "table.csv"
-        if not table.is_file():
-            continue
-        for r in sorted(csv.DictReader(table.open()), key=lambda r: float(r["horizon.bounds.1"])):
+        for r in sorted(_sweep_table(out, name, alias) or [], key=lambda r: float(r["horizon.bounds.1"])):
             bound, tf = float(r["horizon.bounds.1"]), _float(r.get("final_time"))
-            at = "–" if tf is None else ("yes" if bound - tf <= ACTIVE_TOLERANCE * max(1.0, bound) else "no")
+            at = "–" if tf is None else ("yes" if near_bound(bound - tf, bound) else "no")
             lines.append(f"| {alias} | {bound:g} | {_fmt(tf)} | {at} | {_fmt(_float(r.get('running_unweighted')))} | {r['status']} |")
     if not lines:
         return ""
@@ -476,6 +466,17 @@ def _bound_sweep(out: Path, name: str = "tf-bound") -> str:
                       "fig8a-tf, whose t_f is fixed below it).", "",
                       "| experiment | upper bound | t_f | at the bound | running (unweighted) | status |", "|---|---|---|---|---|---|",
                       *lines, ""]) + "\n"
+
+
+def _sweep_table(out: Path, *parts: str) -> list[dict] | None:
+    """The rows of a sweep's table.csv (``out/sweeps/<name>[/<part>]``), or None when that sweep has not run there."""
+    import csv
+
+    table = out.joinpath("sweeps", *parts, "table.csv")
+    if not table.is_file():
+        return None
+    with table.open(newline="") as fh:
+        return list(csv.DictReader(fh))
 
 
 def _float(text):
