@@ -38,8 +38,8 @@ from models.rk4 import rk4_step
 from .derivatives import compile_function, jit_available
 from .engine import _Iterations, finish
 from .options import check_ipopt_options
-from .methods import TERM_NAMES, MultipleShooting, stage_cost_function, start_fractions
-from .problem import StabilizationProblem
+from .methods import TERM_NAMES, MultipleShooting, _evader_mean_square, stage_cost_function, start_fractions
+from .problem import GuidanceProblem, StabilizationProblem
 from .solution import Solution
 from .warmstart import grid_averages
 
@@ -146,52 +146,67 @@ def pair_rhs(model) -> ca.Function:
 
 
 def interval_step(problem, substeps: int) -> ca.Function:
-    """``(x, [kappa_p; kappa_c; h]) -> (x_next, terms)``: one interval of ``substeps`` RK4 steps (SX).
+    """``(x, [kappa_p; kappa_c; h]) -> (x_next, terms)``: one interval of ``substeps`` RK4 steps (MX).
 
-    The scheme of :class:`ocp.methods.MultipleShooting` (:func:`models.rk4.rk4_step`, the cost by the
-    same stages); ``terms`` are the interval's cost terms (``ocp.methods.TERM_NAMES["stabilization"]``).
+    The scheme of :class:`ocp.methods.MultipleShooting` (:func:`models.rk4.rk4_step`, a stabilisation's cost
+    by the same stages); ``terms`` are the interval's cost terms (``ocp.methods.TERM_NAMES[problem.kind]``;
+    a guidance problem's interval has only its running cost).
     """
     model = problem.model
     M = model.n_drivers
-    f, l = pair_rhs(model), stage_cost_function(problem)
+    stabilization = isinstance(problem, StabilizationProblem)
+    f = pair_rhs(model)
+    l = stage_cost_function(problem) if stabilization else None
     x, u = ca.MX.sym("x", model.n_states), ca.MX.sym("u", 2 * M + 1)
     kp, kc, h = u[:M], u[M : 2 * M], u[2 * M]
     dt = h / int(substeps)
     xk, q = x, 0
     for _ in range(int(substeps)):
-        xk, dq = rk4_step(f, xk, kp, kc, dt, quadrature=l)
-        q = q + dq
+        if stabilization:
+            xk, dq = rk4_step(f, xk, kp, kc, dt, quadrature=l)
+            q = q + dq
+        else:
+            xk = rk4_step(f, xk, kp, kc, dt)
     kc2 = ca.sumsqr(kc) / M
-    terms = ca.vertcat(q[0], q[1], problem.running_weight * h * kc2, h * kc2)
+    if stabilization:
+        terms = ca.vertcat(q[0], q[1], problem.running_weight * h * kc2, h * kc2)
+    else:
+        terms = ca.vertcat(0, problem.running_weight * h * kc2, 0, h * kc2)
     return ca.Function("interval", [x, u], [xk, terms], ["x", "u"], ["x_next", "terms"])
 
 
 class Rollout:
-    """The states and cost of a stabilisation problem as functions of its controls alone.
+    """The states and cost of a stabilisation or guidance problem as functions of its controls (and a guidance problem's t_f).
 
     Columns are the integration pieces: the ``g + 1`` graded pieces of the first interval (one
-    control value, lengths ``h start_fractions(g)``), then intervals 1 .. K-1.
+    control value, lengths ``h start_fractions(g)``), then intervals 1 .. K-1; ``h = t_f / K``.
 
     Attributes
     ----------
     U : MX (2 M, K), the controls (kappa_p rows, then kappa_c rows)
+    tf : MX scalar (guidance: the free final time) or None (stabilisation: the problem's fixed horizon)
     states : MX (n_x, K + 1), the states at the nodes
-    terms : MX (4,), the cost terms summed over the horizon
+    terms : MX (4,), the cost terms summed over the horizon (``ocp.methods.TERM_NAMES[problem.kind]``)
     total : MX, J
     """
 
     def __init__(self, problem, intervals: int, substeps: int, grading: int):
         model = problem.model
         M, K, g = model.n_drivers, int(intervals), int(grading)
-        h = problem.final_time / K
+        guidance = isinstance(problem, GuidanceProblem)
+        self.tf = ca.MX.sym("t_f") if guidance else None
+        h = (self.tf if guidance else problem.final_time) / K
         step = interval_step(problem, substeps)
         fractions = np.concatenate([start_fractions(g), np.ones(K - 1)])
         control = np.concatenate([np.zeros(g + 1, dtype=np.int64), np.arange(1, K)])
         self.U = ca.MX.sym("U", 2 * M, K)
-        cols = ca.vertcat(self.U[:, control.tolist()], ca.DM(h * fractions).T)
+        cols = ca.vertcat(self.U[:, control.tolist()], h * ca.DM(fractions).T)
         X, T = step.mapaccum("rollout", len(control))(ca.DM(problem.x0), cols)
         self.states = ca.horzcat(ca.DM(problem.x0), X[:, list(range(g, g + K))])  # column g + k - 1 ends interval k - 1
         self.terms = ca.sum2(T)
+        if guidance:  # the terminal miss and the price of time
+            terminal = _evader_mean_square(model, self.states[:, K], ca.DM(problem.target))
+            self.terms = self.terms + ca.vertcat(terminal, 0, problem.delta_time * self.tf, 0)
         self.total = self.terms[0] + self.terms[1] + self.terms[2]
         self.grading, self.intervals, self.substeps = g, K, int(substeps)
 
