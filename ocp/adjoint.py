@@ -68,6 +68,8 @@ FLAGS = ("-O3", "-march=native", "-ffast-math", "-fno-finite-math-only")
 EVALUATORS = ("compiled", "casadi")
 _ABI = 1
 _PAD = 8  # agents per vector block: 8 doubles, one AVX-512 register
+# gbr_evaluate's modes (the C's enum).
+_VALUE, _TAPE, _GRADIENT, _REVERSE = 0, 1, 2, 3
 _KERNELS = ("f_d", "f_e", "psi_d", "psi_e")
 _C_NAMES = {"f_d": "gbr_fd", "f_e": "gbr_fe", "psi_d": "gbr_psid", "psi_e": "gbr_psie"}
 _LOADED: dict = {}
@@ -294,7 +296,7 @@ def _load(path: str):
             raise EvaluatorError(f"{path} is not this version's evaluator")
         d, i = _P(ctypes.c_double), _P(ctypes.c_longlong)
         lib.gbr_evaluate.restype = ctypes.c_double
-        lib.gbr_evaluate.argtypes = [i, d, d, d, d, i, d, ctypes.c_double, d, d, d, d, d]
+        lib.gbr_evaluate.argtypes = [i, d, d, d, d, i, d, ctypes.c_double, ctypes.c_int, d, d, d, d, d]
         lib.gbr_work_size.restype = ctypes.c_longlong
         lib.gbr_work_size.argtypes = [i, ctypes.c_int]
         _LOADED[path] = lib
@@ -361,12 +363,13 @@ class CompiledEvaluator(_Base):
         self._x0 = self._soa(problem.x0)
         self._frac, self._ctrl = np.ascontiguousarray(frac, float), np.ascontiguousarray(ctrl, np.int64)
         self._lib = lib
-        self._work = {g: np.zeros(int(lib.gbr_work_size(self._ptr(self._ip, ctypes.c_longlong), int(g)))) for g in (False, True)}
+        self._work = {}
         self._terms = np.zeros(4)
         self._nodes = np.zeros((self.intervals + 1, 4 * Ap))
         self._grad = np.zeros(self.shape[::-1])  # (K, 2M) in C order: column k of U at 2M k
         self._gtf = np.zeros(1)
         self._U = np.zeros(self.shape[::-1])
+        self._taped = None  # (U, tf) of the tape in self._work[True], with its J
         self.A = A
 
     @staticmethod
@@ -379,26 +382,46 @@ class CompiledEvaluator(_Base):
         out[:, : agents.shape[0]] = agents.T
         return out.ravel()
 
-    def _call(self, U, tf, nodes: bool, gradient: bool) -> float:
+    def _buffer(self, tape: bool) -> np.ndarray:
+        if tape not in self._work:  # allocated on first use: a rollout-only evaluator never needs the tape
+            self._work[tape] = np.zeros(int(self._lib.gbr_work_size(self._ptr(self._ip, ctypes.c_longlong), int(tape))))
+        return self._work[tape]
+
+    def _call(self, U, tf, mode: int, nodes: bool = False) -> float:
+        d = self._ptr
+        work = self._buffer(mode != _VALUE)
+        return float(self._lib.gbr_evaluate(d(self._ip, ctypes.c_longlong), d(self._dp), d(self._nu), d(self._x0), d(self._frac),
+                                            d(self._ctrl, ctypes.c_longlong), d(self._U), self._tf(tf), mode, d(self._terms),
+                                            d(self._nodes) if nodes else None, d(self._grad) if mode >= _GRADIENT else None,
+                                            d(self._gtf) if mode >= _GRADIENT else None, d(work)))
+
+    def _set(self, U, tf) -> tuple:
         U = np.asarray(U, float)
         if U.shape != self.shape:
             raise ValueError(f"controls of shape {U.shape}: give (2 M, K) = {self.shape}")
         self._U[...] = U.T
-        d = self._ptr
-        return float(self._lib.gbr_evaluate(d(self._ip, ctypes.c_longlong), d(self._dp), d(self._nu), d(self._x0), d(self._frac),
-                                            d(self._ctrl, ctypes.c_longlong), d(self._U), self._tf(tf), d(self._terms),
-                                            d(self._nodes) if nodes else None, d(self._grad) if gradient else None,
-                                            d(self._gtf) if gradient else None, d(self._work[gradient])))
+        return U.copy(), self._tf(tf)
 
     def value(self, U, tf=None) -> float:
-        return self._call(U, tf, False, False)
+        """J; the forward sweep's tape is kept, so that :meth:`value_grad` at the same point runs only the reverse sweep."""
+        key = self._set(U, tf)
+        J = self._call(U, tf, _TAPE)
+        self._taped = (key, J)
+        return J
 
     def value_grad(self, U, tf=None):
-        J = self._call(U, tf, False, True)
+        key = self._set(U, tf)
+        if self._taped is not None and self._taped[0][1] == key[1] and np.array_equal(self._taped[0][0], key[0]):
+            J = self._taped[1]
+            self._call(U, tf, _REVERSE)
+        else:
+            J = self._call(U, tf, _GRADIENT)
+            self._taped = (key, J)
         return J, self._grad.T.copy(), (float(self._gtf[0]) if self.guidance else None)
 
     def rollout(self, U, tf=None):
-        self._call(U, tf, True, False)
+        self._set(U, tf)
+        self._call(U, tf, _VALUE, nodes=True)
         A = self.A
         nodes = self._nodes.reshape(self.intervals + 1, 4, self.Ap)[:, :, :A]  # (K+1, component, agent)
         return np.ascontiguousarray(nodes.transpose(0, 2, 1)).reshape(self.intervals + 1, 4 * A), self._terms.copy()
@@ -409,23 +432,28 @@ class CasadiEvaluator(_Base):
 
     kind = "casadi"
 
-    def __init__(self, problem, intervals: int, substeps: int, grading: int, compiled: bool = False):
+    def __init__(self, problem, intervals: int, substeps: int, grading: int, compiled: bool = False, gradient: bool = True):
         super().__init__(problem, intervals, substeps, grading)
         from .reduced import Rollout, _compiled
 
         roll = Rollout(problem, self.intervals, self.substeps, self.grading)
         inputs = [roll.U] + ([roll.tf] if self.guidance else [])
-        grads = [ca.gradient(roll.total, v) for v in inputs]
-        self._value_grad = _compiled(ca.Function("gbr_reduced", inputs, [roll.total, *grads]), compiled)
         self._outputs = ca.Function("gbr_reduced_states", inputs, [roll.states, roll.terms])
+        self._value_grad = None
+        if gradient:  # (a rollout-only evaluator, for the refinement's estimates, skips the reverse mode's construction)
+            grads = [ca.gradient(roll.total, v) for v in inputs]
+            self._value_grad = _compiled(ca.Function("gbr_reduced", inputs, [roll.total, *grads]), compiled)
 
     def _args(self, U, tf):
         return [np.asarray(U, float)] + ([self._tf(tf)] if self.guidance else [])
 
     def value(self, U, tf=None) -> float:
-        return self.value_grad(U, tf)[0]
+        terms = self.rollout(U, tf)[1]
+        return float(terms[0] + terms[1] + terms[2])
 
     def value_grad(self, U, tf=None):
+        if self._value_grad is None:
+            raise ValueError("this evaluator was built for rollouts only (gradient=False)")
         out = self._value_grad(*self._args(U, tf))
         return float(out[0]), np.asarray(out[1], float), (float(out[2]) if self.guidance else None)
 
@@ -452,5 +480,36 @@ def evaluator(problem, intervals: int, substeps: int, grading: int, kind: str = 
         try:
             return CompiledEvaluator(problem, intervals, substeps, grading, _load(library(problem.model, notify=notify)))
         except (EvaluatorError, OSError) as exc:
-            _say_once(f"single-shooting: the compiled evaluator is not available ({exc}); using CasADi's reverse mode (slower)")
+            casadi_compiled = casadi_compiled and _compiler() is not None
+            where = "" if casadi_compiled else " in its virtual machine"
+            _say_once(f"single-shooting: the compiled evaluator is not available ({exc}); using CasADi's reverse mode{where} (slower)")
     return CasadiEvaluator(problem, intervals, substeps, grading, casadi_compiled)
+
+
+def timing(problem, intervals: int, substeps: int, grading: int, kind: str = "compiled", repeats: int = 7, seed: int = 0) -> dict:
+    """Seconds per objective + gradient (and per objective alone) of ``kind``'s evaluator: medians of ``repeats``
+    calls, each at new random controls within the bounds (so that no call reuses another's tape), after one untimed call."""
+    import time
+
+    ev = evaluator(problem, intervals, substeps, grading, kind)
+    rng = np.random.default_rng(seed)
+    c, M, K = problem.controls, problem.model.n_drivers, int(intervals)
+    tf = float(np.mean(problem.horizon.bounds)) if isinstance(problem, GuidanceProblem) and problem.horizon.free else None
+    if isinstance(problem, GuidanceProblem) and not problem.horizon.free:
+        tf = float(problem.horizon.final_time)
+
+    def controls():
+        return np.vstack([rng.uniform(*c.pursuit, (M, K)), rng.uniform(*c.circumvention, (M, K))])
+
+    ev.value_grad(controls(), tf)
+    both, alone = [], []
+    for _ in range(int(repeats)):
+        U = controls()
+        t0 = time.perf_counter()
+        ev.value_grad(U, tf)
+        both.append(time.perf_counter() - t0)
+        U = controls()
+        t0 = time.perf_counter()
+        ev.value(U, tf)
+        alone.append(time.perf_counter() - t0)
+    return {"evaluator": ev.kind, "value_grad_s": float(np.median(both)), "value_s": float(np.median(alone)), "repeats": int(repeats)}

@@ -261,18 +261,14 @@ I gbr_work_size(const I* ip, int gradient)
 
 int gbr_abi(void) { return GBR_ABI; }
 
-/* J of controls U (column c of the 2M x K matrix at U + 2M c: kappa_p then kappa_c) and final time tf.
-   terms (4): the cost terms (ocp.methods.TERM_NAMES of the kind).  nodes (optional): the states at the K + 1 nodes.
-   gU, gtf (optional): dJ/dU and dJ/dtf by the discrete adjoint of the same rollout. */
-double gbr_evaluate(const I* ip, const double* dp, const double* nu, const double* x0, const double* frac, const I* ctrl,
-                    const double* U, double tf, double* terms, double* nodes, double* gU, double* gtf, double* work)
+/* The forward sweep: x ends as the final state (the reverse sweep starts from it); with tape, every step's x, k1, k2,
+   k3 (k4) go to store.  Returns J. */
+static double forward(const I* ip, const double* dp, const double* nu, const double* x0, const double* frac, const I* ctrl,
+                      const double* U, double tf, int tape, double* terms, double* nodes, double* store, double* s)
 {
     const I M = ip[IM], Ap = ip[IAP], P = ip[IP], m = ip[ISUB], K = ip[IK], g = ip[IG];
     const I n = 4 * Ap, NV = stored(ip), guide = ip[IGUIDE];
-    const int gradient = gU != NULL;
-    double* store = work;
-    double* s = work + (gradient ? P * m * NV * n : 0);
-    double *x = s, *y = s + n, *k1 = s + 2 * n, *k2 = s + 3 * n, *k3 = s + 4 * n, *k4 = s + 5 * n, *xb = s + 6 * n, *acc = s + 7 * n;
+    double *x = s, *y = s + n, *k1 = s + 2 * n, *k2 = s + 3 * n, *k3 = s + 4 * n, *k4 = s + 5 * n;
     const double h = tf / (double)K;
     double q0 = 0.0, q1 = 0.0, run = 0.0, a0, a1;
     memcpy(x, x0, sizeof(double) * n);
@@ -286,7 +282,7 @@ double gbr_evaluate(const I* ip, const double* dp, const double* nu, const doubl
         run += hp * kc2;
         for (I st = 0; st < m; st++) {
             double *K1 = k1, *K2 = k2, *K3 = k3, *K4 = k4;
-            if (gradient) {
+            if (tape) {
                 double* base = store + (p * m + st) * NV * n;
                 memcpy(base, x, sizeof(double) * n);
                 K1 = base + n;
@@ -327,8 +323,29 @@ double gbr_evaluate(const I* ip, const double* dp, const double* nu, const doubl
         terms[2] = dp[DRW] * run;
     }
     terms[3] = dp[DINVM] * run;
-    const double J = terms[0] + terms[1] + terms[2];
-    if (!gradient) return J;
+    return terms[0] + terms[1] + terms[2];
+}
+
+/* J of controls U (column c of the 2M x K matrix at U + 2M c: kappa_p then kappa_c) and final time tf.
+   terms (4): the cost terms (ocp.methods.TERM_NAMES of the kind).  nodes (optional): the states at the K + 1 nodes.
+   mode: GBR_VALUE the forward sweep alone; GBR_TAPE the forward sweep, keeping in work what the reverse sweep needs;
+   GBR_GRADIENT both sweeps; GBR_REVERSE the reverse sweep alone, from the tape an earlier call left in work for the
+   same U and tf (J is not recomputed: the return value is 0).  gU, gtf: dJ/dU and dJ/dtf (the two last modes). */
+enum { GBR_VALUE, GBR_TAPE, GBR_GRADIENT, GBR_REVERSE };
+
+double gbr_evaluate(const I* ip, const double* dp, const double* nu, const double* x0, const double* frac, const I* ctrl,
+                    const double* U, double tf, int mode, double* terms, double* nodes, double* gU, double* gtf, double* work)
+{
+    const I M = ip[IM], Ap = ip[IAP], P = ip[IP], m = ip[ISUB], K = ip[IK];
+    const I n = 4 * Ap, NV = stored(ip), guide = ip[IGUIDE];
+    const int gradient = mode != GBR_VALUE;
+    double* store = work;
+    double* s = work + (gradient ? P * m * NV * n : 0);
+    double *x = s, *y = s + n, *k1 = s + 2 * n, *k2 = s + 3 * n, *xb = s + 6 * n, *acc = s + 7 * n;
+    const double h = tf / (double)K;
+    double J = 0.0;
+    if (mode != GBR_REVERSE) J = forward(ip, dp, nu, x0, frac, ctrl, U, tf, gradient, terms, nodes, store, s);
+    if (mode == GBR_VALUE || mode == GBR_TAPE) return J;
 
     /* The reverse sweep: xb is the adjoint of the state after the current step, acc that of the state before it. */
     memset(gU, 0, sizeof(double) * 2 * M * K);

@@ -28,19 +28,20 @@ from __future__ import annotations
 import subprocess
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
 
 from models.rk4 import rk4_step
 
+from . import adjoint, blas
 from .derivatives import compile_function, jit_available
 from .engine import _Iterations, finish
-from .options import check_ipopt_options
-from .methods import TERM_NAMES, MultipleShooting, _evader_mean_square, stage_cost_function, start_fractions
+from .options import VERIFY_TOLERANCE, check_ipopt_options, nlpsol_options
+from .methods import TERM_NAMES, MultipleShooting, _evader_mean_square, _horizon_length, stage_cost_function, start_fractions
 from .problem import GuidanceProblem, StabilizationProblem
-from .solution import Solution
+from .solution import ACCEPTABLE_STATUS, Solution
 from .warmstart import grid_averages
 
 __all__ = ["pair_rhs", "inverse_square_polynomial", "interval_step", "Rollout", "SingleShooting", "solve_single_shooting", "LBFGS_MEMORY"]
@@ -219,39 +220,66 @@ LBFGS_MEMORY = 200
 # RK4's stability interval on the negative real axis (|1 + z + z^2/2 + z^3/6 + z^4/24| <= 1 for -2.785 <= z <= 0).
 RK4_STABLE = 2.78
 
+# RK4 steps per interval for a herd in the reduced space: with 4 the optimum of the 4 x 64 herd drifts 0.017 from its
+# CVODES re-simulation (RK4's error amplified by an unstable end phase), with 8 both its local optima verify
+# (docs/large-herds.md).  The other transcriptions keep their own defaults.
+HERD_SUBSTEPS = 8
+
+# The discretisation error of the warm start's rollout that :func:`discretisation` accepts, as a fraction of the
+# verification tolerance (ocp.options.VERIFY_TOLERANCE): the optimum's trajectory differs from the warm start's, and
+# an unstable end phase amplifies what is left, so the estimate must leave room below the tolerance.
+REFINE_FRACTION = 0.1
+# The finest discretisation the refinement goes to: 64 substeps, 30 halvings of the first interval.
+MAX_SUBSTEPS = 64
+MAX_GRADING = 30
+
+# The reduced space's own IPOPT settings; a key of solver.options overrides its entry.  acceptable_iter = 0: IPOPT
+# ends only at the requested tolerance (the limited-memory steps reach the acceptable level, 1e-6, about ten iterations
+# earlier, and it stopped there: Solved_To_Acceptable_Level for every herd); the extended augmented system costs less
+# per iteration than the default Sherman-Morrison update (docs/large-herds.md has both measurements).
+IPOPT_DEFAULTS = {"acceptable_iter": 0, "limited_memory_aug_solver": "extended"}
 
 
 @dataclass(frozen=True)
 class SingleShooting:
-    """Reduced space (single shooting) for fixed-horizon problems: only the controls are unknowns.
+    """Reduced space (single shooting): only the controls (and a guidance problem's t_f) are unknowns.
 
     The states are the RK4 rollout of the controls (:class:`Rollout`, the scheme of
     :class:`ocp.methods.MultipleShooting` with the same ``substeps`` and graded first interval, so
     both reach the same discrete optimum).  For herds: the unknowns stay ``2 M K`` whatever N is,
     and one gradient costs a few rollouts, ``O(K N^2)``, where collocation factorises dense
-    ``(d n_x)^2`` blocks per interval.  Stabilisation only (a free final time or waypoints have
-    more than box constraints).
+    ``(d n_x)^2`` blocks per interval.  Stabilisation (a fixed horizon) and guidance (t_f free within
+    its bounds, or fixed); not waypoints (their phases' ends are more than box constraints).
 
     Parameters
     ----------
     intervals : int
         K, control intervals (piecewise-constant controls).
     substeps : int
-        RK4 steps per interval.
+        RK4 steps per interval (:data:`HERD_SUBSTEPS` unless given); with ``refine`` the least used.
     start_grading : int or None
-        Halvings of the first interval (None: as :meth:`ocp.methods.MultipleShooting.grading`).
+        Halvings of the first interval (None: as :meth:`ocp.methods.MultipleShooting.grading`); with ``refine`` the least used.
     memory : int
         The L-BFGS memory (:data:`LBFGS_MEMORY`, IPOPT's ``limited_memory_max_history``).
     compiled : bool
-        Generate C for the objective and gradient and compile it with the system compiler when the
-        solve starts (about 5 s; falls back to CasADi's virtual machine, with a warning, without one).
+        Use the system C compiler at all: False evaluates in CasADi's virtual machine (slow; for checking).
+    evaluator : {"compiled", "casadi"}
+        "compiled" (default): the objective and its gradient by the C discrete adjoint of :mod:`ocp.adjoint`,
+        built once per kernel set and cached (CasADi's path, with one warning, where it cannot be built);
+        "casadi": CasADi's reverse mode through :class:`Rollout`, generated as C and compiled (-O2).
+    refine : bool
+        Before the solve, refine the first interval's grading and then the substeps until the discretisation
+        error of the warm start's rollout is below :data:`REFINE_FRACTION` of the verification tolerance
+        (:func:`discretisation`).  The solution's ``method`` has the values used.
     """
 
     intervals: int = 100
-    substeps: int = 4
+    substeps: int = HERD_SUBSTEPS
     start_grading: int | None = None
     memory: int = LBFGS_MEMORY
     compiled: bool = True
+    evaluator: str = "compiled"
+    refine: bool = True
 
     name = "single-shooting"
 
@@ -259,15 +287,18 @@ class SingleShooting:
         self.shooting()  # the discretisation's own checks (intervals, substeps, start_grading)
         if int(self.memory) < 1:
             raise ValueError(f"memory = {self.memory} must be >= 1 (L-BFGS pairs)")
+        if self.evaluator not in adjoint.EVALUATORS:
+            raise ValueError(f"evaluator = {self.evaluator!r}: use \"compiled\" (the C discrete adjoint) or \"casadi\" (CasADi's reverse mode)")
 
     def describe(self) -> dict:
-        out = {"transcription": self.name, "intervals": int(self.intervals), "substeps": int(self.substeps), "memory": int(self.memory)}
+        out = {"transcription": self.name, "intervals": int(self.intervals), "substeps": int(self.substeps), "memory": int(self.memory),
+               "evaluator": self.evaluator if self.compiled else "casadi (virtual machine)", "refine": bool(self.refine)}
         if self.start_grading is not None:
             out["start_grading"] = int(self.start_grading)
         return out
 
     def with_intervals(self, intervals: int) -> "SingleShooting":
-        return SingleShooting(int(intervals), self.substeps, self.start_grading, self.memory, self.compiled)
+        return replace(self, intervals=int(intervals))
 
     def shooting(self) -> MultipleShooting:
         """The multiple-shooting transcription of the same discretisation."""
@@ -281,15 +312,16 @@ class SingleShooting:
 
     def check(self, problem, solver=None) -> None:
         """Refuse a problem this mode cannot solve, or IPOPT options it would ignore (one line, before anything is built)."""
-        if not isinstance(problem, StabilizationProblem):
-            raise ValueError(f"transcription single-shooting solves fixed-horizon stabilisation problems; this is a {problem.kind} problem: "
+        if not isinstance(problem, (StabilizationProblem, GuidanceProblem)):
+            raise ValueError(f"transcription single-shooting solves stabilisation and guidance problems; this is a {problem.kind} problem: "
                              "use collocation or multiple-shooting")
         # RK4 is stable on the friction modes (rate nu) only for nu dt <= 2.78: beyond, the rollout blows up
-        # (J ~ 1e165 from any start) and no optimizer can repair it.
+        # (J ~ 1e165 from any start) and no optimizer can repair it.  A free t_f: its upper bound, the longest steps.
         nu = max(problem.model.driver_friction + problem.model.evader_friction)
-        dt = problem.final_time / int(self.intervals) / int(self.substeps)
+        tf = problem.final_time if isinstance(problem, StabilizationProblem) else _horizon_length(problem)
+        dt = tf / int(self.intervals) / int(self.substeps)
         if nu * dt > RK4_STABLE:
-            need = int(np.ceil(nu * problem.final_time / int(self.intervals) / RK4_STABLE))
+            need = int(np.ceil(nu * tf / int(self.intervals) / RK4_STABLE))
             raise ValueError(f"single-shooting: the RK4 step t_f / (K substeps) = {dt:.3g} with friction {nu:g} is unstable (friction x step must be "
                              f"<= {RK4_STABLE}); use substeps >= {need} or more intervals")
         if solver is not None:
@@ -309,29 +341,108 @@ def _compiled(fun: ca.Function, wanted: bool) -> ca.Function:
         return fun
 
 
+def _evaluator(problem, method: SingleShooting, substeps: int, grading: int):
+    """The evaluator ``method`` asks for, on this discretisation (:func:`ocp.adjoint.evaluator`)."""
+    if not method.compiled:
+        return adjoint.CasadiEvaluator(problem, method.intervals, substeps, grading, compiled=False)
+    return adjoint.evaluator(problem, method.intervals, substeps, grading, method.evaluator)
+
+
+def discretisation(problem, method: SingleShooting, U0, tf0=None, rollout=None) -> tuple[int, int, dict]:
+    """``(substeps, grading, record)``: the discretisation that the warm start's controls ``U0`` (and ``tf0``) say is fine enough.
+
+    The error estimate of a rollout with m substeps and grading g is the largest gap of any agent's position at the
+    nodes between it and the rollout with 2 m substeps (RK4's error falls 16-fold: the gap is 15/16 of the error).
+    Starting from the method's own (m, g), while the estimate is above :data:`REFINE_FRACTION` of the verification
+    tolerance: one more halving of the first interval where that at least halves the estimate (agents that start
+    close: the error is made in the first interval's transient), else twice the substeps.  ``rollout(m, g, U, tf)``
+    gives the node states (default: the method's evaluator).  ``record``: the estimates tried, what was chosen and why.
+    """
+    m, g = int(method.substeps), int(method.grading(problem))
+    target = REFINE_FRACTION * VERIFY_TOLERANCE
+    if rollout is None:
+        def rollout(m_, g_, U_, tf_):
+            return _rollout_evaluator(problem, method, m_, g_).rollout(U_, tf_)[0]
+    L = problem.model.layout
+    cache = {}
+
+    def estimate(m_, g_):
+        if (m_, g_) not in cache:
+            a = rollout(m_, g_, U0, tf0)
+            b = rollout(2 * m_, g_, U0, tf0)
+            cache[(m_, g_)] = L.position_gap(a, b) if np.all(np.isfinite(a)) and np.all(np.isfinite(b)) else float("inf")
+        return cache[(m_, g_)]
+
+    tried = [{"substeps": m, "start_grading": g, "estimate": estimate(m, g)}]
+    if not method.refine:
+        return m, g, {"target": target, "tried": tried, "refined": False}
+    E = tried[-1]["estimate"]
+    while E > target:
+        if g < MAX_GRADING:
+            Eg = estimate(m, g + 1)
+            tried.append({"substeps": m, "start_grading": g + 1, "estimate": Eg})
+            if Eg <= 0.5 * E:
+                g, E = g + 1, Eg
+                continue
+        if 2 * m > MAX_SUBSTEPS:
+            break
+        m *= 2
+        E = estimate(m, g)
+        tried.append({"substeps": m, "start_grading": g, "estimate": E})
+    return m, g, {"target": target, "tried": tried, "refined": True, "met": bool(E <= target)}
+
+
+def _rollout_evaluator(problem, method, substeps, grading):
+    """An evaluator for rollouts only (the refinement's): the compiled one, or CasADi's without its gradient."""
+    if method.compiled and method.evaluator == "compiled":
+        ev = adjoint.evaluator(problem, method.intervals, substeps, grading, "compiled")
+        if ev.kind == "compiled":
+            return ev
+    return adjoint.CasadiEvaluator(problem, method.intervals, substeps, grading, compiled=False, gradient=False)
+
+
 def _projected_gradient(U, grad, lower, upper) -> float:
     """The first-order optimality error of a box-constrained problem, unscaled: ``max |P(U - grad) - U|`` (0 at a KKT point)."""
     return float(np.max(np.abs(np.clip(U - grad, lower, upper) - U))) if U.size else 0.0
 
 
 class _Objective:
-    """J(U) and its gradient for IPOPT, from one compiled reverse sweep: both are computed at once and
-    kept for the last U, since IPOPT asks for f and grad_f at the same point one after the other."""
+    """J and its gradient for IPOPT, each kept for the last point it was asked at: IPOPT asks for f at each trial
+    point of its line search and for grad_f at the accepted one, so f runs the forward sweep alone and grad_f, at
+    the same point, only the reverse sweep (the compiled evaluator keeps the forward sweep's tape).  The point is
+    the controls stacked column by column, then (guidance) t_f."""
 
-    def __init__(self, value_grad: ca.Function, shape: tuple[int, int]):
-        self.value_grad, self.shape, self.last, self.evaluations = value_grad, shape, None, 0
+    def __init__(self, ev, shape: tuple[int, int]):
+        self.ev, self.shape, self.n_u = ev, shape, shape[0] * shape[1]
+        self.last_value, self.last_grad, self.evaluations, self.gradients = None, None, 0, 0
 
-    def at(self, u: np.ndarray):
-        u = np.asarray(u, float).ravel()
-        if self.last is None or not np.array_equal(self.last[0], u):
-            J, g = self.value_grad(u.reshape(self.shape, order="F"))
-            self.last = (u.copy(), float(J), np.asarray(g).ravel(order="F"))
+    def split(self, w: np.ndarray):
+        U = w[: self.n_u].reshape(self.shape, order="F")
+        return U, (float(w[self.n_u]) if self.ev.guidance else None)
+
+    def value(self, w: np.ndarray) -> float:
+        w = np.asarray(w, float).ravel()
+        if self.last_grad is not None and np.array_equal(self.last_grad[0], w):
+            return self.last_grad[1]
+        if self.last_value is None or not np.array_equal(self.last_value[0], w):
+            self.last_value = (w.copy(), float(self.ev.value(*self.split(w))))
             self.evaluations += 1
-        return self.last[1], self.last[2]
+        return self.last_value[1]
+
+    def at(self, w: np.ndarray):
+        """``(J, gradient)`` at ``w``."""
+        w = np.asarray(w, float).ravel()
+        if self.last_grad is None or not np.array_equal(self.last_grad[0], w):
+            U, tf = self.split(w)
+            J, gU, gtf = self.ev.value_grad(U, tf)
+            g = gU.ravel(order="F") if gtf is None else np.concatenate([gU.ravel(order="F"), [gtf]])
+            self.last_grad = (w.copy(), float(J), g)
+            self.gradients += 1
+        return self.last_grad[1], self.last_grad[2]
 
 
 class _Value(ca.Callback):
-    """J as a CasADi function of the stacked controls; its Jacobian (the gradient) is :class:`_Gradient`."""
+    """J as a CasADi function of the stacked unknowns; its Jacobian (the gradient) is :class:`_Gradient`."""
 
     def __init__(self, objective: _Objective, n: int):
         ca.Callback.__init__(self)
@@ -351,7 +462,7 @@ class _Value(ca.Callback):
         return ca.Sparsity.dense(1, 1)
 
     def eval(self, arg):
-        return [self.objective.at(arg[0])[0]]
+        return [self.objective.value(arg[0])]
 
     def has_jacobian(self):
         return True
@@ -362,7 +473,7 @@ class _Value(ca.Callback):
 
 
 class _Gradient(ca.Callback):
-    """The Jacobian of :class:`_Value` (inputs: U and J's nominal value; output: the 1 x n gradient)."""
+    """The Jacobian of :class:`_Value` (inputs: the unknowns and J's nominal value; output: the 1 x n gradient)."""
 
     def __init__(self, objective: _Objective, n: int, name: str, opts: dict):
         ca.Callback.__init__(self)
@@ -385,68 +496,104 @@ class _Gradient(ca.Callback):
         return [ca.DM(self.objective.at(arg[0])[1]).T]
 
 
-def solve_single_shooting(problem, method: SingleShooting, warm_start, solver, seconds: dict | None = None, progress=None):
-    """Solve ``problem`` in the reduced space of its controls by IPOPT (limited-memory Hessian), from ``warm_start``; verify as every solve.
+def _bounds(problem, M: int, K: int):
+    """Lower and upper bounds of the unknowns: the controls column by column, then (guidance) t_f."""
+    c = problem.controls
+    lower = np.concatenate([np.full((M, K), c.pursuit[0]), np.full((M, K), c.circumvention[0])]).ravel(order="F")
+    upper = np.concatenate([np.full((M, K), c.pursuit[1]), np.full((M, K), c.circumvention[1])]).ravel(order="F")
+    if isinstance(problem, GuidanceProblem):
+        lo, hi = problem.horizon.bounds if problem.horizon.free else (problem.horizon.final_time,) * 2
+        lower, upper = np.append(lower, lo), np.append(upper, hi)
+    return lower, upper
 
-    The only constraints are the controls' bounds; ``solver``'s ``max_iter``, ``tol`` and IPOPT
+
+def ipopt_options(solver, method: SingleShooting, n_variables: int) -> tuple[dict, dict]:
+    """``(nlpsol options, the IPOPT options gbr added)`` of a reduced-space solve: ``solver``'s, then :data:`IPOPT_DEFAULTS`
+    and the L-BFGS memory where ``solver.options`` give none; the Hessian is always limited-memory here."""
+    opts, added = nlpsol_options(solver, n_variables, IPOPT_DEFAULTS | {"limited_memory_max_history": int(method.memory)})
+    opts |= {"ipopt.hessian_approximation": "limited-memory", "expand": False}
+    return opts, added
+
+
+def solve_single_shooting(problem, method: SingleShooting, warm_start, solver, seconds: dict | None = None, progress=None):
+    """Solve ``problem`` in the reduced space of its controls (and t_f) by IPOPT (limited-memory Hessian), from ``warm_start``; verify as every solve.
+
+    The only constraints are the unknowns' bounds; ``solver``'s ``max_iter``, ``tol`` and IPOPT
     ``options`` apply as to any solve (its ``hessian`` is always limited-memory here: an exact reduced
-    Hessian costs about five gradients per direction, docs/large-herds.md).
+    Hessian costs about five gradients per direction, docs/large-herds.md).  The discretisation is
+    refined from the warm start first (:func:`discretisation`, when ``method.refine``); the reported
+    states and cost are those of the optimum's controls clipped to their bounds (IPOPT's
+    ``bound_relax_factor`` lets them out by about 1e-8).
     """
     method.check(problem, solver)
     report = progress or (lambda event, **info: None)
     seconds = dict(seconds or {})
     model = problem.model
     M, K = model.n_drivers, int(method.intervals)
+    guidance = isinstance(problem, GuidanceProblem)
 
     report("phase", name="build")
     t0 = time.perf_counter()
-    roll = Rollout(problem, K, method.substeps, method.grading(problem))
-    value_grad = _compiled(ca.Function("gbr_reduced", [roll.U], [roll.total, ca.gradient(roll.total, roll.U)], ["U"], ["J", "grad"]), method.compiled)
-    outputs = ca.Function("gbr_reduced_states", [roll.U], [roll.states, roll.terms], ["U"], ["states", "terms"])
-    lower = np.concatenate([np.full((M, K), problem.controls.pursuit[0]), np.full((M, K), problem.controls.circumvention[0])]).ravel(order="F")
-    upper = np.concatenate([np.full((M, K), problem.controls.pursuit[1]), np.full((M, K), problem.controls.circumvention[1])]).ravel(order="F")
-    objective = _Objective(value_grad, (2 * M, K))
+    lower, upper = _bounds(problem, M, K)
     n = lower.size
-    U = ca.MX.sym("U", n)
-    value = _Value(objective, n)
-    opts = solver.own_options() | {"ipopt.hessian_approximation": "limited-memory", "ipopt.limited_memory_max_history": int(method.memory),
-                                   "expand": False}
+    opts, added = ipopt_options(solver, method, n)
     if progress is not None:
         opts["iteration_callback"] = _Iterations(n, 0, progress)
-    nlp = ca.nlpsol("gbr_single_shooting", "ipopt", {"x": U, "f": value(U)}, opts)
+    g0 = method.grading(problem)
+    if method.compiled and method.evaluator == "compiled":
+        _rollout_evaluator(problem, method, method.substeps, g0)  # the library is built (or loaded) now, within the build phase
     seconds["build"] = time.perf_counter() - t0
 
     report("phase", name="warm start")
     t0 = time.perf_counter()
     tf0, schedule = warm_start.initial(problem)
-    grid = method.state_times(problem.final_time)
+    tf0 = float(np.clip(float(np.atleast_1d(tf0)[0]), lower[-1], upper[-1])) if guidance else None
+    grid = method.state_times(tf0 if guidance else problem.final_time)
     kp0, kc0 = grid_averages(schedule, model, problem.x0, grid)
-    u0 = np.vstack([kp0, kc0]).ravel(order="F")
+    U0 = np.vstack([kp0, kc0])
+    substeps, grading, record = discretisation(problem, method, U0, tf0)
     seconds["warm_start"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    ev = _evaluator(problem, method, substeps, grading)
+    objective = _Objective(ev, (2 * M, K))
+    value = _Value(objective, n)
+    w = ca.MX.sym("w", n)
+    nlp = ca.nlpsol("gbr_single_shooting", "ipopt", {"x": w, "f": value(w)}, opts)
+    seconds["build"] += time.perf_counter() - t0
 
     report("phase", name="solve")
     t_solve = time.perf_counter()
-    result = nlp(x0=u0, lbx=lower, ubx=upper)
+    w0 = np.concatenate([U0.ravel(order="F")] + ([[tf0]] if guidance else []))
+    result = nlp(x0=np.clip(w0, lower, upper), lbx=lower, ubx=upper)
     stats = nlp.stats()
     seconds["solve"] = time.perf_counter() - t_solve
-    u = np.asarray(result["x"], float).ravel()
     status = str(stats.get("return_status", "unknown"))
-    error = _projected_gradient(u, objective.at(u)[1], lower, upper)  # IPOPT's own measure is scaled; this one is not
+    # IPOPT's bound_relax_factor lets the unknowns leave their bounds by ~1e-8: the solution is the clipped point.
+    w_opt = np.clip(np.asarray(result["x"], float).ravel(), lower, upper)
+    error = _projected_gradient(w_opt, objective.at(w_opt)[1], lower, upper)  # IPOPT's own measure is scaled; this one is not
 
-    U_opt = u.reshape(2 * M, K, order="F")
-    X, T = outputs(U_opt)
-    T = np.asarray(T).ravel()
-    names = TERM_NAMES["stabilization"]
+    U_opt, tf = objective.split(w_opt)
+    X, T = ev.rollout(U_opt, tf)
+    names = TERM_NAMES[problem.kind]
     terms = {"total": float(T[0] + T[1] + T[2])} | {name: float(v) for name, v in zip(names[:3], T[:3])}
+    times = method.state_times(tf if guidance else problem.final_time)
     kp, kc = U_opt[:M].T, U_opt[M:].T
+    used = replace(method, substeps=int(substeps), start_grading=int(grading))
+    notes = []
+    if status == ACCEPTABLE_STATUS:
+        notes.append("IPOPT stopped at an acceptable level, not at the requested tolerance (Solved_To_Acceptable_Level)")
+        warnings.warn(notes[-1], RuntimeWarning, stacklevel=2)
     sol = Solution(
-        problem=problem, method=method, times=grid, states=np.asarray(X).T.copy(),
-        kappa_p=np.vstack([kp, kp[-1:]]), kappa_c=np.vstack([kc, kc[-1:]]), final_time=float(grid[-1]),
-        cost=terms, running_unweighted=float(T[3]), status=status, iterations=int(stats.get("iter_count", 0)), seconds=seconds,
-        warnings=[], warm_start=warm_start.describe() | {"final_time_used": float(grid[-1])},
-        raw={"w": u, "lam_g": np.zeros(0), "lam_x": np.asarray(result["lam_x"], float).ravel(), "n_variables": int(n), "n_constraints": 0,
-             "optimality_error": error, "timing": {"evaluations": float(objective.evaluations), "seconds_per_evaluation": seconds["solve"] / max(1, objective.evaluations)},
-             "solver": solver.describe() | {"hessian": "limited-memory", "limited_memory_max_history": int(method.memory)}},
+        problem=problem, method=used, times=times, states=X, kappa_p=np.vstack([kp, kp[-1:]]), kappa_c=np.vstack([kc, kc[-1:]]),
+        final_time=float(times[-1]), cost=terms, running_unweighted=float(T[3]), status=status, iterations=int(stats.get("iter_count", 0)),
+        seconds=seconds, warnings=notes, warm_start=warm_start.describe() | {"final_time_used": float(grid[-1])},
+        raw={"w": w_opt, "lam_g": np.zeros(0), "lam_x": np.asarray(result["lam_x"], float).ravel(), "n_variables": int(n), "n_constraints": 0,
+             "optimality_error": error, "discretisation": record | {"substeps": int(substeps), "start_grading": int(grading)},
+             "timing": {"evaluations": float(objective.evaluations), "gradients": float(objective.gradients),
+                        "seconds_per_evaluation": seconds["solve"] / max(1, objective.evaluations), "evaluator": ev.kind},
+             "solver": solver.describe() | {"hessian": "limited-memory", "limited_memory_max_history": int(method.memory), "ipopt_defaults": dict(added),
+                                            "blas": blas.status()["active"]}},
     )
     seconds["solve"] = time.perf_counter() - t_solve  # the rollout of the optimum included, as the phase display counts it
     report("phase", name="verification")
