@@ -230,12 +230,13 @@ def _remove_leftovers(directory: str) -> None:
             shutil.rmtree(path, ignore_errors=True)
 
 
-def library(model, flags=FLAGS, notify=None) -> str:
+def library(model, flags=None, notify=None) -> str:
     """The path of the compiled evaluator for ``model``'s kernels, built now unless the cache has it.
 
-    Raises :class:`EvaluatorError` when it cannot be built (no compiler, the compiler failed).
-    ``notify(message)`` is called once, before a build (not for a cached library).
+    ``flags``: the compiler's (default :data:`FLAGS`).  Raises :class:`EvaluatorError` when it cannot be built
+    (no compiler, the compiler failed).  ``notify(message)`` is called once, before a build (not for a cached library).
     """
+    flags = tuple(FLAGS if flags is None else flags)
     text = source(model)
     compiler = _compiler()
     if compiler is None:

@@ -41,7 +41,7 @@ from .engine import _Iterations, finish
 from .options import VERIFY_TOLERANCE, check_ipopt_options, nlpsol_options
 from .methods import TERM_NAMES, MultipleShooting, _evader_mean_square, _horizon_length, stage_cost_function, start_fractions
 from .problem import GuidanceProblem, StabilizationProblem
-from .solution import ACCEPTABLE_STATUS, Solution
+from .solution import ACCEPTABLE_STATUS, SUCCESS_STATUSES, Solution
 from .warmstart import grid_averages
 
 __all__ = ["pair_rhs", "inverse_square_polynomial", "interval_step", "Rollout", "SingleShooting", "solve_single_shooting", "LBFGS_MEMORY"]
@@ -232,6 +232,14 @@ REFINE_FRACTION = 0.1
 # The finest discretisation the refinement goes to: 64 substeps, 30 halvings of the first interval.
 MAX_SUBSTEPS = 64
 MAX_GRADING = 30
+# Re-solves after a refinement from the optimum's controls (each from the last optimum, with IPOPT's initial barrier
+# parameter at RESOLVE_MU unless solver.options set mu_init: the default 0.1 would push the optimum away from its bounds).
+MAX_RESOLVES = 2
+RESOLVE_MU = 1e-4
+# One more halving of the first interval is kept when it cuts the estimate at least by this factor.  Where the error is
+# the first interval's, a halving cuts it 16-fold once the transient is resolved (RK4), 2-fold while it is not (the
+# error then falls like the first step); where it is made elsewhere, a halving leaves it as it was.
+GRADING_HELPS = 0.75
 
 # The reduced space's own IPOPT settings; a key of solver.options overrides its entry.  acceptable_iter = 0: IPOPT
 # ends only at the requested tolerance (the limited-memory steps reach the acceptable level, 1e-6, about ten iterations
@@ -354,8 +362,8 @@ def discretisation(problem, method: SingleShooting, U0, tf0=None, rollout=None) 
     The error estimate of a rollout with m substeps and grading g is the largest gap of any agent's position at the
     nodes between it and the rollout with 2 m substeps (RK4's error falls 16-fold: the gap is 15/16 of the error).
     Starting from the method's own (m, g), while the estimate is above :data:`REFINE_FRACTION` of the verification
-    tolerance: one more halving of the first interval where that at least halves the estimate (agents that start
-    close: the error is made in the first interval's transient), else twice the substeps.  ``rollout(m, g, U, tf)``
+    tolerance: one more halving of the first interval where that cuts the estimate by :data:`GRADING_HELPS` (agents
+    that start close: the error is made in the first interval's transient), else twice the substeps.  ``rollout(m, g, U, tf)``
     gives the node states (default: the method's evaluator).  ``record``: the estimates tried, what was chosen and why.
     """
     m, g = int(method.substeps), int(method.grading(problem))
@@ -381,7 +389,7 @@ def discretisation(problem, method: SingleShooting, U0, tf0=None, rollout=None) 
         if g < MAX_GRADING:
             Eg = estimate(m, g + 1)
             tried.append({"substeps": m, "start_grading": g + 1, "estimate": Eg})
-            if Eg <= 0.5 * E:
+            if Eg <= GRADING_HELPS * E:
                 g, E = g + 1, Eg
                 continue
         if 2 * m > MAX_SUBSTEPS:
@@ -520,10 +528,12 @@ def solve_single_shooting(problem, method: SingleShooting, warm_start, solver, s
 
     The only constraints are the unknowns' bounds; ``solver``'s ``max_iter``, ``tol`` and IPOPT
     ``options`` apply as to any solve (its ``hessian`` is always limited-memory here: an exact reduced
-    Hessian costs about five gradients per direction, docs/large-herds.md).  The discretisation is
-    refined from the warm start first (:func:`discretisation`, when ``method.refine``); the reported
-    states and cost are those of the optimum's controls clipped to their bounds (IPOPT's
-    ``bound_relax_factor`` lets them out by about 1e-8).
+    Hessian costs about five gradients per direction, docs/large-herds.md).  With ``method.refine`` the
+    discretisation is refined from the warm start's controls before the solve, and again from the
+    optimum's after it, re-solving from the optimum when that refines it (:func:`discretisation`; at most
+    :data:`MAX_RESOLVES` times): an unstable optimal trajectory amplifies RK4's error more than the warm
+    start's does.  The reported states and cost are those of the optimum's controls clipped to their
+    bounds (IPOPT's ``bound_relax_factor`` lets them out by about 1e-8).
     """
     method.check(problem, solver)
     report = progress or (lambda event, **info: None)
@@ -537,11 +547,11 @@ def solve_single_shooting(problem, method: SingleShooting, warm_start, solver, s
     lower, upper = _bounds(problem, M, K)
     n = lower.size
     opts, added = ipopt_options(solver, method, n)
-    if progress is not None:
-        opts["iteration_callback"] = _Iterations(n, 0, progress)
-    g0 = method.grading(problem)
+    callback = _Iterations(n, 0, progress) if progress is not None else None
+    if callback is not None:
+        opts["iteration_callback"] = callback
     if method.compiled and method.evaluator == "compiled":
-        _rollout_evaluator(problem, method, method.substeps, g0)  # the library is built (or loaded) now, within the build phase
+        _rollout_evaluator(problem, method, method.substeps, method.grading(problem))  # the library is built (or loaded) within the build phase
     seconds["build"] = time.perf_counter() - t0
 
     report("phase", name="warm start")
@@ -554,26 +564,40 @@ def solve_single_shooting(problem, method: SingleShooting, warm_start, solver, s
     substeps, grading, record = discretisation(problem, method, U0, tf0)
     seconds["warm_start"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
-    ev = _evaluator(problem, method, substeps, grading)
-    objective = _Objective(ev, (2 * M, K))
-    value = _Value(objective, n)
-    w = ca.MX.sym("w", n)
-    nlp = ca.nlpsol("gbr_single_shooting", "ipopt", {"x": w, "f": value(w)}, opts)
-    seconds["build"] += time.perf_counter() - t0
+    w = np.clip(np.concatenate([U0.ravel(order="F")] + ([[tf0]] if guidance else [])), lower, upper)
+    runs, iterations, seconds["solve"] = [], 0, 0.0
+    while True:
+        t0 = time.perf_counter()
+        ev = _evaluator(problem, method, substeps, grading)
+        objective = _Objective(ev, (2 * M, K))
+        value = _Value(objective, n)
+        x = ca.MX.sym("w", n)
+        nlp = ca.nlpsol("gbr_single_shooting", "ipopt", {"x": x, "f": value(x)}, opts)
+        seconds["build"] += time.perf_counter() - t0
 
-    report("phase", name="solve")
+        report("phase", name="solve")
+        t_solve = time.perf_counter()
+        result = nlp(x0=w, lbx=lower, ubx=upper)
+        stats = nlp.stats()
+        status = str(stats.get("return_status", "unknown"))
+        iterations += int(stats.get("iter_count", 0))
+        # IPOPT's bound_relax_factor lets the unknowns leave their bounds by ~1e-8: the solution is the clipped point.
+        w = np.clip(np.asarray(result["x"], float).ravel(), lower, upper)
+        U_opt, tf = objective.split(w)
+        runs.append({"substeps": int(substeps), "start_grading": int(grading), "status": status, "iterations": int(stats.get("iter_count", 0)),
+                     "evaluations": int(objective.evaluations), "gradients": int(objective.gradients)})
+        again = None
+        if method.refine and status in SUCCESS_STATUSES:
+            again = discretisation(problem, replace(method, substeps=substeps, start_grading=grading), U_opt, tf)
+            runs[-1]["estimate"] = again[2]["tried"][0]["estimate"]  # the optimum's own
+        seconds["solve"] += time.perf_counter() - t_solve
+        if again is None or again[:2] == (substeps, grading) or len(runs) > MAX_RESOLVES:
+            break
+        substeps, grading = again[:2]
+        if "ipopt.mu_init" not in opts:  # the re-solve starts at an optimum: a small barrier keeps it there
+            opts = opts | {"ipopt.mu_init": RESOLVE_MU}
     t_solve = time.perf_counter()
-    w0 = np.concatenate([U0.ravel(order="F")] + ([[tf0]] if guidance else []))
-    result = nlp(x0=np.clip(w0, lower, upper), lbx=lower, ubx=upper)
-    stats = nlp.stats()
-    seconds["solve"] = time.perf_counter() - t_solve
-    status = str(stats.get("return_status", "unknown"))
-    # IPOPT's bound_relax_factor lets the unknowns leave their bounds by ~1e-8: the solution is the clipped point.
-    w_opt = np.clip(np.asarray(result["x"], float).ravel(), lower, upper)
-    error = _projected_gradient(w_opt, objective.at(w_opt)[1], lower, upper)  # IPOPT's own measure is scaled; this one is not
-
-    U_opt, tf = objective.split(w_opt)
+    error = _projected_gradient(w, objective.at(w)[1], lower, upper)  # IPOPT's own measure is scaled; this one is not
     X, T = ev.rollout(U_opt, tf)
     names = TERM_NAMES[problem.kind]
     terms = {"total": float(T[0] + T[1] + T[2])} | {name: float(v) for name, v in zip(names[:3], T[:3])}
@@ -584,17 +608,18 @@ def solve_single_shooting(problem, method: SingleShooting, warm_start, solver, s
     if status == ACCEPTABLE_STATUS:
         notes.append("IPOPT stopped at an acceptable level, not at the requested tolerance (Solved_To_Acceptable_Level)")
         warnings.warn(notes[-1], RuntimeWarning, stacklevel=2)
+    evaluations, gradients = sum(r["evaluations"] for r in runs), sum(r["gradients"] for r in runs)
     sol = Solution(
         problem=problem, method=used, times=times, states=X, kappa_p=np.vstack([kp, kp[-1:]]), kappa_c=np.vstack([kc, kc[-1:]]),
-        final_time=float(times[-1]), cost=terms, running_unweighted=float(T[3]), status=status, iterations=int(stats.get("iter_count", 0)),
+        final_time=float(times[-1]), cost=terms, running_unweighted=float(T[3]), status=status, iterations=iterations,
         seconds=seconds, warnings=notes, warm_start=warm_start.describe() | {"final_time_used": float(grid[-1])},
-        raw={"w": w_opt, "lam_g": np.zeros(0), "lam_x": np.asarray(result["lam_x"], float).ravel(), "n_variables": int(n), "n_constraints": 0,
-             "optimality_error": error, "discretisation": record | {"substeps": int(substeps), "start_grading": int(grading)},
-             "timing": {"evaluations": float(objective.evaluations), "gradients": float(objective.gradients),
-                        "seconds_per_evaluation": seconds["solve"] / max(1, objective.evaluations), "evaluator": ev.kind},
+        raw={"w": w, "lam_g": np.zeros(0), "lam_x": np.asarray(result["lam_x"], float).ravel(), "n_variables": int(n), "n_constraints": 0,
+             "optimality_error": error, "discretisation": record | {"substeps": int(substeps), "start_grading": int(grading), "solves": runs},
+             "timing": {"evaluations": float(evaluations), "gradients": float(gradients),
+                        "seconds_per_evaluation": seconds["solve"] / max(1, evaluations), "evaluator": ev.kind},
              "solver": solver.describe() | {"hessian": "limited-memory", "limited_memory_max_history": int(method.memory), "ipopt_defaults": dict(added),
                                             "blas": blas.status()["active"]}},
     )
-    seconds["solve"] = time.perf_counter() - t_solve  # the rollout of the optimum included, as the phase display counts it
+    seconds["solve"] += time.perf_counter() - t_solve  # the rollout of the optimum included, as the phase display counts it
     report("phase", name="verification")
     return finish(sol, solver, seconds)

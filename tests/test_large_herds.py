@@ -53,7 +53,8 @@ def small_solutions():
     problem = spec.problem()
     _, barycenter = spec.warm_start().initial(problem)  # its reduced solve once, not once per method
     warm = PiecewiseWarmStart(barycenter.times, barycenter.kappa_p, barycenter.kappa_c)
-    out = {"single-shooting": solve(problem, SingleShooting(10, substeps=8, compiled=False), warm, SolverOptions())}
+    # refine=False: the discretisation multiple shooting gets (8 substeps, the same graded first interval)
+    out = {"single-shooting": solve(problem, SingleShooting(10, substeps=8, refine=False), warm, SolverOptions())}
     out["multiple-shooting"] = solve(problem, MultipleShooting(10, substeps=8), warm, SolverOptions())
     out["collocation"] = solve(problem, DirectCollocation(10), warm, SolverOptions())
     return out
@@ -93,16 +94,20 @@ def test_problem_files_select_single_shooting():
 
 def test_single_shooting_refuses_what_it_cannot_solve():
     d = from_dict(scale_spec(2)).to_dict()
-    guidance = {"name": "g", "agents": {"drivers": [[1.0, 0.0]], "evaders": [[0.0, 0.0]]},
-                "objective": {"kind": "guidance", "target": [1.0, 1.0]}, "method": {"transcription": "single-shooting"}}
+    waypoints = {"name": "w", "agents": {"drivers": [[-3.0, 0.0]], "evaders": [[0.0, 0.0]]},
+                 "objective": {"kind": "waypoints", "waypoints": [[1.0, 1.0], [2.0, 0.0]]}, "method": {"transcription": "single-shooting"}}
     with pytest.raises(ProblemFileError) as err:
-        validate(guidance)
+        validate(waypoints)
     assert "method.transcription" in str(err.value) and "\n" not in str(err.value)
-    with pytest.raises(ValueError, match="stabilisation"):
-        solve(from_dict({**guidance, "method": {"transcription": "collocation"}}).problem(), SingleShooting())
+    with pytest.raises(ValueError, match="stabilisation and guidance"):
+        SingleShooting().check(from_dict({**waypoints, "method": {"transcription": "multiple-shooting"}}).problem())
     with pytest.raises(ValueError, match="substeps"):
         SingleShooting(substeps=0)
     with pytest.raises(ValueError, match="mu_strategy"):  # IPOPT's options reach it, checked before the build as for any solve
         solve(from_dict(d).problem(), SingleShooting(), solver=SolverOptions(options={"mu_strategy": "fastest"}))
     with pytest.raises(ValueError, match="substeps >= 8"):  # friction 10, h = 2: RK4 steps of 0.5 blow up
-        solve(from_dict(d).problem(), SingleShooting(20))
+        solve(from_dict(d).problem(), SingleShooting(20, substeps=4))
+
+
+def test_herds_take_eight_substeps_in_the_reduced_space_only():
+    assert SingleShooting().substeps == 8 and MultipleShooting().substeps == 4

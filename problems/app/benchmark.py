@@ -348,7 +348,7 @@ def fit_exponent(ns, values) -> float:
 
 SCALE_COLUMNS = ("transcription", "N", "n_variables", "n_constraints", "status", "converged", "iterations", "build_s", "warm_start_s", "solve_s",
                  "total_s", "seconds_per_iteration", "peak_gb", "J", "J_vs_collocation", "miss", "max_position_error", "max_interval_error",
-                 "verified", "measured")
+                 "verified", "measured", "evaluation_ms")
 
 
 def _scale_row(n: int, transcription: str, r: dict) -> dict:
@@ -364,14 +364,30 @@ def _scale_row(n: int, transcription: str, r: dict) -> dict:
             "success": r["success"], "timing": r["timing"], "blas": r.get("blas"), "method": r.get("method")}
 
 
+# The reduced-space evaluator's own time, per objective + gradient (issue 28): medians of this many calls.
+EVALUATION_REPEATS = 7
+
+
+def _evaluation_time(n: int) -> dict:
+    """The compiled evaluator's seconds per objective + gradient on the study's problem at N evaders, at the problem file's
+    discretisation (K = 100, 4 substeps, its graded first interval), as ``evaluation_ms``: the number issue 28 compares."""
+    from ocp.adjoint import timing
+
+    spec = from_dict(scale_spec(n, "single-shooting"))
+    problem, method = spec.problem(), spec.method()
+    t = timing(problem, method.intervals, method.substeps, method.grading(problem), repeats=EVALUATION_REPEATS)
+    return {"evaluation_ms": 1e3 * t["value_grad_s"], "evaluation": t}
+
+
 def _scale_line(row: dict) -> str:
     head = f"{row['transcription']:<16} N = {row['N']:3d}:"
     if "error" in row:
         return f"{head} ERROR {row['error']}"
     mark = "" if row["converged"] else "  NOT CONVERGED"
     vs = f" ({row['J_vs_collocation']:+.1e} vs collocation)" if row.get("J_vs_collocation") is not None else ""
+    ev = f", {row['evaluation_ms']:.2f} ms per objective + gradient" if row.get("evaluation_ms") is not None else ""
     return (f"{head} {row['status']}{mark}, {row['iterations']} it, total {row['total_s']:.1f} s ({row['seconds_per_iteration']:.3f} s/it), "
-            f"peak {row['peak_gb']:.2f} GB, J {row['J']:.6f}{vs}, gaps {row['max_position_error']:.1e} / {row['max_interval_error']:.1e}")
+            f"peak {row['peak_gb']:.2f} GB, J {row['J']:.6f}{vs}, gaps {row['max_position_error']:.1e} / {row['max_interval_error']:.1e}{ev}")
 
 
 def _exponents(rows) -> dict:
@@ -402,6 +418,8 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
         for transcription in methods:
             t0 = time.perf_counter()
             row = _scale_row(n, transcription, run_isolated(scale_spec(n, transcription), wall_limit, blas=blas))
+            if transcription == "single-shooting":
+                row |= _evaluation_time(n)
             _stamp(row, wall_limit)
             row["wall_s"] = time.perf_counter() - t0
             rows.append(row)
