@@ -244,7 +244,8 @@ def library(model, flags=None, notify=None) -> str:
     cache = _cache_dir()
     # No private cache: build into this process's own temporary directory (never a shared, guessable path).
     directory = cache or _private_dir()
-    kernels = hashlib.sha256(kernel_code(model).encode()).hexdigest()[:8]
+    # Which build a new one replaces: this installation's (its directory: two checkouts keep a build each) for these kernels.
+    kernels = hashlib.sha256(f"{os.path.dirname(os.path.abspath(__file__))}\0{kernel_code(model)}".encode()).hexdigest()[:10]
     path = os.path.join(directory, f"rollout-{kernels}-{_key(text, flags, compiler)}.so")
     if os.path.exists(path):
         return path
@@ -265,7 +266,7 @@ def library(model, flags=None, notify=None) -> str:
             raise EvaluatorError(f"{compiler} did not run: {exc}") from None
         os.replace(part, path)  # atomic: a concurrent build or load sees all of one library or none
         for stale in glob.glob(os.path.join(directory, f"rollout-{kernels}-*.so")):
-            if stale != path:  # these kernels' build for an older gbr, compiler or machine
+            if stale != path:  # this installation's build of these kernels for an older gbr, other flags, compiler or machine
                 try:
                     os.remove(stale)
                 except OSError:

@@ -1,8 +1,10 @@
 """Reduced-space (single-shooting) building blocks: the states as a function of the controls.
 
-A fixed-horizon problem (stabilisation) has only box constraints on its controls, so its
-true unknowns are the ``2 M K`` control values; the states of all ``M + N`` agents follow
-from them by integration.  This module writes that map so that it stays cheap for herds:
+A fixed-horizon problem (stabilisation) has only box constraints on its controls, and a guidance
+problem only those and the bounds of its free final time, so their true unknowns are the ``2 M K``
+control values (and t_f); the states of all ``M + N`` agents follow from them by integration.  This
+module writes that map in CasADi so that it stays cheap for herds (:class:`Rollout`, the reference
+that :mod:`ocp.adjoint`'s compiled evaluator is tested against, and its fallback):
 
 * the pairwise forces as ``N x N`` (and ``M x N``, ``M x M``) matrix operations on MX
   (one matrix node per operation instead of one scalar node per pair: five times cheaper
@@ -10,15 +12,15 @@ from them by integration.  This module writes that map so that it stays cheap fo
 * one RK4 interval (``substeps`` steps, the same scheme and graded first interval as
   :class:`ocp.methods.MultipleShooting`, so the discrete problems are the same) as a
   function, rolled over the intervals by ``mapaccum``;
-* the cost's quadrature by the same RK4 stages.
+* the stabilisation cost's quadrature by the same RK4 stages; guidance's terminal miss and price of time.
 
 :class:`SingleShooting` is the solve mode built on it (``[method] transcription = "single-shooting"``):
-the 2 M K controls are the only unknowns, the gradient is CasADi's reverse mode through the
-rollout (generated as C and compiled when the solve starts, :func:`ocp.derivatives.compile_function`),
-and the bound-constrained problem is solved by IPOPT with a limited-memory (L-BFGS) Hessian from the
-warm start's controls, the compiled gradient handed to it through a callback.
-Why this route and not another: docs/large-herds.md has each route's measured cost per iteration,
-iterations and J.
+the controls (and t_f) are the only unknowns, the objective and its gradient come from the C discrete
+adjoint of :mod:`ocp.adjoint` (or CasADi's reverse mode through :class:`Rollout`), and the
+bound-constrained problem is solved by IPOPT with a limited-memory (L-BFGS) Hessian from the warm
+start's controls, the objective and gradient handed to it through a callback.  The discretisation is
+chosen by an error estimate (:func:`discretisation`).  Why this route and not another:
+docs/large-herds.md has each route's measured cost per iteration, iterations and J.
 
 Nothing here is compiled or evaluated at import.
 """
@@ -544,6 +546,7 @@ def solve_single_shooting(problem, method: SingleShooting, warm_start, solver, s
 
     report("phase", name="build")
     t0 = time.perf_counter()
+    method = replace(method, start_grading=method.grading(problem))  # resolved once: the automatic rule linearises the herd's dynamics
     lower, upper = _bounds(problem, M, K)
     n = lower.size
     opts, added = ipopt_options(solver, method, n)
@@ -551,7 +554,7 @@ def solve_single_shooting(problem, method: SingleShooting, warm_start, solver, s
     if callback is not None:
         opts["iteration_callback"] = callback
     if method.compiled and method.evaluator == "compiled":
-        _rollout_evaluator(problem, method, method.substeps, method.grading(problem))  # the library is built (or loaded) within the build phase
+        _rollout_evaluator(problem, method, method.substeps, method.start_grading)  # the library is built (or loaded) within the build phase
     seconds["build"] = time.perf_counter() - t0
 
     report("phase", name="warm start")
