@@ -345,3 +345,14 @@ def test_a_herd_guidance_in_the_reduced_space_is_verified():
     sol = solve(spec.problem(), SingleShooting(40), spec.warm_start(), spec.solver())
     assert sol.status == "Solve_Succeeded" and sol.verified
     assert 0.5 < sol.final_time < 30.0 and sol.miss < 0.5
+
+
+def test_the_scale_study_records_the_evaluators_time():
+    from problems.app.benchmark import SCALE_COLUMNS, _evaluation_time, _scale_line
+
+    out = _evaluation_time(2)
+    assert "evaluation_ms" in SCALE_COLUMNS and out["evaluation_ms"] > 0 and out["evaluation"]["evaluator"] == "compiled"
+    assert out["evaluation"]["value_s"] > 0 and out["evaluation"]["repeats"] >= 5
+    row = {"transcription": "single-shooting", "N": 2, "status": "Solve_Succeeded", "converged": True, "iterations": 1, "total_s": 1.0,
+           "seconds_per_iteration": 1.0, "peak_gb": 0.1, "J": 1.0, "max_position_error": 0.0, "max_interval_error": 0.0} | out
+    assert "ms per objective + gradient" in _scale_line(row)
