@@ -227,10 +227,10 @@ RK4_STABLE = 2.78
 # (docs/large-herds.md).  The other transcriptions keep their own defaults.
 HERD_SUBSTEPS = 8
 
-# The discretisation error of the warm start's rollout that :func:`discretisation` accepts, as a fraction of the
-# verification tolerance (ocp.options.VERIFY_TOLERANCE): the optimum's trajectory differs from the warm start's, and
-# an unstable end phase amplifies what is left, so the estimate must leave room below the tolerance.
-REFINE_FRACTION = 0.1
+# The discretisation error that :func:`discretisation` accepts, as a fraction of the verification tolerance
+# (ocp.options.VERIFY_TOLERANCE).  At the optimum the estimate came within a factor 1.5 of the drift the
+# verification measured (docs/large-herds.md): a quarter of the tolerance leaves room for that.
+REFINE_FRACTION = 0.25
 # The finest discretisation the refinement goes to: 64 substeps, 30 halvings of the first interval.
 MAX_SUBSTEPS = 64
 MAX_GRADING = 30
