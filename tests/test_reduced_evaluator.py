@@ -271,7 +271,8 @@ def test_the_refinement_grades_the_first_interval_where_its_error_is_made(monkey
     m, g, rec = discretisation(problem, SingleShooting(4, substeps=4, start_grading=0), None, None, fake(1e3, 1e-4))
     assert (m, g) == (4, 4) and rec["met"] and rec["tried"][-1]["estimate"] <= target  # grading alone
     m, g, rec = discretisation(problem, SingleShooting(4, substeps=4, start_grading=0), None, None, fake(0.0, 1.0))
-    assert g == 0 and m == 16 and rec["met"]  # substeps alone (grading would not halve the estimate)
+    expected = next(m for m in (4, 8, 16, 32, 64) if 1.0 / m**4 <= target)
+    assert g == 0 and m == expected > 4 and rec["met"]  # substeps alone (grading would not cut the estimate)
     m, g, rec = discretisation(problem, SingleShooting(4, substeps=4, start_grading=0, refine=False), None, None, fake(0.0, 1.0))
     assert (m, g) == (4, 0) and not rec["refined"]
 
