@@ -270,7 +270,9 @@ static double forward(const I* ip, const double* dp, const double* nu, const dou
     const I n = 4 * Ap, NV = stored(ip), guide = ip[IGUIDE];
     double *x = s, *y = s + n, *k1 = s + 2 * n, *k2 = s + 3 * n, *k3 = s + 4 * n, *k4 = s + 5 * n;
     const double h = tf / (double)K;
-    double q0 = 0.0, q1 = 0.0, run = 0.0, a0, a1;
+    /* The quadrature summed step by step within a piece, then piece by piece: J's rounding stays near that of one
+       piece (IPOPT's line search compares J's that differ by 1e-13 near the optimum). */
+    double q0 = 0.0, q1 = 0.0, run = 0.0, a0, a1, s0 = 0.0, s1 = 0.0;
     memcpy(x, x0, sizeof(double) * n);
     if (nodes) memcpy(nodes, x, sizeof(double) * n);
     for (I p = 0; p < P; p++) {
@@ -280,6 +282,7 @@ static double forward(const I* ip, const double* dp, const double* nu, const dou
         double kc2 = 0.0;
         for (I j = 0; j < M; j++) kc2 += kc[j] * kc[j];
         run += hp * kc2;
+        double p0 = 0.0, p1 = 0.0;
         for (I st = 0; st < m; st++) {
             double *K1 = k1, *K2 = k2, *K3 = k3, *K4 = k4;
             if (tape) {
@@ -291,19 +294,21 @@ static double forward(const I* ip, const double* dp, const double* nu, const dou
                 if (NV == 5) K4 = base + 4 * n;
             }
             rhs(ip, dp, nu, x, kp, kc, K1);
-            if (!guide) { stage_cost(ip, dp, x, &a0, &a1); q0 += dt / 6.0 * a0; q1 += dt / 6.0 * a1; }
+            if (!guide) { stage_cost(ip, dp, x, &a0, &a1); s0 = a0; s1 = a1; }
             axpy(n, 0.5 * dt, K1, x, y);
             rhs(ip, dp, nu, y, kp, kc, K2);
-            if (!guide) { stage_cost(ip, dp, y, &a0, &a1); q0 += dt / 3.0 * a0; q1 += dt / 3.0 * a1; }
+            if (!guide) { stage_cost(ip, dp, y, &a0, &a1); s0 += 2.0 * a0; s1 += 2.0 * a1; }
             axpy(n, 0.5 * dt, K2, x, y);
             rhs(ip, dp, nu, y, kp, kc, K3);
-            if (!guide) { stage_cost(ip, dp, y, &a0, &a1); q0 += dt / 3.0 * a0; q1 += dt / 3.0 * a1; }
+            if (!guide) { stage_cost(ip, dp, y, &a0, &a1); s0 += 2.0 * a0; s1 += 2.0 * a1; }
             axpy(n, dt, K3, x, y);
             rhs(ip, dp, nu, y, kp, kc, K4);
-            if (!guide) { stage_cost(ip, dp, y, &a0, &a1); q0 += dt / 6.0 * a0; q1 += dt / 6.0 * a1; }
+            if (!guide) { stage_cost(ip, dp, y, &a0, &a1); p0 += dt / 6.0 * (s0 + a0); p1 += dt / 6.0 * (s1 + a1); }
             const double c = dt / 6.0;
             for (I i = 0; i < n; i++) x[i] += c * (K1[i] + 2.0 * K2[i] + 2.0 * K3[i] + K4[i]);
         }
+        q0 += p0;
+        q1 += p1;
         if (nodes && p >= g) memcpy(nodes + (p - g + 1) * n, x, sizeof(double) * n);
     }
     double terminal = 0.0;
