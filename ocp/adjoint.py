@@ -59,11 +59,11 @@ from .blas import _cache_dir
 from .methods import start_fractions
 from .problem import GuidanceProblem, StabilizationProblem
 
-__all__ = ["evaluator", "CompiledEvaluator", "CasadiEvaluator", "kernel_code", "source", "library", "FLAGS", "EVALUATORS", "EvaluatorError"]
+__all__ = ["evaluator", "CompiledEvaluator", "CasadiEvaluator", "kernel_code", "source", "library", "pieces", "timing", "FLAGS", "EVALUATORS", "EvaluatorError"]
 
 # -O3 and -march=native vectorise the pair loops (AVX2 / AVX-512 where the machine has them); -ffast-math lets
-# the compiler reorder the pair sums, without which they stay scalar (1.7-1.9 x slower); -fno-finite-math-only
-# keeps NaN and Inf meaning what they mean, at no cost (docs/large-herds.md).
+# the compiler reorder the pair sums, without which they stay scalar; -fno-finite-math-only keeps NaN and Inf
+# meaning what they mean (a rollout that blows up must say so).  docs/large-herds.md has each flag's measured effect.
 FLAGS = ("-O3", "-march=native", "-ffast-math", "-fno-finite-math-only")
 EVALUATORS = ("compiled", "casadi")
 _ABI = 1
@@ -308,8 +308,11 @@ def _load(path: str):
 # --------------------------------------------------------------------------- the evaluators
 
 
-def _pieces(intervals: int, grading: int):
-    """Per integration piece: its length as a fraction of h and its control interval (:class:`ocp.reduced.Rollout`'s columns)."""
+def pieces(intervals: int, grading: int):
+    """Per integration piece of the rollout: its length as a fraction of h and its control interval.
+
+    The ``g + 1`` graded pieces of the first interval (:func:`ocp.methods.start_fractions`, one control value), then
+    intervals 1 .. K-1: the columns of :class:`ocp.reduced.Rollout` and the pieces of the compiled evaluator."""
     g, K = int(grading), int(intervals)
     return np.concatenate([start_fractions(g), np.ones(K - 1)]), np.concatenate([np.zeros(g + 1, dtype=np.int64), np.arange(1, K)])
 
@@ -346,7 +349,7 @@ class CompiledEvaluator(_Base):
         M, N = model.n_drivers, model.n_evaders
         A = M + N
         self.Ap = Ap = -(-A // _PAD) * _PAD
-        frac, ctrl = _pieces(intervals, grading)
+        frac, ctrl = pieces(intervals, grading)
         self._ip = np.array([M, N, Ap, frac.size, self.substeps, self.intervals, int(self.guidance), int(model.flocking and N > 1),
                              self.grading], dtype=np.int64)
         dp = np.zeros(9)

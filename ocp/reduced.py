@@ -41,7 +41,7 @@ from . import adjoint, blas
 from .derivatives import compile_function, jit_available
 from .engine import _Iterations, finish
 from .options import VERIFY_TOLERANCE, check_ipopt_options, nlpsol_options
-from .methods import TERM_NAMES, MultipleShooting, _evader_mean_square, _horizon_length, stage_cost_function, start_fractions
+from .methods import TERM_NAMES, MultipleShooting, _evader_mean_square, _horizon_length, stage_cost_function
 from .problem import GuidanceProblem, StabilizationProblem
 from .solution import ACCEPTABLE_STATUS, SUCCESS_STATUSES, Solution
 from .warmstart import grid_averages
@@ -182,7 +182,7 @@ class Rollout:
     """The states and cost of a stabilisation or guidance problem as functions of its controls (and a guidance problem's t_f).
 
     Columns are the integration pieces: the ``g + 1`` graded pieces of the first interval (one
-    control value, lengths ``h start_fractions(g)``), then intervals 1 .. K-1; ``h = t_f / K``.
+    control value, lengths ``h ocp.methods.start_fractions(g)``), then intervals 1 .. K-1; ``h = t_f / K``.
 
     Attributes
     ----------
@@ -200,8 +200,7 @@ class Rollout:
         self.tf = ca.MX.sym("t_f") if guidance else None
         h = (self.tf if guidance else problem.final_time) / K
         step = interval_step(problem, substeps)
-        fractions = np.concatenate([start_fractions(g), np.ones(K - 1)])
-        control = np.concatenate([np.zeros(g + 1, dtype=np.int64), np.arange(1, K)])
+        fractions, control = adjoint.pieces(K, g)
         self.U = ca.MX.sym("U", 2 * M, K)
         cols = ca.vertcat(self.U[:, control.tolist()], h * ca.DM(fractions).T)
         X, T = step.mapaccum("rollout", len(control))(ca.DM(problem.x0), cols)
@@ -222,14 +221,14 @@ LBFGS_MEMORY = 200
 # RK4's stability interval on the negative real axis (|1 + z + z^2/2 + z^3/6 + z^4/24| <= 1 for -2.785 <= z <= 0).
 RK4_STABLE = 2.78
 
-# RK4 steps per interval for a herd in the reduced space: with 4 the optimum of the 4 x 64 herd drifts 0.017 from its
-# CVODES re-simulation (RK4's error amplified by an unstable end phase), with 8 both its local optima verify
-# (docs/large-herds.md).  The other transcriptions keep their own defaults.
+# RK4 steps per interval for a herd in the reduced space: with 4, RK4's error amplified by an unstable end phase
+# left the 4 x 64 herd's optimum unverified; with 8 both its local optima verify (docs/large-herds.md).  The other
+# transcriptions keep their own defaults; :func:`discretisation` refines further where its estimate asks.
 HERD_SUBSTEPS = 8
 
 # The discretisation error that :func:`discretisation` accepts, as a fraction of the verification tolerance
-# (ocp.options.VERIFY_TOLERANCE).  At the optimum the estimate came within a factor 1.5 of the drift the
-# verification measured (docs/large-herds.md): a quarter of the tolerance leaves room for that.
+# (ocp.options.VERIFY_TOLERANCE): room for the estimate's own error against the drift the verification then
+# measures (docs/large-herds.md compares them).
 REFINE_FRACTION = 0.25
 # The finest discretisation the refinement goes to: 64 substeps, 30 halvings of the first interval.
 MAX_SUBSTEPS = 64
@@ -244,9 +243,9 @@ RESOLVE_MU = 1e-4
 GRADING_HELPS = 0.75
 
 # The reduced space's own IPOPT settings; a key of solver.options overrides its entry.  acceptable_iter = 0: IPOPT
-# ends only at the requested tolerance (the limited-memory steps reach the acceptable level, 1e-6, about ten iterations
-# earlier, and it stopped there: Solved_To_Acceptable_Level for every herd); the extended augmented system costs less
-# per iteration than the default Sherman-Morrison update (docs/large-herds.md has both measurements).
+# ends only at the requested tolerance (the limited-memory steps reach its acceptable level first, and it stopped
+# there: Solved_To_Acceptable_Level); the extended augmented system costs less per iteration than the default
+# Sherman-Morrison update (docs/large-herds.md has both measurements).
 IPOPT_DEFAULTS = {"acceptable_iter": 0, "limited_memory_aug_solver": "extended"}
 
 
