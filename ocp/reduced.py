@@ -227,9 +227,12 @@ RK4_STABLE = 2.78
 HERD_SUBSTEPS = 8
 
 # The discretisation error that :func:`discretisation` accepts, as a fraction of the verification tolerance
-# (ocp.options.VERIFY_TOLERANCE): room for the estimate's own error against the drift the verification then
-# measures (docs/large-herds.md compares them).
+# (ocp.options.VERIFY_TOLERANCE).  Before the solve, on the warm start's controls: room for the optimum's
+# trajectory to amplify the error more.  After it, on the optimum's own: room only for the estimate's error
+# against the drift the verification then measures (docs/large-herds.md compares them); a re-solve costs
+# about as many iterations as the solve, so it is not spent on an optimum that verifies.
 REFINE_FRACTION = 0.25
+OPTIMUM_FRACTION = 0.5
 # The finest discretisation the refinement goes to: 64 substeps, 30 halvings of the first interval.
 MAX_SUBSTEPS = 64
 MAX_GRADING = 30
@@ -357,18 +360,18 @@ def _evaluator(problem, method: SingleShooting, substeps: int, grading: int):
     return adjoint.evaluator(problem, method.intervals, substeps, grading, method.evaluator)
 
 
-def discretisation(problem, method: SingleShooting, U0, tf0=None, rollout=None) -> tuple[int, int, dict]:
+def discretisation(problem, method: SingleShooting, U0, tf0=None, rollout=None, fraction: float = REFINE_FRACTION) -> tuple[int, int, dict]:
     """``(substeps, grading, record)``: the discretisation that the warm start's controls ``U0`` (and ``tf0``) say is fine enough.
 
     The error estimate of a rollout with m substeps and grading g is the largest gap of any agent's position at the
     nodes between it and the rollout with 2 m substeps (RK4's error falls 16-fold: the gap is 15/16 of the error).
-    Starting from the method's own (m, g), while the estimate is above :data:`REFINE_FRACTION` of the verification
+    Starting from the method's own (m, g), while the estimate is above ``fraction`` of the verification
     tolerance: one more halving of the first interval where that cuts the estimate by :data:`GRADING_HELPS` (agents
     that start close: the error is made in the first interval's transient), else twice the substeps.  ``rollout(m, g, U, tf)``
     gives the node states (default: the method's evaluator).  ``record``: the estimates tried, what was chosen and why.
     """
     m, g = int(method.substeps), int(method.grading(problem))
-    target = REFINE_FRACTION * VERIFY_TOLERANCE
+    target = float(fraction) * VERIFY_TOLERANCE
     if rollout is None:
         def rollout(m_, g_, U_, tf_):
             return _rollout_evaluator(problem, method, m_, g_).rollout(U_, tf_)[0]
@@ -590,7 +593,7 @@ def solve_single_shooting(problem, method: SingleShooting, warm_start, solver, s
                      "evaluations": int(objective.evaluations), "gradients": int(objective.gradients)})
         again = None
         if method.refine and status in SUCCESS_STATUSES:
-            again = discretisation(problem, replace(method, substeps=substeps, start_grading=grading), U_opt, tf)
+            again = discretisation(problem, replace(method, substeps=substeps, start_grading=grading), U_opt, tf, fraction=OPTIMUM_FRACTION)
             runs[-1]["estimate"] = again[2]["tried"][0]["estimate"]  # the optimum's own
         seconds["solve"] += time.perf_counter() - t_solve
         if again is None or again[:2] == (substeps, grading) or len(runs) > MAX_RESOLVES:

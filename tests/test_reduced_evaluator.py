@@ -20,7 +20,7 @@ from models.kernels import ESCOBEDO_2016, KO_ZUAZUA_2020, KernelSet
 from ocp import ControlBounds, GuidanceProblem, Horizon, SolverOptions, StabilizationProblem, WaypointsProblem, adjoint, solve
 from ocp.methods import DirectCollocation
 from ocp.options import VERIFY_TOLERANCE
-from ocp.reduced import IPOPT_DEFAULTS, REFINE_FRACTION, Rollout, SingleShooting, discretisation, ipopt_options
+from ocp.reduced import IPOPT_DEFAULTS, OPTIMUM_FRACTION, REFINE_FRACTION, Rollout, SingleShooting, discretisation, ipopt_options
 from problems import catalog
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -346,6 +346,12 @@ def test_a_herd_guidance_in_the_reduced_space_is_verified():
     sol = solve(spec.problem(), SingleShooting(40), spec.warm_start(), spec.solver())
     assert sol.status == "Solve_Succeeded" and sol.verified
     assert 0.5 < sol.final_time < 30.0 and sol.miss < 0.5
+    # each solve's optimum was checked; a re-solve followed exactly those above the optimum's target
+    solves = sol.raw["discretisation"]["solves"]
+    limit = OPTIMUM_FRACTION * VERIFY_TOLERANCE
+    assert solves[-1]["estimate"] <= limit and all(s["estimate"] > limit for s in solves[:-1])
+    assert (sol.method.substeps, sol.method.start_grading) == (solves[-1]["substeps"], solves[-1]["start_grading"])
+    assert sol.iterations == sum(s["iterations"] for s in solves)
 
 
 def test_the_scale_study_records_the_evaluators_time():
