@@ -361,7 +361,7 @@ def _evaluator(problem, method: SingleShooting, substeps: int, grading: int):
 
 
 def discretisation(problem, method: SingleShooting, U0, tf0=None, rollout=None, fraction: float = REFINE_FRACTION) -> tuple[int, int, dict]:
-    """``(substeps, grading, record)``: the discretisation that the warm start's controls ``U0`` (and ``tf0``) say is fine enough.
+    """``(substeps, grading, record)``: the discretisation that the controls ``U0`` (and ``tf0``) say is fine enough.
 
     The error estimate of a rollout with m substeps and grading g is the largest gap of any agent's position at the
     nodes between it and the rollout with 2 m substeps (RK4's error falls 16-fold: the gap is 15/16 of the error).
