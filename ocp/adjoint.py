@@ -254,11 +254,14 @@ def library(model, flags=None, notify=None) -> str:
         notify(f"compiling the reduced-space evaluator once for these kernels, into {directory} (about a second)")
     build = tempfile.mkdtemp(prefix=f"rollout-build-{os.getpid()}-", dir=directory)
     try:
-        c_file, part = os.path.join(build, "rollout.c"), os.path.join(build, "rollout.so")
+        c_file, o_file, part = (os.path.join(build, f"rollout.{ext}") for ext in ("c", "o", "so"))
         with open(c_file, "w") as fh:
             fh.write(text)
         try:
-            subprocess.run([compiler, *flags, "-fPIC", "-shared", c_file, "-o", part, "-lm"], check=True, capture_output=True, timeout=300)
+            # Compiled with the flags, linked without them: linked with -ffast-math, gcc adds crtfastmath.o, whose
+            # constructor sets flush-to-zero and denormals-are-zero for the whole process when the library loads.
+            subprocess.run([compiler, *flags, "-fPIC", "-c", c_file, "-o", o_file], check=True, capture_output=True, timeout=300)
+            subprocess.run([compiler, "-shared", o_file, "-o", part, "-lm"], check=True, capture_output=True, timeout=300)
         except subprocess.CalledProcessError as exc:
             err = (exc.stderr or b"").decode(errors="replace").strip().splitlines()
             raise EvaluatorError(f"{compiler} failed: {err[-1] if err else exc.returncode}") from None

@@ -363,3 +363,14 @@ def test_the_scale_study_records_the_evaluators_time():
     row = {"transcription": "single-shooting", "N": 2, "status": "Solve_Succeeded", "converged": True, "iterations": 1, "total_s": 1.0,
            "seconds_per_iteration": 1.0, "peak_gb": 0.1, "J": 1.0, "max_position_error": 0.0, "max_interval_error": 0.0} | out
     assert "ms per objective + gradient" in _scale_line(row)
+
+
+def test_loading_the_library_leaves_the_processors_floating_point_state_alone(tmp_path):
+    """A library linked with -ffast-math would switch on flush-to-zero for the whole process (gcc's crtfastmath.o)."""
+    code = ("import numpy as np\nfrom models import HerdingModel\nfrom ocp import adjoint\n"
+            "assert 5e-324 * 1.0 > 0 and np.float64(5e-324) * np.float64(1.0) > 0\n"
+            "adjoint._load(adjoint.library(HerdingModel(1, 2)))\n"
+            "assert 5e-324 * 1.0 > 0, 'subnormals flushed'\nassert np.float64(5e-324) * np.float64(1.0) > 0, 'subnormals flushed'\n")
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"), PYTHONPATH=ROOT)
+    done = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
