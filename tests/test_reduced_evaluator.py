@@ -370,7 +370,11 @@ def test_loading_the_library_leaves_the_processors_floating_point_state_alone(tm
     code = ("import numpy as np\nfrom models import HerdingModel\nfrom ocp import adjoint\n"
             "assert 5e-324 * 1.0 > 0 and np.float64(5e-324) * np.float64(1.0) > 0\n"
             "adjoint._load(adjoint.library(HerdingModel(1, 2)))\n"
-            "assert 5e-324 * 1.0 > 0, 'subnormals flushed'\nassert np.float64(5e-324) * np.float64(1.0) > 0, 'subnormals flushed'\n")
+            "assert 5e-324 * 1.0 > 0, 'subnormals flushed'\nassert np.float64(5e-324) * np.float64(1.0) > 0, 'subnormals flushed'\n"
+            "from ocp import StabilizationProblem\nm = HerdingModel(1, 2)\n"
+            "p = StabilizationProblem(m, m.layout.pack([[-1.0, 0.0]], [[0.0, 0.0], [0.1, 0.0]]), np.array([1.0, 1.0]), 4.0)\n"
+            "adjoint.evaluator(p, 4, 2, 0).value_grad(np.ones((2, 4)))\n"
+            "assert 5e-324 * 1.0 > 0, 'subnormals flushed after an evaluation'\n")
     env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"), PYTHONPATH=ROOT)
     done = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
