@@ -65,6 +65,10 @@ __all__ = ["evaluator", "CompiledEvaluator", "CasadiEvaluator", "kernel_code", "
 # the compiler reorder the pair sums, without which they stay scalar; -fno-finite-math-only keeps NaN and Inf
 # meaning what they mean (a rollout that blows up must say so).  docs/large-herds.md has each flag's measured effect.
 FLAGS = ("-O3", "-march=native", "-ffast-math", "-fno-finite-math-only")
+# The rest of the two commands that build the library (in the cache key with FLAGS): compiled with the flags, linked
+# without them (see library()).
+_COMPILE = ("-fPIC", "-c")
+_LINK = ("-shared",)
 EVALUATORS = ("compiled", "casadi")
 _ABI = 1
 _PAD = 8  # agents per vector block: 8 doubles, one AVX-512 register
@@ -246,7 +250,7 @@ def library(model, flags=None, notify=None) -> str:
     directory = cache or _private_dir()
     # Which build a new one replaces: this installation's (its directory: two checkouts keep a build each) for these kernels.
     kernels = hashlib.sha256(f"{os.path.dirname(os.path.abspath(__file__))}\0{kernel_code(model)}".encode()).hexdigest()[:10]
-    path = os.path.join(directory, f"rollout-{kernels}-{_key(text, flags, compiler)}.so")
+    path = os.path.join(directory, f"rollout-{kernels}-{_key(text, (*flags, *_COMPILE, '|', *_LINK), compiler)}.so")
     if os.path.exists(path):
         return path
     _remove_leftovers(directory)
@@ -260,8 +264,8 @@ def library(model, flags=None, notify=None) -> str:
         try:
             # Compiled with the flags, linked without them: linked with -ffast-math, gcc adds crtfastmath.o, whose
             # constructor sets flush-to-zero and denormals-are-zero for the whole process when the library loads.
-            subprocess.run([compiler, *flags, "-fPIC", "-c", c_file, "-o", o_file], check=True, capture_output=True, timeout=300)
-            subprocess.run([compiler, "-shared", o_file, "-o", part, "-lm"], check=True, capture_output=True, timeout=300)
+            subprocess.run([compiler, *flags, *_COMPILE, c_file, "-o", o_file], check=True, capture_output=True, timeout=300)
+            subprocess.run([compiler, *_LINK, o_file, "-o", part, "-lm"], check=True, capture_output=True, timeout=300)
         except subprocess.CalledProcessError as exc:
             err = (exc.stderr or b"").decode(errors="replace").strip().splitlines()
             raise EvaluatorError(f"{compiler} failed: {err[-1] if err else exc.returncode}") from None

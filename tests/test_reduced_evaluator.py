@@ -166,6 +166,7 @@ def test_the_key_covers_the_source_the_flags_and_the_machine(monkeypatch):
     key = adjoint._key(text, adjoint.FLAGS, "gcc")
     assert adjoint._key(text + " ", adjoint.FLAGS, "gcc") != key
     assert adjoint._key(text, adjoint.FLAGS[:-1], "gcc") != key
+    assert adjoint._key(text, adjoint.FLAGS + ("-shared",), "gcc") != key  # how it is linked is part of the flags
     monkeypatch.setattr(adjoint, "_machine", lambda: "another machine")
     assert adjoint._key(text, adjoint.FLAGS, "gcc") != key
 
@@ -375,6 +376,7 @@ def test_loading_the_library_leaves_the_processors_floating_point_state_alone(tm
             "p = StabilizationProblem(m, m.layout.pack([[-1.0, 0.0]], [[0.0, 0.0], [0.1, 0.0]]), np.array([1.0, 1.0]), 4.0)\n"
             "adjoint.evaluator(p, 4, 2, 0).value_grad(np.ones((2, 4)))\n"
             "assert 5e-324 * 1.0 > 0, 'subnormals flushed after an evaluation'\n")
-    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"), PYTHONPATH=ROOT)
-    done = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path, capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
+    for cache in (tmp_path / "cache", None):  # a fresh build, and the user's cache as the other tests find it
+        env = dict(os.environ, PYTHONPATH=ROOT) | ({"XDG_CACHE_HOME": str(cache)} if cache else {})
+        done = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path, capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
