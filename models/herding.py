@@ -30,7 +30,6 @@ import weakref
 from dataclasses import dataclass, field
 from typing import Sequence
 
-import casadi as ca
 import numpy as np
 
 from .analysis import stability_bound
@@ -124,6 +123,8 @@ class StateLayout:
 
 
 def _perp(v):
+    import casadi as ca
+
     return ca.vertcat(-v[1], v[0])
 
 
@@ -181,6 +182,8 @@ class HerdingModel:
 
     def rhs(self, x, kappa_p, kappa_c):
         """State derivative as a CasADi expression (SX or MX), shape ``(n_states, 1)``."""
+        import casadi as ca  # here, not at the top: the model's settings are read without loading casadi
+
         M, N, L, k = self.n_drivers, self.n_evaders, self.layout, self.kernels
         d_pos = [x[L.driver_position(j)] for j in range(M)]
         d_vel = [x[L.driver_velocity(j)] for j in range(M)]
@@ -225,12 +228,14 @@ class HerdingModel:
         a constant kappa_c at or above it does not settle into a rotation."""
         return stability_bound(self.kernels, min(self.driver_friction + self.evader_friction), kappa_p)
 
-    def function(self) -> ca.Function:
+    def function(self) -> "ca.Function":
         """``herding(x, kappa_p, kappa_c) -> xdot`` as an SX ``casadi.Function``."""
         return _cached_function(self)
 
     def symbols(self):
         """Fresh SX symbols ``(x, kappa_p, kappa_c)`` of the right sizes."""
+        import casadi as ca
+
         return ca.SX.sym("x", self.n_states), ca.SX.sym("kappa_p", self.n_drivers), ca.SX.sym("kappa_c", self.n_drivers)
 
     def initial_state(self, drivers, evaders, driver_velocities=None, evader_velocities=None) -> np.ndarray:
@@ -298,9 +303,11 @@ def start_conflict(driver_positions, evader_positions, flocking: bool = True) ->
 _FUNCTION_CACHE: "weakref.WeakKeyDictionary[HerdingModel, ca.Function]" = weakref.WeakKeyDictionary()
 
 
-def _cached_function(model: HerdingModel) -> ca.Function:
+def _cached_function(model: HerdingModel) -> "ca.Function":
     fun = _FUNCTION_CACHE.get(model)
     if fun is None:
+        import casadi as ca
+
         x, kp, kc = model.symbols()
         fun = ca.Function("herding", [x, kp, kc], [model.rhs(x, kp, kc)], ["x", "kappa_p", "kappa_c"], ["xdot"])
         _FUNCTION_CACHE[model] = fun

@@ -1,39 +1,42 @@
 """Optimal control of the herding model: problems, transcriptions, warm starts, IPOPT solves.
 
-Importing it compiles nothing and changes nothing: ``ocp.blas.activate()`` (which the
-``gbr`` command calls) routes MUMPS's BLAS to numpy's optimised OpenBLAS.
+Importing it compiles nothing, changes nothing and loads no solver: each name below is imported from
+its module the first time it is used.  ``ocp.blas.activate()`` (which the ``gbr`` command calls)
+routes MUMPS's BLAS to numpy's optimised OpenBLAS.
 """
 
-from . import blas
-from .barycenter import BarycenterWarmStart, herd_clusters
-from .methods import METHODS, DirectCollocation, MultipleShooting, Transcription
-from .multistart import MultiStartWarmStart
-from .options import SolverOptions
-from .problem import ControlBounds, GuidanceProblem, Horizon, StabilizationProblem, WaypointsProblem
-from .solution import Solution
-from .engine import verify
-from .reduced import SingleShooting
-from .solve import recommended, solve
-from .warmstart import (
-    ConstantWarmStart,
-    FeedbackWarmStart,
-    NoWarmStart,
-    OffBangOffWarmStart,
-    PiecewiseWarmStart,
-    SolutionWarmStart,
-    WarmStart,
-    WarmStartError,
-    fit_off_bang_off,
-    grid_averages,
-    interval_averages,
-)
-from .waypoints import WaypointWarmStart, solve_waypoints
+from importlib import import_module
 
-__all__ = [
-    "blas", "GuidanceProblem", "StabilizationProblem", "WaypointsProblem", "Horizon", "ControlBounds",
-    "MultipleShooting", "DirectCollocation", "SingleShooting", "Transcription", "METHODS",
-    "SolverOptions", "solve", "recommended", "verify", "Solution",
-    "WarmStart", "ConstantWarmStart", "OffBangOffWarmStart", "PiecewiseWarmStart", "FeedbackWarmStart",
-    "SolutionWarmStart", "BarycenterWarmStart", "MultiStartWarmStart", "NoWarmStart", "WarmStartError", "fit_off_bang_off", "interval_averages", "grid_averages",
-    "herd_clusters", "WaypointWarmStart", "solve_waypoints",
-]
+# Each public name and the module that defines it (a module's own name: the module itself).
+_EXPORTS = {
+    "blas": "blas",
+    **dict.fromkeys(("GuidanceProblem", "StabilizationProblem", "WaypointsProblem", "Horizon", "ControlBounds"), "problem"),
+    **dict.fromkeys(("MultipleShooting", "DirectCollocation", "METHODS"), "methods"),
+    "SingleShooting": "reduced",
+    "Transcription": "transcription.nlp",
+    "SolverOptions": "options",
+    "ParameterError": "errors",
+    **dict.fromkeys(("solve", "recommended"), "entry"),
+    "verify": "engine",
+    "Solution": "solution",
+    **dict.fromkeys(("WarmStart", "ConstantWarmStart", "OffBangOffWarmStart", "PiecewiseWarmStart", "FeedbackWarmStart", "SolutionWarmStart",
+                     "NoWarmStart", "WarmStartError", "fit_off_bang_off", "interval_averages", "grid_averages"), "warmstart"),
+    **dict.fromkeys(("BarycenterWarmStart", "herd_clusters"), "barycenter"),
+    "MultiStartWarmStart": "multistart",
+    **dict.fromkeys(("WaypointWarmStart", "solve_waypoints"), "waypoints"),
+}
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module = import_module(f"{__name__}.{_EXPORTS[name]}")
+    value = module if _EXPORTS[name] == name else getattr(module, name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -1,6 +1,6 @@
 """One solve, all settings given: transcribe, build IPOPT, warm-start, solve, verify.
 
-:func:`ocp.solve` fills in the settings (:func:`ocp.solve.recommended`) and calls
+:func:`ocp.solve` fills in the settings (:func:`ocp.entry.recommended`) and calls
 :func:`solve_problem`; so does a warm start that solves a reduced problem, and
 :func:`ocp.waypoints.solve_waypoints`.  The node times come from the transcription
 (:meth:`ocp.methods.Transcription.node_times`): ``linspace(0, t_f, K + 1)``, or a

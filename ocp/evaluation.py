@@ -15,7 +15,7 @@ import numpy as np
 
 from models import Trajectory, final_error, miss
 
-from .methods import stage_cost_function
+from .costs import stage_cost_function
 from .problem import StabilizationProblem
 
 __all__ = ["resimulated", "simpson_grid", "SUBPANELS"]

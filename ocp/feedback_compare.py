@@ -27,7 +27,7 @@ from models import FeedbackSchedule, final_error, simulate
 from models.feedback import HerdingFeedback, feedback_report
 
 from .problem import GuidanceProblem
-from .solve import solve
+from .entry import solve
 from .warmstart import FeedbackWarmStart
 
 __all__ = ["feedback_cost_terms", "compare_feedback_optimal"]

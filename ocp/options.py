@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import ParameterError
+
 __all__ = ["SolverOptions", "VERIFY_TOLERANCE", "METIS_ABOVE", "MUMPS_DEFAULTS", "mumps_ordering", "nlpsol_options", "check_ipopt_options", "IpoptOptionError"]
 
 
@@ -55,6 +57,9 @@ class SolverOptions:
     verify_tolerance : float
         A converged solve is ``verified`` when the CVODES re-simulation of its controls stays
         within this distance of its states (``verification.max_position_error``).
+    time_limit : float or None
+        IPOPT's wall-clock limit in seconds (its ``max_wall_time``); None: no limit.  A solve that
+        reaches it ends with IPOPT's ``Maximum_WallTime_Exceeded`` (not converged).
     """
 
     max_iter: int = 3000
@@ -68,30 +73,37 @@ class SolverOptions:
     jit: bool = False
     memory_limit_gb: float | None = None
     verify_tolerance: float = VERIFY_TOLERANCE
+    time_limit: float | None = None
 
     def __post_init__(self):
-        if int(self.max_iter) < 0:
-            raise ValueError(f"max_iter = {self.max_iter} must be >= 0")
+        def bad(name, text):
+            raise ParameterError("SolverOptions", name, f"{name} = {getattr(self, name)!r} {text}")
+
+        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, (int, np.integer)) or self.max_iter < 0:
+            bad("max_iter", "must be an integer >= 0")
         if not (np.isfinite(self.tol) and self.tol > 0):
-            raise ValueError(f"tol = {self.tol} must be > 0")
+            bad("tol", "must be > 0")
         if self.hessian not in ("exact", "limited-memory"):
-            raise ValueError(f"hessian = {self.hessian!r}: use 'exact' or 'limited-memory'")
+            bad("hessian", "is unknown: use 'exact' or 'limited-memory'")
         if self.derivatives not in ("structured", "casadi"):
-            raise ValueError(f"derivatives = {self.derivatives!r}: use 'structured' or 'casadi'")
+            bad("derivatives", "is unknown: use 'structured' or 'casadi'")
         if int(self.parallel) < 1:
-            raise ValueError(f"parallel = {self.parallel} must be >= 1 (threads)")
+            bad("parallel", "must be >= 1 (threads)")
         if self.memory_limit_gb is not None and not (np.isfinite(self.memory_limit_gb) and self.memory_limit_gb > 0):
-            raise ValueError(f"memory_limit_gb = {self.memory_limit_gb} must be a number of gigabytes > 0")
+            bad("memory_limit_gb", "must be a number of gigabytes > 0")
         if not (np.isfinite(self.verify_tolerance) and self.verify_tolerance > 0):
-            raise ValueError(f"verify_tolerance = {self.verify_tolerance} must be a distance > 0")
+            bad("verify_tolerance", "must be a distance > 0")
+        if self.time_limit is not None and not (isinstance(self.time_limit, (int, float)) and not isinstance(self.time_limit, bool)
+                                                and np.isfinite(self.time_limit) and self.time_limit > 0):
+            bad("time_limit", "must be a number of seconds > 0, or None (no limit)")
 
     def describe(self) -> dict:
         return {"hessian": self.hessian, "derivatives": self.derivatives, "parallel": int(self.parallel), "jit": bool(self.jit),
                 "max_iter": int(self.max_iter), "tol": float(self.tol), "options": dict(self.options),
-                "memory_limit_gb": self.memory_limit_gb, "verify_tolerance": float(self.verify_tolerance)}
+                "memory_limit_gb": self.memory_limit_gb, "verify_tolerance": float(self.verify_tolerance), "time_limit": self.time_limit}
 
     def own_options(self) -> dict:
-        """The ``nlpsol`` options of these settings alone (no gbr defaults)."""
+        """The ``nlpsol`` options of these settings alone (no gbr defaults); ``options`` win over the fields."""
         opts = {
             "ipopt.max_iter": int(self.max_iter),
             "ipopt.tol": float(self.tol),
@@ -102,6 +114,8 @@ class SolverOptions:
         }
         if self.hessian == "limited-memory":
             opts["ipopt.hessian_approximation"] = "limited-memory"
+        if self.time_limit is not None:
+            opts["ipopt.max_wall_time"] = float(self.time_limit)
         for key, value in self.options.items():
             opts[key if "." in key or key in _NLPSOL_KEYS else f"ipopt.{key}"] = value
         return opts
@@ -125,12 +139,17 @@ def mumps_ordering(n_variables: int) -> int:
     return 5 if n_variables > METIS_ABOVE else 7
 
 
-def nlpsol_options(solver: SolverOptions, n_variables: int, kind_defaults: dict | None = None) -> tuple[dict, dict]:
-    """``(nlpsol options, the IPOPT options gbr added)``: ``solver``'s own, then gbr's defaults where
-    ``solver.options`` gives none (the MUMPS ordering by size, :data:`MUMPS_DEFAULTS`, ``kind_defaults``)."""
+def nlpsol_options(solver: SolverOptions, n_variables: int | None = None, defaults: dict | None = None) -> tuple[dict, dict]:
+    """The one route by which IPOPT's options are assembled: ``(nlpsol options, the IPOPT options gbr added)``.
+
+    ``solver``'s own settings first (:meth:`SolverOptions.own_options`, its ``options`` winning), then gbr's
+    defaults where they give none: for a transcription (``n_variables`` given) the MUMPS ordering by size and
+    :data:`MUMPS_DEFAULTS`, then ``defaults`` (IPOPT names without a prefix: the problem kind's,
+    :func:`ocp.tuning.problem_defaults`, or a caller's own, such as an MPC step's small barrier)."""
     opts = solver.own_options()
-    defaults = {"mumps_pivot_order": mumps_ordering(n_variables), **MUMPS_DEFAULTS, **(kind_defaults or {})}
-    added = {key: value for key, value in defaults.items() if f"ipopt.{key}" not in opts}
+    layered = {} if n_variables is None else {"mumps_pivot_order": mumps_ordering(int(n_variables)), **MUMPS_DEFAULTS}
+    layered.update(defaults or {})
+    added = {key: value for key, value in layered.items() if f"ipopt.{key}" not in opts}
     opts.update({f"ipopt.{key}": value for key, value in added.items()})
     return opts, added
 

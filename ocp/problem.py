@@ -28,7 +28,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from models import HerdingModel
+from models.herding import HerdingModel
+
+from .errors import ParameterError
 
 __all__ = ["Horizon", "ControlBounds", "GuidanceProblem", "StabilizationProblem", "WaypointsProblem", "DEFAULT_REACH_TOLERANCE", "DRIVER_TERMS"]
 
@@ -36,14 +38,17 @@ DEFAULT_REACH_TOLERANCE = 0.05
 DRIVER_TERMS = ("mean", "sum")
 
 
-def _pair(name, value) -> tuple[float, float]:
-    arr = np.asarray(value, dtype=float).ravel()
+def _pair(owner, name, value) -> tuple[float, float]:
+    try:
+        arr = np.asarray(value, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise ParameterError(owner, name, f"{name} must be a pair [lower, upper] of numbers (got {value!r})") from None
     if arr.shape != (2,):
-        raise ValueError(f"{name} must be a pair [lower, upper] (got {np.asarray(value).tolist()})")
+        raise ParameterError(owner, name, f"{name} must be a pair [lower, upper] (got {np.asarray(value).tolist()})")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite numbers (got {arr.tolist()})")
+        raise ParameterError(owner, name, f"{name} must be finite numbers (got {arr.tolist()})")
     if arr[0] > arr[1]:
-        raise ValueError(f"{name} = {arr.tolist()} is inverted: give [lower, upper] with lower <= upper")
+        raise ParameterError(owner, name, f"{name} = {arr.tolist()} is inverted: give [lower, upper] with lower <= upper")
     return float(arr[0]), float(arr[1])
 
 
@@ -55,14 +60,14 @@ class Horizon:
     bounds: tuple[float, float] = (0.5, 30.0)
 
     def __post_init__(self):
-        lo, hi = _pair("horizon bounds", self.bounds)
+        lo, hi = _pair("Horizon", "bounds", self.bounds)
         if lo <= 0:
-            raise ValueError(f"horizon bounds = [{lo}, {hi}]: the lower bound on t_f must be > 0")
+            raise ParameterError("Horizon", "bounds", f"bounds = [{lo}, {hi}]: the lower bound on t_f must be > 0")
         object.__setattr__(self, "bounds", (lo, hi))
         if self.final_time is not None:
             t = float(self.final_time)
             if not np.isfinite(t) or t <= 0:
-                raise ValueError(f"final_time = {self.final_time} must be a finite number > 0, or \"free\"")
+                raise ParameterError("Horizon", "final_time", f"final_time = {self.final_time} must be a finite number > 0, or None (free)")
             object.__setattr__(self, "final_time", t)
 
     @property
@@ -78,8 +83,8 @@ class ControlBounds:
     circumvention: tuple[float, float] = (-5.0, 5.0)
 
     def __post_init__(self):
-        object.__setattr__(self, "pursuit", _pair("controls.pursuit", self.pursuit))
-        object.__setattr__(self, "circumvention", _pair("controls.circumvention", self.circumvention))
+        object.__setattr__(self, "pursuit", _pair("ControlBounds", "pursuit", self.pursuit))
+        object.__setattr__(self, "circumvention", _pair("ControlBounds", "circumvention", self.circumvention))
 
 
 class _DriverWeights:
@@ -100,7 +105,7 @@ def _check_common(problem):
     _check_model_and_state(problem)
     target = np.asarray(problem.target, dtype=float).ravel()
     if target.shape != (2,) or not np.all(np.isfinite(target)):
-        raise ValueError(f"objective.target must be two finite numbers [x, y] (got {np.asarray(problem.target).tolist()})")
+        raise ParameterError(type(problem).__name__, "target", f"target must be two finite numbers [x, y] (got {np.asarray(problem.target).tolist()})")
     object.__setattr__(problem, "target", target)
     _check_weights_and_tolerance(problem)
 
@@ -110,7 +115,7 @@ def _check_model_and_state(problem):
         raise TypeError("model must be a models.HerdingModel")
     x0 = np.asarray(problem.x0, dtype=float).ravel()
     if x0.shape != (problem.model.n_states,):
-        raise ValueError(f"initial state must have {problem.model.n_states} entries, got {x0.size}")
+        raise ParameterError(type(problem).__name__, "x0", f"x0 must have {problem.model.n_states} entries (4 per agent), got {x0.size}")
     object.__setattr__(problem, "x0", x0)
 
 
@@ -119,13 +124,13 @@ def _check_weights_and_tolerance(problem):
         if hasattr(problem, name):
             v = float(getattr(problem, name))
             if not np.isfinite(v) or v < 0:
-                raise ValueError(f"objective.{name} = {v} must be a finite number >= 0")
+                raise ParameterError(type(problem).__name__, name, f"{name} = {v} must be a finite number >= 0")
             object.__setattr__(problem, name, v)
     if problem.driver_terms not in DRIVER_TERMS:
-        raise ValueError(f"objective.driver_terms = \"{problem.driver_terms}\": give \"mean\" ((1/M) sum_j, the paper's printed cost) or \"sum\" (sum_j)")
+        raise ParameterError(type(problem).__name__, "driver_terms", f"driver_terms = \"{problem.driver_terms}\": give \"mean\" ((1/M) sum_j, the paper's printed cost) or \"sum\" (sum_j)")
     tol = float(problem.reach_tolerance)
     if not np.isfinite(tol) or tol <= 0:
-        raise ValueError(f"reach_tolerance = {tol} must be > 0")
+        raise ParameterError(type(problem).__name__, "reach_tolerance", f"reach_tolerance = {tol} must be > 0")
 
 
 @dataclass(frozen=True)
@@ -170,7 +175,7 @@ class StabilizationProblem(_DriverWeights):
         _check_common(self)
         t = float(self.final_time)
         if not np.isfinite(t) or t <= 0:
-            raise ValueError(f"final_time = {self.final_time} must be a finite number > 0 (stabilisation has a fixed horizon)")
+            raise ParameterError("StabilizationProblem", "final_time", f"final_time = {self.final_time} must be a finite number > 0 (stabilisation has a fixed horizon)")
         object.__setattr__(self, "final_time", t)
 
     @property
@@ -208,18 +213,18 @@ class WaypointsProblem(_DriverWeights):
         _check_model_and_state(self)
         w = np.asarray(self.waypoints, dtype=float)
         if w.ndim != 2 or w.shape[1] != 2 or w.shape[0] < 1:
-            raise ValueError(f"objective.waypoints must be a list of points [[x1, y1], [x2, y2], ...] (got shape {list(w.shape)})")
+            raise ParameterError("WaypointsProblem", "waypoints", f"waypoints must be a list of points [[x1, y1], [x2, y2], ...] (got shape {list(w.shape)})")
         if not np.all(np.isfinite(w)):
-            raise ValueError("objective.waypoints must be finite numbers; give [[x1, y1], [x2, y2], ...]")
+            raise ParameterError("WaypointsProblem", "waypoints", "waypoints must be finite numbers; give [[x1, y1], [x2, y2], ...]")
         object.__setattr__(self, "waypoints", w)
         _check_weights_and_tolerance(self)
-        lo, hi = _pair("duration_bounds", self.duration_bounds)
+        lo, hi = _pair("WaypointsProblem", "duration_bounds", self.duration_bounds)
         if lo <= 0:
-            raise ValueError(f"duration_bounds = [{lo}, {hi}]: the lower bound on a phase's duration must be > 0")
+            raise ParameterError("WaypointsProblem", "duration_bounds", f"duration_bounds = [{lo}, {hi}]: the lower bound on a phase's duration must be > 0")
         object.__setattr__(self, "duration_bounds", (lo, hi))
         weight = float(self.waypoint_weight)
         if not np.isfinite(weight) or weight <= 0:
-            raise ValueError(f"waypoint_weight = {self.waypoint_weight} must be a finite number > 0 (the weight of the waypoint misses)")
+            raise ParameterError("WaypointsProblem", "waypoint_weight", f"waypoint_weight = {self.waypoint_weight} must be a finite number > 0 (the weight of the waypoint misses)")
         object.__setattr__(self, "waypoint_weight", weight)
         if not isinstance(self.controls, ControlBounds):
             raise TypeError("controls must be an ocp.ControlBounds")

@@ -118,7 +118,7 @@ def _guidance(target, delta_running, delta_time, bounds):
 
 
 def _stabilization(target, delta, final_time, herd=False, intervals=100):
-    # The settings of ocp.solve.recommended (IPOPT's theta_max_fact = 10 comes with every
+    # The settings of ocp.entry.recommended (IPOPT's theta_max_fact = 10 comes with every
     # stabilisation solve, ocp.tuning.problem_defaults): second-order Radau collocation (K = 100);
     # one evader starts from kappa_c = 0, a herd from its barycenter's solution.
     # The 60-s horizons of Figures 11 and 12 take K = 200 (h = 0.3): at K = 100 the largest local

@@ -55,7 +55,7 @@ def test_a_failed_step_falls_back_to_the_shifted_previous_plan(fig7, monkeypatch
 
 
 def test_one_failed_step_is_counted_and_the_loop_goes_on(fig7, monkeypatch):
-    from ocp import mpc
+    from ocp.mpc import loop as mpc
 
     spec, problem = fig7
     real = mpc._Controller.solve_nlp

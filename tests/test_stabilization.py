@@ -22,7 +22,7 @@ from ocp import (
 from ocp.methods import initial_stiffness
 from ocp.barycenter import herd_clusters
 from ocp.derivatives import jit_available, nlp_derivatives
-from ocp.solve import recommended
+from ocp.entry import recommended
 from ocp.warmstart import WarmStartError
 from problems import catalog
 from problems.app.output import solution_summary

@@ -1,4 +1,4 @@
-"""``solve(problem, method, warm_start, solver)``: the one entry point of the OCP core.
+"""``solve(problem, method, warm_start, solver)``: the one entry point of the OCP core (``ocp.solve``).
 
 It fills in what is not given by :func:`recommended` (the settings that were fastest
 among those that converged reliably, results/tuning.md), adds the IPOPT options of the
