@@ -19,7 +19,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .trajectory import _hermite
+from .trajectory import hermite
 
 __all__ = [
     "FeedbackLaw",
@@ -173,7 +173,7 @@ def _evaders_at(traj, t_star) -> np.ndarray:
     p, v = L.evader_positions(traj.states[k : k + 2]), L.evader_velocities(traj.states[k : k + 2])
     if h <= 0:
         return p[0].copy()
-    return _hermite(p[0], p[1], v[0], v[1], h, float(np.clip(t_star - t[k], 0.0, h)))
+    return hermite(p[0], p[1], v[0], v[1], h, float(np.clip(t_star - t[k], 0.0, h)))
 
 
 def _release_count(traj, until=np.inf) -> int:

@@ -6,8 +6,9 @@ accelerations of the evaders and a noisy measurement of the state.  :class:`Plan
 plant is; :meth:`Plant.start` returns a :class:`PlantRun`, which is advanced under piecewise-constant
 controls and measured, and gives the run as a :class:`models.Trajectory`.
 
-* **Integration**: CVODES (rtol = atol = 1e-10, as :func:`models.simulate`), restarted at every
-  switch of the controls and at every output row, so that no step straddles a jump.
+* **Integration**: CVODES (rtol = atol = 1e-10, as :func:`models.simulate`), one run per piece of
+  constant controls (restarted only where the controls switch, so that no step straddles a jump), its
+  output rows reported from that run.
 * **Process noise** (``acceleration_noise`` = sigma_a): each evader's acceleration gets an additive
   ``N(0, sigma_a^2)`` draw per axis, held constant over each call of :meth:`PlantRun.advance` (one
   control step of the controller: piecewise constant per step, so its effect on the state over a
@@ -130,8 +131,8 @@ class Plant:
     def start(self, x0, quadrature: ca.Function | None = None, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL) -> "PlantRun":
         """A run from the true state ``x0`` at t = 0.
 
-        ``quadrature``: an optional ``x -> (q,)`` CasADi Function integrated along the run with the state
-        (a controller's stage cost); :attr:`PlantRun.integrals` holds its running integral per row.
+        ``quadrature``: an optional ``(x, kappa_p, kappa_c) -> (q,)`` (or ``x -> (q,)``) CasADi Function integrated along
+        the run with the state (a controller's cost integrand); :attr:`PlantRun.integrals` holds its running integral per row.
         """
         return PlantRun(self, x0, quadrature, rtol, atol)
 
@@ -159,11 +160,12 @@ class PlantRun:
         quad = [ca.sumsqr(kc) / M]
         self._n_extra = 0
         if quadrature is not None:
-            extra = ca.vec(quadrature(x))
+            extra = ca.vec(quadrature(x, kp, kc) if quadrature.n_in() == 3 else quadrature(x))
             self._n_extra = int(extra.numel())
             quad.append(extra)
-        dae = {"x": x, "p": ca.vertcat(h, kp, kc, noise), "ode": h * f, "quad": h * ca.vertcat(*quad)}
-        self._step = ca.integrator("plant", "cvodes", dae, 0.0, 1.0, {"reltol": float(rtol), "abstol": float(atol), "max_num_steps": 200000})
+        self._dae = {"x": x, "p": ca.vertcat(h, kp, kc, noise), "ode": h * f, "quad": h * ca.vertcat(*quad)}
+        self._options = {"reltol": float(rtol), "abstol": float(atol), "max_num_steps": 200000}
+        self._steps: dict = {}  # rows per piece -> CVODES over the piece, reporting at each row
         self._rows_t, self._rows_x, self._rows_kp, self._rows_kc, self._rows_q = [0.0], [x0.copy()], [], [], [np.zeros(1 + self._n_extra)]
         self._q = np.zeros(1 + self._n_extra)
         self.noise_draws = []
@@ -194,20 +196,25 @@ class PlantRun:
         for k in range(len(breaks) - 1):
             a, b = breaks[k], breaks[k + 1]
             n = 1 if not max_row_spacing else max(1, int(math.ceil((b - a) / max_row_spacing - 1e-9)))
-            stops = np.linspace(a, b, n + 1)
-            for s0, s1 in zip(stops[:-1], stops[1:]):
+            try:
+                out = self._step(n)(x0=self.x, p=np.concatenate([[b - a], kp[k], kc[k], noise]))
+            except RuntimeError as exc:
+                raise SimulationError(f"plant integrator failed at t = {a:.4g}: {exc}") from None
+            X = np.asarray(out["xf"]).reshape(-1, n, order="F").T
+            Q = np.asarray(out["qf"]).reshape(-1, n, order="F").T
+            if not np.all(np.isfinite(X)):
+                raise SimulationError(f"the plant's state became non-finite after t = {a:.4g} (agents collided?)")
+            for j, t in enumerate(np.linspace(a, b, n + 1)[1:]):
                 self._rows_kp.append(kp[k]), self._rows_kc.append(kc[k])
-                try:
-                    out = self._step(x0=self.x, p=np.concatenate([[s1 - s0], kp[k], kc[k], noise]))
-                except RuntimeError as exc:
-                    raise SimulationError(f"plant integrator failed at t = {s0:.4g}: {exc}") from None
-                self.x = np.asarray(out["xf"]).ravel()
-                if not np.all(np.isfinite(self.x)):
-                    raise SimulationError(f"the plant's state became non-finite at t = {s0:.4g} (agents collided?)")
-                self._q = self._q + np.asarray(out["qf"]).ravel()
-                self.t = float(s1)
-                self._rows_t.append(self.t), self._rows_x.append(self.x.copy()), self._rows_q.append(self._q.copy())
+                self._rows_t.append(float(t)), self._rows_x.append(X[j].copy()), self._rows_q.append(self._q + Q[j])
+            self.x, self._q, self.t = X[-1].copy(), self._q + Q[-1], float(b)
         return self.x.copy()
+
+    def _step(self, rows: int) -> ca.Function:
+        """CVODES over one piece of constant controls in one run, reporting at each of its ``rows`` equal steps."""
+        if rows not in self._steps:
+            self._steps[rows] = ca.integrator("plant", "cvodes", self._dae, 0.0, [j / rows for j in range(1, rows + 1)], self._options)
+        return self._steps[rows]
 
     @property
     def integrals(self) -> np.ndarray:

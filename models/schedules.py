@@ -44,13 +44,13 @@ def _per_driver(name: str, value, n_drivers: int) -> np.ndarray:
 
 
 class Schedule:
-    """Base class: subclasses give ``segments(n_drivers, t_final)``."""
+    """Base class: subclasses give ``segments(n_drivers, final_time)``."""
 
-    def segments(self, n_drivers: int, t_final: float) -> list[Segment]:  # pragma: no cover - interface
+    def segments(self, n_drivers: int, final_time: float) -> list[Segment]:  # pragma: no cover - interface
         raise NotImplementedError
 
-    def switch_times(self, n_drivers: int, t_final: float) -> list[float]:
-        return [s.t_start for s in self.segments(n_drivers, t_final)[1:]]
+    def switch_times(self, n_drivers: int, final_time: float) -> list[float]:
+        return [s.t_start for s in self.segments(n_drivers, final_time)[1:]]
 
 
 @dataclass(frozen=True)
@@ -60,8 +60,8 @@ class ConstantSchedule(Schedule):
     kappa_p: float | Sequence[float] = 1.0
     kappa_c: float | Sequence[float] = 0.0
 
-    def segments(self, n_drivers, t_final):
-        return [Segment(0.0, t_final, _per_driver("kappa_p", self.kappa_p, n_drivers), _per_driver("kappa_c", self.kappa_c, n_drivers))]
+    def segments(self, n_drivers, final_time):
+        return [Segment(0.0, final_time, _per_driver("kappa_p", self.kappa_p, n_drivers), _per_driver("kappa_c", self.kappa_c, n_drivers))]
 
 
 @dataclass(frozen=True)
@@ -80,11 +80,11 @@ class OffBangOffSchedule(Schedule):
         if self.t_off < self.t_on:
             raise ValueError(f"off-bang-off schedule: t_off = {self.t_off} is before t_on = {self.t_on}; give t_on <= t_off")
 
-    def segments(self, n_drivers, t_final):
+    def segments(self, n_drivers, final_time):
         kp = _per_driver("kappa_p", self.kappa_p, n_drivers)
         kc = _per_driver("kappa_c", self.kappa_c, n_drivers)
         off = np.zeros(n_drivers)
-        cuts = [0.0, min(self.t_on, t_final), min(self.t_off, t_final), t_final]
+        cuts = [0.0, min(self.t_on, final_time), min(self.t_off, final_time), final_time]
         values = [off, kc, off]
         return [Segment(a, b, kp, v) for a, b, v in zip(cuts[:-1], cuts[1:], values) if b > a]
 
@@ -120,15 +120,15 @@ class PiecewiseSchedule(Schedule):
             raise ValueError(f"piecewise schedule: {name} must have shape ({n_drivers}, {k}) (one row per driver, one value per interval), got {arr.shape}")
         return arr
 
-    def segments(self, n_drivers, t_final):
+    def segments(self, n_drivers, final_time):
         t = np.asarray(self.times, dtype=float)
         k = t.size - 1
         kp = self._values("kappa_p", self.kappa_p, n_drivers, k)
         kc = self._values("kappa_c", self.kappa_c, n_drivers, k)
         segs = []
         for i in range(k):
-            a, b = t[i], (t[i + 1] if i < k - 1 else max(t[i + 1], t_final))
-            b = min(b, t_final)
+            a, b = t[i], (t[i + 1] if i < k - 1 else max(t[i + 1], final_time))
+            b = min(b, final_time)
             if b > a:
                 segs.append(Segment(float(a), float(b), kp[:, i].copy(), kc[:, i].copy()))
         return segs
@@ -140,5 +140,5 @@ class FeedbackSchedule(Schedule):
 
     law: object
 
-    def segments(self, n_drivers, t_final):
-        return [Segment(0.0, t_final, law=self.law)]
+    def segments(self, n_drivers, final_time):
+        return [Segment(0.0, final_time, law=self.law)]

@@ -1,15 +1,20 @@
 """Forward simulation of the herding model under a control schedule.
 
-The adaptive integrator is CasADi's CVODES.  It is restarted at every output
-time and every switching time of the schedule, so no step straddles a jump of
-the controls; with the default tolerances (``rtol = atol = 1e-10``) final
-positions are right to about 1e-8 over the paper's horizons (checked in the
-tests against a ten times tighter run).
+The adaptive integrator is CasADi's CVODES.  It integrates each stretch on which the right-hand side is
+smooth -- a segment of the schedule with constant controls, or a feedback law between two of its mode
+switches -- in one run, restarted only where the controls switch (or a hysteresis law changes mode),
+and reports the output times inside the stretch from that one run: the output grid does not change the
+trajectory (a restart at every output row would, on an unstable trajectory: each restart starts CVODES
+afresh, and the instability amplifies what that costs).  With the default tolerances
+(``rtol = atol = 1e-10``) final positions are right to about 1e-8 over the paper's horizons (checked in
+the tests against a hundred times tighter run).  An optional ``quadrature`` (a function of the state and
+the controls, e.g. a problem's cost integrand, :mod:`ocp.costs`) is integrated alongside.
 """
 
 from __future__ import annotations
 
 import weakref
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import casadi as ca
@@ -25,6 +30,8 @@ DEFAULT_RTOL = 1e-10
 DEFAULT_ATOL = 1e-10
 # Switching times of a hysteresis law are located to this many time units.
 EVENT_TOL = 1e-10
+# Integrators kept per simulator (each output grid of a stretch, normalised to [0, 1], is one integrator).
+_CACHE_SIZE = 128
 
 
 class SimulationError(RuntimeError):
@@ -32,166 +39,186 @@ class SimulationError(RuntimeError):
 
 
 @dataclass
-class _Step:
-    fun: ca.Function
-    n_params: int
+class _Run:
+    """One stretch's outputs: the states (n, n_x) and the cumulative quadratures (n, n_q) at its output times."""
+
+    states: np.ndarray
+    integrals: np.ndarray
 
 
 class Simulator:
-    """Integrators for one model, built once and reused.
+    """Integrators for one model, built once per output grid and reused.
 
-    Each integrator advances the state over a step of length ``h`` given as a
-    parameter (time scaled to [0, 1]), and carries the running cost
-    ``(1/M) sum_j kappa_c_j^2`` as a quadrature.
+    Each integrator advances the state over a stretch of length ``h`` given as a parameter (time
+    scaled to [0, 1]) and reports it at fixed fractions of the stretch; it carries the running cost
+    ``(1/M) sum_j kappa_c_j^2`` as a quadrature, and the ``quadrature`` of a run after it.
     """
 
     def __init__(self, model: HerdingModel, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, max_steps: int = 200000):
         self._model = weakref.ref(model)
         self.options = {"reltol": float(rtol), "abstol": float(atol), "max_num_steps": int(max_steps)}
-        self._constant = None
-        self._feedback: dict[tuple[object, int], _Step] = {}
+        self._integrators: OrderedDict = OrderedDict()
+        self._feedback_fns: dict = {}
 
     @property
     def model(self) -> HerdingModel:
         # A weak reference, so the per-model cache below does not keep models alive.
         return self._model()
 
-    def _integrator(self, name, x, p, kp, kc):
-        h = p[0]
-        f = self.model.rhs(x, kp, kc)
-        q = ca.sumsqr(kc) / self.model.n_drivers
-        dae = {"x": x, "p": p, "ode": h * f, "quad": h * q}
-        return ca.integrator(name, "cvodes", dae, 0.0, 1.0, self.options)
+    def _integrator(self, law, mode: int, quadrature, fractions: tuple) -> ca.Function:
+        """CVODES over one stretch, reporting at ``fractions`` of it; controls as parameters (``law`` None) or a feedback law's."""
+        key = (law, mode, id(quadrature), fractions)
+        hit = self._integrators.get(key)
+        if hit is not None and hit[0] is quadrature:
+            self._integrators.move_to_end(key)
+            return hit[1]
+        model = self.model
+        x, h = ca.SX.sym("x", model.n_states), ca.SX.sym("h")
+        if law is None:
+            kp, kc = ca.SX.sym("kappa_p", model.n_drivers), ca.SX.sym("kappa_c", model.n_drivers)
+            p = ca.vertcat(h, kp, kc)
+        else:
+            kp, kc = law.controls(model, x, mode)
+            p = h
+        quad = [ca.sumsqr(kc) / model.n_drivers]
+        if quadrature is not None:
+            quad.append(ca.vec(quadrature(x, kp, kc)))
+        dae = {"x": x, "p": p, "ode": h * model.rhs(x, kp, kc), "quad": h * ca.vertcat(*quad)}
+        fun = ca.integrator("simulate", "cvodes", dae, 0.0, list(fractions), self.options)
+        self._integrators[key] = (quadrature, fun)
+        if len(self._integrators) > _CACHE_SIZE:
+            self._integrators.popitem(last=False)
+        return fun
 
-    def constant_step(self) -> ca.Function:
-        if self._constant is None:
-            x, kp, kc = self.model.symbols()
-            p = ca.vertcat(ca.SX.sym("h"), kp, kc)
-            self._constant = self._integrator("step_constant", x, p, kp, kc)
-        return self._constant
-
-    def feedback_step(self, law, mode: int) -> ca.Function:
-        # Keyed on the law itself (laws are frozen and hashable), not its id: an id
-        # can be reused by a new law once the old one is collected.
-        key = (law, mode)
-        if key not in self._feedback:
-            x = ca.SX.sym("x", self.model.n_states)
-            kp, kc = law.controls(self.model, x, mode)
-            p = ca.SX.sym("h")
-            self._feedback[key] = _Step(self._integrator(f"step_feedback{mode}", x, p, kp, kc), 1)
-        return self._feedback[key].fun
-
-    def feedback_controls(self, law, mode: int) -> ca.Function:
-        x = ca.SX.sym("x", self.model.n_states)
-        kp, kc = law.controls(self.model, x, mode)
-        return ca.Function("controls", [x], [ca.vec(kp), ca.vec(kc)])
-
-    def switch_function(self, law, mode: int):
-        x = ca.SX.sym("x", self.model.n_states)
-        g = law.switch_function(self.model, x, mode)
-        return None if g is None else ca.Function("switch", [x], [g])
-
-    def _advance(self, step, x, h, params):
-        if h <= 0:
-            return x, 0.0
+    def stretch(self, x, h: float, fractions, kappa_p=None, kappa_c=None, law=None, mode: int = 0, quadrature=None) -> _Run:
+        """Integrate from ``x`` over a stretch of length ``h`` in one run: the states and cumulative quadratures at the
+        ``fractions`` (increasing, in (0, 1]) of it.  Constant controls, or (``law``) a feedback law in ``mode``."""
+        fractions = tuple(round(float(f), 13) for f in fractions)
+        fun = self._integrator(law, mode, quadrature, fractions)
+        p = [h] if law is not None else np.concatenate([[h], np.asarray(kappa_p, float).ravel(), np.asarray(kappa_c, float).ravel()])
         try:
-            out = step(x0=x, p=np.concatenate([[h], params]))
+            out = fun(x0=x, p=p)
         except RuntimeError as exc:
             raise SimulationError(f"integrator failed: {exc}") from None
-        xf = np.asarray(out["xf"]).ravel()
-        if not np.all(np.isfinite(xf)):
+        states = np.asarray(out["xf"]).reshape(-1, len(fractions), order="F").T
+        if not np.all(np.isfinite(states)):
             raise SimulationError("the state became non-finite (agents collided?)")
-        return xf, float(out["qf"])
+        return _Run(states, np.asarray(out["qf"]).reshape(-1, len(fractions), order="F").T)
 
-    def run(self, x0, schedule: Schedule, t_final: float, times=None, samples: int = 1001) -> Trajectory:
-        """Simulate from ``x0`` over ``[0, t_final]``; see :func:`simulate`."""
+    def constant_step(self) -> ca.Function:
+        """CVODES over one stretch of constant controls to its end (no extra quadrature): ``p = [h, kappa_p, kappa_c]``."""
+        return self._integrator(None, 0, None, (1.0,))
+
+    def _law_functions(self, law, mode: int):
+        """The law's controls ``x -> (kappa_p, kappa_c)`` and switch function ``x -> g`` (None) in ``mode``."""
+        # Keyed on the law itself (laws are frozen and hashable), not its id: an id can be reused by a new law once the old one is collected.
+        key = (law, mode)
+        if key not in self._feedback_fns:
+            x = ca.SX.sym("x", self.model.n_states)
+            kp, kc = law.controls(self.model, x, mode)
+            g = law.switch_function(self.model, x, mode)
+            self._feedback_fns[key] = (ca.Function("controls", [x], [ca.vec(kp), ca.vec(kc)]), None if g is None else ca.Function("switch", [x], [g]))
+        return self._feedback_fns[key]
+
+    def run(self, x0, schedule: Schedule, final_time: float, times=None, samples: int = 1001, quadrature=None) -> Trajectory:
+        """Simulate from ``x0`` over ``[0, final_time]``; see :func:`simulate`."""
         model = self.model
         x0 = np.asarray(x0, dtype=float).ravel()
         if x0.shape != (model.n_states,):
             raise ValueError(f"initial state must have {model.n_states} entries, got {x0.size}")
-        if not np.isfinite(t_final) or t_final <= 0:
-            raise ValueError(f"final time must be a finite number > 0 (got {t_final})")
-        segments = schedule.segments(model.n_drivers, float(t_final))
-        grid = np.linspace(0.0, t_final, int(samples)) if times is None else np.asarray(times, dtype=float)
-        if grid.ndim != 1 or np.any(np.diff(grid) < 0) or grid[0] < 0 or grid[-1] > t_final * (1 + 1e-12):
-            raise ValueError("sample times must be increasing and lie in [0, t_final]")
-        cuts = [s.t_start for s in segments] + [float(t_final)]
+        if not np.isfinite(final_time) or final_time <= 0:
+            raise ValueError(f"final time must be a finite number > 0 (got {final_time})")
+        segments = schedule.segments(model.n_drivers, float(final_time))
+        grid = np.linspace(0.0, final_time, int(samples)) if times is None else np.asarray(times, dtype=float)
+        if grid.ndim != 1 or np.any(np.diff(grid) < 0) or grid[0] < 0 or grid[-1] > final_time * (1 + 1e-12):
+            raise ValueError("sample times must be increasing and lie in [0, final_time]")
+        cuts = [s.t_start for s in segments] + [float(final_time)]
         out_times = np.unique(np.concatenate([grid, cuts, [0.0]]))
-        out_times = out_times[(out_times >= 0) & (out_times <= t_final)]
+        out_times = out_times[(out_times >= 0) & (out_times <= final_time)]
 
-        rows_t, rows_x, rows_kp, rows_kc, rows_q, events = [], [], [], [], [], []
-        x, q = x0.copy(), 0.0
+        rows = _Rows(model.n_drivers)
+        x, q = x0.copy(), np.zeros(1 + (0 if quadrature is None else int(quadrature.size1_out(0))))
         for seg in segments:
             inside = out_times[(out_times >= seg.t_start) & (out_times < seg.t_end)]
             stops = np.append(inside, seg.t_end)
             if seg.law is None:
-                x, q = self._run_constant(seg, x, q, stops, rows_t, rows_x, rows_kp, rows_kc, rows_q)
+                x, q = self._run_constant(seg, x, q, stops, rows, quadrature)
             else:
-                x, q = self._run_feedback(seg, x, q, stops, rows_t, rows_x, rows_kp, rows_kc, rows_q, events)
+                x, q = self._run_feedback(seg, x, q, stops, rows, quadrature)
         # Last row: the final state, with the last interval's controls repeated.
-        rows_t.append(float(t_final)), rows_x.append(x), rows_q.append(q)
-        rows_kp.append(rows_kp[-1]), rows_kc.append(rows_kc[-1])
+        rows.add(float(final_time), x, rows.kp[-1], rows.kc[-1], q)
 
         def resample(new_times):
-            return self.run(x0, schedule, t_final, times=new_times)
+            return self.run(x0, schedule, final_time, times=new_times, quadrature=quadrature)
 
-        return Trajectory(
-            times=np.asarray(rows_t),
-            states=np.vstack(rows_x),
-            kappa_p=np.vstack(rows_kp),
-            kappa_c=np.vstack(rows_kc),
-            model=model,
-            resample_fn=resample,
-            events=events,
-            running_integral=np.asarray(rows_q),
-        )
+        Q = np.vstack(rows.q)
+        return Trajectory(times=np.asarray(rows.t), states=np.vstack(rows.x), kappa_p=np.vstack(rows.kp), kappa_c=np.vstack(rows.kc),
+                          model=model, resample_fn=resample, events=rows.events, running_integral=Q[:, 0].copy(),
+                          integrals=None if quadrature is None else Q[:, 1:].copy())
 
-    def _run_constant(self, seg: Segment, x, q, stops, rows_t, rows_x, rows_kp, rows_kc, rows_q):
-        step = self.constant_step()
-        params = np.concatenate([seg.kappa_p, seg.kappa_c])
-        for a, b in zip(stops[:-1], stops[1:]):
-            rows_t.append(float(a)), rows_x.append(x), rows_kp.append(seg.kappa_p), rows_kc.append(seg.kappa_c), rows_q.append(q)
-            x, dq = self._advance(step, x, b - a, params)
-            q += dq
-        return x, q
+    def _run_constant(self, seg: Segment, x, q, stops, rows, quadrature):
+        """One stretch of constant controls: one CVODES run from its start to its end, reporting every output row inside."""
+        a, b = float(stops[0]), float(stops[-1])
+        rows.add(a, x, seg.kappa_p, seg.kappa_c, q)
+        if b <= a:
+            return x, q
+        run = self.stretch(x, b - a, (stops[1:] - a) / (b - a), seg.kappa_p, seg.kappa_c, quadrature=quadrature)
+        for k, t in enumerate(stops[1:-1]):
+            rows.add(float(t), run.states[k], seg.kappa_p, seg.kappa_c, q + run.integrals[k])
+        return run.states[-1], q + run.integrals[-1]
 
-    def _run_feedback(self, seg: Segment, x, q, stops, rows_t, rows_x, rows_kp, rows_kc, rows_q, events):
+    def _run_feedback(self, seg: Segment, x, q, stops, rows, quadrature):
+        """A feedback law: one CVODES run per mode, from a switch to the next (located by bisection to EVENT_TOL)."""
         law = seg.law
         mode = law.initial_mode(self.model, x)
-        controls = {m: self.feedback_controls(law, m) for m in range(law.n_modes)}
-        switches = {m: self.switch_function(law, m) for m in range(law.n_modes)}
 
         def record(t, x, q):
-            kp, kc = controls[mode](x)
-            rows_t.append(float(t)), rows_x.append(x), rows_q.append(q)
-            rows_kp.append(np.asarray(kp).ravel()), rows_kc.append(np.asarray(kc).ravel())
+            kp, kc = self._law_functions(law, mode)[0](x)
+            rows.add(float(t), x, np.asarray(kp).ravel(), np.asarray(kc).ravel(), q)
 
-        for a, b in zip(stops[:-1], stops[1:]):
-            record(a, x, q)
-            t = a
-            while t < b:
-                step = self.feedback_step(law, mode)
-                x_new, dq = self._advance(step, x, b - t, [])
-                g = switches[mode]
-                if g is None or float(g(x_new)) <= 0:
-                    x, q, t = x_new, q + dq, b
-                    continue
-                # The switch function crossed zero inside (t, b): bisect for the crossing.
-                lo, hi = 0.0, b - t
-                while hi - lo > EVENT_TOL:
-                    mid = 0.5 * (lo + hi)
-                    x_mid, _ = self._advance(step, x, mid, [])
-                    if float(g(x_mid)) > 0:
-                        hi = mid
-                    else:
-                        lo = mid
-                x, dq = self._advance(step, x, hi, [])
-                q, t = q + dq, t + hi
-                mode = law.next_mode(mode)
-                events.append((t, mode))
-                if t < b:
-                    record(t, x, q)
+        t, b = float(stops[0]), float(stops[-1])
+        record(t, x, q)
+        remaining = np.asarray(stops[1:], float)
+        while remaining.size and t < b:
+            L = b - t
+            run = self.stretch(x, L, (remaining - t) / L, law=law, mode=mode, quadrature=quadrature)
+            g = self._law_functions(law, mode)[1]
+            crossed = np.flatnonzero([float(g(s)) > 0 for s in run.states]) if g is not None else np.zeros(0, int)
+            if crossed.size == 0:
+                for k, tk in enumerate(remaining[:-1]):
+                    record(tk, run.states[k], q + run.integrals[k])
+                return run.states[-1], q + run.integrals[-1]
+            k = int(crossed[0])
+            for j in range(k):
+                record(remaining[j], run.states[j], q + run.integrals[j])
+            t_prev, x_prev, q_prev = (remaining[k - 1], run.states[k - 1], q + run.integrals[k - 1]) if k > 0 else (t, x, q)
+            # The switch function crossed zero inside (t_prev, remaining[k]): bisect for the crossing.
+            lo, hi = 0.0, float(remaining[k] - t_prev)
+            while hi - lo > EVENT_TOL:
+                mid = 0.5 * (lo + hi)
+                if float(g(self.stretch(x_prev, mid, (1.0,), law=law, mode=mode).states[0])) > 0:
+                    hi = mid
+                else:
+                    lo = mid
+            end = self.stretch(x_prev, hi, (1.0,), law=law, mode=mode, quadrature=quadrature)
+            x, q, t = end.states[0], q_prev + end.integrals[0], float(t_prev + hi)
+            mode = law.next_mode(mode)
+            rows.events.append((t, mode))
+            remaining = remaining[remaining > t + 1e-15]
+            if t < b and (remaining.size == 0 or remaining[0] - t > 1e-15):
+                record(t, x, q)
         return x, q
+
+
+class _Rows:
+    """The output rows of a run as they are recorded: time, state, controls acting from it, cumulative quadratures."""
+
+    def __init__(self, n_drivers: int):
+        self.t, self.x, self.kp, self.kc, self.q, self.events = [], [], [], [], [], []
+
+    def add(self, t, x, kp, kc, q):
+        self.t.append(float(t)), self.x.append(np.asarray(x, float).copy()), self.q.append(np.asarray(q, float).copy())
+        self.kp.append(np.asarray(kp, float).ravel()), self.kc.append(np.asarray(kc, float).ravel())
 
 
 # One simulator per live model: building CVODES integrators costs milliseconds.
@@ -213,13 +240,14 @@ def simulate(
     model: HerdingModel,
     x0,
     schedule: Schedule,
-    t_final: float,
+    final_time: float,
     times=None,
     samples: int = 1001,
     rtol: float = DEFAULT_RTOL,
     atol: float = DEFAULT_ATOL,
+    quadrature=None,
 ) -> Trajectory:
-    """Integrate ``model`` from ``x0`` under ``schedule`` over ``[0, t_final]``.
+    """Integrate ``model`` from ``x0`` under ``schedule`` over ``[0, final_time]``.
 
     Parameters
     ----------
@@ -227,12 +255,16 @@ def simulate(
     x0 : (4 (M + N),) array, initial state
     schedule : Schedule
         Constant, off-bang-off, piecewise-constant or feedback controls.
-    t_final : float
+    final_time : float
     times : array, optional
         Output grid; default ``samples`` equally spaced times.  Every switching
         time of the schedule is added to the grid.
+        The output grid does not change the trajectory (module docstring).
     rtol, atol : float
         CVODES tolerances.
+    quadrature : casadi.Function ``(x, kappa_p, kappa_c) -> (q,)``, optional
+        Integrated alongside the state (a problem's cost integrand, :attr:`ocp.costs.Pricing.integrand`);
+        the trajectory's ``integrals`` (n, q) hold its cumulative integral at each row.
 
     Returns
     -------
@@ -240,7 +272,7 @@ def simulate(
         Row k of its controls acts on ``[t_k, t_{k+1})``; under feedback it is
         the control at ``t_k``.
     """
-    return _simulator(model, float(rtol), float(atol)).run(x0, schedule, float(t_final), times=times, samples=samples)
+    return _simulator(model, float(rtol), float(atol)).run(x0, schedule, float(final_time), times=times, samples=samples, quadrature=quadrature)
 
 
 def simulate_intervals(model: HerdingModel, starts, times, kappa_p, kappa_c, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL) -> np.ndarray:

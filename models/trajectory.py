@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Trajectory", "csv_header", "write_trajectory_csv", "read_trajectory_csv", "atomic_write_text", "miss", "final_error"]
+__all__ = ["Trajectory", "csv_header", "write_trajectory_csv", "read_trajectory_csv", "atomic_write_text", "hermite", "miss", "final_error"]
 
 
 def _first_crossing(times, excess, inclusive: bool = False) -> float | None:
@@ -118,6 +118,8 @@ class Trajectory:
     resample : callable or None
         ``resample(times) -> Trajectory`` re-simulates on another grid, where the
         trajectory came from a simulation.
+    running_integral : (n,) array or None, the cumulative (1/M) sum_j int kappa_c_j^2 of a simulation at each row
+    integrals : (n, q) array or None, the cumulative integral of a simulation's ``quadrature`` at each row
     """
 
     times: np.ndarray
@@ -128,6 +130,7 @@ class Trajectory:
     resample_fn: object = field(default=None, repr=False)
     events: list = field(default_factory=list)
     running_integral: np.ndarray | None = None
+    integrals: np.ndarray | None = None  # (n, q): the cumulative integral of a simulation's quadrature at each row
 
     @property
     def layout(self):
@@ -237,7 +240,7 @@ class Trajectory:
         dq = q[k + 1] - q[k]
         if abs(dq - rate[k] * h) <= 1e-9 * max(abs(dq), 1e-300):
             return float(q[k] + rate[k] * s)
-        return float(_hermite(q[k], q[k + 1], rate[k], rate[k + 1], h, s))
+        return float(hermite(q[k], q[k + 1], rate[k], rate[k + 1], h, s))
 
     def write_csv(self, path) -> None:
         """Write it as ``trajectory.csv`` (columns: :func:`csv_header`; docs/outputs.md)."""
@@ -266,8 +269,8 @@ class Trajectory:
                 f"barycenter ends at ({self.barycenter()[-1][0]:.4g}, {self.barycenter()[-1][1]:.4g})>")
 
 
-def _hermite(p0, p1, v0, v1, h, s):
-    """Cubic Hermite interpolant on [0, h] at s (positions p, velocities v; arrays broadcast)."""
+def hermite(p0, p1, v0, v1, h, s):
+    """Cubic Hermite interpolant on [0, h] at s (values p, slopes v at the two ends; arrays broadcast): gbr's one Hermite basis."""
     u = s / h
     h00 = 2 * u**3 - 3 * u**2 + 1
     h10 = u**3 - 2 * u**2 + u
@@ -283,7 +286,7 @@ def _refine_minimum(t, c, v, target, k):
         return float(t[k]), float(np.linalg.norm(c[k] - target))
 
     def dist(s):
-        return float(np.linalg.norm(_hermite(c[k], c[k + 1], v[k], v[k + 1], h, s) - target))
+        return float(np.linalg.norm(hermite(c[k], c[k + 1], v[k], v[k + 1], h, s) - target))
 
     a, b = 0.0, h
     g = (np.sqrt(5) - 1) / 2

@@ -33,7 +33,7 @@ import numpy as np
 
 from .view import View
 
-__all__ = ["TERM_NAMES", "Pricing", "pricing", "stage_cost_function"]
+__all__ = ["TERM_NAMES", "Pricing", "pricing", "price", "stage_cost_function"]
 
 # The cost terms of each problem kind, as they enter J, plus the paper's unweighted running cost.
 TERM_NAMES = {
@@ -115,3 +115,20 @@ def stage_cost_function(problem) -> ca.Function:
     x = ca.SX.sym("x", problem.model.n_states)
     zeros = ca.DM.zeros(problem.model.n_drivers)
     return ca.Function("stage_cost", [x], [p.integrand(x, zeros, zeros)[:2]], ["x"], ["l"])
+
+
+def price(problem, integrals, final_state=None, final_time=None, phase_states=None, durations=None) -> dict:
+    """The terms of a trajectory from what was integrated along it and its end: ``{"total": J, name: value, ...}``.
+
+    ``integrals``: (n,) the integral of :attr:`Pricing.integrand` over the run (a CVODES quadrature, a transcription's
+    quadrature); ``final_state``, ``final_time``: for the terminal terms; ``phase_states`` (P, n_x), ``durations`` (P,):
+    for a waypoints problem's phase ends.  ``running_unweighted`` is among the keys (it does not enter ``total``).
+    """
+    p = pricing(problem)
+    values = np.asarray(integrals, float).ravel().copy()
+    if p.terminal is not None:
+        values += np.asarray(p.terminal(np.asarray(final_state, float), float(final_time)), float).ravel()
+    if p.phase_end is not None:
+        for x, T, w in zip(np.asarray(phase_states, float), np.asarray(durations, float), np.asarray(problem.waypoints, float)):
+            values += np.asarray(p.phase_end(x, float(T), w), float).ravel()
+    return p.as_dict(values)

@@ -19,9 +19,10 @@ from models import SimulationError, simulate_intervals
 
 from . import blas
 from .derivatives import jit_available, nlp_derivatives
-from .evaluation import resimulated
+from .evaluation import converged_resimulation
 from .options import SolverOptions, nlpsol_options
-from .solution import ACCEPTABLE_STATUS, Solution
+from . import outcome
+from .solution import Solution
 from .warmstart import grid_averages
 
 __all__ = ["solve_problem", "build_solver", "verify", "finish", "LOCAL_ERROR_WARNING"]
@@ -103,6 +104,7 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
 
     report("phase", name="warm start")
     t0 = time.perf_counter()
+    warm_start = warm_start.resolve(problem)  # a multi-start solves its starts here and returns the one it chose
     tf0, schedule = warm_start.initial(problem)  # t_f, or a waypoints problem's phase durations
     grid0 = tr.node_times(tf0)
     kp0, kc0 = grid_averages(schedule, problem.model, problem.x0, grid0)
@@ -126,10 +128,6 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
     kc = np.vstack([blocks["kappa_c"].T, blocks["kappa_c"][:, -1]])
     terms = {k: float(v) for k, v in tr.cost_terms(w=w).items()}
     running_unweighted = terms.pop("running_unweighted")
-    notes = []
-    if status == ACCEPTABLE_STATUS:
-        notes.append("IPOPT stopped at an acceptable level, not at the requested tolerance (Solved_To_Acceptable_Level)")
-        warnings.warn(notes[-1], RuntimeWarning, stacklevel=2)
 
     sol = Solution(
         problem=problem,
@@ -144,7 +142,7 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
         status=status,
         iterations=int(stats.get("iter_count", -1)),
         seconds=seconds,
-        warnings=notes,
+        warnings=[],
         warm_start=warm_start.describe() | _times_used(tf0, grid0),
         raw={"w": w, "lam_g": np.asarray(result["lam_g"]).ravel(), "lam_x": np.asarray(result["lam_x"]).ravel(), "timing": timing,
              "solver": solver.describe() | {"ipopt_defaults": dict(tr.ipopt_added), "blas": blas.status()["active"]}, "n_variables": int(w.size), "n_constraints": int(tr.lbg.size)},
@@ -154,21 +152,33 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
 
 
 def finish(sol: Solution, solver: SolverOptions, seconds: dict) -> Solution:
-    """Verify a solution (:func:`verify`, timed into ``seconds["verify"]``) and add the warnings every solve gives."""
+    """Verify a solution (:func:`verify`, timed into ``seconds["verify"]``) and add the warnings every solve gives
+    (every transcription and the reduced space end here)."""
+    acceptable = outcome.acceptable_warning(sol.status)
+    if acceptable:
+        sol.warnings.append(acceptable)
+        warnings.warn(acceptable, RuntimeWarning, stacklevel=3)
     t0 = time.perf_counter()
     sol.verification = verify(sol) | {"tolerance": float(solver.verify_tolerance)}
     seconds["verify"] = time.perf_counter() - t0
     sol.seconds = seconds
-    if sol.success and not sol.verified:
-        sol.warnings.append(f"the solve converged but is not verified: a re-simulation of its controls drifts "
-                            f"{sol.verification.get('max_position_error', float('inf')):.3g} from its states (tolerance "
-                            f"{solver.verify_tolerance:g}); see verification.max_interval_error (the transcription's own error) "
-                            "and docs/outputs.md")
+    if sol.accepted and not sol.verified:
+        if sol.verification.get("converged", True) or "error" in sol.verification:
+            sol.warnings.append(f"the solve converged but is not verified: a re-simulation of its controls drifts "
+                                f"{sol.verification.get('max_position_error', float('inf')):.3g} from its states (tolerance "
+                                f"{solver.verify_tolerance:g}); see verification.max_interval_error (the transcription's own error) "
+                                "and docs/outputs.md")
+        else:
+            runs = sol.verification["convergence"]["runs"]
+            sol.warnings.append(f"the solve converged but its verification has not: the re-simulation's gap is {runs[0]['gap']:.4g} at "
+                                f"CVODES tolerance {sol.verification['convergence']['tolerances'][0]:g} and {runs[1]['gap']:.4g} at "
+                                f"{sol.verification['convergence']['tolerances'][1]:g} (an unstable trajectory amplifies the integrator's "
+                                "own error); not verified, see verification.convergence in docs/outputs.md")
     local = sol.verification.get("max_interval_error", 0.0)
     if not local <= LOCAL_ERROR_WARNING:
         sol.warnings.append(f"the transcription's local error is {local:.2g} (> {LOCAL_ERROR_WARNING:g}): the solution is not a trajectory "
                             f"of the model between its nodes (a driver passing an evader faster than the grid resolves?); "
-                            f"refine the grid (--intervals) and check verification")
+                            f"refine the grid (more intervals) and check the verification")
     sol.warnings.extend(sol.time_bound_notes())
     return sol
 
@@ -208,16 +218,19 @@ def verify(sol: Solution) -> dict:
     drivers pin the evader at the target from both sides, an unstable balance).
     ``resimulated``: the cost terms, final error, miss and reached of the re-simulation
     (:func:`ocp.evaluation.resimulated`): the solution judged by its controls.
+    ``converged``: the re-simulation agrees with itself at two CVODES tolerances (``convergence``,
+    :func:`ocp.evaluation.converged_resimulation`); a solve whose re-simulation has not converged is not verified.
     ``waypoint_misses`` (waypoints problems): the re-simulated barycenter's distance
     to each waypoint at its arrival time.
     """
     try:
-        traj, numbers = resimulated(sol)
+        run = converged_resimulation(sol)
     except SimulationError as exc:
-        return {"max_position_error": float("inf"), "max_interval_error": float("inf"), "error": str(exc)}
-    L = sol.layout
-    out = {"max_position_error": L.position_gap(sol.states, traj.states), "final_position_error": L.position_gap(sol.states[-1], traj.states[-1]),
-           "max_interval_error": _interval_error(sol), "integrator": "cvodes", "resimulated": numbers}
+        return {"max_position_error": float("inf"), "max_interval_error": float("inf"), "converged": False, "error": str(exc)}
+    traj, L = run["trajectory"], sol.layout
+    out = {"max_position_error": run["gap"], "final_position_error": L.position_gap(sol.states[-1], traj.states[-1]),
+           "max_interval_error": _interval_error(sol), "integrator": "cvodes", "resimulated": run["numbers"],
+           "converged": bool(run["convergence"]["converged"]), "convergence": run["convergence"]}
     ends = sol.phase_ends
     if ends is not None:  # waypoints: the re-simulated barycenter's distance to each waypoint at its arrival time
         misses = np.linalg.norm(traj.barycenter()[ends] - sol.problem.waypoints, axis=1)

@@ -25,7 +25,7 @@ from .tuning import problem_defaults
 from .warmstart import ConstantWarmStart, SolutionWarmStart
 from .waypoints import DEFAULT_METHOD as WAYPOINTS_METHOD, WaypointWarmStart
 
-__all__ = ["solve", "recommended", "default_warm_start", "SINGLE_SHOOTING_FROM"]
+__all__ = ["solve", "dispatch", "recommended", "default_warm_start", "SINGLE_SHOOTING_FROM"]
 
 # The herd size from which a stabilisation is solved in the reduced space by default.  Measured side by
 # side (gbr bench --scale, the same load; docs/large-herds.md): 4 x 4 a tie (15.0 s against collocation's
@@ -98,8 +98,17 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
         method.check(problem, solver)  # a problem it cannot solve fails now
     check_ipopt_options(solver.options)  # a bad option fails now, not after the build
     check_resources(problem, method, solver.memory_limit_gb)  # nor a problem too large for the machine
+    warm_start = warm_start.for_solve(method, solver, progress)  # a warm start that solves (multi-start) solves as this solve does
     with blas.solve_threads():  # the warm starts' small IPOPT fits too: one thread, and the same rounding, throughout
         return _solve(problem, method, warm_start, solver, continuation, progress)
+
+
+def dispatch(problem, method, warm_start, solver: SolverOptions, seconds: dict | None = None, progress=None) -> Solution:
+    """One solve by ``method``'s own route, all settings given: the reduced space for :class:`SingleShooting`, else a
+    transcription (:func:`ocp.engine.solve_problem`) with the IPOPT options of the problem's kind."""
+    if method.name == SingleShooting.name:
+        return solve_single_shooting(problem, method, warm_start, solver, seconds, progress)
+    return solve_problem(problem, method, warm_start, solver, problem_defaults(problem), seconds, progress)
 
 
 def _solve(problem, method, warm_start, solver, continuation, progress) -> Solution:
@@ -114,9 +123,7 @@ def _solve(problem, method, warm_start, solver, continuation, progress) -> Solut
             warm_start = _ContinuationWarmStart(sol, tuple(steps))
         solver = _refining(solver)
         seconds["continuation"] = time.perf_counter() - t0
-    if method.name == SingleShooting.name:
-        return solve_single_shooting(problem, method, warm_start, solver, seconds, progress)
-    return solve_problem(problem, method, warm_start, solver, problem_defaults(problem), seconds, progress)
+    return dispatch(problem, method, warm_start, solver, seconds, progress)
 
 
 def _continuation_grids(method, continuation) -> list[int]:

@@ -1,77 +1,86 @@
-"""A solution judged by what its controls do: the cost terms and final error of a re-simulation.
+"""A solution judged by what its controls do: a converged re-simulation of its controls from x0.
 
-The transcription's numbers (``Solution.cost``, ``final_error``, ``miss``) are those of its own
-states.  :func:`resimulated` re-simulates the piecewise-constant controls from x0 by CVODES
-(:meth:`ocp.solution.Solution.sample`) and evaluates the same terms on that trajectory: the
-running and time terms depend on the controls and t_f only and are the same; the state terms
-(the stabilisation integrals, the guidance terminal miss, the waypoint misses) are the
-re-simulation's.  The stabilisation integrals are composite Simpson sums with ``SUBPANELS``
-panels per control interval, on which the state is smooth (its control is constant there).
+The transcription's numbers (``Solution.cost``, ``final_error``, ``miss``) are those of its own states.
+:func:`resimulated` integrates the piecewise-constant controls from x0 by CVODES -- one run per control
+interval, restarted only where the controls switch -- with the problem's cost integrand as quadratures
+(:mod:`ocp.costs`: the same terms every transcription prices), and prices that run: the running terms
+are its quadratures, the terminal ones (the guidance miss, the waypoint misses) its states at t_f and
+at the phase ends.
+
+:func:`converged_resimulation` runs it at two tolerances (:data:`TOLERANCES`) and says whether they
+agree (:data:`AGREEMENT`): on an unstable optimum (Figure 12's drivers pin the evader from both sides)
+the re-simulation amplifies whatever error the integrator makes, and a number that moves with the
+integrator's tolerance is not a property of the controls.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from models import Trajectory, final_error, miss
+from models import SimulationError, Trajectory, final_error, miss, simulate
 
-from .costs import stage_cost_function
-from .problem import StabilizationProblem
+from .costs import price, pricing
 
-__all__ = ["resimulated", "simpson_grid", "SUBPANELS"]
+__all__ = ["resimulated", "converged_resimulation", "TOLERANCES", "AGREEMENT"]
 
-# Simpson panels per control interval (even): the quadrature error is then far below the verification tolerance.
-SUBPANELS = 8
-
-
-def simpson_grid(times, panels: int = SUBPANELS):
-    """``(grid, node_rows, weights)``: ``panels`` equal panels in every interval of ``times``; the
-    rows of ``grid`` that are the nodes; Simpson weights that integrate a function sampled on ``grid``."""
-    t = np.asarray(times, float)
-    h = np.diff(t)
-    s = np.linspace(0.0, 1.0, panels + 1)
-    grid = np.concatenate([t[:1], (t[:-1, None] + h[:, None] * s[None, 1:]).ravel()])
-    simpson = np.ones(panels + 1)
-    simpson[1:-1:2], simpson[2:-1:2] = 4.0, 2.0
-    weights = np.zeros(grid.size)
-    for k in range(h.size):  # interval k covers rows k*panels ... (k+1)*panels
-        weights[k * panels:(k + 1) * panels + 1] += simpson * h[k] / (3.0 * panels)
-    return grid, np.arange(t.size) * panels, weights
+# CVODES's tolerances (rtol = atol) of the two re-simulations: the reported one first, the check second.
+TOLERANCES = (1e-12, 1e-10)
+# Two re-simulations agree when each number (the gap, J, the final error, the miss) differs by at most
+# this fraction of itself plus this absolute floor.
+AGREEMENT = (0.01, 1e-7)
 
 
-def resimulated(sol):
+def resimulated(sol, rtol: float = TOLERANCES[0], atol: float | None = None):
     """``(trajectory at the nodes, numbers)``: the re-simulation of ``sol``'s controls and what it gives.
 
-    ``numbers``: ``cost`` (the terms as they enter J, and ``total``), ``final_error``, ``miss``,
-    ``reached`` -- the same keys as the solution's own, read from the re-simulated states.
+    ``numbers``: ``cost`` (the terms as they enter J, and ``total``), ``running_unweighted``, ``final_error``, ``miss``,
+    ``reached`` -- the same keys as the solution's own, read from the re-simulation.
     Raises :class:`models.SimulationError` when the re-simulation breaks down.
     """
     problem = sol.problem
-    stabilization = isinstance(problem, StabilizationProblem)
-    grid, nodes, weights = simpson_grid(sol.times, SUBPANELS if stabilization else 1)
-    fine = sol.sample(grid)
-    at_nodes = _rows(fine, nodes)
-    L = sol.layout
-    evaders = L.evader_positions(at_nodes.states[-1])
-    cost = {k: float(v) for k, v in sol.cost.items() if k != "total"}
-    if stabilization:
-        integrand = stage_cost_function(problem).map(grid.size)(fine.states.T)
-        q = np.asarray(integrand, float) @ weights
-        cost["evaders"], cost["state"] = float(q[0]), float(q[1])
-        largest = miss(evaders, problem.target)
-    elif sol.phase_ends is not None:  # waypoints: the evaders' mean square distance to each phase's waypoint, weighted
-        ends = L.evader_positions(at_nodes.states[sol.phase_ends])
-        cost["waypoints"] = float(problem.waypoint_weight * sum(final_error(e, w) for e, w in zip(ends, problem.waypoints)))
-        largest = float(np.max(np.linalg.norm(ends.mean(axis=1) - problem.waypoints, axis=1)))
+    atol = rtol if atol is None else atol
+    traj = simulate(sol.model, problem.x0, sol.schedule(), sol.final_time, times=sol.times, rtol=rtol, atol=atol,
+                    quadrature=pricing(problem).integrand)
+    rows = np.searchsorted(traj.times, np.asarray(sol.times, float) - 1e-12 * max(1.0, sol.final_time))
+    at_nodes = Trajectory(traj.times[rows], traj.states[rows], traj.kappa_p[rows], traj.kappa_c[rows], traj.model)
+    ends = sol.phase_ends
+    phase_states = None if ends is None else at_nodes.states[ends]
+    cost = price(problem, traj.integrals[-1], at_nodes.states[-1], sol.final_time, phase_states, sol.durations)
+    running_unweighted = cost.pop("running_unweighted")
+    evaders = sol.layout.evader_positions(at_nodes.states[-1])
+    if ends is not None:  # waypoints: the barycenter's largest distance to its waypoint at the phase ends
+        largest = float(np.max(np.linalg.norm(at_nodes.barycenter()[ends] - problem.waypoints, axis=1)))
     else:
-        cost["terminal"] = final_error(evaders, problem.target)
         largest = miss(evaders, problem.target)
-    cost["total"] = float(sum(cost.values()))
-    numbers = {"cost": cost, "final_error": final_error(evaders, problem.target), "miss": largest,
-               "reached": bool(largest <= problem.reach_tolerance)}
+    numbers = {"cost": cost, "running_unweighted": float(running_unweighted), "final_error": final_error(evaders, problem.target),
+               "miss": largest, "reached": bool(largest <= problem.reach_tolerance)}
     return at_nodes, numbers
 
 
-def _rows(traj, rows):
-    """The trajectory restricted to ``rows`` (a re-simulation's node rows)."""
-    return Trajectory(traj.times[rows], traj.states[rows], traj.kappa_p[rows], traj.kappa_c[rows], traj.model)
+def _agree(a: float, b: float) -> bool:
+    fraction, floor = AGREEMENT
+    return bool(abs(a - b) <= fraction * abs(a) + floor)
+
+
+def converged_resimulation(sol) -> dict:
+    """The re-simulation at :data:`TOLERANCES`: ``trajectory`` and ``numbers`` of the first (the reported one), its
+    ``gap`` (the largest position gap to the solution's states at the nodes), and ``convergence``: each tolerance's
+    gap and numbers, and ``converged`` -- whether the two agree on all of them (:data:`AGREEMENT`).
+    Raises :class:`models.SimulationError` when a re-simulation breaks down."""
+    L = sol.layout
+    runs = []
+    for tol in TOLERANCES:
+        traj, numbers = resimulated(sol, tol)
+        runs.append((tol, traj, numbers, L.position_gap(sol.states, traj.states)))
+    (_, traj, numbers, gap), checks = runs[0], runs[1:]
+    keys = ("total", "final_error", "miss")
+
+    def values(entry):
+        n = entry[2]
+        return {"gap": entry[3], "total": n["cost"]["total"], "final_error": n["final_error"], "miss": n["miss"]}
+
+    first = values(runs[0])
+    converged = all(_agree(first[k], values(c)[k]) for c in checks for k in ("gap",) + keys)
+    convergence = {"tolerances": [r[0] for r in runs], "runs": [values(r) for r in runs], "converged": converged,
+                   "rule": f"each of gap, J, final error and miss agrees within {AGREEMENT[0]:.0%} of itself plus {AGREEMENT[1]:g}"}
+    return {"trajectory": traj, "numbers": numbers, "gap": gap, "convergence": convergence}

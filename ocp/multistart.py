@@ -15,14 +15,12 @@ import warnings
 from dataclasses import dataclass, field, replace
 from typing import Callable, Mapping
 
-from .engine import solve_problem
 from .methods import DirectCollocation
 from .options import SolverOptions, check_ipopt_options
 from .barycenter import BarycenterWarmStart
-from .tuning import problem_defaults
 from .warmstart import ConstantWarmStart, FeedbackWarmStart, OffBangOffWarmStart, SolutionWarmStart, WarmStart, WarmStartError
 
-__all__ = ["MultiStartWarmStart", "Start", "default_starts", "CHOICE_RULE"]
+__all__ = ["MultiStartWarmStart", "ChosenStart", "Start", "default_starts", "CHOICE_RULE"]
 
 # J's this close (relative) count as the same optimum: IPOPT's tolerance leaves differences of this order between two runs to one optimum.
 J_TIE = 1e-6
@@ -93,7 +91,7 @@ class MultiStartWarmStart(WarmStart):
     converging) is recorded, not fatal.
 
     Each start is solved by the outer solve's method and solver options (given here, or taken
-    by :meth:`for_solve`, which ``gbr solve`` calls) with the IPOPT defaults of the problem's
+    by :meth:`for_solve`, which :func:`ocp.solve` calls) with the IPOPT defaults of the problem's
     kind (:func:`ocp.tuning.problem_defaults`), as the outer solve is; without them,
     ``DirectCollocation()`` and ``SolverOptions()``.  The outer solve then re-solves from the
     best solution's controls (its states re-simulated from them), which lands at that start's optimum
@@ -114,9 +112,10 @@ class MultiStartWarmStart(WarmStart):
         (``progress("phase", name="start i/n: ...")`` before each start's solve; its IPOPT
         iterations are passed on).
 
+    :meth:`resolve` solves the starts and returns the chosen start (:class:`ChosenStart`), whose
     ``describe()`` (summary.json's ``warm_start``) lists every start's description, J,
     status, iterations, seconds and t_f under ``starts``, and the chosen one's index (0-based)
-    under ``chosen``.
+    under ``chosen``; the multi-start itself is not changed by a solve.
     """
 
     starts: tuple = ()
@@ -126,8 +125,6 @@ class MultiStartWarmStart(WarmStart):
     method: object = field(default=None, compare=False)
     solver: SolverOptions | None = field(default=None, compare=False)
     progress: Callable | None = field(default=None, compare=False, repr=False)
-    # What the last initial() found: the records of the starts and the chosen index.
-    _record: dict = field(default_factory=dict, compare=False, repr=False)
     kind = "multi-start"
 
     def __post_init__(self):
@@ -147,7 +144,7 @@ class MultiStartWarmStart(WarmStart):
 
     def for_solve(self, method, solver, progress=None):
         """A copy that solves its starts with the outer solve's ``method``, ``solver`` and ``progress`` (those given here win)."""
-        return replace(self, method=self.method or method, solver=self.solver or solver, progress=self.progress or progress, _record={})
+        return replace(self, method=self.method or method, solver=self.solver or solver, progress=self.progress or progress)
 
     def all_starts(self, problem) -> tuple[Start, ...]:
         """The starts in the order they are solved: the defaults (when on), then the given ones."""
@@ -156,12 +153,16 @@ class MultiStartWarmStart(WarmStart):
     def _options(self, start: Start) -> SolverOptions:
         """The outer solve's options with this run's per-start limits and the start's own IPOPT options."""
         solver = self.solver or SolverOptions()
-        options = {**solver.options, **start.options}
-        if self.time_limit is not None:
-            options["max_wall_time"] = float(self.time_limit)
-        return replace(solver, max_iter=solver.max_iter if self.max_iter is None else int(self.max_iter), options=options, verbose=False)
+        return replace(solver, max_iter=solver.max_iter if self.max_iter is None else int(self.max_iter), options={**solver.options, **start.options},
+                       time_limit=solver.time_limit if self.time_limit is None else float(self.time_limit), verbose=False)
 
     def initial(self, problem):
+        return self.resolve(problem).initial(problem)
+
+    def resolve(self, problem) -> "ChosenStart":
+        """Solve every start (:meth:`all_starts`) and return the chosen one (:data:`CHOICE_RULE`) with the record of all."""
+        from .entry import dispatch  # the solve each start runs is the outer solve's own route (a transcription or the reduced space)
+
         if problem.kind == "waypoints":
             raise WarmStartError("multi-start warm start: not for waypoints problems (they are warm-started by the off-bang-off chain)")
         report = self.progress or (lambda event, **info: None)
@@ -177,7 +178,7 @@ class MultiStartWarmStart(WarmStart):
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)  # a start's warnings are its record's, not the outer solve's
-                    sol = solve_problem(problem, method, start.warm_start, self._options(start), problem_defaults(problem), progress=iterations)
+                    sol = dispatch(problem, method, start.warm_start, self._options(start), progress=iterations)
             except (WarmStartError, ValueError, ArithmeticError, RuntimeError) as exc:
                 # A start that cannot be built or simulated is one fewer candidate, not the end of the run.
                 entry |= {"J": None, "status": f"error: {' '.join(str(exc).split())}", "iterations": 0, "final_time": None, "success": False, "verified": False}
@@ -189,22 +190,40 @@ class MultiStartWarmStart(WarmStart):
             records.append(entry)
             solutions.append(sol)
         chosen = _choose(records)
-        self._record.clear()
-        self._record.update(starts=records, chosen=chosen)
         report("phase", name="warm start")
         if chosen is None:
             warnings.warn("multi-start warm start: no start converged; the outer solve starts from the first start's own guess", RuntimeWarning, stacklevel=2)
-            return starts[0].warm_start.initial(problem)
-        return SolutionWarmStart(solutions[chosen]).initial(problem)
+            source = starts[0].warm_start
+        else:
+            source = SolutionWarmStart(solutions[chosen])
+        return ChosenStart(source, self._settings() | {"starts": records, "chosen": chosen})
+
+    def _settings(self) -> dict:
+        return {"kind": self.kind, "defaults": bool(self.defaults), "max_iter": self.max_iter, "time_limit": self.time_limit, "rule": CHOICE_RULE}
 
     def describe(self) -> dict:
-        out = {"kind": self.kind, "defaults": bool(self.defaults), "max_iter": self.max_iter, "time_limit": self.time_limit, "rule": CHOICE_RULE}
-        if self._record:
-            out["starts"] = list(self._record["starts"])
-            out["chosen"] = self._record["chosen"]
-        else:  # not run yet: the given starts only (the defaults depend on the problem)
-            out["starts"] = [{"start": s.describe()} for s in self.starts]
-        return out
+        """The settings and the given starts (the defaults depend on the problem; a solve records them all: :class:`ChosenStart`)."""
+        return self._settings() | {"starts": [{"start": s.describe()} for s in self.starts]}
+
+
+@dataclass(frozen=True)
+class ChosenStart(WarmStart):
+    """What a multi-start chose: the guess of ``source`` (the best start's solution, or the first start's own guess when
+    none converged), described by ``record`` (the multi-start's settings, every start's outcome and the chosen index)."""
+
+    source: WarmStart
+    record: Mapping = field(default_factory=dict, compare=False)
+    kind = "multi-start"
+
+    @property
+    def simulated(self) -> bool:
+        return self.source.simulated
+
+    def initial(self, problem):
+        return self.source.initial(problem)
+
+    def describe(self) -> dict:
+        return {k: (list(v) if isinstance(v, list) else v) for k, v in self.record.items()}
 
 
 def _choose(records: list[dict]) -> int | None:

@@ -403,6 +403,7 @@ def solve_single_shooting(problem, method: SingleShooting, warm_start, solver, s
 
     report("phase", name="warm start")
     t0 = time.perf_counter()
+    warm_start = warm_start.resolve(problem)
     tf0, schedule = warm_start.initial(problem)
     grid = method.state_times(problem.final_time)
     kp0, kc0 = grid_averages(schedule, model, problem.x0, grid)

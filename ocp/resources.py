@@ -10,14 +10,20 @@ from __future__ import annotations
 
 import os
 
+from .errors import ParameterError
+
 __all__ = ["estimate", "check_resources", "available_bytes", "ResourceError"]
 
 _BASE = 70e6  # the process itself: Python, numpy, casadi, IPOPT
 _FILL = 17.0  # peak bytes per stored double of the per-interval dense blocks (fitted, see the module docstring)
 
 
-class ResourceError(ValueError):
-    """A problem too large for the memory it may use: the message names the estimate and how to raise the limit."""
+class ResourceError(ParameterError):
+    """A problem too large for the memory it may use: the message names the estimate and how to raise the limit
+    (``SolverOptions.memory_limit_gb``, the parameter it names)."""
+
+    def __init__(self, message: str):
+        super().__init__("SolverOptions", "memory_limit_gb", message)
 
 
 def estimate(problem, method) -> dict:
@@ -70,5 +76,5 @@ def check_resources(problem, method, limit_gb: float | None = None) -> dict:
         raise ResourceError(
             f"this problem needs about {est['bytes'] / 1e9:.1f} GB ({est['n_variables']:,} NLP variables: "
             f"{problem.model.n_drivers} drivers, {problem.model.n_evaders} evaders, K = {int(method.intervals)}), more than {source}; "
-            "use fewer intervals or evaders, or raise the limit with [solver] memory_limit_gb (--memory-limit GB)")
+            "use fewer intervals or evaders, or raise the memory limit (memory_limit_gb)")
     return est

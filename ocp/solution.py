@@ -9,12 +9,10 @@ import numpy as np
 from models import PiecewiseSchedule, Trajectory, advance, simulate
 from models import final_error as _final_error, miss as _miss
 
-from .options import VERIFY_TOLERANCE
+from . import outcome
 
-__all__ = ["Solution", "SUCCESS_STATUSES", "ACCEPTABLE_STATUS", "ACTIVE_TOLERANCE", "near_bound"]
+__all__ = ["Solution", "ACTIVE_TOLERANCE", "near_bound"]
 
-SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-ACCEPTABLE_STATUS = "Solved_To_Acceptable_Level"
 # Relative distance under which a variable counts as at its bound.
 ACTIVE_TOLERANCE = 1e-4  # interior-point iterates stop about tol-scaled short of a bound
 
@@ -38,12 +36,15 @@ class Solution:
     cost : dict, the cost terms as they enter J (``total`` and guidance ``terminal``/``running``/``time``,
         stabilisation ``evaders``/``state``/``running`` or waypoints ``waypoints``/``running``/``time``)
     running_unweighted : float, (1/M) sum_j int kappa_c_j^2 dt (the paper's "running cost")
-    status : str, the solver's own word; ``success`` True for ``Solve_Succeeded`` and ``Solved_To_Acceptable_Level``
+    status : str, the solver's own word; the verdicts :attr:`accepted` (``success``), :attr:`converged`, :attr:`verified`
+        are :mod:`ocp.outcome`'s
     iterations : int
     seconds : dict, ``build``, ``warm_start``, ``solve``, ``verify``
     verification : dict, ``max_position_error``: largest gap between the solution's positions and a
         re-simulation of its controls by CVODES, at the nodes (waypoints: also ``waypoint_misses``)
     warnings : list of str
+    related : dict, other trajectories computed with this solve, by name (:func:`ocp.waypoints.solve_waypoints`:
+        ``"off-bang-off"``, the paper's chain, and ``"multiphase"``, this solution's controls re-simulated densely)
 
     A waypoints solution also has :attr:`arrival_times`, :attr:`durations`, :attr:`own_misses`
     (in its own states) and :attr:`waypoint_misses` (in the CVODES re-simulation).
@@ -65,17 +66,28 @@ class Solution:
     warnings: list = field(default_factory=list)
     warm_start: dict = field(default_factory=dict)
     raw: dict = field(default_factory=dict, repr=False)
+    related: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def accepted(self) -> bool:
+        """IPOPT ended at a solution, at the requested or the acceptable level (:func:`ocp.outcome.accepted`)."""
+        return outcome.accepted(self.status)
 
     @property
     def success(self) -> bool:
-        return self.status in SUCCESS_STATUSES
+        """The same as :attr:`accepted` (summary.json's ``success``)."""
+        return self.accepted
+
+    @property
+    def converged(self) -> bool:
+        """IPOPT met the requested tolerance (:func:`ocp.outcome.converged`)."""
+        return outcome.converged(self.status)
 
     @property
     def verified(self) -> bool:
-        """The controls reproduce the states: a CVODES re-simulation from x0 stays within ``verification["tolerance"]``
-        (``SolverOptions.verify_tolerance``) of them at every node."""
-        gap = self.verification.get("max_position_error", float("inf"))
-        return bool(gap <= self.verification.get("tolerance", VERIFY_TOLERANCE))
+        """The controls reproduce the states: a re-simulation from x0 stays within ``verification["tolerance"]``
+        (``SolverOptions.verify_tolerance``) of them (:func:`ocp.outcome.verified`)."""
+        return outcome.verified(self.verification)
 
     def __repr__(self) -> str:
         M, N = self.model.n_drivers, self.model.n_evaders
@@ -183,7 +195,7 @@ class Solution:
 
     @property
     def reached(self) -> bool:
-        return self.miss <= self.problem.reach_tolerance
+        return outcome.reached(self.miss, self.problem.reach_tolerance)
 
     def active_bounds(self) -> dict:
         """Which bounds the solution touches: t_f (lower/upper/None) and the fraction of control intervals at each bound.

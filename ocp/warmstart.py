@@ -35,6 +35,8 @@ import numpy as np
 from models import ConstantSchedule, FeedbackSchedule, HerdingFeedback, OffBangOffSchedule, PiecewiseSchedule, Trajectory, read_trajectory_csv, simulate
 from models.rk4 import rk4_step
 
+from .options import SolverOptions, nlpsol_options
+
 __all__ = [
     "WarmStart",
     "ConstantWarmStart",
@@ -51,6 +53,8 @@ __all__ = [
 # Fixed-step RK4 steps per time unit for the small fitting NLPs (the fit is
 # only a guess; the transcription refines it).
 _STEPS_PER_TIME = 25
+# IPOPT for those fits: a few unknowns, solved to a tight tolerance, quietly.
+FIT_SOLVER = SolverOptions(max_iter=200, tol=1e-12)
 
 
 class WarmStartError(ValueError):
@@ -78,13 +82,17 @@ def _barycenter(model, X):
 def _fit(objective_of, x_guess, lower, upper) -> np.ndarray:
     """Least-squares fit of a few parameters with IPOPT (quiet)."""
     p = ca.MX.sym("p", len(x_guess))
-    solver = ca.nlpsol("fit", "ipopt", {"x": p, "f": objective_of(p)}, {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12, "ipopt.max_iter": 200})
+    solver = ca.nlpsol("fit", "ipopt", {"x": p, "f": objective_of(p)}, nlpsol_options(FIT_SOLVER)[0])
     sol = solver(x0=x_guess, lbx=lower, ubx=upper)
     return np.asarray(sol["x"]).ravel()
 
 
 class WarmStart:
-    """Interface: ``initial(problem) -> (final_time, schedule)``; ``simulated`` says whether states come from simulation."""
+    """Interface: ``initial(problem) -> (final_time, schedule)``; ``simulated`` says whether states come from simulation.
+
+    A solve first calls :meth:`for_solve` (a warm start that solves takes the solve's method and options) and
+    :meth:`resolve` (a warm start that chooses among candidates does so, and returns what it chose); the
+    warm start it ends with is the one whose ``initial`` and ``describe`` the solution records."""
 
     kind = "base"
     simulated = True
@@ -100,12 +108,17 @@ class WarmStart:
         (:class:`ocp.multistart.MultiStartWarmStart` takes the outer solve's method, options and progress)."""
         return self
 
+    def resolve(self, problem) -> "WarmStart":
+        """The warm start that gives this one's guess for ``problem``: itself, unless it chooses among candidates
+        (:class:`ocp.multistart.MultiStartWarmStart` solves its starts and returns the chosen one, its record with it)."""
+        return self
+
 
 def final_time_in_bounds(problem, t: float, what: str) -> float:
     lo, hi = problem.horizon.bounds
     if problem.horizon.free:
         if not lo <= t <= hi:
-            raise WarmStartError(f"{what}: its final time {t:.4g} is outside the t_f bounds [{lo:g}, {hi:g}]; widen horizon.bounds or give warm_start.final_time")
+            raise WarmStartError(f"{what}: its final time {t:.4g} is outside the t_f bounds [{lo:g}, {hi:g}]; widen the horizon's bounds or give the warm start a final_time")
         return t
     return problem.horizon.final_time
 
@@ -169,7 +182,7 @@ class ConstantWarmStart(WarmStart):
             lo_c, hi_c = max(lo_c, -hi_c), min(hi_c, -lo_c)  # [-a, a]
             if hi_c <= 0:
                 raise WarmStartError("constant warm start: with signs of both kinds, c and -c must both lie within "
-                                     f"controls.circumvention {list(problem.controls.circumvention)}; widen the bounds about 0 or drop signs")
+                                     f"the circumvention bounds {list(problem.controls.circumvention)}; widen them about 0 or drop signs")
         t_lo, t_hi = problem.horizon.bounds
         if not problem.horizon.free:
             t_lo = t_hi = problem.horizon.final_time
@@ -200,7 +213,7 @@ class ConstantWarmStart(WarmStart):
         best = min(near_passes, key=lambda p: p[1]) if near_passes else min(passes, default=(np.inf, None, None))
         best = (best[0], best[2], best[1])
         if best[1] is None:
-            raise WarmStartError("constant warm start: every candidate control made the simulation fail; give warm_start.kappa_c and final_time")
+            raise WarmStartError("constant warm start: every candidate control made the simulation fail; give the warm start's kappa_c and final_time")
         kc0, t0 = best[1], best[2]
         m = max(50, int(_STEPS_PER_TIME * max(t0, 1.0)))
         roll_m = _rollout(model, m)
@@ -349,7 +362,7 @@ def _nth_family(near_passes, step: int, turns: int):
     firsts = sorted((min(f, key=lambda p: p[2]) for f in families), key=lambda p: p[2])
     if turns >= len(firsts):
         raise WarmStartError(f"off-bang-off warm start: turns = {turns}, but only {len(firsts)} famil{'y' if len(firsts) == 1 else 'ies'} of "
-                             "switching times bring the barycenter to the target within the t_f bounds; ask for fewer turns or widen horizon.bounds")
+                             "switching times bring the barycenter to the target within the t_f bounds; ask for fewer turns or widen the horizon's bounds")
     return firsts[turns]
 
 

@@ -20,8 +20,8 @@ Two ways to pass the evaders' barycenter through ``w_1, ..., w_P``:
   options, structured derivatives, CVODES verification), warm-started from the
   concatenated off-bang-off control (:class:`WaypointWarmStart`).
 
-:func:`solve_waypoints` runs both on a problem and chooses;
-:func:`compare_waypoints` is the same from ``(model, x0, waypoints)`` and keyword options.
+:func:`solve_waypoints` runs both on a problem (its result, a :class:`ocp.Solution` like every solve's, carries the
+chain beside the optimum); :func:`compare_waypoints` is the same from ``(model, x0, waypoints)`` and keyword options.
 Figure 4's data are in the catalogue (``problems.catalog.get("fig4")``).
 """
 
@@ -50,6 +50,7 @@ __all__ = [
     "DEFAULT_METHOD",
     "concatenated_off_bang_off",
     "solve_waypoints",
+    "waypoint_comparison",
     "compare_waypoint_methods",
     "compare_waypoints",
 ]
@@ -464,7 +465,7 @@ def _multiphase_trajectory(sol: Solution) -> WaypointTrajectory:
 
 def solve_waypoints(problem: WaypointsProblem, method=None, solver: SolverOptions | None = None, kappa_c: float = 1.0,
                     warm_start=None, kind_defaults: dict | None = None, off_bang_off: WaypointTrajectory | None = None,
-                    progress=None, primary: str = "multiphase") -> dict:
+                    progress=None) -> Solution:
     """A waypoints problem both ways: the concatenated off-bang-off control, and the multi-phase OCP warm-started from it.
 
     Parameters
@@ -478,16 +479,14 @@ def solve_waypoints(problem: WaypointsProblem, method=None, solver: SolverOption
     off_bang_off : a :func:`concatenated_off_bang_off` of this problem computed before (default: computed here, with
         ``kappa_c``, kappa_p the pursuit upper bound and the problem's reach tolerance)
     progress : ``progress(event, **info)``, as for :func:`ocp.solve` (the chain is the phase "off-bang-off chain")
-    primary : "multiphase" (default) or "off-bang-off": which trajectory is ``chosen`` (the paper's method is the chain)
 
     Returns
     -------
-    dict
-        ``off_bang_off`` and ``multiphase`` (WaypointTrajectory), ``solution`` (the multi-phase
-        :class:`ocp.Solution`), ``comparison`` (:func:`compare_waypoint_methods`), ``summary``
-        (the comparison plus which trajectory is ``chosen``) and ``trajectory``: with ``primary =
-        "multiphase"`` the multi-phase re-simulation when it converged and passes every waypoint within
-        the reach tolerance, else the off-bang-off one; with ``"off-bang-off"`` the chain's.
+    Solution
+        The multi-phase solution, judged like any solve (its IPOPT status, ``accepted``, ``verified``), with the two
+        trajectories in ``related``: ``"off-bang-off"`` (the paper's chain) and ``"multiphase"`` (this solution's
+        controls re-simulated by CVODES on a fine grid), both :class:`WaypointTrajectory`;
+        :func:`waypoint_comparison` puts them side by side.
     """
     if not isinstance(problem, WaypointsProblem):
         raise TypeError(f"solve_waypoints solves a WaypointsProblem, not a {type(problem).__name__}")
@@ -495,23 +494,17 @@ def solve_waypoints(problem: WaypointsProblem, method=None, solver: SolverOption
     solver = SolverOptions() if solver is None else solver
     if progress is not None:
         progress("phase", name="off-bang-off chain")
-    a = off_bang_off if off_bang_off is not None else WaypointWarmStart(kappa_c).construction(problem)
-    warm = WaypointWarmStart(kappa_c, chain=a) if warm_start is None else warm_start
+    chain = off_bang_off if off_bang_off is not None else WaypointWarmStart(kappa_c).construction(problem)
+    warm = WaypointWarmStart(kappa_c, chain=chain) if warm_start is None else warm_start
     sol = solve_problem(problem, method, warm, solver, problem_defaults(problem) if kind_defaults is None else kind_defaults,
                         progress=progress)
-    b = _multiphase_trajectory(sol)
-    comparison = compare_waypoint_methods(a, b)
-    if primary not in ("multiphase", "off-bang-off"):
-        raise ValueError(f'primary = {primary!r}: use "multiphase" or "off-bang-off"')
-    chosen = b if primary == "multiphase" and b.success and np.all(b.misses <= problem.reach_tolerance) else a
-    return {
-        "off_bang_off": a,
-        "multiphase": b,
-        "solution": sol,
-        "comparison": comparison,
-        "summary": comparison | {"chosen": chosen.method},
-        "trajectory": chosen.trajectory,
-    }
+    sol.related = {"off-bang-off": chain, "multiphase": _multiphase_trajectory(sol)}
+    return sol
+
+
+def waypoint_comparison(sol: Solution) -> dict:
+    """A :func:`solve_waypoints` solution's two trajectories side by side (:func:`compare_waypoint_methods`)."""
+    return compare_waypoint_methods(sol.related["off-bang-off"], sol.related["multiphase"])
 
 
 def compare_waypoint_methods(a: WaypointTrajectory, b: WaypointTrajectory) -> dict:
@@ -542,7 +535,7 @@ def compare_waypoints(
     tol: float = 1e-8,
     ipopt_options: dict | None = None,
     reach_tolerance: float = 0.05,
-) -> dict:
+) -> Solution:
     """:func:`solve_waypoints` from data and keyword options: multiple shooting with ``intervals_per_phase``
     intervals per phase and ``substeps`` RK4 steps each, IPOPT with ``max_iter``, ``tol`` and ``ipopt_options``."""
     problem = WaypointsProblem(model, x0, waypoints, delta_running, delta_time, tuple(duration_bounds),

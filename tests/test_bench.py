@@ -98,7 +98,8 @@ def test_rockit_fig7_reaches_gbrs_optimum(transcription):
 def _fake_timed(spec_dict, repeats, wall_limit, peer=None, blas="numpy"):
     """A row of _timed's shape without solving: rockit 'takes' 3 s, gbr 0.5 s; ``blas`` as the child would record it."""
     total = 0.5 if peer is None else 3.0
-    return {"status": "Solve_Succeeded", "success": True, "iterations": 18, "cost": {"total": 0.077}, "J": 0.077,
+    return {"status": "Solve_Succeeded", "success": True, "accepted": True, "converged": True, "verified": True, "iterations": 18,
+            "cost": {"total": 0.077}, "J": 0.077,
             "build_s": total / 2, "warm_start_s": 0.0, "solve_s": total / 2, "total_s": total, "peak_gb": 0.1, "runs": 1,
             "blas": blas == "numpy", "max_interval_error": 1e-6}
 

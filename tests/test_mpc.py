@@ -55,10 +55,10 @@ def test_a_failed_step_falls_back_to_the_shifted_previous_plan(fig7, monkeypatch
 
 
 def test_one_failed_step_is_counted_and_the_loop_goes_on(fig7, monkeypatch):
-    from ocp.mpc import loop as mpc
+    from ocp.mpc.controller import Controller
 
     spec, problem = fig7
-    real = mpc._Controller.solve_nlp
+    real = Controller.solve_nlp
     calls = []
 
     def flaky(self, w0, lbx, ubx):
@@ -66,7 +66,7 @@ def test_one_failed_step_is_counted_and_the_loop_goes_on(fig7, monkeypatch):
         w, status, it = real(self, w0, lbx, ubx)
         return (w, "Restoration_Failed", it) if len(calls) == 3 else (w, status, it)
 
-    monkeypatch.setattr(mpc._Controller, "solve_nlp", flaky)
+    monkeypatch.setattr(Controller, "solve_nlp", flaky)
     s = _run(spec, problem).summary
     assert s["failed_steps"] == 1 and s["failures"][0]["step"] == 3 and s["failures"][0]["status"] == "Restoration_Failed"
     assert s["cost"]["total"] == pytest.approx(s["open_loop_plan_cost"], rel=0.01)  # one shifted plan costs (almost) nothing here

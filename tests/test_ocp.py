@@ -185,7 +185,7 @@ def test_mirrored_constant_warm_start_lands_the_barycenter():
     kc_n = np.asarray(ConstantWarmStart(signs=(-1, 1)).initial(narrow)[1].kappa_c)
     assert np.all(kc_n >= -1.0) and np.all(kc_n <= 0.15)
     one_sided = replace(p, controls=ControlBounds(circumvention=(0.0, 5.0)))
-    with pytest.raises(WarmStartError, match="c and -c must both lie within controls.circumvention"):
+    with pytest.raises(WarmStartError, match="c and -c must both lie within the circumvention bounds"):
         ConstantWarmStart(signs=(-1, 1)).initial(one_sided)
     with pytest.raises(ValueError, match="signs apply to a fitted kappa_c"):
         ConstantWarmStart(kappa_c=0.1, signs=(1, -1))
@@ -318,7 +318,7 @@ def test_a_grid_too_coarse_for_the_dynamics_is_reported():
     """Four implicit-Euler intervals cannot follow Figure 7: the solve says its states are not a trajectory."""
     coarse = solve(fig7(), DirectCollocation(intervals=4, degree=1))
     assert coarse.verification["max_interval_error"] > 1e-3
-    assert any("local error" in w and "--intervals" in w for w in coarse.warnings)
+    assert any("local error" in w and "more intervals" in w for w in coarse.warnings)
     fine = solve(fig7(), DirectCollocation())
     assert fine.verification["max_interval_error"] < 1e-6
     assert not any("local error" in w for w in fine.warnings)

@@ -363,13 +363,43 @@ def test_fig11_meets_the_papers_pair_read_as_a_squared_final_error():
     assert sol.miss > 2.5 * 0.12362  # read as a distance, the paper's number would be far off
 
 
-def test_simpson_grid_integrates_cubics_exactly():
-    from ocp.evaluation import simpson_grid
+def test_the_resimulated_terms_are_cvodes_quadratures_of_the_cost(pair_solutions):
+    """verification.resimulated integrates the cost along the re-simulation (CVODES quadratures of the pricing):
+    against an independent integral -- the controls re-simulated on 64 points per interval, the state term by
+    composite Simpson of its formula written here -- it agrees to the quadrature's own error."""
+    sol = pair_solutions["second-order"]
+    problem, L = sol.problem, sol.layout
+    K, panels = len(sol.times) - 1, 64
+    t = np.concatenate([sol.times[:1]] + [np.linspace(a, b, panels + 1)[1:] for a, b in zip(sol.times[:-1], sol.times[1:])])
+    X = sol.sample(t).states
+    speeds = sum(np.sum(X[:, L.evader_velocity(i)] ** 2, axis=1) for i in range(PAIR.n_evaders)) / PAIR.n_evaders
+    drivers = sum(np.sum((X[:, L.driver_position(j)] - problem.target) ** 2 + X[:, L.driver_velocity(j)] ** 2, axis=1)
+                  for j in range(PAIR.n_drivers)) / PAIR.n_drivers
+    f = problem.delta_state * (speeds + drivers)
+    w = np.tile(np.r_[1.0, np.tile([4.0, 2.0], panels // 2)[:-1], 1.0], (K, 1))  # Simpson on each interval's 64 panels
+    h = np.diff(sol.times)
+    state = sum(h[k] / (3 * panels) * w[k] @ f[k * panels:(k + 1) * panels + 1] for k in range(K))
+    again = sol.verification["resimulated"]
+    assert again["cost"]["state"] == pytest.approx(state, rel=1e-8)
+    assert again["running_unweighted"] == pytest.approx(sol.running_unweighted, rel=1e-9)  # the controls' own integral
+    assert sol.verification["converged"] and sol.verification["convergence"]["tolerances"] == [1e-12, 1e-10]
 
-    times = np.array([0.0, 0.3, 1.0, 1.1, 2.0])
-    grid, nodes, weights = simpson_grid(times, 4)
-    assert grid.size == 4 * 4 + 1 and np.array_equal(grid[nodes], times)
-    assert weights @ grid**3 == pytest.approx(4.0, rel=1e-13) and weights.sum() == pytest.approx(2.0, rel=1e-14)
+
+def test_an_unstable_optimums_gap_does_not_depend_on_the_output_grid():
+    """Figure 12's optimum is an unstable balance: its re-simulation amplifies every error of the integrator.  One CVODES
+    run per control interval, whatever the rows reported inside it: the node states with 2, 8 and 16 output points per
+    interval are the same, and so is the gap (it moved 0.222 / 0.2525 / 0.290 when every output row restarted CVODES)."""
+    spec = catalog.get("fig12", {"intervals": 60})
+    sol = solve(spec.problem(), spec.method(), spec.warm_start(), spec.solver())
+    gaps = []
+    for points in (2, 8, 16):
+        t = np.concatenate([sol.times[:1]] + [np.linspace(a, b, points + 1)[1:] for a, b in zip(sol.times[:-1], sol.times[1:])])
+        traj = sol.sample(t)
+        nodes = traj.states[np.searchsorted(traj.times, sol.times - 1e-12)]
+        gaps.append(sol.layout.position_gap(sol.states, nodes))
+    assert gaps[0] > 0.05  # unstable: the open-loop re-simulation drifts far from the plan
+    assert max(gaps) - min(gaps) <= 0.01 * min(gaps)
+    assert sol.verification["max_position_error"] == pytest.approx(gaps[0], rel=0.01)
 
 
 def test_a_verified_solution_is_confirmed_by_its_resimulated_terms(pair_solutions):
@@ -379,7 +409,7 @@ def test_a_verified_solution_is_confirmed_by_its_resimulated_terms(pair_solution
         sol = pair_solutions[name]
         again = sol.verification["resimulated"]
         assert sol.verified
-        assert again["cost"]["running"] == sol.cost["running"]
+        assert again["cost"]["running"] == pytest.approx(sol.cost["running"], rel=1e-9)
         for term in ("evaders", "state", "total"):
             assert again["cost"][term] == pytest.approx(sol.cost[term], rel=2e-4), (name, term)
         assert again["final_error"] == pytest.approx(sol.final_error, rel=1e-3, abs=1e-9)

@@ -17,6 +17,7 @@ from ocp.waypoints import (
     compare_waypoints,
     concatenated_off_bang_off,
     solve_waypoints,
+    waypoint_comparison,
 )
 from ocp.tuning import problem_defaults
 from problems import catalog, from_dict
@@ -95,7 +96,7 @@ def test_bad_waypoint_input(problem):
 
 
 def test_multiphase_converges_and_passes_every_waypoint(problem, off_bang_off, solved):
-    b, sol = solved["multiphase"], solved["solution"]
+    b, sol = solved.related["multiphase"], solved
     assert b.success, b.status
     assert np.all(np.diff(b.arrival_times) > 0)
     assert np.all(b.misses < 0.05)
@@ -113,12 +114,12 @@ def test_multiphase_converges_and_passes_every_waypoint(problem, off_bang_off, s
     j_a = np.sum(a.misses**2) + 1e-3 * a.running + 1e-2 * a.final_time
     assert b.cost["total"] <= j_a
     assert b.cost["running_unweighted"] == pytest.approx(b.running, rel=1e-6)
-    assert solved["summary"]["chosen"] == "multiphase"
+    assert sol.accepted and sol.verified and sol.reached
 
 
 def test_cost_is_the_multiphase_cost(problem, solved):
     """J = weight sum_p (1/N) sum_i |u_ei(T_1 + ... + T_p) - w_p|^2 + (delta_1/M) sum_j int kappa_c_j^2 + delta_2 sum_p T_p."""
-    sol = solved["solution"]
+    sol = solved
     L = problem.model.layout
     ends = sol.phase_ends
     misses = np.mean(np.sum((L.evader_positions(sol.states[ends]) - problem.waypoints[:, None, :]) ** 2, axis=-1), axis=1)
@@ -133,7 +134,7 @@ def test_cost_is_the_multiphase_cost(problem, solved):
 def test_both_transcriptions_agree(problem, off_bang_off, solved):
     warm = WaypointWarmStart(chain=off_bang_off)
     dc = solve_problem(problem, DirectCollocation(K), warm, SolverOptions(), problem_defaults(problem))
-    ms = solved["solution"]
+    ms = solved
     assert dc.success, dc.status
     assert dc.cost["total"] == pytest.approx(ms.cost["total"], rel=1e-3)
     np.testing.assert_allclose(dc.arrival_times, ms.arrival_times, atol=0.05)
@@ -141,10 +142,10 @@ def test_both_transcriptions_agree(problem, off_bang_off, solved):
 
 
 def test_a_solution_warm_starts_another_grid_and_method(problem, solved):
-    sol = solve_problem(problem, DirectCollocation(8), SolutionWarmStart(solved["solution"]), SolverOptions(), problem_defaults(problem))
-    assert sol.success and sol.iterations < solved["solution"].iterations + 5
-    assert sol.warm_start["durations_used"] == pytest.approx(list(solved["solution"].durations))
-    np.testing.assert_allclose(sol.arrival_times, solved["solution"].arrival_times, atol=0.1)
+    sol = solve_problem(problem, DirectCollocation(8), SolutionWarmStart(solved), SolverOptions(), problem_defaults(problem))
+    assert sol.success and sol.iterations < solved.iterations + 5
+    assert sol.warm_start["durations_used"] == pytest.approx(list(solved.durations))
+    np.testing.assert_allclose(sol.arrival_times, solved.arrival_times, atol=0.1)
 
 
 @pytest.mark.parametrize("method", [MultipleShooting(3, 2), DirectCollocation(3, 2), DirectCollocation(3, 2, form="first-order")])
@@ -172,30 +173,30 @@ def test_structured_derivatives_of_the_multiphase_nlp(problem, method):
 
 
 def test_comparison_and_summary(off_bang_off, solved):
-    out = compare_waypoint_methods(off_bang_off, solved["multiphase"])
+    out = compare_waypoint_methods(off_bang_off, solved.related["multiphase"])
     assert set(out) == {"off-bang-off", "multiphase", "difference"}
     for side in ("off-bang-off", "multiphase"):
         assert {"final_time", "running_unweighted", "misses", "arrival_times", "seconds"} <= set(out[side])
         assert len(out[side]["misses"]) == 6
-    assert out["difference"]["final_time"] == pytest.approx(solved["multiphase"].final_time - off_bang_off.final_time)
-    summary = solved["summary"]
+    assert out["difference"]["final_time"] == pytest.approx(solved.related["multiphase"].final_time - off_bang_off.final_time)
+    summary = waypoint_comparison(solved)
     json.dumps(summary)  # plain data, for summary.json
+    assert summary == out  # the solution carries the chain it was warm-started from
     mp = summary["multiphase"]
     assert mp["transcription"]["transcription"] == "multiple-shooting" and mp["transcription"]["intervals"] == K
-    assert mp["solver"]["ipopt_defaults"]["theta_max_fact"] == problem_defaults(solved["solution"].problem)["theta_max_fact"]
-    traj = solved["trajectory"]
-    assert traj.final_time == pytest.approx(solved["multiphase"].final_time)
+    assert mp["solver"]["ipopt_defaults"]["theta_max_fact"] == problem_defaults(solved.problem)["theta_max_fact"]
+    assert mp["status"] == solved.status and mp["final_time"] == pytest.approx(solved.final_time)
 
 
 def test_compare_waypoints_is_a_thin_wrapper(fig4):
     out = compare_waypoints(fig4.model(), fig4.initial_state(), fig4.waypoints[:2], intervals_per_phase=10, substeps=3, delta_time=0.02,
                             pursuit=(1.0, 1.0), circumvention=(-4.0, 4.0), max_iter=200, tol=1e-7, ipopt_options={"print_level": 0},
                             reach_tolerance=0.05, kappa_c=1.0, delta_running=0.002)
-    sol = out["solution"]
-    assert out["summary"]["chosen"] in ("multiphase", "off-bang-off")
+    sol = out
+    assert sol.accepted and set(sol.related) == {"off-bang-off", "multiphase"}
     assert sol.problem.delta_time == 0.02 and sol.problem.delta_running == 0.002 and sol.problem.controls.circumvention == (-4.0, 4.0)
     assert sol.method == MultipleShooting(10, 3) and sol.raw["solver"]["max_iter"] == 200 and sol.raw["solver"]["tol"] == 1e-7
-    assert np.all(out["multiphase"].misses < 0.05)
+    assert np.all(out.related["multiphase"].misses < 0.05)
 
 
 # --------------------------------------------------------------------------- every key of a waypoints file reaches the solve
@@ -216,59 +217,59 @@ def _two_points(fig4, objective=None, controls=None, method=None, solver=None):
 def base(fig4):
     problem, method, solver = _two_points(fig4)
     out = solve_waypoints(problem, method, solver)
-    assert out["multiphase"].success
+    assert out.accepted
     return out
 
 
 def _solve(fig4, base, reuse_chain=True, **changes):
     problem, method, solver = _two_points(fig4, **changes)
-    return solve_waypoints(problem, method, solver, off_bang_off=base["off_bang_off"] if reuse_chain else None)
+    return solve_waypoints(problem, method, solver, off_bang_off=base.related["off-bang-off"] if reuse_chain else None)
 
 
 def test_objective_keys_reach_the_solve(fig4, base):
-    ref = base["solution"]
-    slower = _solve(fig4, base, objective={"delta_time": 0.1})["solution"]
+    ref = base
+    slower = _solve(fig4, base, objective={"delta_time": 0.1})
     assert slower.success and slower.final_time < ref.final_time - 0.1  # time costs more: a shorter trip
-    frugal = _solve(fig4, base, objective={"delta_running": 0.01})["solution"]
+    frugal = _solve(fig4, base, objective={"delta_running": 0.01})
     assert frugal.success and frugal.running_unweighted < ref.running_unweighted - 0.1  # kappa_c costs more: less of it
     strict = _solve(fig4, base, reuse_chain=False, objective={"reach_tolerance": 1e-6})
-    assert strict["solution"].problem.reach_tolerance == 1e-6
-    assert strict["summary"]["chosen"] == "off-bang-off"  # the multi-phase optimum misses by ~1e-2: not within 1e-6
+    assert strict.problem.reach_tolerance == 1e-6
+    assert strict.accepted and not strict.reached  # the multi-phase optimum misses by ~1e-2: not within 1e-6, and says so
 
 
 def test_controls_reach_the_solve(fig4, base):
-    ref = base["solution"]
+    ref = base
     assert ref.max_abs("kappa_c") > 0.6
-    capped = _solve(fig4, base, controls={"circumvention": [-0.4, 0.4]})["solution"]
+    capped = _solve(fig4, base, controls={"circumvention": [-0.4, 0.4]})
     assert capped.success and capped.max_abs("kappa_c") <= 0.4 + 1e-6 and capped.final_time > ref.final_time
     weaker = _solve(fig4, base, reuse_chain=False, controls={"pursuit": [0.8, 0.8]})
-    assert np.allclose(weaker["solution"].kappa_p, 0.8)
-    assert weaker["off_bang_off"].final_time != pytest.approx(base["off_bang_off"].final_time, rel=1e-3)  # the chain pursues at 0.8 too
+    assert np.allclose(weaker.kappa_p, 0.8)
+    assert weaker.related["off-bang-off"].final_time != pytest.approx(base.related["off-bang-off"].final_time, rel=1e-3)  # the chain pursues at 0.8 too
 
 
 def test_method_keys_reach_the_solve(fig4, base):
-    ref = base["solution"]
+    ref = base
     assert ref.times.size == 2 * 10 + 1
-    finer = _solve(fig4, base, method={"intervals": 14})["solution"]
+    finer = _solve(fig4, base, method={"intervals": 14})
     assert finer.times.size == 2 * 14 + 1 and finer.success
-    coarse_steps = _solve(fig4, base, method={"substeps": 1})["solution"]
+    coarse_steps = _solve(fig4, base, method={"substeps": 1})
     assert coarse_steps.method.substeps == 1
     assert coarse_steps.verification["max_interval_error"] > 5 * ref.verification["max_interval_error"]  # RK4's error ~ substeps^-4
     # [method] transcription = "collocation" (and its degree): the same problem by Radau collocation.
     problem, _, solver = _two_points(fig4)
     method = from_dict(fig4.to_dict()).method(transcription="collocation", intervals=10, degree=2)
-    dc = solve_waypoints(problem, method, solver, off_bang_off=base["off_bang_off"])["solution"]
+    dc = solve_waypoints(problem, method, solver, off_bang_off=base.related["off-bang-off"])
     assert dc.success and dc.method.name == "collocation" and dc.method.degree == 2
     assert dc.cost["total"] == pytest.approx(ref.cost["total"], rel=1e-2)
 
 
 def test_solver_keys_reach_the_solve(fig4, base):
-    ref = base["solution"]
+    ref = base
     one = _solve(fig4, base, solver={"max_iter": 1})
-    assert one["solution"].status == "Maximum_Iterations_Exceeded" and one["summary"]["chosen"] == "off-bang-off"
-    loose = _solve(fig4, base, solver={"tol": 1e-2})["solution"]
+    assert one.status == "Maximum_Iterations_Exceeded" and not one.accepted
+    loose = _solve(fig4, base, solver={"tol": 1e-2})
     assert loose.success and loose.iterations < ref.iterations
-    timed = _solve(fig4, base, solver={"options": {"max_wall_time": 1e-9}})["solution"]
+    timed = _solve(fig4, base, solver={"options": {"max_wall_time": 1e-9}})
     assert timed.status == "Maximum_WallTime_Exceeded"
-    bfgs = _solve(fig4, base, solver={"hessian": "limited-memory"})["solution"]
+    bfgs = _solve(fig4, base, solver={"hessian": "limited-memory"})
     assert bfgs.raw["solver"]["hessian"] == "limited-memory" and bfgs.iterations != ref.iterations

@@ -1,6 +1,8 @@
 """Receding-horizon control (MPC): the loop closed around a plant that may differ from the model.
 
-:mod:`.options` holds the settings (no solver loaded); :mod:`.loop` runs the loop.  Names are imported
+:mod:`.options` holds the settings (no solver loaded); :mod:`.controller` the steppable controller
+(``controller.step(measurement, t) -> controls``, the plant the user's own); :mod:`.loop` runs it on a
+:class:`models.Plant`.  Names are imported
 from their modules the first time they are used.
 """
 
@@ -8,9 +10,9 @@ from importlib import import_module
 
 _EXPORTS = {
     **dict.fromkeys(("MPCOptions", "MPCError", "HORIZONS", "DEFAULT_GUIDANCE_STEP", "STEP_IPOPT", "RECEDING_WINDOW_FRACTION",
-                     "ROWS_PER_STEP"), "options"),
-    **dict.fromkeys(("MPCResult", "run_mpc", "run_open_loop", "closed_loop_cost", "time_to_target", "bench_mpc", "default_options",
-                     "receding_window", "summarise"), "loop"),
+                     "ROWS_PER_STEP", "default_options", "receding_window"), "options"),
+    **dict.fromkeys(("Controller", "StepControls", "Plan"), "controller"),
+    **dict.fromkeys(("MPCResult", "run_mpc", "run_open_loop", "closed_loop_cost", "time_to_target", "bench_mpc", "summarise"), "loop"),
 }
 
 __all__ = list(_EXPORTS)

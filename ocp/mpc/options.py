@@ -7,7 +7,8 @@ from dataclasses import dataclass
 
 from ..errors import ParameterError
 
-__all__ = ["MPCOptions", "MPCError", "HORIZONS", "DEFAULT_GUIDANCE_STEP", "STEP_IPOPT", "RECEDING_WINDOW_FRACTION", "ROWS_PER_STEP"]
+__all__ = ["MPCOptions", "MPCError", "HORIZONS", "DEFAULT_GUIDANCE_STEP", "STEP_IPOPT", "RECEDING_WINDOW_FRACTION", "ROWS_PER_STEP", "default_options",
+           "receding_window"]
 
 HORIZONS = ("shrinking", "receding")
 DEFAULT_GUIDANCE_STEP = 0.1
@@ -66,3 +67,16 @@ class MPCOptions:
     def describe(self) -> dict:
         return {"step": self.step, "horizon": self.horizon, "window": self.window, "duration": self.duration, "max_iter": self.max_iter,
                 "step_time_limit": self.step_time_limit}
+
+
+def default_options(problem, method) -> MPCOptions:
+    """Without an ``[mpc]`` table: guidance steps of 0.1 on a shrinking t_f; stabilisation steps of one interval of the
+    problem's grid (t_f / K) on a receding window of a quarter of its horizon."""
+    if problem.kind == "guidance":
+        return MPCOptions(step=DEFAULT_GUIDANCE_STEP)
+    return MPCOptions(step=problem.final_time / int(method.intervals), horizon="receding")
+
+
+def receding_window(problem, options: MPCOptions) -> float:
+    """The receding horizon's length: ``options.window``, by default a quarter of the problem's final time."""
+    return options.window or problem.final_time / RECEDING_WINDOW_FRACTION

@@ -44,7 +44,7 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-from ocp.options import VERIFY_TOLERANCE
+from ocp import outcome
 
 from .. import catalog
 from ..tomlfile import from_dict
@@ -97,13 +97,15 @@ def _solve_once(spec_dict: dict, wall_limit: float) -> dict:
     from ocp import blas, solve
 
     spec = from_dict(spec_dict)
-    solver = spec.solver()
-    solver = replace(solver, options={**solver.options, "max_wall_time": float(wall_limit)})
+    solver = replace(spec.solver(), time_limit=float(wall_limit))
     sol = solve(spec.problem(), spec.method(), spec.warm_start(), solver)
     v = sol.verification
     return {
         "status": sol.status,
-        "success": bool(sol.success),
+        "success": bool(sol.accepted),
+        "accepted": bool(sol.accepted),
+        "converged": bool(sol.converged),
+        "verified": bool(sol.verified),
         "iterations": int(sol.iterations),
         "seconds": dict(sol.seconds),
         "timing": dict(sol.raw.get("timing", {})),
@@ -230,7 +232,7 @@ def bench_guidance(aliases, repeats: int = 5, quiet: bool = False, wall_limit: f
             row = {"problem": alias, "transcription": transcription, **_timed(spec.to_dict(), repeats, wall_limit, blas=blas)}
             target = GUIDANCE_TARGETS.get(alias)
             row["target_s"] = target
-            row["met"] = "error" not in row and row["success"] and row["total_s"] <= (target or math.inf)
+            row["met"] = "error" not in row and outcome.met(row["status"], row["verified"], row["total_s"], target)
             _stamp(row, wall_limit)
             rows.append(row)
             if not quiet:
@@ -292,7 +294,7 @@ def bench_stabilization(aliases, repeats: int = 3, quiet: bool = False, wall_lim
         row = {"problem": alias, "transcription": spec.method().name, **_timed(spec.to_dict(), repeats, wall_limit, blas=blas)}
         target = STABILIZATION_TARGETS.get(alias)
         row["target_s"] = target
-        row["met"] = "error" not in row and row["success"] and row["total_s"] <= (target or math.inf) and row["max_interval_error"] <= VERIFY_TOLERANCE
+        row["met"] = "error" not in row and outcome.met(row["status"], row["verified"], row["total_s"], target)
         _stamp(row, wall_limit)
         rows.append(row)
         if not quiet:
@@ -353,29 +355,28 @@ SCALE_COLUMNS = ("transcription", "N", "n_variables", "n_constraints", "status",
 
 def _scale_row(n: int, transcription: str, r: dict) -> dict:
     if "error" in r:
-        return {"transcription": transcription, "N": n, "status": "error", "converged": False, "error": r["error"]}
+        return {"transcription": transcription, "N": n, "status": "error", "accepted": False, "converged": False, "error": r["error"]}
     s = r["seconds"]
-    v_ok = r["max_position_error"] <= VERIFY_TOLERANCE and r["max_interval_error"] <= VERIFY_TOLERANCE
     return {"transcription": transcription, "N": n, "n_variables": r["n_variables"], "n_constraints": r["n_constraints"], "status": r["status"],
-            "converged": bool(r["status"] == "Solve_Succeeded"), "iterations": r["iterations"], "build_s": s.get("build", 0.0),
+            "accepted": bool(r["accepted"]), "converged": bool(r["converged"]), "iterations": r["iterations"], "build_s": s.get("build", 0.0),
             "warm_start_s": s.get("warm_start", 0.0), "solve_s": s.get("solve", 0.0), "total_s": _work_seconds(s),
             "seconds_per_iteration": s.get("solve", 0.0) / max(1, r["iterations"]), "peak_gb": r["peak_gb"], "J": r["cost"]["total"],
-            "miss": r["miss"], "max_position_error": r["max_position_error"], "max_interval_error": r["max_interval_error"], "verified": v_ok,
-            "success": r["success"], "timing": r["timing"], "blas": r.get("blas"), "method": r.get("method")}
+            "miss": r["miss"], "max_position_error": r["max_position_error"], "max_interval_error": r["max_interval_error"],
+            "verified": bool(r["verified"]), "success": r["success"], "timing": r["timing"], "blas": r.get("blas"), "method": r.get("method")}
 
 
 def _scale_line(row: dict) -> str:
     head = f"{row['transcription']:<16} N = {row['N']:3d}:"
     if "error" in row:
         return f"{head} ERROR {row['error']}"
-    mark = "" if row["converged"] else "  NOT CONVERGED"
+    mark = "" if row["converged"] else "  (accepted, not converged)" if row.get("accepted") else "  NOT CONVERGED"
     vs = f" ({row['J_vs_collocation']:+.1e} vs collocation)" if row.get("J_vs_collocation") is not None else ""
     return (f"{head} {row['status']}{mark}, {row['iterations']} it, total {row['total_s']:.1f} s ({row['seconds_per_iteration']:.3f} s/it), "
             f"peak {row['peak_gb']:.2f} GB, J {row['J']:.6f}{vs}, gaps {row['max_position_error']:.1e} / {row['max_interval_error']:.1e}")
 
 
 def _exponents(rows) -> dict:
-    good = [r for r in rows if r.get("converged")]
+    good = [r for r in rows if r.get("accepted", r.get("converged"))]  # a solve that found a solution is timed, at either level
     if len(good) < 2:
         return {}
     ns = [r["N"] for r in good]
@@ -412,12 +413,12 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
         ran = {(r["N"], r["transcription"]) for r in rows}
         kept = [{"transcription": "collocation", **r} for r in json.loads(previous.read_text()).get("rows", [])]
         kept = [r for r in kept if (r.get("N"), r["transcription"]) not in ran]
-        for r in kept:
-            r.setdefault("converged", r.get("status") == "Solve_Succeeded")
+        for r in kept:  # rows measured before the verdicts were written once: read them off the status
+            r["accepted"], r["converged"] = outcome.accepted(r.get("status", "")), outcome.converged(r.get("status", ""))
         rows = kept + rows
     order = list(methods)
     rows.sort(key=lambda r: (order.index(r["transcription"]) if r["transcription"] in order else len(order), r["transcription"], r["N"]))
-    reference = {r["N"]: r["J"] for r in rows if r["transcription"] == "collocation" and r.get("converged")}
+    reference = {r["N"]: r["J"] for r in rows if r["transcription"] == "collocation" and r.get("accepted")}
     for r in rows:
         r["J_vs_collocation"] = (r["J"] - reference[r["N"]]) / reference[r["N"]] if "J" in r and r["N"] in reference else None
     names = list(methods) + sorted({r["transcription"] for r in rows} - set(methods))
@@ -426,7 +427,7 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
     for t in names:
         big = next((r for r in rows if r["transcription"] == t and r["N"] == SCALE_TARGET["N"] and "error" not in r), None)
         if big is not None:
-            study["methods"][t]["target_met"] = bool(big["converged"] and big["verified"] and big["total_s"] <= SCALE_TARGET["seconds"]
+            study["methods"][t]["target_met"] = bool(outcome.met(big["status"], big["verified"], big["total_s"], SCALE_TARGET["seconds"])
                                                      and big["peak_gb"] <= SCALE_TARGET["peak_gb"])
     study.update({k: v for k, v in study["methods"][names[0]].items() if k != "fitted_on"})
     lines = [",".join(SCALE_COLUMNS)]
@@ -439,8 +440,8 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
 
         for t in names:  # one picture per method: scaling.png (the first), scaling-<method>.png
             part = [r for r in rows if r["transcription"] == t]
-            if any(r.get("converged") for r in part):
-                sub = {"rows": [r | {"success": r.get("converged")} for r in part], "target": SCALE_TARGET, **study["methods"][t]}
+            if any(r.get("accepted") for r in part):
+                sub = {"rows": [r | {"success": r.get("accepted")} for r in part], "target": SCALE_TARGET, **study["methods"][t]}
                 plot_scaling(sub, out / ("scaling.png" if t == names[0] else f"scaling-{t}.png"))
     if not quiet:
         for t in names:

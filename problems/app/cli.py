@@ -425,10 +425,10 @@ def _run(args) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
     except ValueError as exc:
-        # Raised by the model and OCP constructors for inconsistent input.
+        # Raised by the model and OCP constructors for inconsistent input; an ocp parameter is named as a user gives it.
         if args.debug:
             traceback.print_exc()
-        print(f"gbr: error: {_first_line(exc)}", file=sys.stderr)
+        print(f"gbr: error: {_first_line(exc)}{_where_given(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except SimulationError as exc:
         # The integrator could not follow the model (agents met, where a kernel is singular): the input's doing.
@@ -441,6 +441,16 @@ def _run(args) -> int:
             traceback.print_exc()
         print(f"gbr: internal error: {type(exc).__name__}: {_first_line(exc)}; rerun with --debug for the traceback and report it", file=sys.stderr)
         return EXIT_INTERNAL
+
+
+# Where a user gives the ocp parameters that command-line runs can refuse after the file was read.
+_GIVEN_AS = {("SolverOptions", "memory_limit_gb"): "[solver] memory_limit_gb in a problem file, --memory-limit GB on the command line"}
+
+
+def _where_given(exc: BaseException) -> str:
+    """`` (<the file key and the flag>)`` for an ocp.ParameterError a user sets in a file or a flag, else nothing."""
+    where = _GIVEN_AS.get((getattr(exc, "owner", None), getattr(exc, "parameter", None)))
+    return f" ({where})" if where else ""
 
 
 def _first_line(exc: BaseException) -> str:

@@ -54,7 +54,9 @@ def solution_summary(sol, name: str, paper: dict | None = None) -> dict:
         "name": name,
         "kind": sol.problem.kind,
         "size": f"{sol.model.n_drivers}x{sol.model.n_evaders}",
-        "success": bool(sol.success),
+        "success": bool(sol.accepted),
+        "accepted": bool(sol.accepted),
+        "converged": bool(sol.converged),
         "status": sol.status,
         "method": sol.method.describe(),
         "solver": sol.raw.get("solver", {}),
@@ -123,12 +125,12 @@ def simulation_summary(traj, name: str, kind: str = "simulation", target=None, r
     return out
 
 
-def write_solution(out_dir, sol, name: str, paper: dict | None = None) -> dict:
-    """Write ``trajectory.csv`` (K+1 node rows) and ``summary.json``; return the summary."""
+def write_solution(out_dir, sol, name: str, paper: dict | None = None, extra: dict | None = None) -> dict:
+    """Write ``trajectory.csv`` (K+1 node rows) and ``summary.json`` (with the keys of ``extra`` added); return the summary."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_trajectory_csv(out_dir / "trajectory.csv", sol.layout, sol.times, sol.states, sol.kappa_p, sol.kappa_c)
-    summary = solution_summary(sol, name, paper)
+    summary = solution_summary(sol, name, paper) | dict(extra or {})
     write_json(out_dir / "summary.json", summary)
     return summary
 

@@ -92,7 +92,7 @@ def run_solve(spec, args, out: Path, progress=None) -> tuple[dict, object]:
     solver = spec.solver(max_iter=getattr(args, "max_iter", None), verbose=getattr(args, "verbose", False),
                          memory_limit_gb=getattr(args, "memory_limit", None))
     # A warm start that solves (multi-start) solves its starts as this solve is set up.
-    sol = solve(problem, method, warm.for_solve(method, solver, progress), solver, progress=progress)
+    sol = solve(problem, method, warm, solver, progress=progress)
     progress.start("writing")
     summary = write_solution(out, sol, spec.name, paper_numbers(spec))
     _plots(spec, sol.trajectory(), out, args, progress)
@@ -169,10 +169,14 @@ def run_simulate(spec, args, out: Path, progress=None):
 
 def run_waypoints(spec, args, out: Path, progress=None):
     """Lead the herd through the spec's waypoints (:func:`ocp.waypoints.solve_waypoints`: the off-bang-off chain and
-    the multi-phase OCP warm-started from it, every key of the file reaching them) and write the chosen trajectory."""
-    from ocp.waypoints import solve_waypoints
+    the multi-phase OCP warm-started from it, every key of the file reaching them) and write the primary result.
 
-    from .output import simulation_summary, write_simulation
+    ``objective.primary = "multiphase"``: the multi-phase solution, written and judged like any solve (IPOPT's status,
+    exit 3 when it failed, 4 when not verified: never replaced by the chain); ``"off-bang-off"`` (the paper's method):
+    the chain's re-simulated trajectory, its status ``fitted`` (or ``missed``).  Both have the comparison under ``waypoints``."""
+    from ocp.waypoints import solve_waypoints, waypoint_comparison
+
+    from .output import simulation_summary, write_simulation, write_solution
 
     progress = progress or Progress(quiet=True)
     problem = spec.problem()
@@ -180,20 +184,27 @@ def run_waypoints(spec, args, out: Path, progress=None):
     solver = spec.solver(max_iter=getattr(args, "max_iter", None), verbose=getattr(args, "verbose", False),
                          memory_limit_gb=getattr(args, "memory_limit", None))
     t0 = time.perf_counter()
-    result = solve_waypoints(problem, method, solver, progress=progress, primary=spec.tables["objective"]["primary"])
-    traj = result["trajectory"]
-    extra = {"seconds": {"solve": time.perf_counter() - t0}, "waypoints": result["summary"]}
-    summary = simulation_summary(traj, spec.name, "waypoints", None, spec.reach_tolerance, extra)
+    sol = solve_waypoints(problem, method, solver, progress=progress)
+    primary = spec.tables["objective"]["primary"]
+    comparison = waypoint_comparison(sol) | {"chosen": primary}
     progress.start("writing")
-    write_simulation(out, traj, summary)
+    if primary == "multiphase":
+        summary = write_solution(out, sol, spec.name, paper_numbers(spec), extra={"waypoints": comparison})
+        traj = sol.related["multiphase"].trajectory
+    else:
+        chain = sol.related["off-bang-off"]
+        traj = chain.trajectory
+        extra = {"seconds": {"solve": time.perf_counter() - t0}, "waypoints": comparison}
+        summary = simulation_summary(traj, spec.name, "waypoints", None, spec.reach_tolerance, extra)
+        summary.update(status=chain.status, success=bool(chain.success))
+        write_simulation(out, traj, summary)
     if not getattr(args, "no_plot", False):
         from .plots import plot_waypoints
 
         progress.start("plots")
-        chosen = result["summary"].get("chosen")
-        arrivals = result["summary"].get(chosen, {}).get("arrival_times") if chosen else None
+        arrivals = comparison[primary]["arrival_times"]
         # Mark the arrivals at the waypoints, not every interval boundary of the piecewise control.
-        plot_waypoints(traj, spec.waypoints, switch_times=arrivals, path=out / "waypoints.png", title=f"{spec.figure} {spec.name} ({chosen})")
+        plot_waypoints(traj, spec.waypoints, switch_times=arrivals, path=out / "waypoints.png", title=f"{spec.figure} {spec.name} ({primary})")
     progress.end()
     return summary, traj
 
