@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import math
@@ -28,42 +29,157 @@ def test_scale_spec_is_figure_14_with_n_evaders():
     assert pos.shape == (24, 2) and abs(pos).max() <= 0.2
 
 
-@pytest.fixture(scope="module")
-def scale_study(tmp_path_factory):
-    """One small scale study (N = 1, 2; each size solved in its own process), shared by the tests below."""
-    out = tmp_path_factory.mktemp("scale")
-    return out, run_scale((1, 2), out_dir=out, quiet=True)
+# What the child of `run_isolated(scale_spec(n))` returned for N = 1 and 2 (collocation, BLAS shim on), recorded.  The
+# bookkeeping tests stub the child with these rows; the smoke test checks that a real child's row still has their shape and J.
+RECORDED = {
+    1: {
+        "status": "Solve_Succeeded",
+        "success": True,
+        "iterations": 26,
+        "seconds": {"build": 0.15212778699992668, "warm_start": 0.0933747990000029, "solve": 1.58930589900001, "verify": 0.2874203830000397},
+        "timing": {"nlp_f": 0.012617797, "nlp_g": 0.03564444899999998, "nlp_grad": 0.0, "nlp_grad_f": 0.019934379000000002,
+                   "nlp_hess_l": 0.134343494, "nlp_jac_g": 0.08726018799999999, "ipopt_other": 1.29950559200001},
+        "n_variables": 5821,
+        "n_constraints": 5000,
+        "cost": {"evaders": 15.894623344510938, "running": 2.9371534499497023, "state": 5.57716630242201, "total": 24.40894309688265},
+        "running_unweighted": 29.37153449949703,
+        "final_time": 40.0,
+        "miss": 0.00899880065876156,
+        "max_position_error": 0.0005454998056337966,
+        "max_interval_error": 0.0005454994608690324,
+        "peak_gb": 0.116456,
+        "method": {"transcription": "collocation", "intervals": 100, "degree": 3, "scheme": "radau", "form": "second-order"},
+        "blas": True,
+    },
+    2: {
+        "status": "Solve_Succeeded",
+        "success": True,
+        "iterations": 13,
+        "seconds": {"build": 0.20499825700005658, "warm_start": 0.8481426660000579, "solve": 0.9688313230000176, "verify": 0.3449768210000457},
+        "timing": {"nlp_f": 0.008497010000000001, "nlp_g": 0.009176906, "nlp_grad": 0.0, "nlp_grad_f": 0.015104436000000002,
+                   "nlp_hess_l": 0.094891088, "nlp_jac_g": 0.06381529600000001, "ipopt_other": 0.7773465870000176},
+        "n_variables": 6825,
+        "n_constraints": 6000,
+        "cost": {"evaders": 19.855099769626026, "running": 3.2496714992313653, "state": 6.30727238811264, "total": 29.41204365697003},
+        "running_unweighted": 32.496714992313656,
+        "final_time": 40.0,
+        "miss": 0.05779387603744744,
+        "max_position_error": 0.0005958843723382601,
+        "max_interval_error": 0.0005958840388874448,
+        "peak_gb": 0.144936,
+        "method": {"transcription": "collocation", "intervals": 100, "degree": 3, "scheme": "radau", "form": "second-order"},
+        "blas": True,
+    },
+}
+
+
+def _recorded_child(calls, rows=RECORDED):
+    """A stand-in for run_isolated: the recorded row of the spec's N (``rows[n]``: a row, or an error), each call noted."""
+
+    def run(spec_dict, wall_limit, peer=None, blas="numpy"):
+        n = spec_dict["agents"]["evaders"]["count"]
+        calls.append((n, spec_dict["method"]["transcription"], wall_limit, peer, blas))
+        assert spec_dict == scale_spec(n)  # the scale study's own problem, nothing else
+        return copy.deepcopy(rows[n])
+
+    return run
+
+
+def _total(r):
+    return r["seconds"]["build"] + r["seconds"]["warm_start"] + r["seconds"]["solve"]
 
 
 @pytest.mark.slow
-def test_run_scale_writes_csv_json_and_plot(scale_study):
-    tmp_path, study = scale_study
+def test_one_scale_size_solves_in_its_own_process(tmp_path, monkeypatch):
+    """The smoke test: the smallest size solved for real in a child process, its row as the recorded ones."""
+    import problems.app.benchmark as bench
+    from ocp import blas
+
+    children = []
+    real = bench.run_isolated
+    monkeypatch.setattr(bench, "run_isolated", lambda *a, **k: children.append(real(*a, **k)) or children[-1])
+    study = run_scale((1,), out_dir=tmp_path, quiet=True)
+    [child] = children
+    assert "error" not in child, child
+    # the recorded rows are what a child returns: the same keys at every level, the same optimum
+    assert set(child) == set(RECORDED[1])
+    assert all(set(child[key]) == set(RECORDED[1][key]) for key in ("seconds", "timing", "cost", "method"))
+    assert child["cost"]["total"] == pytest.approx(RECORDED[1]["cost"]["total"], rel=1e-6)
+    assert child["n_variables"] == RECORDED[1]["n_variables"] and child["status"] == "Solve_Succeeded"
+    assert child["blas"] == blas.status()["active"]  # the child activates the shim where the parent (conftest) could
+    [row] = list(csv.DictReader((tmp_path / "scaling.csv").open()))
+    assert list(row) == list(SCALE_COLUMNS) and row["N"] == "1" and row["status"] == "Solve_Succeeded" and row["converged"] == "True"
+    assert float(row["peak_gb"]) > 0 and float(row["total_s"]) > 0 and float(row["max_interval_error"]) < 1e-3
+    assert row["verified"] == "True" and float(row["J"]) == child["cost"]["total"]
+    assert study["rows"][0]["N"] == 1 and "time_exponent" not in study  # one size: nothing to fit
+    assert (tmp_path / "scaling.png").stat().st_size > 10_000
+
+
+def test_run_scale_writes_csv_json_and_plot(tmp_path, monkeypatch):
+    import problems.app.benchmark as bench
+
+    calls = []
+    monkeypatch.setattr(bench, "run_isolated", _recorded_child(calls))
+    study = run_scale((1, 2), out_dir=tmp_path, quiet=True, wall_limit=77.0)
+    assert calls == [(1, "collocation", 77.0, None, "numpy"), (2, "collocation", 77.0, None, "numpy")]  # one child per size
     rows = list(csv.DictReader((tmp_path / "scaling.csv").open()))
     assert [r["N"] for r in rows] == ["1", "2"] and list(rows[0]) == list(SCALE_COLUMNS)
-    for r in rows:
-        assert r["status"] == "Solve_Succeeded"
-        assert float(r["peak_gb"]) > 0 and float(r["total_s"]) > 0
-        assert float(r["max_interval_error"]) < 1e-3
+    for r, n in zip(rows, (1, 2)):
+        child = RECORDED[n]
+        assert r["status"] == "Solve_Succeeded" and r["converged"] == "True" and r["verified"] == "True" and r["transcription"] == "collocation"
+        assert int(r["n_variables"]) == child["n_variables"] and int(r["iterations"]) == child["iterations"]
+        assert float(r["J"]) == child["cost"]["total"] and float(r["peak_gb"]) == child["peak_gb"]
+        assert float(r["total_s"]) == pytest.approx(_total(child), rel=1e-12)  # build + warm start + solve, not verification
+        assert float(r["seconds_per_iteration"]) == pytest.approx(child["seconds"]["solve"] / child["iterations"], rel=1e-12)
+        assert float(r["max_interval_error"]) == child["max_interval_error"] and r["J_vs_collocation"] == "0.0"
+        assert r["measured"].startswith("20")
     data = json.loads((tmp_path / "scaling.json").read_text())
-    assert "time_exponent" in data and data["rows"][1]["n_variables"] > data["rows"][0]["n_variables"]
+    assert data["time_exponent"] == pytest.approx(fit_exponent([1, 2], [_total(RECORDED[n]) for n in (1, 2)]), rel=1e-12)
+    assert data["memory_exponent"] == pytest.approx(fit_exponent([1, 2], [RECORDED[n]["peak_gb"] for n in (1, 2)]), rel=1e-12)
+    assert data["methods"]["collocation"]["fitted_on"] == [1, 2]
+    assert [r["n_variables"] for r in data["rows"]] == [RECORDED[1]["n_variables"], RECORDED[2]["n_variables"]]
+    assert all(r["wall_limit_s"] == 77.0 for r in data["rows"])
     assert (tmp_path / "scaling.png").stat().st_size > 10_000
-    assert study["rows"][0]["N"] == 1
+    assert study["rows"][0]["N"] == 1 and study["rows"] == data["rows"]
 
 
-@pytest.mark.slow
-def test_a_partial_scale_run_keeps_the_other_sizes(scale_study, tmp_path):
-    import shutil
+def test_a_partial_scale_run_keeps_the_other_sizes(tmp_path, monkeypatch):
+    import problems.app.benchmark as bench
 
-    for name in ("scaling.csv", "scaling.json"):
-        shutil.copy(scale_study[0] / name, tmp_path / name)
-    first = scale_study[1]["rows"][1]  # N = 2, from the full study
+    calls = []
+    monkeypatch.setattr(bench, "run_isolated", _recorded_child(calls))
+    full = run_scale((1, 2), out_dir=tmp_path, quiet=True, plot=False)
+    # N = 1 measured again, and this time its child returns another row (so that "replaced" is visible, not a timestamp)
+    again = copy.deepcopy(RECORDED[1])
+    again["cost"]["total"], again["iterations"], again["seconds"]["solve"] = 25.0, 30, 4.0
+    monkeypatch.setattr(bench, "run_isolated", _recorded_child(calls, {1: again}))
     study = run_scale((1,), out_dir=tmp_path, quiet=True, plot=False)
+    assert [c[0] for c in calls] == [1, 2, 1]  # only the size asked for ran
     assert [r["N"] for r in study["rows"]] == [1, 2]
-    assert study["rows"][1]["measured"] == first["measured"] and study["rows"][1]["J"] == first["J"]
-    assert study["rows"][0]["measured"] >= scale_study[1]["rows"][0]["measured"]  # N = 1 measured again
+    assert study["rows"][1] == full["rows"][1]  # N = 2 kept whole, measured when it was
+    assert study["rows"][0]["J"] == 25.0 and study["rows"][0]["iterations"] == 30
     rows = list(csv.DictReader((tmp_path / "scaling.csv").open()))
-    assert [r["N"] for r in rows] == ["1", "2"] and rows[1]["measured"] == first["measured"]
-    assert "time_exponent" in study  # fitted over both
+    assert [r["N"] for r in rows] == ["1", "2"] and rows[1]["measured"] == full["rows"][1]["measured"]
+    assert float(rows[0]["J"]) == 25.0 and float(rows[1]["J"]) == RECORDED[2]["cost"]["total"]
+    # fitted over both: the new N = 1 and the kept N = 2
+    assert study["time_exponent"] == pytest.approx(fit_exponent([1, 2], [_total(again), _total(RECORDED[2])]), rel=1e-12)
+    assert json.loads((tmp_path / "scaling.json").read_text())["rows"] == study["rows"]
+
+
+def test_a_size_whose_child_fails_is_a_row_that_says_so(tmp_path, monkeypatch, capsys):
+    import problems.app.benchmark as bench
+
+    calls = []
+    failed = {"error": "no result from the child process (killed after the wall limit)"}
+    monkeypatch.setattr(bench, "run_isolated", _recorded_child(calls, {**RECORDED, 4: failed}))
+    study = run_scale((1, 2, 4), out_dir=tmp_path, quiet=False, plot=False)
+    assert [c[0] for c in calls] == [1, 2, 4]  # the failure stopped nothing
+    bad = study["rows"][2]
+    assert bad["N"] == 4 and bad["status"] == "error" and bad["converged"] is False and bad["error"] == failed["error"]
+    assert study["methods"]["collocation"]["fitted_on"] == [1, 2]  # the failed size is not fitted
+    rows = list(csv.DictReader((tmp_path / "scaling.csv").open()))
+    assert [(r["N"], r["status"], r["J"]) for r in rows][2] == ("4", "error", "")
+    assert "N =   4: ERROR no result from the child process" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("argv", [["bench", "--scale", "--sizes", "0"], ["bench", "--scale", "--sizes", "4,x"],
