@@ -235,6 +235,20 @@ def _build(real: str, fast: str, notify=None) -> str:
     library = os.path.join(directory, f"blas-shim-{install}-{_key(real, fast)}.so")
     if os.path.exists(library):
         return library
+    fd, part = tempfile.mkstemp(dir=directory, prefix="blas-shim-", suffix=".part")  # unique per process
+    os.close(fd)
+    try:
+        _compile(real, fast, part, directory, notify)
+        os.replace(part, library)  # atomic: a concurrent build sees all of one library or none
+        _remove_stale(directory, install, library)
+    finally:
+        if os.path.exists(part):
+            os.remove(part)
+    return library
+
+
+def _compile(real: str, fast: str, output: str, directory: str, notify=None) -> None:
+    """Check casadi's libraries against the forwarded names, then compile the shim into ``output``."""
     defined = _nm("--defined-only", real)
     names = _exported(defined)
     missing = _unprovided(real, defined, names)
@@ -245,23 +259,22 @@ def _build(real: str, fast: str, notify=None) -> str:
         raise RuntimeError("no C compiler (gcc or cc) on the PATH")
     if notify is not None:
         notify(f"building the BLAS shim for MUMPS once, into {directory} (a few seconds; GBR_BLAS=casadi skips it)")
-    fd, part = tempfile.mkstemp(dir=directory, prefix="blas-shim-", suffix=".part")  # unique per process
-    os.close(fd)
-    try:
-        with tempfile.TemporaryDirectory(prefix="gbr-blas-src-") as tmp:
-            c_file = os.path.join(tmp, "shim.c")
-            with open(c_file, "w") as fh:
-                fh.write(shim_source(real, fast, names))
-            subprocess.run([compiler, "-O2", "-shared", "-fPIC", c_file, "-o", part, f"-Wl,-soname,{SONAME}", "-ldl"],
-                           check=True, capture_output=True, timeout=300)
-        os.replace(part, library)  # atomic: a concurrent build sees all of one library or none
-        for stale in glob.glob(os.path.join(directory, f"blas-shim-{install}-*.so")):
-            if stale != library:  # this installation's build for an older casadi, numpy or gbr (a process using one keeps its mapping)
-                os.remove(stale)
-    finally:
-        if os.path.exists(part):
-            os.remove(part)
-    return library
+    with tempfile.TemporaryDirectory(prefix="gbr-blas-src-") as tmp:
+        c_file = os.path.join(tmp, "shim.c")
+        with open(c_file, "w") as fh:
+            fh.write(shim_source(real, fast, names))
+        subprocess.run([compiler, "-O2", "-shared", "-fPIC", c_file, "-o", output, f"-Wl,-soname,{SONAME}", "-ldl"],
+                       check=True, capture_output=True, timeout=300)
+
+
+def _remove_stale(directory: str, install: str, library: str) -> None:
+    """Remove ``install``'s other builds from ``directory`` (for an older casadi, numpy or gbr); other installations' stay.
+
+    A process using a removed build keeps its mapping; a concurrent build's ``.part`` file is not a build.
+    """
+    for stale in glob.glob(os.path.join(directory, f"blas-shim-{install}-*.so")):
+        if stale != library:
+            os.remove(stale)
 
 
 def _loaded(path: str) -> bool:

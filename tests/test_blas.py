@@ -171,41 +171,93 @@ def test_status_says_why_it_is_off():
     assert _run("import ocp; print(ocp.blas.status()['reason'])") == "not activated"
 
 
+# Python's audit events for starting a process (subprocess, os.system, fork, exec, spawn, posix_spawn).
+SPAWN_EVENTS = ("subprocess.Popen", "os.system", "os.fork", "os.forkpty", "os.exec", "os.spawn", "os.posix_spawn")
+
+
+def test_the_audit_hook_sees_a_started_process():
+    """The check below can fail: the same hook counts a compiler (or any program) run by subprocess."""
+    code = (f"import sys, subprocess\nSPAWN = {SPAWN_EVENTS!r}\nstarted = []\n"
+            "sys.addaudithook(lambda event, args: started.append(event) if event in SPAWN else None)\n"
+            "subprocess.run([sys.executable, '-c', 'pass'], check=True)\nprint(started)")
+    assert _run(code) == "['subprocess.Popen']"
+
+
 @pytest.mark.parametrize("package", ["models", "ocp", "problems"])
 def test_importing_a_package_compiles_nothing_writes_nothing_and_keeps_the_environment(package, tmp_path):
     cache = tmp_path / "cache"
     code = (
-        "import os, sys, time, ctypes, glob\n"
+        f"import os, sys, ctypes, glob\nSPAWN = {SPAWN_EVENTS!r}\n"
         "import numpy\n"
         "lib = glob.glob(os.path.join(os.path.dirname(numpy.__file__) + '.libs', 'libscipy_openblas64_*.so'))\n"
         "get = ctypes.CDLL(lib[0]).scipy_openblas_get_num_threads64_ if lib else (lambda: -1)\n"
         "before, env = get(), dict(os.environ)\n"
-        f"t = time.perf_counter(); import {package}; took = time.perf_counter() - t\n"
+        "started = []  # every process the import starts (a compiler, nm), as Python's audit events name them\n"
+        "sys.addaudithook(lambda event, args: started.append(event) if event in SPAWN else None)\n"
+        f"import {package}\n"
         "maps = open('/proc/self/maps').read()\n"
-        "print(took, get() == before, dict(os.environ) == env, 'blas-shim' in maps, 'libcasadi-tp-openblas' in maps)\n"
+        "print(len(started), get() == before, dict(os.environ) == env, 'blas-shim' in maps, 'libcasadi-tp-openblas' in maps)\n"
     )
     done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120,
                           env={**os.environ, "XDG_CACHE_HOME": str(cache), "PYTHONPATH": ROOT})
     assert done.returncode == 0, done.stderr[-2000:]
-    took, threads_kept, env_kept, shim_loaded, ipopt_blas_loaded = done.stdout.split()
-    assert float(took) <= 1.5
-    assert (threads_kept, env_kept, shim_loaded, ipopt_blas_loaded) == ("True", "True", "False", "False")
+    started, threads_kept, env_kept, shim_loaded, ipopt_blas_loaded = done.stdout.split()
+    assert (started, threads_kept, env_kept, shim_loaded, ipopt_blas_loaded) == ("0", "True", "True", "False", "False")
     assert not cache.exists() and os.listdir(tmp_path) == []  # no cache, no file in the working directory
 
 
-@needs_shim
 def test_a_build_removes_its_own_installations_stale_builds_only(tmp_path, monkeypatch):
-    """Two virtual environments share ~/.cache/gbr: each keeps its build (they used to delete each other's)."""
+    """Two virtual environments share ~/.cache/gbr: each keeps its build (they used to delete each other's).
+
+    The build's bookkeeping with the compile replaced by a file write (the real compile is the suite's own, see conftest,
+    and test_mumps_calls_the_shim_and_solves_as_with_casadis_blas runs on it)."""
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    real, fast = blas._paths()
+    real, fast = "/opt/casadi/libcasadi-tp-openblas.so.0", "/opt/numpy.libs/libscipy_openblas64_-abc.so"
+    monkeypatch.setattr(blas, "_key", lambda r, f: "0123456789abcdef" if (r, f) == (real, fast) else pytest.fail("another installation"))
+    compiled = []
+
+    def compile_(r, f, output, directory, notify=None):
+        assert (r, f) == (real, fast) and os.path.dirname(output) == directory == str(tmp_path / "gbr")
+        assert os.path.basename(output).startswith("blas-shim-") and output.endswith(".part")  # never a name a reader loads
+        compiled.append(output)
+        with open(output, "wb") as fh:
+            fh.write(b"new build")
+
+    monkeypatch.setattr(blas, "_compile", compile_)
     cache = tmp_path / "gbr"
     cache.mkdir(mode=0o700)
     install = blas._install(real, fast)
+    assert install == blas._install(real, fast) not in ("ffffffff", blas._install(real, fast + "x"))  # one name per pair of BLAS files
     older = cache / f"blas-shim-{install}-0000000000000000.so"  # this installation, an older casadi, numpy or gbr
+    also_older = cache / f"blas-shim-{install}-ffffffffffffffff.so"
     other = cache / "blas-shim-ffffffff-1111111111111111.so"  # another virtual environment's
-    older.write_bytes(b"old")
-    other.write_bytes(b"other")
+    building = cache / f"blas-shim-{install}-x1y2z3.part"  # a concurrent process's build in progress
+    unrelated = cache / f"notes-{install}.so"
+    for path in (older, also_older, other, building, unrelated):
+        path.write_bytes(path.name.encode())
     library = blas._build(real, fast)
-    assert os.path.basename(library) == f"blas-shim-{install}-{blas._key(real, fast)}.so" and os.path.getsize(library) > 1000
-    assert not older.exists() and other.read_bytes() == b"other"
-    assert blas._build(real, fast) == library  # built once
+    assert library == str(cache / f"blas-shim-{install}-0123456789abcdef.so") and open(library, "rb").read() == b"new build"
+    assert not older.exists() and not also_older.exists()
+    assert all(p.read_bytes() == p.name.encode() for p in (other, building, unrelated))  # everything not this installation's build
+    assert len(compiled) == 1 and not os.path.exists(compiled[0])  # the part file became the library
+    assert blas._build(real, fast) == library and len(compiled) == 1  # built once: the second call finds it
+    assert sorted(os.listdir(cache)) == sorted([os.path.basename(library), other.name, building.name, unrelated.name])
+
+
+def test_a_failed_compile_leaves_no_part_file_and_removes_nothing(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    real, fast = "/opt/casadi/libcasadi-tp-openblas.so.0", "/opt/numpy.libs/libscipy_openblas64_-abc.so"
+    monkeypatch.setattr(blas, "_key", lambda r, f: "0123456789abcdef")
+
+    def compile_(r, f, output, directory, notify=None):
+        with open(output, "wb") as fh:
+            fh.write(b"half a build")
+        raise subprocess.CalledProcessError(1, ["gcc"], stderr=b"shim.c:1: error: no")
+
+    monkeypatch.setattr(blas, "_compile", compile_)
+    (tmp_path / "gbr").mkdir(mode=0o700)
+    older = tmp_path / "gbr" / f"blas-shim-{blas._install(real, fast)}-0000000000000000.so"
+    older.write_bytes(b"old")
+    with pytest.raises(subprocess.CalledProcessError):
+        blas._build(real, fast)
+    assert os.listdir(tmp_path / "gbr") == [older.name] and older.read_bytes() == b"old"  # the working older build stays
