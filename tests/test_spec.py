@@ -8,7 +8,7 @@ import tomllib
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, seed, settings
 from hypothesis import strategies as st
 
 from ocp import (
@@ -523,6 +523,40 @@ def mutated_documents(draw):
     return doc
 
 
+DOCUMENTS = [base()] + [catalog.get(alias).to_dict() for alias in catalog.aliases()]
+TABLE_CHOICES = {key: [doc[key] for doc in DOCUMENTS if key in doc] for key in dict.fromkeys(k for doc in DOCUMENTS for k in doc)}
+
+
+@st.composite
+def composed_documents(draw):
+    """A catalogue problem with some of its tables another problem's, and now and then one key left out, one given an
+    arbitrary value (VALUES) or one added: documents in the file format's words, of which many parse and some do not."""
+    doc = copy.deepcopy(draw(st.sampled_from(DOCUMENTS)))
+    for key in draw(st.lists(st.sampled_from(list(TABLE_CHOICES)), unique=True)):
+        doc[key] = copy.deepcopy(draw(st.sampled_from(TABLE_CHOICES[key])))  # another problem's (or its own)
+    how = draw(st.sampled_from(["none", "none", "drop", "junk", "add"]))
+    key = draw(st.sampled_from(sorted(doc)))
+    if how == "drop":
+        del doc[key]
+    elif how == "junk":
+        doc[key] = draw(VALUES)
+    elif how == "add":
+        doc[draw(KEYS)] = draw(VALUES)
+    return doc
+
+
+# (document, composed): arbitrary dictionaries, which almost never parse, and composed documents, of which about 40% do
+ARBITRARY_DOCUMENTS = st.one_of(st.dictionaries(KEYS, VALUES, max_size=5).map(lambda d: (d, False)),
+                                composed_documents().map(lambda d: (d, True)))
+
+
+def _within(given, kept) -> bool:
+    """Every value of the document ``given`` is in ``kept`` (the spec's document, which adds the defaults)."""
+    if isinstance(given, dict):
+        return isinstance(kept, dict) and all(k in kept and _within(v, kept[k]) for k, v in given.items())
+    return given == kept
+
+
 def _use(spec: ProblemSpec):
     """Every builder that does not solve or simulate."""
     spec.model(), spec.initial_state(), spec.method(), spec.solver()
@@ -546,14 +580,37 @@ def test_mutated_files_raise_only_problem_file_errors(doc, through_text):
     _use(spec)
 
 
-@settings(max_examples=100, deadline=None)
-@given(st.dictionaries(KEYS, VALUES, max_size=5))
-def test_arbitrary_documents_raise_only_problem_file_errors(doc):
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(ARBITRARY_DOCUMENTS)
+def test_arbitrary_documents_raise_only_problem_file_errors(drawn):
+    doc, composed = drawn
     try:
         spec = parse(dumps(doc))
-    except ProblemFileError:
+    except ProblemFileError as exc:
+        assert "\n" not in str(exc)
         return
     _use(spec)
+    # what the document gave is what the spec has (catalogue values are in their canonical spelling)
+    assert not composed or _within(doc, spec.to_dict())
+    assert spec.name == doc["name"] and spec.n_drivers == len(doc["agents"]["drivers"])
+
+
+def test_arbitrary_documents_reach_both_branches():
+    """The property test above is only as good as its draws: some of them parse (so that _use runs), some are refused."""
+    parsed = []
+
+    @seed(0)
+    @settings(max_examples=50, deadline=None, database=None, phases=[Phase.generate])
+    @given(ARBITRARY_DOCUMENTS)
+    def outcome(drawn):
+        try:
+            parse(dumps(drawn[0]))
+            parsed.append(True)
+        except ProblemFileError:
+            parsed.append(False)
+
+    outcome()
+    assert len(parsed) == 50 and 0 < sum(parsed) < 50
 
 
 def _no_nan(v):
