@@ -207,9 +207,20 @@ def test_fig16a_readings_of_the_paper_cost(monkeypatch, tmp_path):
     readings = fr.fig16a_readings(spec)
     rows = {r["reading"]: r for r in readings["rows"]}
     own = rows["int kappa_c^2 up to the closest approach"]
-    approach = traj.closest_approach(spec.target, spec.reach_tolerance)
-    assert own["time"] == pytest.approx(approach["time"], abs=1e-6)
-    assert own["cost"] == pytest.approx(traj.running_cost(until=approach["time"]), rel=1e-6)
+    # The closest approach found by brute force on the test's own run (2 ms rows): the first sampled local minimum of
+    # |barycenter - target| within the tolerance, refined by the vertex of the parabola through d^2 at its three rows.
+    t, d = np.asarray(traj.times), np.linalg.norm(traj.barycenter() - np.asarray(spec.target), axis=1)
+    k = next(k for k in range(1, len(t) - 1) if d[k - 1] > d[k] <= d[k + 1] and d[k] <= spec.reach_tolerance)
+    y0, y1, y2 = d[k - 1 : k + 2] ** 2
+    curvature = y0 - 2 * y1 + y2
+    t_c = t[k] + (t[k + 1] - t[k]) * (y0 - y2) / (2 * curvature)
+    assert own["first_pass"] and own["time"] == pytest.approx(t_c, abs=1e-6) and abs(t_c - 7.2525) < 1e-3
+    assert own["distance"] == pytest.approx(np.sqrt(y1 - (y0 - y2) ** 2 / (8 * curvature)), abs=1e-6)
+    # its cost: the trapezoid rule on the rows' (1/M) sum_j kappa_c_j^2 up to t_c
+    rate = np.sum(np.asarray(traj.kappa_c) ** 2, axis=1) / spec.n_drivers
+    m = t <= t_c
+    cost = np.trapezoid(rate[m], t[m]) + 0.5 * (t_c - t[m][-1]) * (rate[m][-1] + np.interp(t_c, t, rate))
+    assert own["cost"] == pytest.approx(cost, rel=1e-5)
     # |kappa_c| <= gain, so its integral is at most gain * time, and at least int kappa_c^2 / gain
     absolute = rows["int |kappa_c| up to the closest approach"]["cost"]
     assert own["cost"] / 3.0 - 1e-6 <= absolute <= 3.0 * own["time"]
