@@ -28,20 +28,31 @@ def gbr(*args, cwd=None, timeout=300, env=None):
 # --------------------------------------------------------------------------- the destination first
 
 
+def _no_work(what):
+    def stub(*args, **kwargs):
+        raise RuntimeError(f"{what} before the refusal")
+
+    return stub
+
+
 @pytest.mark.parametrize("where, reason", [
     ("file", "it is a file, not a folder"),
     ("file/below", "a part of the path is a file"),
     ("/proc/x", "cannot write in /proc"),
     ("foreign", "the folder exists and is not a gbr output"),
 ])
-def test_an_output_folder_that_cannot_be_written_is_refused_before_any_work(tmp_path, capsys, where, reason):
+def test_an_output_folder_that_cannot_be_written_is_refused_before_any_work(tmp_path, capsys, monkeypatch, where, reason):
+    import problems.app.cli as cli
+
+    # fig14 would take a minute: refused before its BLAS, its build or its solve start (the run is a forked child:
+    # a stub called there raises, and the run ends as an internal error with another exit status and message)
+    monkeypatch.setattr(cli, "activate_blas", _no_work("the BLAS shim was activated"))
+    monkeypatch.setattr(cli, "run_solve", _no_work("the solve started"))
     (tmp_path / "file").write_text("x")
     (tmp_path / "foreign").mkdir()
     (tmp_path / "foreign" / "thesis.tex").write_text("precious")
     out = where if where.startswith("/") else tmp_path / where
-    t0 = time.perf_counter()
-    assert main(["solve", "fig14", "--out", str(out), "--no-plot"]) == 2  # fig14 would take a minute: refused at once
-    assert time.perf_counter() - t0 < 5.0
+    assert main(["solve", "fig14", "--out", str(out), "--no-plot"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("gbr: error: --out") and reason in err[0]
     assert (tmp_path / "foreign" / "thesis.tex").read_text() == "precious"
@@ -143,13 +154,15 @@ def test_an_interrupt_while_plotting_writes_nothing(tmp_path):
 # --------------------------------------------------------------------------- resource guards and caps
 
 
-def test_a_problem_too_large_for_the_machine_is_refused_before_the_build(tmp_path, capsys):
+def test_a_problem_too_large_for_the_machine_is_refused_before_the_build(tmp_path, capsys, monkeypatch):
+    import importlib
+
+    # the build, the warm start and the solve all start in ocp.solve._solve (called there, the run is an internal error)
+    monkeypatch.setattr(importlib.import_module("ocp.solve"), "_solve", _no_work("the build started"))
     path = tmp_path / "big.toml"
     path.write_text('name = "big"\n[agents]\ndrivers = [[1.0, 0.0]]\nevaders = { uniform = [[-0.2, 0.2], [-0.2, 0.2]], count = 1000 }\n'
                     '[objective]\nkind = "stabilization"\ntarget = [1.0, 1.0]\n[horizon]\nfinal_time = 10.0\n')
-    t0 = time.perf_counter()
     assert main(["solve", str(path), "--out", str(tmp_path / "o")]) == 2
-    assert time.perf_counter() - t0 < 10.0
     err = capsys.readouterr().err
     assert "this problem needs about" in err and "GB" in err and "memory_limit_gb" in err and "--memory-limit" in err
     # a limit given by hand is the one applied
