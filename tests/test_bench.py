@@ -35,6 +35,9 @@ RECORDED = {
     1: {
         "status": "Solve_Succeeded",
         "success": True,
+        "accepted": True,
+        "converged": True,
+        "verified": True,
         "iterations": 26,
         "seconds": {"build": 0.15212778699992668, "warm_start": 0.0933747990000029, "solve": 1.58930589900001, "verify": 0.2874203830000397},
         "timing": {"nlp_f": 0.012617797, "nlp_g": 0.03564444899999998, "nlp_grad": 0.0, "nlp_grad_f": 0.019934379000000002,
@@ -54,6 +57,9 @@ RECORDED = {
     2: {
         "status": "Solve_Succeeded",
         "success": True,
+        "accepted": True,
+        "converged": True,
+        "verified": True,
         "iterations": 13,
         "seconds": {"build": 0.20499825700005658, "warm_start": 0.8481426660000579, "solve": 0.9688313230000176, "verify": 0.3449768210000457},
         "timing": {"nlp_f": 0.008497010000000001, "nlp_g": 0.009176906, "nlp_grad": 0.0, "nlp_grad_f": 0.015104436000000002,

@@ -157,8 +157,8 @@ def test_an_interrupt_while_plotting_writes_nothing(tmp_path):
 def test_a_problem_too_large_for_the_machine_is_refused_before_the_build(tmp_path, capsys, monkeypatch):
     import importlib
 
-    # the build, the warm start and the solve all start in ocp.solve._solve (called there, the run is an internal error)
-    monkeypatch.setattr(importlib.import_module("ocp.solve"), "_solve", _no_work("the build started"))
+    # the build, the warm start and the solve all start in ocp.entry._solve (called there, the run is an internal error)
+    monkeypatch.setattr(importlib.import_module("ocp.entry"), "_solve", _no_work("the build started"))
     path = tmp_path / "big.toml"
     path.write_text('name = "big"\n[agents]\ndrivers = [[1.0, 0.0]]\nevaders = { uniform = [[-0.2, 0.2], [-0.2, 0.2]], count = 1000 }\n'
                     '[objective]\nkind = "stabilization"\ntarget = [1.0, 1.0]\n[horizon]\nfinal_time = 10.0\n')
