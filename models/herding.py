@@ -96,6 +96,10 @@ class StateLayout:
         """Every agent's position, drivers first: (..., M + N, 2)."""
         return self._agents(x)[..., :, 0:2]
 
+    def velocities(self, x: np.ndarray) -> np.ndarray:
+        """Every agent's velocity, drivers first: (..., M + N, 2)."""
+        return self._agents(x)[..., :, 2:4]
+
     def position_gap(self, a: np.ndarray, b: np.ndarray) -> float:
         """Largest distance between any agent's position in states ``a`` and in states ``b``."""
         return float(np.max(np.linalg.norm(self.positions(a) - self.positions(b), axis=-1)))

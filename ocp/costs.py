@@ -78,13 +78,33 @@ def _controls_mean_square(view: View):
     return ca.sumsqr(view.kappa_c) / view.n_drivers
 
 
+def _user_cost_rows(problem, view: View):
+    """The user's cost terms (:mod:`ocp.terms`): ``(names, running rows, terminal rows)``, each row weighted as it enters J.
+
+    A soft path constraint is the penalty ``weight int max(0, g)^2 dt``, a soft terminal constraint ``weight max(0, g)^2``
+    (squared hinges: once differentiable, zero where the constraint holds)."""
+    names, running, terminal = [], [], []
+    for term in problem.terms:
+        if term.kind == "running":
+            names.append(term.name), running.append(term.weight * term.f(view)), terminal.append(0)
+        elif term.kind == "terminal-cost":
+            names.append(term.name), running.append(0), terminal.append(term.weight * term.f(view))
+        elif term.kind == "path" and not term.hard:
+            names.append(term.name), running.append(term.weight * ca.sumsqr(ca.fmax(0, term.g(view)))), terminal.append(0)
+        elif term.kind == "terminal" and not term.hard:
+            names.append(term.name), running.append(0), terminal.append(term.weight * ca.sumsqr(ca.fmax(0, term.g(view))))
+    return names, running, terminal
+
+
 def pricing(problem) -> Pricing:
-    """The cost terms of ``problem`` (a guidance, stabilisation or waypoints problem; module docstring)."""
+    """The cost terms of ``problem`` (a guidance, stabilisation or waypoints problem; module docstring), its user's cost
+    terms (:mod:`ocp.terms`) after J's own."""
     model, kind = problem.model, problem.kind
-    names = TERM_NAMES[kind]
-    weights = np.array([0.0 if name == UNWEIGHTED else 1.0 for name in names])
     x, kp, kc = model.symbols()
     view = View(model, x, kp, kc)
+    user_names, user_running, user_terminal = _user_cost_rows(problem, view)
+    names = TERM_NAMES[kind] + tuple(user_names)
+    weights = np.array([0.0 if name == UNWEIGHTED else 1.0 for name in names])
     kc2 = _controls_mean_square(view)
     running = problem.running_weight * kc2
     if kind == "stabilization":
@@ -92,25 +112,35 @@ def pricing(problem) -> Pricing:
         evaders = view.mean_square_distance(view.evader_positions, target)
         speeds = sum(ca.sumsqr(v) for v in view.evader_velocities) / view.n_evaders
         drivers = sum(ca.sumsqr(p - target) + ca.sumsqr(v) for p, v in zip(view.driver_positions, view.driver_velocities)) / view.n_drivers
-        integrand = ca.vertcat(evaders, problem.delta_state * (speeds + problem.driver_factor * drivers), running, kc2)
+        own = [evaders, problem.delta_state * (speeds + problem.driver_factor * drivers), running, kc2]
     else:
-        integrand = ca.vertcat(0, running, 0, kc2)
-    integrand_fun = ca.Function("integrand", [x, kp, kc], [integrand], ["x", "kappa_p", "kappa_c"], ["l"])
+        own = [0, running, 0, kc2]
+    integrand_fun = ca.Function("integrand", [x, kp, kc], [ca.vertcat(*own, *user_running)], ["x", "kappa_p", "kappa_c"], ["l"])
+    # The terminal terms take the final state alone: the controls at t_f are not a variable of it.
+    final = View(model, x)
+    _, _, user_terminal = _user_cost_rows(problem, final)
+    tf = ca.SX.sym("t_f")
     terminal = phase_end = None
     if kind == "guidance":
-        tf = ca.SX.sym("t_f")
-        miss = view.mean_square_distance(view.evader_positions, ca.DM(problem.target))
-        terminal = ca.Function("terminal", [x, tf], [ca.vertcat(miss, 0, problem.delta_time * tf, 0)], ["x", "t_f"], ["terms"])
-    elif kind == "waypoints":
+        miss = final.mean_square_distance(final.evader_positions, ca.DM(problem.target))
+        own_terminal = [miss, 0, problem.delta_time * tf, 0]
+    else:
+        own_terminal = [0, 0, 0, 0]
+    if kind == "guidance" or any(t.kind == "terminal-cost" or (t.kind == "terminal" and not t.hard) for t in problem.terms):
+        terminal = ca.Function("terminal", [x, tf], [ca.vertcat(*own_terminal, *user_terminal)], ["x", "t_f"], ["terms"])
+    if kind == "waypoints":
         T, w = ca.SX.sym("T_p"), ca.SX.sym("w_p", 2)
-        miss = problem.waypoint_weight * view.mean_square_distance(view.evader_positions, w)
-        phase_end = ca.Function("phase_end", [x, T, w], [ca.vertcat(miss, 0, problem.delta_time * T, 0)], ["x", "T_p", "w_p"], ["terms"])
+        miss = problem.waypoint_weight * final.mean_square_distance(final.evader_positions, w)
+        phase_end = ca.Function("phase_end", [x, T, w], [ca.vertcat(miss, 0, problem.delta_time * T, 0, *[0] * len(user_names))],
+                                ["x", "T_p", "w_p"], ["terms"])
     return Pricing(names, weights, integrand_fun, terminal, phase_end)
 
 
 def stage_cost_function(problem) -> ca.Function:
     """The state-dependent running terms of a stabilisation problem, ``(x) -> [evaders, state]`` (the first two
     entries of :attr:`Pricing.integrand`; they do not depend on the controls)."""
+    if problem.terms:
+        raise ValueError("stage_cost_function prices J's own stabilisation terms only; a problem with terms of its own is priced by pricing()")
     p = pricing(problem)
     x = ca.SX.sym("x", problem.model.n_states)
     zeros = ca.DM.zeros(problem.model.n_drivers)

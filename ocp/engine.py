@@ -19,8 +19,10 @@ from models import SimulationError, simulate_intervals
 
 from . import blas
 from .derivatives import jit_available, nlp_derivatives
+from .constraints import path_function, terminal_function
 from .evaluation import converged_resimulation
 from .options import SolverOptions, nlpsol_options
+from .terms import auto_margin
 from . import outcome
 from .solution import Solution
 from .warmstart import grid_averages
@@ -109,6 +111,7 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
     grid0 = tr.node_times(tf0)
     kp0, kc0 = grid_averages(schedule, problem.model, problem.x0, grid0)
     w0 = _initial_vector(tr, warm_start, tf0, kp0, kc0)
+    margins = _set_margins(tr, w0)
     seconds["warm_start"] = time.perf_counter() - t0
 
     report("phase", name="solve")
@@ -145,7 +148,8 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
         warnings=[],
         warm_start=warm_start.describe() | _times_used(tf0, grid0),
         raw={"w": w, "lam_g": np.asarray(result["lam_g"]).ravel(), "lam_x": np.asarray(result["lam_x"]).ravel(), "timing": timing,
-             "solver": solver.describe() | {"ipopt_defaults": dict(tr.ipopt_added), "blas": blas.status()["active"]}, "n_variables": int(w.size), "n_constraints": int(tr.lbg.size)},
+             "solver": solver.describe() | {"ipopt_defaults": dict(tr.ipopt_added), "blas": blas.status()["active"]}, "n_variables": int(w.size),
+             "n_constraints": int(tr.lbg.size), "margins": margins},
     )
     report("phase", name="verification")
     return finish(sol, solver, seconds)
@@ -162,7 +166,12 @@ def finish(sol: Solution, solver: SolverOptions, seconds: dict) -> Solution:
     sol.verification = verify(sol) | {"tolerance": float(solver.verify_tolerance)}
     seconds["verify"] = time.perf_counter() - t0
     sol.seconds = seconds
-    if sol.accepted and not sol.verified:
+    violated = {name: c for name, c in sol.verification.get("constraints", {}).items() if not c["largest"] <= solver.verify_tolerance}
+    if sol.accepted and violated:
+        sol.warnings.append("the re-simulation of the controls violates " + ", ".join(
+            f"{name} by {c['largest']:.3g} at t = {c['time']:.4g}" for name, c in violated.items())
+            + f" (tolerance {solver.verify_tolerance:g}): not verified; more intervals, or a larger margin, keep it between the constraint points")
+    elif sol.accepted and not sol.verified:
         if sol.verification.get("converged", True) or "error" in sol.verification:
             sol.warnings.append(f"the solve converged but is not verified: a re-simulation of its controls drifts "
                                 f"{sol.verification.get('max_position_error', float('inf')):.3g} from its states (tolerance "
@@ -181,6 +190,36 @@ def finish(sol: Solution, solver: SolverOptions, seconds: dict) -> Solution:
                             f"refine the grid (more intervals) and check the verification")
     sol.warnings.extend(sol.time_bound_notes())
     return sol
+
+
+def _set_margins(tr, w0) -> dict:
+    """Set each hard path constraint's back-off (:func:`ocp.terms.auto_margin`) column by column, from the warm start's
+    largest speed and acceleration of any agent at the column's two nodes and the spacing of its constraint points;
+    return ``{term name: the largest margin set}``."""
+    stage = next((st for st in tr.stages if st.constraints is not None and st.intervals is not None), None)
+    if stage is None:
+        return {}
+    model, L = tr.problem.model, tr.problem.model.layout
+    blocks = tr.variables.unpack(w0)
+    X, kp, kc = blocks["X"].T, blocks["kappa_p"].T, blocks["kappa_c"].T
+    times = tr.node_times(tr.durations(w0))
+    K = len(times) - 1
+    rows = np.minimum(np.arange(K + 1), K - 1)
+    xdot = np.asarray(model.function().map(K + 1)(X.T, kp[rows].T, kc[rows].T)).T
+    speed = np.max(np.linalg.norm(L.positions(xdot), axis=-1), axis=-1)  # the position rows of xdot are the velocities
+    accel = np.max(np.linalg.norm(L.velocities(xdot), axis=-1), axis=-1)
+    k = np.asarray(stage.intervals, np.int64)
+    spacing = tr.point_spacing * (times[k + 1] - times[k]) * np.asarray(stage.params[0], float)
+    v, a = np.maximum(speed[k], speed[k + 1]), np.maximum(accel[k], accel[k + 1])
+    per, out = stage.constraints.size, {}
+    for term, local in stage.constraints.blocks:
+        margin = np.array([auto_margin(term, d, s, c) for d, s, c in zip(spacing, v, a)])
+        for p in range(stage.points):
+            idx = stage.rows[stage.n_equalities + p * per + np.arange(per)[local]]  # (rows of the term, columns)
+            finite = np.isfinite(tr.ubg[idx])
+            tr.ubg[idx] = np.where(finite, -margin[None, :], tr.ubg[idx])
+        out[term.name] = float(np.max(margin))
+    return out
 
 
 def _times_used(tf0, grid0) -> dict:
@@ -235,6 +274,39 @@ def verify(sol: Solution) -> dict:
     if ends is not None:  # waypoints: the re-simulated barycenter's distance to each waypoint at its arrival time
         misses = np.linalg.norm(traj.barycenter()[ends] - sol.problem.waypoints, axis=1)
         out["waypoint_misses"] = [float(m) for m in misses]
+    if sol.problem.hard_constraints:
+        out["constraints"] = constraint_check(sol)
+    return out
+
+
+# Re-simulated rows per control interval at which the hard path constraints are checked (one CVODES run per interval:
+# the rows do not change the trajectory, :mod:`models.simulation`).
+CHECK_ROWS = 32
+
+
+def constraint_check(sol) -> dict:
+    """Each hard constraint's largest value on the re-simulation of the controls: ``{name: {"largest", "time"}}``.
+
+    Path constraints are checked at :data:`CHECK_ROWS` rows per control interval (from their ``start`` on), terminal ones
+    at t_f; ``largest`` is g without its back-off, so a positive value is a violation (:func:`ocp.outcome.verified`
+    allows the verify tolerance)."""
+    problem = sol.problem
+    times = np.asarray(sol.times, float)
+    grid = np.concatenate([times[:1]] + [np.linspace(a, b, CHECK_ROWS + 1)[1:] for a, b in zip(times[:-1], times[1:])])
+    traj = sol.sample(grid)
+    out = {}
+    path = path_function(problem)
+    if path is not None:
+        G = np.asarray(path.fun.map(len(traj.times))(traj.states.T, traj.kappa_p.T, traj.kappa_c.T), float)
+        for term, rows in path.blocks:
+            g = np.where(traj.times[None, :] >= term.start - 1e-12, G[rows], -np.inf).max(axis=0)
+            k = int(np.argmax(g))
+            out[term.name] = {"largest": float(g[k]), "time": float(traj.times[k]), "kind": "path"}
+    final = terminal_function(problem)
+    if final is not None:
+        G = np.asarray(final.fun(traj.states[-1]), float).ravel()
+        for term, rows in final.blocks:
+            out[term.name] = {"largest": float(np.max(G[rows])), "time": float(traj.times[-1]), "kind": "terminal"}
     return out
 
 

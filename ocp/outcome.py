@@ -6,8 +6,9 @@
 * ``converged`` -- ``Solve_Succeeded`` only: the requested tolerance was met.
 * ``verified`` -- the solution's controls, re-simulated from x0 by an adaptive integrator, stay within the
   verify tolerance of its states (``verification["max_position_error"] <= verification["tolerance"]``),
-  and the re-simulation itself converged where it was checked (``verification["converged"]``, absent:
-  not checked).
+  the re-simulation itself converged where it was checked (``verification["converged"]``, absent:
+  not checked), and it keeps every hard constraint of the user's (``verification["constraints"]``) to
+  within the same tolerance.
 * ``met`` -- a benchmark row: converged, verified, and within its time target.
 
 Plus ``reached``: the largest evader distance to the target (the *miss*) within the reach tolerance.
@@ -52,6 +53,8 @@ def verified(verification: dict, tolerance: float | None = None) -> bool:
     gap = verification.get("max_position_error", math.inf)
     tol = verification.get("tolerance") if tolerance is None else tolerance
     if tol is None or gap is None or not gap <= tol:
+        return False
+    if not all(c["largest"] <= tol for c in verification.get("constraints", {}).values()):
         return False
     return bool(verification.get("converged", True))
 

@@ -24,7 +24,7 @@ waypoint w_p at the end of phase p::
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -87,8 +87,18 @@ class ControlBounds:
         object.__setattr__(self, "circumvention", _pair("ControlBounds", "circumvention", self.circumvention))
 
 
-class _DriverWeights:
-    """The weights of the driver sums, for ``driver_terms`` "mean" or "sum"."""
+class _ProblemBase:
+    """What every problem has beside its own fields: the weights of the driver sums (``driver_terms`` "mean" or
+    "sum"), and the user's terms (:mod:`ocp.terms`)."""
+
+    def with_terms(self, *terms):
+        """A new problem with ``terms`` (:mod:`ocp.terms`: path and terminal constraints, running and terminal costs) added."""
+        return replace(self, terms=tuple(self.terms) + tuple(terms))
+
+    @property
+    def hard_constraints(self) -> tuple:
+        """The hard path and terminal constraints among the terms."""
+        return tuple(t for t in self.terms if t.kind in ("path", "terminal") and t.hard)
 
     @property
     def driver_factor(self) -> float:
@@ -131,10 +141,16 @@ def _check_weights_and_tolerance(problem):
     tol = float(problem.reach_tolerance)
     if not np.isfinite(tol) or tol <= 0:
         raise ParameterError(type(problem).__name__, "reach_tolerance", f"reach_tolerance = {tol} must be > 0")
+    if problem.terms:
+        from .terms import check_terms
+
+        object.__setattr__(problem, "terms", check_terms(problem, problem.terms))
+    else:
+        object.__setattr__(problem, "terms", ())
 
 
 @dataclass(frozen=True)
-class GuidanceProblem(_DriverWeights):
+class GuidanceProblem(_ProblemBase):
     """Bring the evaders to ``target`` at the final time (cost OCP0 of the paper)."""
 
     model: HerdingModel
@@ -147,6 +163,7 @@ class GuidanceProblem(_DriverWeights):
     reach_tolerance: float = DEFAULT_REACH_TOLERANCE
     name: str = "guidance"
     driver_terms: str = "mean"
+    terms: tuple = ()
 
     kind = "guidance"
 
@@ -155,7 +172,7 @@ class GuidanceProblem(_DriverWeights):
 
 
 @dataclass(frozen=True)
-class StabilizationProblem(_DriverWeights):
+class StabilizationProblem(_ProblemBase):
     """Hold the herd and the drivers near ``target`` over a fixed horizon (Section 4.4)."""
 
     model: HerdingModel
@@ -168,6 +185,7 @@ class StabilizationProblem(_DriverWeights):
     reach_tolerance: float = DEFAULT_REACH_TOLERANCE
     name: str = "stabilization"
     driver_terms: str = "mean"
+    terms: tuple = ()
 
     kind = "stabilization"
 
@@ -184,7 +202,7 @@ class StabilizationProblem(_DriverWeights):
 
 
 @dataclass(frozen=True)
-class WaypointsProblem(_DriverWeights):
+class WaypointsProblem(_ProblemBase):
     """Lead the evaders through ``waypoints`` in order: one phase per waypoint, each of free duration (Figure 4).
 
     Phase p ends when the evaders should be at ``waypoints[p]``; its duration T_p lies within
@@ -206,6 +224,7 @@ class WaypointsProblem(_DriverWeights):
     name: str = "waypoints"
     driver_terms: str = "mean"
     waypoint_weight: float = 1.0
+    terms: tuple = ()
 
     kind = "waypoints"
 

@@ -269,6 +269,9 @@ class SingleShooting:
         if not isinstance(problem, StabilizationProblem):
             raise ValueError(f"transcription single-shooting solves fixed-horizon stabilisation problems; this is a {problem.kind} problem: "
                              "use collocation or multiple-shooting")
+        if problem.terms:
+            raise ValueError(f"transcription single-shooting does not take a problem's own terms ({', '.join(t.name for t in problem.terms)}); "
+                             "use collocation or multiple-shooting")
         # RK4 is stable on the friction modes (rate nu) only for nu dt <= 2.78: beyond, the rollout blows up
         # (J ~ 1e165 from any start) and no optimizer can repair it.
         nu = max(problem.model.driver_friction + problem.model.evader_friction)

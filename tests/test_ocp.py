@@ -305,7 +305,7 @@ def test_radau_collocation_converges_at_order_2d_minus_1(degree, form):
         for _ in range(K):
             z = ca.MX.sym("z", rows * degree)
             Z = ca.reshape(z, rows, degree)
-            defects, x_end, _q = step(x, Z, kp[:, 0], kc[:, 0], tf / K)
+            defects, x_end, _q, _g = step(x, Z, kp[:, 0], kc[:, 0], tf / K)
             root = ca.rootfinder("r", "newton", ca.Function("g", [z], [defects]), {"abstol": 1e-14})
             zs = root(np.tile(np.asarray(x).ravel()[guess_rows], degree))
             x = np.asarray(ca.Function("end", [z], [x_end])(zs)).ravel()

@@ -14,10 +14,10 @@ import numpy as np
 from ..costs import pricing
 from ..variables import VariableBlocks
 from .grading import element_layout, start_fractions
-from .nlp import Stage, Transcription, assemble, control_blocks, end_stage, joined, phases, positions, time_inputs
+from .nlp import Stage, Transcription, assemble, column_times, control_blocks, end_stage, interval_rows, joined, phases, positions, time_inputs
 
 __all__ = ["collocation_points", "coefficients", "second_order_split", "state_times", "interval_function", "collocation_positions",
-           "stage_function", "stage_lift", "transcribe"]
+           "stage_function", "stage_lift", "constraint_points", "transcribe"]
 
 
 def collocation_points(degree: int, scheme: str) -> np.ndarray:
@@ -62,8 +62,25 @@ def state_times(method, final_time: float) -> np.ndarray:
     h = final_time / K
     return np.concatenate([k * h + h * tau for k in range(K)] + [[final_time]])
 
+def constraint_points(method) -> int:
+    """Path-constraint points per interval: the d collocation points (Radau's last is the interval's end), and the end
+    where it is not one of them (Gauss--Legendre)."""
+    return int(method.degree) + (0 if method.scheme == "radau" else 1)
+
+
+def _path_rows(method, problem, points, x_end, kp, kc):
+    """The hard path constraints at the collocation points (and the end for Gauss--Legendre), stacked."""
+    path = interval_rows(problem)
+    if path is None:
+        return ca.SX(0, 1)
+    if method.scheme != "radau":
+        points = list(points) + [x_end]
+    return ca.vertcat(*[path.fun(xj, kp, kc) for xj in points])
+
+
 def interval_function(method, problem) -> ca.Function:
-    """``(x, Z, kappa_p, kappa_c, h) -> (defects, x_end, quadrature)`` on one interval.
+    """``(x, Z, kappa_p, kappa_c, h) -> (defects, x_end, q, g)`` on one interval: ``q`` the quadrature of each cost term,
+    ``g`` the hard path constraints at its constraint points (:func:`constraint_points`; empty without them).
 
     ``Z`` is (n_x, d) for the first-order form, (n_x / 2, d) velocities for the second-order form.
     """
@@ -77,7 +94,7 @@ def interval_function(method, problem) -> ca.Function:
     if method.form == "second-order":
         Z = ca.SX.sym("Z", nx // 2, d)
         P = collocation_positions(method, model, x, Z, h)
-        defects, x_end, q = second_order_interval(method, problem, x, Z, kp, kc, h, P)
+        defects, x_end, q, g = second_order_interval(method, problem, x, Z, kp, kc, h, P)
     else:
         Z = ca.SX.sym("Z", nx, d)
         pts = [x] + [Z[:, j] for j in range(d)]
@@ -88,8 +105,9 @@ def interval_function(method, problem) -> ca.Function:
             q = q + B[j] * h * l(pts[j], kp, kc)
         x_end = sum(D[r] * pts[r] for r in range(d + 1))
         defects = ca.vertcat(*defects)
+        g = _path_rows(method, problem, pts[1:], x_end, kp, kc)
     return ca.Function(
-        "interval", [x, Z, kp, kc, h], [defects, x_end, q], ["x", "Z", "kappa_p", "kappa_c", "h"], ["defects", "x_end", "q"]
+        "interval", [x, Z, kp, kc, h], [defects, x_end, q, g], ["x", "Z", "kappa_p", "kappa_c", "h"], ["defects", "x_end", "q", "g"]
     )
 
 def collocation_positions(method, model, x, Z, h):
@@ -108,7 +126,7 @@ def collocation_positions(method, model, x, Z, h):
     return ca.horzcat(*[p + h * sum(A[j, r] * Z[:, r] for r in range(d)) for j in range(d)])
 
 def second_order_interval(method, problem, x, Z, kp, kc, h, P):
-    """Defects, end state and quadrature of one interval, given the positions ``P`` at its collocation points."""
+    """Defects, end state, quadrature and path constraints of one interval, given the positions ``P`` at its collocation points."""
     model = problem.model
     f, l = model.function(), pricing(problem).integrand
     d, nx = int(method.degree), model.n_states
@@ -117,16 +135,17 @@ def second_order_interval(method, problem, x, Z, kp, kc, h, P):
     pos_l, vel_l = pos.tolist(), vel.tolist()
     pv = [x[vel_l]] + [Z[:, j] for j in range(d)]
     pp = [x[pos_l]] + [P[:, j] for j in range(d)]
-    defects, q = [], 0
+    defects, q, points = [], 0, []
     for j in range(1, d + 1):
         xj = ca.SX.zeros(nx)
         xj[pos_l], xj[vel_l] = pp[j], pv[j]
         defects.append(sum(C[r, j] * pv[r] for r in range(d + 1)) - h * f(xj, kp, kc)[vel_l])
         q = q + B[j] * h * l(xj, kp, kc)
+        points.append(xj)
     x_end = ca.SX.zeros(nx)
     x_end[pos_l] = sum(D[r] * pp[r] for r in range(d + 1))
     x_end[vel_l] = sum(D[r] * pv[r] for r in range(d + 1))
-    return ca.vertcat(*defects), x_end, q
+    return ca.vertcat(*defects), x_end, q, _path_rows(method, problem, points, x_end, kp, kc)
 
 
 def stage_function(method, problem) -> ca.Function:
@@ -137,8 +156,8 @@ def stage_function(method, problem) -> ca.Function:
     waypoints problem ``t_f`` is the duration T_p of the interval's phase.
     """
     v, c, parts = _stage_parts(method, problem)
-    defects, x_end, q = interval_function(method, problem)(parts["x"], parts["Z"], parts["kp"], parts["kc"], parts["h"])
-    return ca.Function("interval", [v, c], list(_stage_outputs(parts, defects, x_end, q)), ["v", "c"], ["r", "terms"])
+    defects, x_end, q, g = interval_function(method, problem)(parts["x"], parts["Z"], parts["kp"], parts["kc"], parts["h"])
+    return ca.Function("interval", [v, c], list(_stage_outputs(parts, defects, x_end, q, g)), ["v", "c"], ["r", "terms"])
 
 
 def stage_lift(method, problem):
@@ -147,8 +166,8 @@ def stage_lift(method, problem):
     aux = ca.Function("positions", [v, c], [ca.vec(collocation_positions(method, problem.model, parts["x"], parts["Z"], parts["h"]))], ["v", "c"], ["P"])
     P = ca.SX.sym("P", aux.size1_out(0))
     Pm = ca.reshape(P, problem.model.n_states // 2, int(method.degree))
-    defects, x_end, q = second_order_interval(method, problem, parts["x"], parts["Z"], parts["kp"], parts["kc"], parts["h"], Pm)
-    inner = ca.Function("interval_lifted", [v, P, c], list(_stage_outputs(parts, defects, x_end, q)), ["v", "P", "c"], ["r", "terms"])
+    defects, x_end, q, g = second_order_interval(method, problem, parts["x"], parts["Z"], parts["kp"], parts["kc"], parts["h"], Pm)
+    inner = ca.Function("interval_lifted", [v, P, c], list(_stage_outputs(parts, defects, x_end, q, g)), ["v", "P", "c"], ["r", "terms"])
     return inner, aux
 
 
@@ -164,9 +183,9 @@ def _stage_parts(method, problem):
     return v, c, parts
 
 
-def _stage_outputs(parts, defects, x_end, q):
-    """A stage's ``(r, terms)`` from its interval's defects, end state and quadrature."""
-    return ca.vertcat(defects, x_end - parts["x_next"]), q
+def _stage_outputs(parts, defects, x_end, q, g):
+    """A stage's ``(r, terms)`` from its interval's defects, end state, quadrature and path constraints (the inequalities last)."""
+    return ca.vertcat(defects, x_end - parts["x_next"], g), q
 
 
 def transcribe(method, problem) -> Transcription:
@@ -197,13 +216,16 @@ def transcribe(method, problem) -> Transcription:
     starts, ends, control, fraction = element_layout(pos, n_int, g)
     inputs = np.vstack([starts, Zcols, ends, pos["kappa_p"][:, control], pos["kappa_c"][:, control], time_inputs(problem, pos, control, K)])
     lift = stage_lift(method, problem) if second else None
-    stages = [Stage("interval", stage_function(method, problem), inputs, fraction[None, :], lift=lift)]
-    end = end_stage(problem, pos, K)
-    if end is not None:
-        stages.append(end)
     tau = coefficients(method)[0]
     fr = start_fractions(g)
     el_starts = np.concatenate([[0.0], np.cumsum(fr)[:-1]])
+    path = interval_rows(problem)
+    equalities = (rows * d + nx) if path is not None else None  # defects, then continuity; the path constraints after
+    column_starts = np.concatenate([el_starts, np.arange(1, n_int)])
+    stages = [Stage("interval", stage_function(method, problem), inputs, fraction[None, :], lift=lift, n_equalities=equalities,
+                    constraints=path, points=constraint_points(method), times=column_times(problem, method, column_starts),
+                    intervals=control)]
+    stages.extend(end_stage(problem, pos, K))
 
     def start_times(final_time):  # times inside the graded first interval, for the warm start
         h = final_time / K
@@ -223,6 +245,7 @@ def transcribe(method, problem) -> Transcription:
         return out
 
     tr = assemble(problem, method, v, stages, fill)
+    tr.point_spacing = float(np.max(np.diff(np.concatenate([[0.0], tau[1:], [1.0]]))))
     tr.start_grading = g
     tr.extra_times = start_times if g > 0 else None
     return tr

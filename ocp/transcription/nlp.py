@@ -25,10 +25,12 @@ import numpy as np
 
 from models import PiecewiseSchedule, simulate
 
+from ..constraints import Constraints, path_function, terminal_function
 from ..costs import pricing
 from ..variables import VariableBlocks
 
-__all__ = ["Stage", "Transcription", "joined", "phases", "control_blocks", "positions", "time_inputs", "end_stage", "assemble"]
+__all__ = ["Stage", "Transcription", "joined", "phases", "control_blocks", "positions", "time_inputs", "end_stage", "assemble",
+           "interval_rows", "column_times"]
 
 
 @dataclass
@@ -41,9 +43,10 @@ class Stage:
     fun : casadi.Function
         ``(v, c) -> (r, terms)``: ``v`` the stage's own variables (a column),
         ``c`` constant data of the column (e.g. the length of a collocation
-        element as a fraction of h), ``r`` its constraint residuals (``r = 0``),
-        ``terms`` its contribution to each cost term (``ocp.costs.pricing(problem).names``).
-        SX where possible.
+        element as a fraction of h), ``r`` its constraint residuals (its first
+        ``n_equalities`` rows ``r = 0``, the rest the user's inequality
+        constraints ``r <= 0``, :mod:`ocp.constraints`), ``terms`` its contribution
+        to each cost term (``ocp.costs.pricing(problem).names``).  SX where possible.
     inputs : int array (n_v, count)
         Where column ``k`` of ``v`` sits in the NLP vector.
     params : float array (n_c, count)
@@ -65,10 +68,19 @@ class Stage:
     params: np.ndarray
     rows: np.ndarray = field(default=None)
     lift: tuple | None = None
+    n_equalities: int | None = None  # None: every residual is an equality
+    constraints: object = None  # the ocp.constraints.Constraints of the inequality rows, repeated per constraint point
+    points: int = 1  # constraint points per column (each with the rows of ``constraints``)
+    times: np.ndarray | None = None  # (count,) each column's start time on a fixed horizon (None: free)
+    intervals: np.ndarray | None = None  # (count,) the control interval each column belongs to (interval stages)
 
     @property
     def count(self) -> int:
         return int(self.inputs.shape[1])
+
+    @property
+    def n_inequalities(self) -> int:
+        return self.n_residuals - (self.n_residuals if self.n_equalities is None else self.n_equalities)
 
     @property
     def n_residuals(self) -> int:
@@ -113,6 +125,26 @@ class Transcription:
     ipopt_added: dict = field(default_factory=dict)  # the IPOPT options gbr added (set by ocp.engine.build_solver)
     time_block: str = "t_f"
     phases: int = 1
+    point_spacing: float = 1.0  # the largest gap between consecutive path-constraint points, as a fraction of an interval
+
+    def constraint_rows(self) -> dict:
+        """``{term name: the NLP's constraint rows of that term}`` for the user's hard constraints (:mod:`ocp.terms`)."""
+        out: dict = {}
+        for st in self.stages:
+            if st.constraints is None:
+                continue
+            base, per = st.n_equalities, st.constraints.size
+            for term, rows in st.constraints.blocks:
+                local = np.concatenate([base + p * per + np.arange(per)[rows] for p in range(st.points)])
+                out.setdefault(term.name, []).append(st.rows[local].ravel(order="F"))
+        return {name: np.concatenate(parts) for name, parts in out.items()}
+
+    def set_margins(self, margins: dict) -> None:
+        """The back-off of each hard path constraint (``{term name: margin}``): its rows become ``g <= -margin``."""
+        for name, rows in self.constraint_rows().items():
+            if name in margins:
+                finite = np.isfinite(self.ubg[rows])  # rows not imposed (before a constraint's start) stay free
+                self.ubg[rows[finite]] = -float(margins[name])
 
     @property
     def kind(self) -> str:
@@ -207,31 +239,40 @@ def time_inputs(problem, pos, control, K) -> np.ndarray:
     return block[0, np.asarray(control) // K][None, :]
 
 
-def end_stage(problem, pos, K) -> Stage | None:
-    """The terms at the end of the horizon (guidance: ``(X[:, K], t_f)``) or of every phase (waypoints:
-    ``(X[:, p K], T_p)`` mapped over the P phases, the phase's waypoint as its constant data); None when the
-    problem prices no end (stabilisation)."""
-    price = pricing(problem)
+def end_stage(problem, pos, K) -> list:
+    """The stages at the end: the terms of every phase end (waypoints: ``(X[:, p K], T_p)`` mapped over the P phases,
+    the phase's waypoint as its constant data), and at t_f the terminal terms and the hard terminal constraints
+    (guidance: ``(X[:, K], t_f)``; a waypoints problem ``(X[:, P K], T_1 .. T_P)``); none for a problem that prices no end."""
+    price, constraints = pricing(problem), terminal_function(problem)
     model = problem.model
-    xf, tf = ca.SX.sym("x_f", model.n_states), ca.SX.sym("t_f")
+    xf = ca.SX.sym("x_f", model.n_states)
+    out = []
     if price.phase_end is not None:
-        wp = ca.SX.sym("w_p", 2)
-        fun = ca.Function("waypoint", [ca.vertcat(xf, tf), wp], [ca.SX(0, 1), price.phase_end(xf, tf, wp)], ["v", "c"], ["r", "terms"])
+        Tp, wp = ca.SX.sym("T_p"), ca.SX.sym("w_p", 2)
+        fun = ca.Function("waypoint", [ca.vertcat(xf, Tp), wp], [ca.SX(0, 1), price.phase_end(xf, Tp, wp)], ["v", "c"], ["r", "terms"])
         inputs = np.vstack([pos["X"][:, K::K], pos["T"]])
-        return Stage("waypoint", fun, inputs, np.asarray(problem.waypoints, float).T.copy())
-    if price.terminal is None:
-        return None
-    fun = ca.Function("terminal", [ca.vertcat(xf, tf), ca.SX.sym("c", 0)], [ca.SX(0, 1), price.terminal(xf, tf)], ["v", "c"], ["r", "terms"])
-    inputs = np.concatenate([pos["X"][:, K], pos["t_f"].ravel()])[:, None]
-    return Stage("terminal", fun, inputs, np.zeros((0, 1)))
+        out.append(Stage("waypoint", fun, inputs, np.asarray(problem.waypoints, float).T.copy()))
+    if price.terminal is None and constraints is None:
+        return out
+    times = pos["T"].ravel() if problem.kind == "waypoints" else pos["t_f"].ravel()
+    T = ca.SX.sym("T", times.size)
+    r = ca.SX(0, 1) if constraints is None else constraints.fun(xf)
+    terms = price.terminal(xf, ca.sum1(T)) if price.terminal is not None else ca.SX.zeros(len(price.names))
+    fun = ca.Function("terminal", [ca.vertcat(xf, T), ca.SX.sym("c", 0)], [r, terms], ["v", "c"], ["r", "terms"])
+    inputs = np.concatenate([pos["X"][:, -1], times])[:, None]
+    out.append(Stage("terminal", fun, inputs, np.zeros((0, 1)), n_equalities=0 if constraints is not None else None, constraints=constraints))
+    return out
 
 
 def assemble(problem, method, variables: VariableBlocks, stages: list, fill) -> Transcription:
-    """The NLP of a list of stages: constraints stacked stage by stage, interval by interval; cost terms summed."""
+    """The NLP of a list of stages: constraints stacked stage by stage, interval by interval; cost terms summed.
+
+    Equality rows are ``0 <= r <= 0``; a stage's inequality rows ``-inf <= r <= 0`` (the back-off is set after the warm
+    start, :meth:`Transcription.set_margins`), and free where a path constraint does not hold yet (before its ``start``)."""
     w = variables.vector
     price = pricing(problem)
     weights = price.weights
-    g_parts, term_sum, offset = [], 0, 0
+    g_parts, term_sum, offset, lower, upper = [], 0, 0, [], []
     for st in stages:
         count = st.count
         R, T = st.fun.map(count)(st.columns(w), ca.DM(st.params))
@@ -240,6 +281,11 @@ def assemble(problem, method, variables: VariableBlocks, stages: list, fill) -> 
         offset += n_r * count
         if n_r:
             g_parts.append(ca.vec(R))
+        lo, hi = np.zeros((n_r, count)), np.zeros((n_r, count))
+        if st.n_inequalities:
+            lo[st.n_equalities:] = -np.inf
+            _free_before_start(st, hi)
+        lower.append(lo.ravel(order="F")), upper.append(hi.ravel(order="F"))
         term_sum = term_sum + ca.sum2(T)
     g = ca.vertcat(*g_parts) if g_parts else ca.MX(0, 1)
     total = ca.dot(ca.DM(weights), term_sum)
@@ -247,7 +293,32 @@ def assemble(problem, method, variables: VariableBlocks, stages: list, fill) -> 
     names = price.names
     outs = [total] + [term_sum[i] for i in range(len(names))]
     cost_terms = ca.Function("cost_terms", [w], outs, ["w"], ["total", *names])
-    zeros = np.zeros(g.numel())
     time_block = "T" if problem.kind == "waypoints" else "t_f"
-    return Transcription(problem, method, nlp, variables, zeros, zeros.copy(), cost_terms, fill, stages, weights,
+    return Transcription(problem, method, nlp, variables, np.concatenate(lower) if lower else np.zeros(0),
+                         np.concatenate(upper) if upper else np.zeros(0), cost_terms, fill, stages, weights,
                          time_block=time_block, phases=phases(problem))
+
+
+def _free_before_start(st: Stage, upper: np.ndarray) -> None:
+    """Rows of a path constraint whose columns end before its ``start`` are not imposed (upper bound +inf)."""
+    if st.times is None:
+        return
+    per = st.constraints.size
+    for term, rows in st.constraints.blocks:
+        if term.kind != "path" or term.start <= 0:
+            continue
+        early = np.flatnonzero(np.asarray(st.times, float) < term.start - 1e-12)
+        for p in range(st.points):
+            upper[np.ix_(st.n_equalities + p * per + np.arange(per)[rows], early)] = np.inf
+
+
+def interval_rows(problem) -> "Constraints | None":
+    """The hard path constraints the interval stages impose at their constraint points (None: none)."""
+    return path_function(problem)
+
+
+def column_times(problem, method, starts_fraction: np.ndarray) -> np.ndarray | None:
+    """Each interval column's start time, on a fixed horizon (``starts_fraction``: in intervals from 0); None when t_f is free."""
+    if problem.kind == "waypoints" or problem.horizon.free:
+        return None
+    return np.asarray(starts_fraction, float) * problem.horizon.final_time / int(method.intervals)
