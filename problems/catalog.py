@@ -43,7 +43,8 @@ from .schema import ProblemFileError
 from .spec import ProblemSpec
 from .tomlfile import from_dict
 
-__all__ = ["get", "names", "entries", "scenario", "scenarios", "aliases", "UnknownProblemError", "PAPER_NUMBERS", "CAPTION_SPLITS", "caption_split"]
+__all__ = ["get", "names", "entries", "scenario", "scenarios", "aliases", "notes", "comparisons", "UnknownProblemError", "PAPER_NUMBERS",
+           "CAPTION_SPLITS", "caption_split", "COMPARISONS", "Comparison", "MISMATCH"]
 
 
 class UnknownProblemError(ProblemFileError):
@@ -480,6 +481,39 @@ _SCENARIOS = {
 }
 _NOT_PROBLEMS = {"fig2": "fig2 is the plot of the kernels f_d, f_e, psi_d, psi_e, not a problem"}
 
+
+# A 1 % friction mismatch: the evaders' friction in the plant of a closed-loop comparison is 1.01 times the model's.
+MISMATCH = 1.01
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """A named closed-loop comparison (``gbr compare NAME``, run by :mod:`problems.app.mpc`): not a problem, but MPC on
+    ``base``'s set-up against ``against`` (its open-loop optimum, or its feedback law), both on a plant whose evaders
+    have :data:`MISMATCH` times the model's friction."""
+
+    base: str
+    against: str  # "open loop" or "feedback"
+    mpc: dict  # the loop's [mpc] table
+    method: dict  # [method] overrides of the plans
+
+    @property
+    def title(self) -> str:
+        return f"{self.base}'s {'open-loop optimum' if self.against == 'open loop' else 'feedback law'} against MPC on a mismatched plant"
+
+    @property
+    def description(self) -> str:
+        return f"{self.base}'s set-up, {self.against} against MPC, the evaders' friction {MISMATCH:g} x the model's in the plant"
+
+
+# fig12: the open-loop optimum against MPC; fig16a and fig18: their feedback laws against MPC on the same set-up (a guidance
+# problem with the law's target).
+COMPARISONS = {
+    "fig12-mpc": Comparison("fig12", "open loop", {"step": 0.3}, {}),
+    "fig16a-mpc": Comparison("fig16a", "feedback", {"step": 0.1}, {"intervals": 40}),
+    "fig18-mpc": Comparison("fig18", "feedback", {"step": 1.0}, {"intervals": 20}),
+}
+
 _BY_ALIAS = {e.alias: e for e in _ENTRIES}
 _NAMES: dict[str, str] = {}  # descriptive name -> alias, filled lazily (the names live in the documents)
 
@@ -513,7 +547,11 @@ def _resolve(name) -> str:
         raise UnknownProblemError(f"{key} has two variants: {a} ({what_a}) and {b} ({what_b}); `gbr compare {key}` runs both", key)
     if key in _NOT_PROBLEMS:
         raise UnknownProblemError(_NOT_PROBLEMS[key], key)
-    choices = list(_BY_ALIAS) + list(_names()) + list(labels) + list(_SCENARIOS)
+    if key in COMPARISONS:
+        c = COMPARISONS[key]
+        raise UnknownProblemError(f"{key} is a closed-loop comparison ({c.title}), not a problem: `gbr compare {key}` runs it; "
+                                  f"`gbr show {c.base}` shows its problem", key)
+    choices = list(_BY_ALIAS) + list(_names()) + list(labels) + list(_SCENARIOS) + list(COMPARISONS)
     close = difflib.get_close_matches(key, choices, n=4, cutoff=0.5)
     hint = f"did you mean {', '.join(close)}?" if close else "`gbr list` shows them all"
     raise UnknownProblemError(f"no named problem {name!r}; {hint}", str(name))
@@ -560,6 +598,16 @@ def entries() -> list[dict]:
     return out
 
 
+def comparisons() -> list[dict]:
+    """One dict per named closed-loop comparison, as :func:`entries` has them (``kind`` "comparison", the base problem's
+    ``size``), plus ``base``."""
+    out = []
+    for alias, c in COMPARISONS.items():
+        size = from_dict(_BY_ALIAS[c.base].document(), source=f"<named problem {c.base}>").size
+        out.append({"alias": alias, "base": c.base, "size": size, "kind": "comparison", "title": c.title, "description": c.description})
+    return out
+
+
 def scenarios() -> dict[str, tuple[str, str]]:
     """The bare two-variant aliases (``fig8`` -> ``("fig8a", "fig8b")``), which `gbr compare` runs side by side."""
     return {fig: (s[0][0], s[1][0]) for fig, s in _SCENARIOS.items()}
@@ -574,3 +622,23 @@ def scenario(name: str) -> list[str]:
     if key in _SCENARIOS:
         return [_SCENARIOS[key][0][0], _SCENARIOS[key][1][0]]
     return [_resolve(name)]
+
+
+# Why an experiment's numbers differ from the paper (results/README.md's notes): one Markdown paragraph per
+# experiment in problems/notes/<alias>.md, wrapped as prose is; its {experiment.key.path:format} placeholders
+# are filled in from the summaries by gbr reproduce (problems.app.results_notes).
+NOTES_FOLDER = "notes"
+
+
+def notes() -> dict[str, str]:
+    """``{alias: note}`` for every experiment that has a note, in the paper's order; each note is its file's lines
+    joined by single spaces (one paragraph), read from the installed package's data."""
+    from importlib import resources
+
+    folder = resources.files(__package__).joinpath(NOTES_FOLDER)
+    out = {}
+    for alias in aliases():
+        path = folder.joinpath(f"{alias}.md")
+        if path.is_file():
+            out[alias] = " ".join(line.strip() for line in path.read_text(encoding="utf-8").splitlines() if line.strip())
+    return out

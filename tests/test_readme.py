@@ -83,20 +83,58 @@ def test_the_readmes_python_example_runs_and_plots(tmp_path, monkeypatch):
 def test_results_notes_read_their_numbers_from_the_summaries():
     """results/README.md's prose takes every number it cites from a summary.json that gbr reproduce writes."""
     from problems import catalog
-    from problems.app import reproduce
+    from problems.app import results_notes
 
     summaries = {path.parent.name: json.loads(path.read_text()) for path in RESULTS.glob("*/summary.json")}
-    for alias in reproduce.NOTES:
-        cited = {m.group(1) for m in reproduce._PLACEHOLDER.finditer(reproduce.NOTES[alias])}
+    notes = catalog.notes()
+    for alias, text in notes.items():
+        cited = {m.group(1) for m in results_notes.PLACEHOLDER.finditer(text)}
         assert cited <= set(catalog.aliases()), (alias, cited - set(catalog.aliases()))
-        text = reproduce._note(alias, reproduce._with_readings(summaries))
-        assert "not in this run" not in text, (alias, text)
+        filled = results_notes.note(alias, results_notes.with_readings(summaries))
+        assert "not in this run" not in filled, (alias, filled)
     # a placeholder that names a missing number says so instead of inventing one
-    assert "not in this run" in reproduce._note("fig4", {})
+    assert "not in this run" in results_notes.note("fig4", {})
+
+
+def test_results_readme_rebuilds_byte_for_byte_from_the_committed_results():
+    """The known answer of the README's assembly: results/ holds every summary, bench.json, scaling.json, the sweeps'
+    tables and the comparisons' comparison.json that gbr reproduce read when it wrote results/README.md."""
+    from problems.app import results_readme
+
+    assert results_readme.text(RESULTS, results_readme.read_summaries(RESULTS)) == (RESULTS / "README.md").read_text()
+
+
+def test_every_note_is_data_a_built_package_carries(tmp_path):
+    """The notes are problems/notes/<alias>.md, one per experiment that has one, and the package as setuptools builds it
+    (what a wheel holds: its build_py) finds every one of them, away from the source tree."""
+    import shutil
+    import subprocess
+    import sys
+
+    from problems import catalog
+
+    files = sorted(p.stem for p in (ROOT / "problems" / "notes").iterdir())
+    assert files and set(files) <= set(catalog.aliases())  # every file is an experiment's note
+    assert sorted(catalog.notes()) == files
+    source = tmp_path / "source"
+    source.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, source / name)
+    for package in ("models", "ocp", "problems"):
+        shutil.copytree(ROOT / package, source / package, ignore=shutil.ignore_patterns("__pycache__"))
+    build = subprocess.run([sys.executable, "-c", "import setuptools; setuptools.setup()", "-q", "build_py", "--build-lib", str(tmp_path / "lib")],
+                           cwd=source, capture_output=True, text=True, timeout=300)
+    assert build.returncode == 0, build.stderr
+    script = "import json; from problems import catalog; print(catalog.__file__); print(json.dumps(catalog.notes()))"
+    run = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, timeout=300,
+                         env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(tmp_path / "lib")})
+    assert run.returncode == 0, run.stderr
+    where, found = run.stdout.splitlines()
+    assert where.startswith(str(tmp_path / "lib")) and json.loads(found) == catalog.notes()
 
 
 def test_the_notes_readings_of_the_switching_structure_and_the_printed_cost():
-    from problems.app import reproduce
+    from problems.app import results_notes
 
     fig9a = {"final_time": 10.0, "arcs": {"kappa_p": [[[0.0, 1.5, "between"], [1.5, 10.0, "upper"]], [[0.0, 10.0, "upper"]]]}}
     fig11 = {"arcs": {"kappa_p": [[[0.0, 2.0, "upper"], [2.0, 3.0, "lower"], [3.0, 5.0, "upper"], [5.0, 6.0, "between"], [6.0, 8.5, "lower"],
@@ -105,7 +143,7 @@ def test_the_notes_readings_of_the_switching_structure_and_the_printed_cost():
     fig13_sum = {"size": "4x1", "running_unweighted": 10.0, "cost": {"evaders": 10.0, "running": 4.0, "state": 8.0, "total": 22.0}}
     fig8b = {"objective": {"delta_running": 0.001, "delta_time": 0.01}, "paper": {"running_unweighted": 5.0, "final_time": 7.0},
              "cost": {"total": 0.07}}
-    r = reproduce._readings({"fig8b": fig8b, "fig9a": fig9a, "fig11": fig11, "fig13": fig13, "fig13-sum": fig13_sum})
+    r = results_notes.readings({"fig8b": fig8b, "fig9a": fig9a, "fig11": fig11, "fig13": fig13, "fig13-sum": fig13_sum})
     assert r["fig8b"] == {"paper_cost_at_least": pytest.approx(0.075), "than_ours": "more than"}
     assert r["fig9a"] == {"pursuit_on_0_3": [0.5, 1.0], "pursuit_on": [0.85, 1.0]}
     assert r["fig11"] == {"longest_release": [6.0, 8.5]}  # the longest arc at kappa_p = 0
@@ -113,47 +151,47 @@ def test_the_notes_readings_of_the_switching_structure_and_the_printed_cost():
                               "running_summed": 40.0}
     # list entries are read by index; an index past the end is a missing number, said as such
     summaries = {"fig8a": {"mean_controls": {"kappa_c": [-0.2, 0.1]}}}
-    assert "-0.200 and +0.100" in reproduce._note_text("{fig8a.mean_controls.kappa_c.0:+.3f} and {fig8a.mean_controls.kappa_c.1:+.3f}", summaries)
-    assert "not in this run" in reproduce._note_text("{fig8a.mean_controls.kappa_c.2:+.3f}", summaries)
+    assert "-0.200 and +0.100" in results_notes.fill("{fig8a.mean_controls.kappa_c.0:+.3f} and {fig8a.mean_controls.kappa_c.1:+.3f}", summaries)
+    assert "not in this run" in results_notes.fill("{fig8a.mean_controls.kappa_c.2:+.3f}", summaries)
 
 
 def test_results_readme_lists_each_experiments_local_optima():
-    from problems.app import reproduce
+    from problems.app import results_readme
 
     starts = [{"start": {"kind": "constant"}, "J": 0.9796, "success": True}, {"start": {"kind": "feedback"}, "J": 1.0692, "success": True},
               {"start": {"kind": "off-bang-off"}, "J": None, "success": False, "status": "Maximum_Iterations_Exceeded"},
               {"start": {"kind": "off-bang-off"}, "J": None, "success": False, "status": "error: off-bang-off warm start: turns = 2, ..."},
               {"start": {"kind": "constant"}, "J": 0.97960000001, "success": True},
               {"start": {"kind": "feedback"}, "J": 0.5, "success": True, "verified": False}]
-    lines = reproduce._optima({"fig10b": {"warm_start": {"kind": "multi-start", "starts": starts, "chosen": 0}},
+    lines = results_readme.local_optima({"fig10b": {"warm_start": {"kind": "multi-start", "starts": starts, "chosen": 0}},
                                "fig7": {"warm_start": {"kind": "constant"}}})
     rows = [line for line in lines if line.startswith("| fig")]
     # one optimum counted once; a start that raised is an error, not a failure to converge; fig7 was not multi-started
     assert rows == ["| fig10b | 6 | 1 | 1 | 0.5*, 0.9796, 1.0692 | 0.9796 | 0 (constant) |"]  # the best is the chosen (verified) one
-    assert reproduce._optima({}) == []
+    assert results_readme.local_optima({}) == []
 
 
 def test_results_readme_summarises_the_seed_studies(tmp_path):
-    from problems.app import reproduce
+    from problems.app import results_readme
 
     folder = tmp_path / "sweeps" / "fig18-seeds"
     folder.mkdir(parents=True)
     rows = ["agents.evaders.seed,status,t_radius_exceeds"] + [f"{k},done,{t}" for k, t in enumerate((4.0, 5.0, 6.0, 7.0, 8.0))] + ["5,done,", "6,failed,"]
     (folder / "table.csv").write_text("\n".join(rows) + "\n")
-    text = reproduce._seed_studies(tmp_path)
+    text = results_readme.seed_studies(tmp_path)
     assert "| fig18-seeds | 6 of 7 | first time the herd radius passes 0.3 | 5 | 6 [4.5, 7.5] | ≈ 5 |" in text
-    assert reproduce._seed_studies(tmp_path / "nothing") == ""
+    assert results_readme.seed_studies(tmp_path / "nothing") == ""
 
 
 def test_results_readme_sections_of_the_fixed_time_and_bound_sweeps(tmp_path):
     from problems import sweeps
-    from problems.app import reproduce
+    from problems.app import results_readme
 
     fixed = tmp_path / "sweeps" / "fig10b-tf"
     fixed.mkdir(parents=True)
     (fixed / "table.csv").write_text("horizon.final_time,key,status,J,miss,verified\n8.0,a,done,0.9809,0.1,true\n5.5,b,done,4.2,2.0,true\n"
                                      "4.5,c,not converged,,,\n")
-    text = reproduce._fixed_time_sweep(tmp_path)
+    text = results_readme.fixed_time_sweep(tmp_path)
     rows = [line for line in text.splitlines() if line.startswith("| 4") or line.startswith("| 5") or line.startswith("| 8")]
     assert rows == ["| 4.5 | not converged | – | – | – |", "| 5.5 | done | 4.2 | 2 | true |", "| 8 | done | 0.9809 | 0.1 | true |"]
     assert "The least J on the grid: 0.9809 at t_f = 8." in text
@@ -161,10 +199,10 @@ def test_results_readme_sections_of_the_fixed_time_and_bound_sweeps(tmp_path):
         part = tmp_path / "sweeps" / "tf-bound" / alias
         part.mkdir(parents=True)
         (part / "table.csv").write_text("horizon.bounds.1,key,status,final_time,running_unweighted\n15.0,a,done,15.0,4.0\n12.0,b,done,11.5,5.0\n")
-    rows = [line for line in reproduce._bound_sweep(tmp_path).splitlines() if line.startswith("| fig")]
+    rows = [line for line in results_readme.bound_sweep(tmp_path).splitlines() if line.startswith("| fig")]
     first, second = sweeps.TF_BOUND_EXPERIMENTS[:2]
     assert rows == [f"| {first} | 12 | 11.5 | no | 5 | done |", f"| {first} | 15 | 15 | yes | 4 | done |",
                     f"| {second} | 12 | 11.5 | no | 5 | done |", f"| {second} | 15 | 15 | yes | 4 | done |"]
-    assert reproduce._fixed_time_sweep(tmp_path / "none") == "" and reproduce._bound_sweep(tmp_path / "none") == ""
+    assert results_readme.fixed_time_sweep(tmp_path / "none") == "" and results_readme.bound_sweep(tmp_path / "none") == ""
     # both sweeps are named, run by `gbr reproduce --sweeps`, and cover the experiments the notes cite
     assert {"fig10b-tf", "tf-bound"} <= set(sweeps.REPRODUCE) and set(sweeps.get("tf-bound")["parts"]) == set(sweeps.TF_BOUND_EXPERIMENTS)

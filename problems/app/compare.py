@@ -110,9 +110,9 @@ def compare(ref: str, args, out: Path | None = None) -> dict:
     """Solve both variants, print the table, write comparison.csv/.json and comparison.png; return the JSON.
 
     A named closed-loop comparison (``fig12-mpc``, ``fig16a-mpc``, ``fig18-mpc``) goes to :func:`problems.app.mpc.compare_closed_loop`."""
-    from .mpc import COMPARISONS, compare_closed_loop
+    from .mpc import compare_closed_loop
 
-    if ref in COMPARISONS:
+    if ref in catalog.COMPARISONS:
         out = out or default_folder(ref)
         out.mkdir(parents=True, exist_ok=True)
         result = compare_closed_loop(ref, args, out)

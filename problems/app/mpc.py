@@ -6,7 +6,7 @@ step solve times, failed steps and what was applied then, the open-loop plan on 
 ``steps.csv`` (one row per step) and, unless ``--no-plot``, ``trajectory.png`` (``herd.png`` for a herd)
 and ``open-loop.png`` (the loop against the open-loop plan on the same plant).
 
-Also the named closed-loop comparisons of ``gbr compare`` (:data:`COMPARISONS`): open loop, feedback
+Also the named closed-loop comparisons of ``gbr compare`` (:data:`problems.catalog.COMPARISONS`): open loop, feedback
 laws and MPC on one mismatched plant.
 """
 
@@ -22,12 +22,13 @@ import numpy as np
 from models.trajectory import atomic_write_text
 
 from .. import catalog
+from ..catalog import COMPARISONS, MISMATCH
 from ..schema import ProblemFileError
 from ..tomlfile import from_dict
 from .errors import BadInput
 from .output import objective_summary, write_json
 
-__all__ = ["configure_parser", "with_overrides", "run_mpc_spec", "COMPARISONS", "comparison", "compare_closed_loop", "STEP_COLUMNS"]
+__all__ = ["configure_parser", "with_overrides", "run_mpc_spec", "comparison", "compare_closed_loop", "STEP_COLUMNS"]
 
 STEP_COLUMNS = ("step", "time", "horizon", "status", "iterations", "solve_seconds", "warm_seconds", "accepted", "applied")
 
@@ -124,17 +125,6 @@ def _steps_csv(steps) -> str:
 
 # --------------------------------------------------------------------------- named closed-loop comparisons
 
-# A 1 % friction mismatch: the evaders' friction in the plant is 1.01 times the model's.
-MISMATCH = 1.01
-# name -> (base problem, what is compared, [mpc] table, [method] overrides).  fig12: the open-loop optimum against
-# MPC; fig16a and fig18: their feedback laws against MPC on the same set-up (a guidance problem with the law's target).
-COMPARISONS = {
-    "fig12-mpc": ("fig12", "open loop", {"step": 0.3}, {}),
-    "fig16a-mpc": ("fig16a", "feedback", {"step": 0.1}, {"intervals": 40}),
-    "fig18-mpc": ("fig18", "feedback", {"step": 1.0}, {"intervals": 20}),
-}
-
-
 def mismatched(doc: dict, factor: float = MISMATCH) -> dict:
     """``[plant]`` with the evaders' friction ``factor`` times the model's (and nothing else different)."""
     fr = doc.get("model", {}).get("friction", 2.0)
@@ -146,19 +136,19 @@ def mismatched(doc: dict, factor: float = MISMATCH) -> dict:
 
 def comparison(name: str):
     """``(spec of the MPC run, what it is compared with, the feedback schedule table or None)`` of a named comparison."""
-    base, against, mpc, method = COMPARISONS[name]
-    doc = catalog.get(base).to_dict()
+    c = COMPARISONS[name]
+    doc = catalog.get(c.base).to_dict()
     feedback = doc.pop("schedule", None)
     doc["name"], doc["figure"] = name, name
-    doc["description"] = f"{base}'s set-up, {against} against MPC, the evaders' friction {MISMATCH:g} x the model's in the plant"
+    doc["description"] = c.description
     doc.setdefault("objective", {})
-    doc["plant"], doc["mpc"] = mismatched(doc), dict(mpc)
-    doc["method"] = doc.get("method", {}) | method
+    doc["plant"], doc["mpc"] = mismatched(doc), dict(c.mpc)
+    doc["method"] = doc.get("method", {}) | c.method
     if feedback is not None:  # the law steers by a guidance OCP's weights: the problem's objective, its t_f free
         doc["horizon"] = doc.get("horizon") or {"final_time": "free", "bounds": [0.5, 30.0]}
         # The first plan starts from the law it is compared with (a herd's constant-control fit is far from any optimum).
         doc["warm_start"] = {"kind": "feedback", "gain": feedback["gain"], **({"release": feedback["release"]} if "release" in feedback else {})}
-    return from_dict(doc, source=f"<comparison {name}>"), against, feedback
+    return from_dict(doc, source=f"<comparison {name}>"), c.against, feedback
 
 
 def _feedback_on_plant(spec, feedback: dict, until: float | None = None):
