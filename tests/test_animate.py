@@ -3,6 +3,7 @@
 import argparse
 import json
 import os
+import re
 import shutil
 import stat
 import subprocess
@@ -111,13 +112,17 @@ def test_bad_options(result, change, message):
 
 
 def test_bad_folders(result, tmp_path):
-    with pytest.raises(BadInput, match=r"no such folder; give a folder that gbr solve or gbr simulate wrote"):
+    with pytest.raises(BadInput, match=r"no such folder; give a folder that gbr solve, gbr simulate or gbr mpc wrote"):
         animate(tmp_path / "missing", fps=FPS, duration=DURATION)
+    # a folder missed by a few letters (out/fig7-mpc for gbr mpc's out/fig7-K40-mpc) is pointed at
+    written = shutil.copytree(result, tmp_path / "fig7-K40-mpc")
+    with pytest.raises(BadInput, match=rf"fig7-mpc: no such folder \(did you mean {re.escape(str(written))}\?\); give a folder that gbr solve"):
+        animate(tmp_path / "fig7-mpc", fps=FPS, duration=DURATION)
     with pytest.raises(BadInput, match=r"not a folder"):
         animate(result / "summary.json", fps=FPS, duration=DURATION)
     empty = tmp_path / "empty"
     empty.mkdir()
-    with pytest.raises(BadInput, match=r"holds no trajectory.csv; give a folder that gbr solve or gbr simulate wrote"):
+    with pytest.raises(BadInput, match=r"holds no trajectory.csv; give a folder that gbr solve, gbr simulate or gbr mpc wrote"):
         animate(empty, fps=FPS, duration=DURATION)
     broken = tmp_path / "broken"
     broken.mkdir()
@@ -215,3 +220,22 @@ def test_target_only_when_recorded():
     assert anim._target({"objective": {"target": [1, 2]}}) == (1.0, 2.0)
     assert anim._target({"miss": 1.4, "closest_approach": {"distance": 0.01}}) is None
     assert anim._target({"objective": {"kind": "guidance"}}) is None
+
+
+def test_the_one_reader_of_trajectory_csv_reads_back_what_gbr_wrote(tmp_path):
+    """problems.app.trajectory_file: the arrays and the layout of a trajectory.csv, as Trajectory.write_csv wrote them."""
+    from models import HerdingModel, PiecewiseSchedule, simulate
+    from problems.app.trajectory_file import read_trajectory
+
+    model = HerdingModel(2, 3)
+    x0 = model.initial_state([[-3, 0.5], [-3, -0.5]], [[0, 0], [0.1, 0], [0, 0.1]])
+    traj = simulate(model, x0, PiecewiseSchedule([0, 1, 2], [[1, 0.5], [1, 1]], [[0.5, 0], [-0.5, 0]]), 2.0, samples=21)
+    traj.write_csv(tmp_path / "trajectory.csv")
+    data = read_trajectory(tmp_path / "trajectory.csv")
+    assert (data.n_drivers, data.n_evaders) == (2, 3)
+    for name in ("times", "states", "kappa_p", "kappa_c"):
+        np.testing.assert_allclose(getattr(data, name), getattr(traj, name), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(data.trajectory().herd_radius(), traj.herd_radius(), rtol=1e-12)
+    (tmp_path / "trajectory.csv").write_text("t,driver1_x,driver1_y,driver1_vx,driver1_vy,evader1_x\n0,1,2,0,0,1\n1,3,4,0,0,1\n")
+    with pytest.raises(ValueError, match=r"has no column evader1_y; give a trajectory.csv that gbr wrote"):
+        read_trajectory(tmp_path / "trajectory.csv")

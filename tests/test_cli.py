@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -255,3 +256,22 @@ def test_waypoints_defaults_are_figure_4s():
     assert (problem.delta_running, problem.delta_time, problem.reach_tolerance) == (0.001, 0.01, 0.05)
     assert problem.controls.pursuit == (1.0, 1.0) and problem.controls.circumvention == (-5.0, 5.0)
     assert catalog.get("fig4", {"intervals": 40}).method().intervals == 40
+
+
+# --------------------------------------------------------------------------- what a newcomer reads
+
+
+RESULTS = Path(__file__).resolve().parent.parent / "results"
+
+
+@pytest.mark.parametrize("name, kind", [("fig12-mpc", "stabilization"), ("fig18-mpc", "guidance")])
+def test_a_comparisons_table_names_the_terms_of_its_own_kind(name, kind):
+    """gbr compare's table: every row in words, J's terms those of the comparison's kind and only those."""
+    from problems.app.compare import ROW_NAMES, _table
+
+    data = json.loads((RESULTS / name / "comparison.json").read_text())
+    labels = [line[:line.index("  ")] for line in _table(data["variants"], data["columns"]).splitlines()[1:]]
+    terms = [label for label in labels if label.startswith("J: ")]
+    assert terms == {"stabilization": ["J: running term", "J: evaders term", "J: state term"],
+                     "guidance": ["J: terminal term", "J: running term", "J: time term"]}[kind]
+    assert set(labels) <= set(ROW_NAMES.values()) and "J (total)" in labels  # no bare column names such as "evaders"

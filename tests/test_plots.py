@@ -153,7 +153,7 @@ def test_plot_herd(name, request, tmp_path):
     _assert_endpoints(plane, traj)
     if traj.model.n_evaders > 1:
         np.testing.assert_allclose(_line(plane, "end:barycenter:0"), traj.barycenter()[-1:], atol=1e-6)
-    d = _line(diameter, "diameter")
+    d = _line(diameter, "radius")
     np.testing.assert_allclose(d[[0, -1], 1], traj.herd_radius()[[0, -1]], atol=1e-6)
     levels = sorted(l.get_ydata()[0] for l in diameter.lines if l.get_gid() is None)
     assert levels == [0.27, 0.3]
@@ -161,8 +161,45 @@ def test_plot_herd(name, request, tmp_path):
     assert len(controls.lines) == 2 * traj.model.n_drivers
 
 
+def _texts(fig):
+    """Every title, axis label and legend entry of a figure."""
+    out = [fig._suptitle.get_text()] if fig._suptitle else []
+    for ax in fig.axes:
+        out += [ax.get_title(), ax.get_xlabel(), ax.get_ylabel()]
+        if ax.get_legend():
+            out += [t.get_text() for t in ax.get_legend().get_texts()]
+    return out
+
+
+def test_herd_plots_say_radius_with_its_formula(herd):
+    """The panel is the herd radius max_i |u_ei - u_ec| (the release law's quantity), not a diameter: said so, with the formula."""
+    fig = plots.plot_herd(herd, thresholds=(0.3, 0.27))
+    radius = fig.axes[1]
+    assert "herd radius" in radius.get_title() and r"\max_i" in radius.get_title() and "u_{ei} - u_{ec}" in radius.get_title()
+    assert [t.get_text() for t in radius.get_legend().get_texts()][0] == "herd radius"
+    assert not [text for text in _texts(fig) if "diameter" in text]
+
+
+def test_herd_controls_key_is_off_the_curves_and_says_each_style_once():
+    """Four drivers: the controls panel's key (a colour per driver, solid kappa_c, dotted kappa_p) lies outside the panel,
+    where it covers no curve, and every driver draws kappa_c solid and kappa_p dotted, as the title and the key say."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    model = HerdingModel(4, 5)
+    x0 = model.initial_state([[1, 0], [0, 1], [-1, 0], [0, -1]], np.random.default_rng(1).uniform(-0.2, 0.2, (5, 2)))
+    traj = simulate(model, x0, PiecewiseSchedule([0, 1, 2], [[1, 0]] * 4, [[0.5, -0.5], [1, 0], [-1, 0], [0.2, 0.1]]), 2.0, samples=41)
+    fig = plots.plot_herd(traj)
+    controls = fig.axes[3]
+    legend = controls.get_legend()
+    assert [t.get_text() for t in legend.get_texts()] == ["driver 1", "driver 2", "driver 3", "driver 4", r"$\kappa^c$", r"$\kappa^p$"]
+    FigureCanvasAgg(fig).draw()
+    assert not legend.get_window_extent().overlaps(controls.get_window_extent())
+    for j in range(4):
+        assert _artist(controls, f"kappa_c:{j}").get_linestyle() == "-" and _artist(controls, f"kappa_p:{j}").get_linestyle() == ":"
+
+
 def test_herd_release_shading(herd):
-    """feedback2 releases the herd (kappa_p = 0) at least once in this run; the diameter panel shades it."""
+    """feedback2 releases the herd (kappa_p = 0) at least once in this run; the herd-radius panel shades it."""
     fig = plots.plot_herd(herd, thresholds=0.3)
     assert np.any(herd.kappa_p == 0)
     assert len(fig.axes[1].patches) >= 1
@@ -195,9 +232,33 @@ def test_plot_comparison(name, request, tmp_path):
     plane, kp, kc = fig.axes
     _assert_endpoints(plane, traj, suffix=":0")
     _assert_endpoints(plane, shorter, suffix=":1")
-    styles = {l.get_linestyle() for l in kc.lines}
-    assert styles == {"-", "--"}
     assert kp.get_xlim()[1] == pytest.approx(traj.final_time)
+
+
+def _look(line):
+    return line.get_linestyle(), line.get_linewidth(), line.get_alpha() or 1.0
+
+
+def test_a_comparisons_key_holds_in_every_panel(pair):
+    """The key under the plane gives each variant a look; every line of that variant, paths and both drivers' controls
+    alike, has that look (the controls do not add dashes of their own per driver), and the two variants' looks differ
+    (an open-loop plan and its closed loop, which coincide for a while, are told apart though they share the agents' colours)."""
+    later = Trajectory(pair.times, pair.states + 0.05, pair.kappa_p, pair.kappa_c, pair.model)
+    fig = plots.plot_comparison({"open loop": pair, "MPC": later}, target=TARGET)
+    plane, kp, kc = fig.axes
+    legend = plane.get_legend()
+    drawn = dict(zip((t.get_text().split(" (")[0] for t in legend.get_texts()), legend.legend_handles))
+    key = {f"variant:{k}": _look(drawn[name]) for k, name in enumerate(("open loop", "MPC"))}
+    assert key["variant:0"] != key["variant:1"]
+    for k in (0, 1):
+        paths = [l for l in plane.lines if str(l.get_gid()).startswith("path:") and l.get_gid().endswith(f":{k}")]
+        name = ("open loop", "MPC")[k]
+        controls = [l for ax in (kp, kc) for l in ax.lines if l.get_gid() in {f"{c}:{j}{name}" for c in ("kappa_p", "kappa_c") for j in (0, 1)}]
+        assert len(paths) == 3 and len(controls) == 4
+        style, width, alpha = key[f"variant:{k}"]
+        assert {(l.get_linestyle(), l.get_alpha() or 1.0) for l in paths + controls} == {(style, alpha)}
+    wide = [l.get_linewidth() for l in plane.lines if l.get_gid() == "path:evader:0:1"]
+    assert wide == [key["variant:1"][1]]  # the band is as wide as its key says
 
 
 def test_plot_waypoints(single, herd, tmp_path):

@@ -3,7 +3,7 @@
 Reads the folder's ``trajectory.csv`` (and ``summary.json`` when there is one) and writes a GIF
 (Pillow, through matplotlib's :class:`~matplotlib.animation.PillowWriter`) or, when ``ffmpeg``
 is on the PATH, an MP4.  One frame shows the plane, in the colours of the PNG plots
-(:mod:`problems.app.plots`): every agent at its current position (a circle) with a trail of its
+(:mod:`problems.app.drawing`): every agent at its current position (a circle) with a trail of its
 recent path, its start (a faint square), the evaders' barycenter for more than two evaders, the
 target (a gold star) when ``summary.json`` records one (``objective.target``: solves; a
 simulation's summary records none, so none is drawn), and a time stamp.  Below it, the controls
@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -42,7 +41,6 @@ _DPI = 100
 _TRAIL_FRACTION = 0.2
 # Interpolated positions per run: at least this many, and at least 4 per frame, for smooth trails.
 _MIN_SAMPLES = 1001
-_AGENT_COLUMN = re.compile(r"^(driver|evader)(\d+)_x$")
 
 
 # --------------------------------------------------------------------------- input
@@ -83,20 +81,20 @@ def _format(fmt, path) -> str:
 
 
 def _read_result(result_dir):
-    """(columns, summary, csv path) of an output folder; BadInput when it is not one."""
+    """(:class:`~problems.app.trajectory_file.TrajectoryFile`, summary) of an output folder; BadInput when it is not one."""
     folder = Path(result_dir)
-    fix = "give a folder that gbr solve or gbr simulate wrote"
+    fix = "give a folder that gbr solve, gbr simulate or gbr mpc wrote"
     if not folder.exists():
-        raise BadInput(f"{folder}: no such folder; {fix}")
+        raise BadInput(f"{folder}: no such folder{_near(folder)}; {fix}")
     if not folder.is_dir():
         raise BadInput(f"{folder}: not a folder; {fix}")
     csv = folder / "trajectory.csv"
     if not csv.is_file():
         raise BadInput(f"{folder}: holds no trajectory.csv; {fix}")
-    from models.trajectory import read_trajectory_csv
+    from .trajectory_file import read_trajectory
 
     try:
-        columns = read_trajectory_csv(csv)
+        data = read_trajectory(csv)
     except ValueError as exc:
         raise BadInput(str(exc)) from None
     summary = {}
@@ -108,35 +106,19 @@ def _read_result(result_dir):
             raise BadInput(f"{summary_path}: not valid JSON ({exc}); rerun the solve or simulation, or delete it") from None
         if not isinstance(summary, dict):
             raise BadInput(f"{summary_path}: not a JSON object; rerun the solve or simulation, or delete it")
-    return columns, summary, csv
+    return data, summary
 
 
-def _layout(columns, csv):
-    """(M, N, states (n, 4 (M + N)) in gbr's order, kappa_p (n, M), kappa_c (n, M)) from the columns."""
-    import numpy as np
+def _near(folder: Path) -> str:
+    """``" (did you mean out/fig7-K40-mpc?)"``: the output folders beside a missing one whose names are close to its name."""
+    import difflib
 
-    fix = "give a trajectory.csv that gbr wrote"
-    counts = {"driver": 0, "evader": 0}
-    for name in columns:
-        m = _AGENT_COLUMN.match(name)
-        if m:
-            counts[m[1]] = max(counts[m[1]], int(m[2]))
-    M, N = counts["driver"], counts["evader"]
-    if M < 1 or N < 1:
-        raise BadInput(f"{csv}: has no driver1_x or no evader1_x column; {fix}")
-    names = [f"{role}{k}_{q}" for role, n in (("driver", M), ("evader", N)) for k in range(1, n + 1)
-             for q in ("x", "y", "vx", "vy")]
-    names += [f"kappa_p{j}" for j in range(1, M + 1)] + [f"kappa_c{j}" for j in range(1, M + 1)]
-    missing = next((n for n in names if n not in columns), None)
-    if missing is not None:
-        raise BadInput(f"{csv}: has no column {missing}; {fix}")
-    t = columns["t"]
-    if np.any(np.diff(t) <= 0):
-        raise BadInput(f"{csv}: its times t do not increase strictly; {fix}")
-    states = np.column_stack([columns[n] for n in names[:4 * (M + N)]])
-    kappa_p = np.column_stack([columns[f"kappa_p{j}"] for j in range(1, M + 1)])
-    kappa_c = np.column_stack([columns[f"kappa_c{j}"] for j in range(1, M + 1)])
-    return M, N, t, states, kappa_p, kappa_c
+    parent = folder.parent
+    if not parent.is_dir():
+        return ""
+    siblings = [p.name for p in parent.iterdir() if (p / "trajectory.csv").is_file()]
+    close = difflib.get_close_matches(folder.name, siblings, n=3, cutoff=0.6)
+    return f" (did you mean {', '.join(str(parent / name) for name in close)}?)" if close else ""
 
 
 def _target(summary):
@@ -181,12 +163,12 @@ class _Frames:
         from matplotlib.figure import Figure
         from matplotlib.lines import Line2D
 
-        from . import plots
+        from . import drawing
 
         t0, tf = float(t[0]), float(t[-1])
         span = tf - t0
         grid = np.union1d(np.union1d(t, frame_times), np.linspace(t0, tf, max(_MIN_SAMPLES, 4 * len(frame_times))))
-        positions = plots._hermite(SimpleNamespace(times=t, states=states), grid).reshape(len(grid), M + N, 4)[:, :, :2]
+        positions = drawing.hermite_states(SimpleNamespace(times=t, states=states), grid).reshape(len(grid), M + N, 4)[:, :, :2]
         self.grid = grid
         self.trail = _TRAIL_FRACTION * span
         self.frame_rows = np.searchsorted(grid, frame_times)
@@ -194,16 +176,16 @@ class _Frames:
         self.tf_text = self.stamp.format(tf)
         target = _target(summary)
 
-        # Groups of agents drawn alike, as plots.draw_agents draws them: (role, index, colour, (n, g, 2)
+        # Groups of agents drawn alike, as drawing.draw_agents draws them: (role, index, colour, (n, g, 2)
         # positions on the grid).  A herd's evaders share one colour: one group, drawn by two artists.
-        herd = N > plots._FEW_EVADERS
-        groups = [("driver", j, plots._driver_color(j), positions[:, j:j + 1]) for j in range(M)]
+        herd = N > drawing.FEW_EVADERS
+        groups = [("driver", j, drawing.driver_color(j), positions[:, j:j + 1]) for j in range(M)]
         if herd:
-            groups.append(("evader", 0, plots._evader_color(0, N), positions[:, M:]))
+            groups.append(("evader", 0, drawing.evader_color(0, N), positions[:, M:]))
         else:
-            groups += [("evader", i, plots._evader_color(i, N), positions[:, M + i:M + i + 1]) for i in range(N)]
+            groups += [("evader", i, drawing.evader_color(i, N), positions[:, M + i:M + i + 1]) for i in range(N)]
         if N > 2:
-            groups.append(("barycenter", 0, plots.BARYCENTER_COLOR, positions[:, M:].mean(axis=1, keepdims=True)))
+            groups.append(("barycenter", 0, drawing.BARYCENTER_COLOR, positions[:, M:].mean(axis=1, keepdims=True)))
         self.groups = groups
 
         fig = Figure(figsize=_FIGSIZE, dpi=_DPI, layout="constrained")
@@ -230,10 +212,10 @@ class _Frames:
         for role, k, color, p in groups:
             many = p.shape[1] > 1
             count = {"driver": M, "evader": N, "barycenter": 1}[role]
-            layer = plots._LAYER[role]
+            layer = drawing.LAYER[role]
             width = 0.9 if many else (2.0 if role == "barycenter" else 1.6)
             size = 4 if many else 7
-            label = plots._label(role, k, count)
+            label = drawing.agent_label(role, k, count)
             ax.plot(p[0, :, 0], p[0, :, 1], marker="s", markersize=size, color=color, markeredgecolor="black",
                     markeredgewidth=0.6, linestyle="none", alpha=0.5, zorder=3 + layer)
             if many:
@@ -245,7 +227,7 @@ class _Frames:
                             markeredgewidth=0.6, linestyle="none", zorder=6 + layer)
             self.trails.append(trail)
             self.heads.append(head)
-        plots.draw_target(ax, target)
+        drawing.draw_target(ax, target)
         stars = [a for a in ax.get_lines() if a.get_gid() == "target"]
         # The legend shows lines (a collection's default legend entry is a patch).
         handles = [a if isinstance(a, Line2D) else Line2D([], [], color=a.get_color()[0], linewidth=a.get_linewidth()[0],
@@ -261,11 +243,11 @@ class _Frames:
         self.clock = ax.text(1.0, 1.015, "", transform=ax.transAxes, ha="right", va="bottom", fontsize=10,
                              family="monospace", zorder=10)
 
-        # The controls: the PNGs' steps (plots.draw_controls), with a cursor at the frame's time.
+        # The controls: the PNGs' steps (drawing.draw_controls), with a cursor at the frame's time.
         controls = SimpleNamespace(times=t, kappa_p=kappa_p, kappa_c=kappa_c, final_time=tf,
                                    model=SimpleNamespace(n_drivers=M))
-        plots.draw_controls(ax_p, controls, "kappa_p", labels=False)
-        plots.draw_controls(ax_c, controls, "kappa_c", labels=False)
+        drawing.draw_controls(ax_p, controls, "kappa_p", labels=False)
+        drawing.draw_controls(ax_c, controls, "kappa_c", labels=False)
         ax_p.tick_params(labelbottom=False)
         ax_p.set_xlabel("")
         low, high = float(np.min(kappa_c)), float(np.max(kappa_c))
@@ -358,7 +340,7 @@ def animate(result_dir, path=None, fps=DEFAULT_FPS, duration=DEFAULT_DURATION, f
 
     Parameters
     ----------
-    result_dir : folder written by ``gbr solve`` or ``gbr simulate`` (``trajectory.csv``, ``summary.json``)
+    result_dir : folder written by ``gbr solve``, ``gbr simulate`` or ``gbr mpc`` (``trajectory.csv``, ``summary.json``)
     path : the file to write (default ``result_dir/animation.gif``, or ``.mp4``); written atomically,
         through a temporary file beside it and a rename
     fps : frames per second of the animation
@@ -375,8 +357,8 @@ def animate(result_dir, path=None, fps=DEFAULT_FPS, duration=DEFAULT_DURATION, f
     if path is not None and Path(path).is_dir():
         raise BadInput(f"--out {path} is a folder: give a file name such as {Path(path) / 'animation.gif'}")
     fmt = _format(fmt, path)
-    columns, summary, csv = _read_result(result_dir)
-    M, N, t, states, kappa_p, kappa_c = _layout(columns, csv)
+    data, summary = _read_result(result_dir)
+    M, N, t, states, kappa_p, kappa_c = data.n_drivers, data.n_evaders, data.times, data.states, data.kappa_p, data.kappa_c
     out = Path(path) if path is not None else Path(result_dir) / f"animation.{fmt}"
 
     import matplotlib

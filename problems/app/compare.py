@@ -11,8 +11,6 @@ on a plant whose evaders have 1 % more friction than the model) are :mod:`proble
 
 from __future__ import annotations
 
-import csv
-import io
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +18,7 @@ import numpy as np
 from .. import catalog
 from ..schema import ProblemFileError
 from ..tomlfile import from_dict
-from .output import write_json
+from .output import write_comparison
 from .progress import Progress
 from .runner import load_spec, method_overrides, run_solve, say
 
@@ -135,34 +133,30 @@ def compare(ref: str, args, out: Path | None = None) -> dict:
         summary, traj = _feedback_row(pairs[1][1], out, args)
         rows.append(_row("feedback", summary))
         trajs["feedback"] = traj
-    text = _table(rows)
-    say(args, text)
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    from models.trajectory import atomic_write_text
-
-    atomic_write_text(out / "comparison.csv", buf.getvalue())
+    say(args, _table(rows))
     result = {"scenario": ref, "variants": rows}
-    write_json(out / "comparison.json", result)
-    if not getattr(args, "no_plot", False):
-        from .plots import plot_comparison
-
-        plot_comparison(trajs, target=base.target, path=out / "comparison.png", title=f"{ref}: " + " vs ".join(trajs))
+    write_comparison(out, result, COLUMNS, trajs, base.target, plot=not getattr(args, "no_plot", False))
     return result
 
 
-# How the printed table names its rows (comparison.csv keeps the column names): J's terms say what they are.
-ROW_NAMES = {"J": "J (total)", "terminal": "J: terminal term", "running": "J: running term", "time": "J: time term",
-             "running_unweighted": "running cost ∫κc²", "max_abs_kappa_c": "max |κc|"}
+# How the printed table names its rows (comparison.csv and .json keep the column names), every row in words.
+ROW_NAMES = {"success": "success", "status": "status", "J": "J (total)", "terminal": "J: terminal term", "running": "J: running term",
+             "time": "J: time term", "evaders": "J: evaders term", "state": "J: state term", "final_time": "final time",
+             "running_unweighted": "running cost ∫κc²", "max_abs_kappa_c": "max |κc|", "time_to_target": "time to target",
+             "max_herd_radius": "largest herd radius", "miss": "miss", "failed_steps": "failed steps", "iterations": "iterations",
+             "seconds": "seconds", "step_solve_median_s": "step solve median [s]", "step_solve_max_s": "step solve max [s]"}
+# J's terms: a guidance cost has the terminal and time terms, a stabilisation cost the evaders and state terms, so the
+# terms no variant has belong to the other kind and are left out of the table.
+J_TERMS = ("terminal", "running", "time", "evaders", "state")
 
 
 def _table(rows, columns=COLUMNS) -> str:
+    """The variants side by side: a column per variant, a row per quantity (:data:`ROW_NAMES`)."""
     fmt = lambda v: "-" if v is None else (f"{v:.6g}" if isinstance(v, float) else str(v))  # noqa: E731
-    keys = [c for c in columns if c != "variant"]
-    width = max(len(r["variant"]) for r in rows) + 2
-    lines = [f"{'':<20}" + "".join(f"{r['variant']:>{max(width, 16)}}" for r in rows)]
+    keys = [c for c in columns if c != "variant" and not (c in J_TERMS and all(r.get(c) is None for r in rows))]
+    width = max(max(len(r["variant"]) for r in rows) + 2, 16)
+    label = max(len(ROW_NAMES.get(k, k)) for k in keys) + 2
+    lines = [" " * label + "".join(f"{r['variant']:>{width}}" for r in rows)]
     for k in keys:
-        lines.append(f"{ROW_NAMES.get(k, k):<20}" + "".join(f"{fmt(r[k]):>{max(width, 16)}}" for r in rows))
+        lines.append(f"{ROW_NAMES.get(k, k):<{label}}" + "".join(f"{fmt(r[k]):>{width}}" for r in rows))
     return "\n".join(lines)

@@ -12,21 +12,17 @@ laws and MPC on one mismatched plant.
 
 from __future__ import annotations
 
-import csv
-import io
 import time
 from pathlib import Path
 
 import numpy as np
-
-from models.trajectory import atomic_write_text
 
 from .. import catalog
 from ..catalog import COMPARISONS, MISMATCH
 from ..schema import ProblemFileError
 from ..tomlfile import from_dict
 from .errors import BadInput
-from .output import objective_summary, write_json
+from .output import objective_summary, write_comparison, write_json, write_rows_csv
 
 __all__ = ["configure_parser", "with_overrides", "run_mpc_spec", "comparison", "compare_closed_loop", "STEP_COLUMNS"]
 
@@ -102,7 +98,7 @@ def run_mpc_spec(spec, args, out: Path, progress=None) -> tuple[dict, object]:
     out.mkdir(parents=True, exist_ok=True)
     result.trajectory.write_csv(out / "trajectory.csv")
     write_json(out / "summary.json", summary)
-    atomic_write_text(out / "steps.csv", _steps_csv(result.steps))
+    write_rows_csv(out / "steps.csv", result.steps, STEP_COLUMNS)
     if not getattr(args, "no_plot", False):
         from .plots import plot_comparison
 
@@ -113,14 +109,6 @@ def run_mpc_spec(spec, args, out: Path, progress=None) -> tuple[dict, object]:
                             title=f"{spec.figure or spec.name}: MPC vs the open-loop plan on the plant")
     progress.end()
     return summary, result
-
-
-def _steps_csv(steps) -> str:
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=STEP_COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows({k: s[k] for k in STEP_COLUMNS} for s in steps)
-    return buf.getvalue()
 
 
 # --------------------------------------------------------------------------- named closed-loop comparisons
@@ -207,17 +195,8 @@ def compare_closed_loop(name: str, args, out: Path) -> dict:
                         "max_herd_radius": float(np.max(traj.herd_radius()[upto])), "miss": miss(evaders, problem.target),
                         "failed_steps": None, "step_solve_median_s": None, "step_solve_max_s": None})
         trajs = {"feedback": stop, **trajs}
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=COMPARE_COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    atomic_write_text(out / "comparison.csv", buf.getvalue())
     data = {"scenario": name, "against": against, "plant": summary["plant"], "mpc": summary["mpc"], "columns": COMPARE_COLUMNS, "variants": rows}
-    write_json(out / "comparison.json", data)
-    if not getattr(args, "no_plot", False):
-        from .plots import plot_comparison
-
-        plot_comparison(trajs, target=problem.target, path=out / "comparison.png", title=f"{name}: " + " vs ".join(trajs))
+    write_comparison(out, data, COMPARE_COLUMNS, trajs, problem.target, plot=not getattr(args, "no_plot", False))
     return data
 
 

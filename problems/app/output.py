@@ -1,4 +1,4 @@
-"""What ``gbr`` writes: ``trajectory.csv`` and ``summary.json``, each file written atomically.
+"""What ``gbr`` writes: ``trajectory.csv``, ``summary.json`` and the comparisons' files, each file written atomically.
 
 The keys and their meaning are the contract of docs/outputs.md; a key added here is added there.
 """
@@ -15,7 +15,8 @@ from models import final_error, miss, write_trajectory_csv
 from models.trajectory import atomic_write_text
 from ocp.options import VERIFY_TOLERANCE
 
-__all__ = ["write_json", "objective_summary", "solution_summary", "simulation_summary", "write_solution", "write_simulation", "jsonable"]
+__all__ = ["write_json", "write_rows_csv", "write_comparison", "objective_summary", "solution_summary", "simulation_summary", "write_solution",
+           "write_simulation", "jsonable"]
 
 
 def jsonable(value):
@@ -38,6 +39,30 @@ def jsonable(value):
 
 def write_json(path, data: dict) -> None:
     atomic_write_text(path, json.dumps(jsonable(data), indent=2, sort_keys=True) + "\n")
+
+
+def write_rows_csv(path, rows, columns) -> None:
+    """A CSV with the header ``columns`` and one line per dict of ``rows`` (its keys beyond ``columns`` left out)."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n", extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, buf.getvalue())
+
+
+def write_comparison(out_dir, data: dict, columns, trajectories: dict, target, plot: bool = True) -> None:
+    """What ``gbr compare`` writes (docs/outputs.md): comparison.csv (a row per variant of ``data["variants"]``, ``columns``),
+    comparison.json (``data``) and, with ``plot``, comparison.png (the ``trajectories`` overlaid, titled by ``data["scenario"]``)."""
+    out_dir = Path(out_dir)
+    write_rows_csv(out_dir / "comparison.csv", data["variants"], columns)
+    write_json(out_dir / "comparison.json", data)
+    if plot:
+        from .plots import plot_comparison
+
+        plot_comparison(trajectories, target=target, path=out_dir / "comparison.png", title=f"{data['scenario']}: " + " vs ".join(trajectories))
 
 
 def objective_summary(problem) -> dict:

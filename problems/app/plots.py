@@ -1,282 +1,34 @@
-"""Figures in the paper's visual language (Ko & Zuazua, Figures 1-19).
+"""The figures in the paper's visual language (Ko & Zuazua, Figures 1-19): one function per kind of figure.
 
-Drivers are blue and green, evaders red and orange (the Okabe-Ito colours, told apart by
-readers with a colour-vision deficiency), the evaders' barycenter black.  A path starts
-at a square and ends at a circle; smaller circles mark the positions at the
-integer times (Figures 6, 7).  Controls are drawn as steps against physical
-time, since row ``k`` of a trajectory's controls acts on ``[t_k, t_{k+1})``.
-
-Every function builds a :class:`matplotlib.figure.Figure` (Agg backend, no
-display, no pyplot state), saves it as a PNG when given ``path`` and returns
-it.  All planes are drawn by one helper, :func:`draw_agents`, and all control
-histories by :func:`draw_controls`.
-
-Markers carry a ``gid`` so that tests and scripts can find them:
-``"path:driver:j"``, ``"start:driver:j"``, ``"end:driver:j"``,
-``"marks:driver:j"`` (and the same for ``evader`` and ``barycenter``),
-``"target"`` and ``"waypoints"``.
+Every function builds a :class:`matplotlib.figure.Figure` (no display, no pyplot state), saves it as a PNG
+when given ``path`` and returns it.  They are assembled from the primitives of :mod:`problems.app.drawing`:
+all planes are drawn by :func:`~problems.app.drawing.draw_agents`, all control histories by
+:func:`~problems.app.drawing.draw_controls`, with the markers' ``gid`` described there.
 """
 
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.ticker import NullFormatter
 
-matplotlib.use("Agg")
+from models.kernels import KO_ZUAZUA_2020
 
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-from matplotlib.ticker import NullFormatter  # noqa: E402
-
-from models.kernels import KO_ZUAZUA_2020  # noqa: E402
-from models.simulation import SimulationError  # noqa: E402
-from models.trajectory import Trajectory  # noqa: E402
+from .drawing import (
+    DPI, DRIVER_COLORS, EVADER_COLORS, dense_trajectory, draw_agents, draw_closest_approach, draw_controls, driver_color, mark_times,
+    marks_label, plane_legend, save_figure, variant_look,
+)
 
 __all__ = [
     "plot_trajectory", "plot_herd", "plot_kernels", "plot_comparison", "plot_waypoints", "plot_all", "plot_scaling",
-    "draw_agents", "draw_controls", "draw_closest_approach", "stabilization_windows", "mark_times", "DPI",
+    "stabilization_windows", "SCALE_METHOD_NAMES",
+    # the primitives the figures are drawn with, here too for scripts that drew with them from this module
+    "draw_agents", "draw_controls", "draw_closest_approach", "mark_times", "DPI", "DRIVER_COLORS", "EVADER_COLORS",
 ]
-
-DPI = 120
-# Okabe-Ito colours (colour-blind safe): the cool ones for drivers, the warm ones for evaders
-# (a herd's evaders all share the first).  Drivers also differ in dash pattern and width in the
-# control strips, where equal controls would otherwise hide one another.
-DRIVER_COLORS = ("#0072B2", "#56B4E9", "#009E73", "#CC79A7", "#000000", "#999999")
-DRIVER_DASHES = ("-", (0, (5, 2)), (0, (1.5, 1.5)), (0, (6, 2, 1.5, 2)))
-EVADER_COLORS = ("#D55E00", "#E69F00", "#8B0000", "#F0E442")
-BARYCENTER_COLOR = "black"
-VARIANT_STYLES = ("-", "--", ":", "-.")
-# Paths of herds (more evaders than this) are drawn thin, in one colour, without time marks.
-_FEW_EVADERS = 4
-# Denser grid than this is not needed for a smooth curve.
-_SMOOTH_SAMPLES = 600
-# Drawing order within each kind of artist (paths, time marks, start/end markers).
-_LAYER = {"evader": 0.0, "barycenter": 0.3, "driver": 0.6}
-
-
-# --------------------------------------------------------------------------- helpers
-
-
-def _color(palette, k):
-    return palette[k % len(palette)]
-
-
-def _driver_color(j):
-    return _color(DRIVER_COLORS, j)
-
-
-def _evader_color(i, n_evaders):
-    return EVADER_COLORS[0] if n_evaders > _FEW_EVADERS else _color(EVADER_COLORS, i)
-
-
-def mark_times(traj, integer_marks=True) -> np.ndarray:
-    """Times of the circle marks: integer times and the final time.
-
-    ``integer_marks`` is True (every integer time, or every 2, 5, 10, ... over
-    long horizons so that at most 20 marks remain), a number (the spacing), a
-    sequence of times (those, e.g. the switching times of Figure 3), or False
-    (none).
-    """
-    if np.ndim(integer_marks) == 1:
-        return np.asarray(integer_marks, dtype=float)
-    if not integer_marks:
-        return np.empty(0)
-    t0, tf = float(traj.times[0]), float(traj.final_time)
-    if integer_marks is True:
-        step = next((s for s in (1, 2, 5, 10, 20, 50) if (tf - t0) / s <= 20), 100)
-    else:
-        step = float(integer_marks)
-    marks = np.arange(math.ceil(t0 / step) * step, tf, step)
-    return np.append(marks, tf)
-
-
-def _hermite(traj, times):
-    """States at ``times``: positions by cubic Hermite interpolation with their velocities, velocities linear."""
-    t = traj.times
-    k = np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 2)
-    h = (t[k + 1] - t[k])[:, None, None]
-    s = ((times - t[k])[:, None, None] / np.where(h > 0, h, 1.0)).clip(0.0, 1.0)
-    agents = traj.states.reshape(len(t), -1, 4)
-    (p0, v0), (p1, v1) = ((agents[r, :, :2], agents[r, :, 2:]) for r in (k, k + 1))
-    pos = ((2 * s**3 - 3 * s**2 + 1) * p0 + (s**3 - 2 * s**2 + s) * h * v0
-           + (3 * s**2 - 2 * s**3) * p1 + (s**3 - s**2) * h * v1)
-    vel = (1 - s) * v0 + s * v1
-    return np.concatenate([pos, vel], axis=-1).reshape(len(times), -1)
-
-
-def _dense(traj, extra_times=()):
-    """The trajectory on a grid fine enough for smooth curves that holds ``extra_times``.
-
-    A coarse trajectory (an optimal control's nodes) that can re-simulate is
-    sampled anew on a fine grid (``traj.sample``).  Otherwise the missing times
-    are filled in by cubic Hermite interpolation of the positions with the
-    velocities in the state, accurate to O(h^4) between samples (also the
-    fallback when a re-simulation fails).  Returns
-    ``traj`` itself when nothing is missing.
-    """
-    t0, tf = float(traj.times[0]), float(traj.final_time)
-    coarse = len(traj.times) < _SMOOTH_SAMPLES
-    extra = [t for t in extra_times if t0 <= t <= tf]
-    grid = np.union1d(traj.times, np.concatenate([extra, np.linspace(t0, tf, _SMOOTH_SAMPLES) if coarse else []]))
-    if coarse and traj.resample_fn is not None:
-        try:
-            return traj.sample(grid)
-        except SimulationError:  # the re-simulation broke down: draw what the trajectory holds
-            pass
-    if grid.size == traj.times.size:
-        return traj
-    rows = np.clip(np.searchsorted(traj.times, grid, side="right") - 1, 0, len(traj.times) - 1)
-    return Trajectory(grid, _hermite(traj, grid), traj.kappa_p[rows], traj.kappa_c[rows], traj.model)
-
-
-def _rows_at(times, wanted):
-    """Indices of the rows of ``times`` closest to each time in ``wanted``."""
-    wanted = np.atleast_1d(np.asarray(wanted, dtype=float))
-    return np.abs(times[None, :] - wanted[:, None]).argmin(axis=1)
-
-
-def _agents(traj, barycenter):
-    """(role, index, color, (n, 2) positions) for every agent to draw."""
-    M, N = traj.model.n_drivers, traj.model.n_evaders
-    d, e = traj.driver_positions(), traj.evader_positions()
-    out = [("driver", j, _driver_color(j), d[:, j]) for j in range(M)]
-    out += [("evader", i, _evader_color(i, N), e[:, i]) for i in range(N)]
-    if barycenter:
-        out.append(("barycenter", 0, BARYCENTER_COLOR, traj.barycenter()))
-    return out
-
-
-def _label(role, index, count):
-    if role == "barycenter":
-        return "barycenter"
-    if count == 1:
-        return role
-    if role == "evader" and count > _FEW_EVADERS:
-        return "evaders" if index == 0 else None
-    return f"{role} {index + 1}"
-
-
-def draw_target(ax, target, label="target"):
-    """The target ``u_f`` as a gold star edged in black."""
-    if target is None:
-        return
-    x, y = np.asarray(target, dtype=float).ravel()[:2]
-    ax.plot([x], [y], marker="*", markersize=15, color="gold", markeredgecolor="black", linestyle="none",
-            label=label, gid="target", zorder=20)  # above every path and end marker
-
-
-def draw_agents(ax, dense, *, window=None, marks=(), target=None, linestyle="-", driver_linestyle=None,
-                barycenter=None, labels=True, gid_suffix=""):
-    """Draw every agent's path in the plane ``ax``: square at the start, circle at the end.
-
-    Parameters
-    ----------
-    ax : matplotlib Axes
-    dense : Trajectory
-        Already on the grid to draw (see :func:`_dense`): window edges and
-        ``marks`` should be among its times.
-    window : (a, b), optional
-        Draw only ``a <= t <= b``; the square is then the position at ``a`` and
-        the circle the position at ``b``.
-    marks : times of small circles along the paths (none for a herd's evaders)
-    target : (x, y), optional
-    linestyle : path style of every agent; ``driver_linestyle`` overrides it for drivers
-    barycenter : bool, default: when there are more than two evaders
-    labels : put the agents in the legend
-    gid_suffix : appended to every gid (to tell overlaid variants apart)
-    """
-    t = dense.times
-    a, b = (float(t[0]), float(t[-1])) if window is None else (max(window[0], t[0]), min(window[1], t[-1]))
-    i0, i1 = _rows_at(t, [a, b])
-    inside = slice(i0, i1 + 1)
-    M, N = dense.model.n_drivers, dense.model.n_evaders
-    if barycenter is None:
-        barycenter = N > 2
-    mark_rows = _rows_at(t, [m for m in marks if a <= m <= b]) if len(marks) else np.empty(0, int)
-    for role, k, color, p in _agents(dense, barycenter):
-        count = {"driver": M, "evader": N, "barycenter": 1}[role]
-        herd = role == "evader" and N > _FEW_EVADERS
-        style = driver_linestyle if (role == "driver" and driver_linestyle) else linestyle
-        width = 0.8 if herd else (2.0 if role == "barycenter" else 1.6)
-        tag = f"{role}:{k}{gid_suffix}"
-        # Drivers over the barycenter over the evaders: a driver trailing its herd stays visible.
-        layer = _LAYER[role]
-        ax.plot(p[inside, 0], p[inside, 1], linestyle=style, color=color, linewidth=width, alpha=0.6 if herd else 1.0,
-                label=_label(role, k, count) if labels else None, gid=f"path:{tag}", zorder=2 + layer)
-        size = 4 if herd else 7
-        for end, marker in ((i0, "s"), (i1, "o")):
-            ax.plot([p[end, 0]], [p[end, 1]], marker=marker, markersize=size, color=color, markeredgecolor="black",
-                    markeredgewidth=0.6, linestyle="none", gid=f"{'start' if end == i0 else 'end'}:{tag}",
-                    zorder=6 + layer)
-        if mark_rows.size and not herd:
-            ax.plot(p[mark_rows, 0], p[mark_rows, 1], marker="o", markersize=3.5, color=color, markerfacecolor="white",
-                    markeredgewidth=1.0, linestyle="none", gid=f"marks:{tag}", zorder=4 + layer)
-    draw_target(ax, target)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
-    ax.grid(True, alpha=0.3)
-    ax.margins(0.08)
-    return a, b
-
-
-def _marks_label(marks):
-    """Legend text of the small circles at ``marks`` (from :func:`mark_times`)."""
-    if len(marks) < 2:
-        return None
-    head = np.asarray(marks[:-1], dtype=float)
-    step = float(head[1] - head[0]) if head.size > 1 else 1.0
-    regular = np.allclose(np.diff(head), step) and np.allclose(head / step, np.round(head / step))
-    if not regular:
-        return "marked times"
-    return "integer times" if step == 1 else f"t = {step:g}, {2 * step:g}, ..."
-
-
-def _marker_legend(ax, marks_label=None, extra=()):
-    """The plane's legend, under the plane: ``extra`` (e.g. the variants), the labelled lines, the markers."""
-    handles, _ = ax.get_legend_handles_labels()
-    proxies = [Line2D([], [], marker="s", color="gray", markeredgecolor="black", linestyle="none", label="start"),
-               Line2D([], [], marker="o", color="gray", markeredgecolor="black", linestyle="none", label="end")]
-    if marks_label:
-        proxies.append(Line2D([], [], marker="o", markersize=3.5, color="gray", markerfacecolor="white",
-                              linestyle="none", label=marks_label))
-    handles = list(extra) + handles + proxies
-    ax.legend(handles=handles, labels=[h.get_label() for h in handles], loc="upper center",
-              bbox_to_anchor=(0.5, -0.12), ncol=min(4, len(handles)), fontsize=8, frameon=False)
-
-
-def draw_controls(ax, traj, which, *, linestyle="-", suffix="", labels=True):
-    """``traj.kappa_p`` or ``traj.kappa_c`` (``which``) per driver as steps against time."""
-    values = getattr(traj, which)
-    M = traj.model.n_drivers
-    for j in range(M):
-        name = "" if M == 1 else f"driver {j + 1}"
-        label = (f"{name} {suffix}".strip() or None) if labels else None
-        # Later drivers thinner and (unless a variant's style is given) dashed, so equal lines all show.
-        style = DRIVER_DASHES[j % len(DRIVER_DASHES)] if linestyle == "-" else linestyle
-        ax.plot(traj.times, values[:, j], drawstyle="steps-post", linestyle=style, color=_driver_color(j),
-                linewidth=max(2.6 - 0.5 * j, 1.0), label=label, gid=f"{which}:{j}{suffix}", zorder=3 - 0.1 * j)
-    symbol = {"kappa_p": r"$\kappa^p$", "kappa_c": r"$\kappa^c$"}[which]
-    ax.set_ylabel(symbol)
-    ax.set_xlabel("t")
-    ax.grid(True, alpha=0.3)
-    ax.set_xlim(float(traj.times[0]), float(traj.final_time))
-    if which == "kappa_p":
-        ax.set_ylim(-0.08, 1.08)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=8, loc="best")
-
-
-def _save(fig, path):
-    if path is not None:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=DPI)
-    return fig
 
 
 def _summary(traj, target):
@@ -290,20 +42,17 @@ def _summary(traj, target):
 
 
 def _controls_column(fig, spec, traj_items):
-    """Two stacked axes (kappa_p over kappa_c) in ``spec``; ``traj_items`` = [(traj, linestyle, suffix)]."""
+    """Two stacked axes (kappa_p over kappa_c) in ``spec``; ``traj_items`` = [(traj, look or None, suffix)]."""
     sub = spec.subgridspec(2, 1, hspace=0.08)
     ax_p = fig.add_subplot(sub[0])
     ax_c = fig.add_subplot(sub[1], sharex=ax_p)
-    for traj, style, suffix in traj_items:
-        draw_controls(ax_p, traj, "kappa_p", linestyle=style, suffix=suffix)
-        draw_controls(ax_c, traj, "kappa_c", linestyle=style, suffix=suffix, labels=False)
+    for traj, look, suffix in traj_items:
+        draw_controls(ax_p, traj, "kappa_p", look=look, suffix=suffix)
+        draw_controls(ax_c, traj, "kappa_c", look=look, suffix=suffix, labels=False)
     ax_p.set_title("pursuit $\\kappa^p$ and circumvention $\\kappa^c$")
     ax_p.tick_params(labelbottom=False)
     ax_p.set_xlabel("")
     return ax_p, ax_c
-
-
-# --------------------------------------------------------------------------- figures
 
 
 def stabilization_windows(final_time: float, split: float | None = None) -> list:
@@ -317,19 +66,6 @@ def stabilization_windows(final_time: float, split: float | None = None) -> list
     if not 0.0 < split < final_time:
         raise ValueError(f"time window split {split:g} must lie inside (0, {final_time:g})")
     return [(0.0, float(split)), (float(split), float(final_time))]
-
-
-def draw_closest_approach(ax, traj, target, tolerance, window=None):
-    """Mark where the evaders' barycenter comes closest to ``target`` (:meth:`Trajectory.closest_approach`), if inside ``window``."""
-    approach = traj.closest_approach(target, tolerance)
-    t = approach["time"]
-    if window is not None and not window[0] <= t <= window[1]:
-        return None
-    point = _hermite(traj, np.array([t])).reshape(-1, 4)[traj.model.n_drivers:, :2].mean(axis=0)
-    what = "first pass" if approach["first_pass"] else "closest approach"
-    ax.plot([point[0]], [point[1]], marker="X", markersize=10, color="black", markeredgecolor="white", linestyle="none",
-            label=f"{what}: t = {t:.4g}, {approach['distance']:.3g} away", gid="closest", zorder=19)
-    return approach
 
 
 def plot_trajectory(traj, target=None, title=None, path=None, integer_marks=True, time_windows=None,
@@ -355,7 +91,7 @@ def plot_trajectory(traj, target=None, title=None, path=None, integer_marks=True
     windows = list(time_windows) if time_windows else [None]
     marks = mark_times(traj, integer_marks)
     edges = [t for w in windows if w is not None for t in w]
-    dense = _dense(traj, np.concatenate([marks, edges]))
+    dense = dense_trajectory(traj, np.concatenate([marks, edges]))
     n = len(windows)
     fig = Figure(figsize=(4.8 * n + 5.2, 5.0), layout="constrained")
     grid = fig.add_gridspec(1, n + 1, width_ratios=[1.0] * n + [1.1])
@@ -367,21 +103,21 @@ def plot_trajectory(traj, target=None, title=None, path=None, integer_marks=True
         if target is not None and reach_tolerance is not None:
             draw_closest_approach(ax, traj, target, reach_tolerance, window)
         if k == 0:
-            _marker_legend(ax, _marks_label(marks))
-    _controls_column(fig, grid[0, n], [(traj, "-", "")])
+            plane_legend(ax, marks_label(marks))
+    _controls_column(fig, grid[0, n], [(traj, None, "")])
     fig.suptitle(title or _summary(traj, target))
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_herd(traj, target=None, thresholds=None, path=None, title=None, integer_marks=False):
-    """The four panels of Figures 17-19: trajectories, diameter, driver-barycenter distance, controls.
+    """The four panels of Figures 17-19: trajectories, herd radius, driver-barycenter distance, controls.
 
     Parameters
     ----------
     traj : models.Trajectory (any M, N; meant for herds)
     target : (x, y), optional
     thresholds : float or sequence of float, optional
-        Horizontal lines on the diameter panel (e.g. ``(0.3, 0.27)``, the
+        Horizontal lines on the herd-radius panel (e.g. ``(0.3, 0.27)``, the
         release and resume levels of feedback2).
     integer_marks : circles at integer times on the drivers' and barycenter's paths
 
@@ -390,42 +126,49 @@ def plot_herd(traj, target=None, thresholds=None, path=None, title=None, integer
     Figure with 4 axes in a 2 x 2 grid.
     """
     marks = mark_times(traj, integer_marks)
-    dense = _dense(traj, marks)
+    dense = dense_trajectory(traj, marks)
     t = dense.times
     fig = Figure(figsize=(11.0, 8.6), layout="constrained")
     axes = fig.subplots(2, 2)
     ax_plane, ax_diam, ax_dist, ax_ctrl = axes.ravel()
     draw_agents(ax_plane, dense, marks=marks, target=target, barycenter=dense.model.n_evaders > 1)
     ax_plane.set_title("trajectories")
-    _marker_legend(ax_plane, _marks_label(marks))
+    plane_legend(ax_plane, marks_label(marks))
 
-    ax_diam.plot(t, dense.herd_radius(), color=EVADER_COLORS[0], linewidth=1.6, label="diameter", gid="diameter")
+    # The paper calls it the herd's diameter; what it plots (and the release law tests) is the radius about the barycenter.
+    ax_diam.plot(t, dense.herd_radius(), color=EVADER_COLORS[0], linewidth=1.6, label="herd radius", gid="radius")
     levels = [] if thresholds is None else np.atleast_1d(np.asarray(thresholds, dtype=float))
     for level, style in zip(levels, ("--", ":", "-.", "--")):
         ax_diam.axhline(level, color="gray", linestyle=style, linewidth=1.2, label=f"threshold {level:g}")
     for k, (r0, r1) in enumerate(_release_intervals(traj)):
         ax_diam.axvspan(r0, r1, color="gray", alpha=0.15, linewidth=0, label=r"release ($\kappa^p = 0$)" if k == 0 else None)
-    ax_diam.set_title(r"diameter $\max_i |u_{ei} - u_{ec}|$")
+    ax_diam.set_title(r"herd radius $\max_i\,|u_{ei} - u_{ec}|$ (about the barycenter $u_{ec}$)")
     ax_diam.set_ylim(bottom=0)
 
     for j, dist in enumerate(dense.driver_barycenter_distance().T):
         label = "driver" if dense.model.n_drivers == 1 else f"driver {j + 1}"
-        ax_dist.plot(t, dist, color=_driver_color(j), linewidth=1.6, label=label, gid=f"distance:{j}")
+        ax_dist.plot(t, dist, color=driver_color(j), linewidth=1.6, label=label, gid=f"distance:{j}")
     ax_dist.set_title(r"distance $|u_{dj} - u_{ec}|$")
     ax_dist.set_ylim(bottom=0)
 
-    draw_controls(ax_ctrl, traj, "kappa_c", suffix=r"$\kappa^c$")
-    draw_controls(ax_ctrl, traj, "kappa_p", linestyle=":", suffix=r"$\kappa^p$")
+    # Solid and dotted tell the two controls apart, so every driver draws each in that style (drivers told apart by
+    # colour); the key, one entry per driver and one per style, goes under the panel, off the curves.
+    draw_controls(ax_ctrl, traj, "kappa_c", linestyle="-", labels=False)
+    draw_controls(ax_ctrl, traj, "kappa_p", linestyle=":", labels=False)
     ax_ctrl.autoscale(axis="y")  # undo the fixed kappa_p range: kappa_c shares this panel
     ax_ctrl.set_ylabel("control")
     ax_ctrl.set_title(r"controls $\kappa^c$ (solid), $\kappa^p$ (dotted)")
+    M = traj.model.n_drivers
+    key = [Line2D([], [], color=driver_color(j), linewidth=2.0, label="driver" if M == 1 else f"driver {j + 1}") for j in range(M)]
+    key += [Line2D([], [], color="dimgray", linestyle=style, linewidth=2.0, label=name) for style, name in (("-", r"$\kappa^c$"), (":", r"$\kappa^p$"))]
+    ax_ctrl.legend(handles=key, loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=min(len(key), 4), fontsize=8, frameon=False)
     for ax in (ax_diam, ax_dist):
         ax.set_xlabel("t")
         ax.set_xlim(float(t[0]), float(t[-1]))
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc="best")
     fig.suptitle(title or _summary(traj, target))
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _release_intervals(traj):
@@ -474,14 +217,15 @@ def plot_kernels(kernels=KO_ZUAZUA_2020, path=None, r_max=3.0, f_lim=10.0):
         ax.set_title(f"interaction kernels: {ks.name}")
         ax.grid(True, alpha=0.3)
         ax.legend(loc="lower right", fontsize=9)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_comparison(trajs, target=None, path=None, title=None, integer_marks=False):
     """Several trajectories overlaid (e.g. ``{"running cost": a, "minimum time": b}``).
 
-    Each variant has its own line style (solid, dashed, dotted, dash-dot) in
-    the plane and in the control histories; agents keep their colours.
+    Each variant has its own look (:data:`problems.app.drawing.VARIANT_LOOKS`: plain lines, a wide translucent
+    band, dotted, dash-dotted) in the plane and in the control histories alike, every driver of a variant in it;
+    agents keep their colours.  The key under the plane names each variant's look.
 
     Returns
     -------
@@ -495,20 +239,19 @@ def plot_comparison(trajs, target=None, path=None, title=None, integer_marks=Fal
     ax = fig.add_subplot(grid[0, 0])
     proxies = []
     for k, (name, traj) in enumerate(items):
-        style = VARIANT_STYLES[k % len(VARIANT_STYLES)]
+        look = variant_look(k)
         marks = mark_times(traj, integer_marks)
-        draw_agents(ax, _dense(traj, marks), marks=marks, target=target if k == 0 else None, linestyle=style,
+        draw_agents(ax, dense_trajectory(traj, marks), marks=marks, target=target if k == 0 else None, look=look,
                     labels=k == 0, gid_suffix=f":{k}")
-        proxies.append(Line2D([], [], color="dimgray", linestyle=style, linewidth=1.6,
-                              label=f"{name} ($t_f$ = {traj.final_time:.4g})"))
+        proxies.append(Line2D([], [], color="dimgray", linestyle=look.linestyle, linewidth=look.linewidth or 1.6, alpha=look.alpha,
+                              label=f"{name} ($t_f$ = {traj.final_time:.4g})", gid=f"variant:{k}"))
     ax.set_title("trajectories")
-    _marker_legend(ax, _marks_label(mark_times(items[0][1], integer_marks)), extra=proxies)
-    ax_p, ax_c = _controls_column(fig, grid[0, 1], [(traj, VARIANT_STYLES[k % len(VARIANT_STYLES)], name)
-                                                    for k, (name, traj) in enumerate(items)])
+    plane_legend(ax, marks_label(mark_times(items[0][1], integer_marks)), extra=proxies)
+    ax_p, ax_c = _controls_column(fig, grid[0, 1], [(traj, variant_look(k), name) for k, (name, traj) in enumerate(items)])
     t_end = max(traj.final_time for _, traj in items)
     ax_p.set_xlim(0.0, t_end)
     fig.suptitle(title or "comparison: " + ", ".join(name for name, _ in items))
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _switch_times(traj):
@@ -529,7 +272,7 @@ def plot_waypoints(traj, waypoints, switch_times=None, path=None, title=None):
     Figure with 2 axes: the plane and kappa_c.
     """
     switches = np.asarray(_switch_times(traj) if switch_times is None else switch_times, dtype=float)
-    dense = _dense(traj, switches)
+    dense = dense_trajectory(traj, switches)
     fig = Figure(figsize=(11.0, 5.0), layout="constrained")
     grid = fig.add_gridspec(1, 2, width_ratios=[1.0, 1.0])
     ax = fig.add_subplot(grid[0, 0])
@@ -540,14 +283,14 @@ def plot_waypoints(traj, waypoints, switch_times=None, path=None, title=None):
     for k, (x, y) in enumerate(w, start=1):
         ax.annotate(str(k), (x, y), textcoords="offset points", xytext=(7, 5), fontsize=10, fontweight="bold")
     ax.set_title("trajectories through the waypoints")
-    _marker_legend(ax, "switching times")
+    plane_legend(ax, "switching times")
     ax_c = fig.add_subplot(grid[0, 1])
     draw_controls(ax_c, traj, "kappa_c")
     for s in switches:
         ax_c.axvline(s, color="gray", linestyle=":", linewidth=0.8)
     ax_c.set_title(r"circumvention $\kappa^c$")
     fig.suptitle(title or f"{len(w)} waypoints, {len(switches)} switches, $t_f$ = {traj.final_time:.4g}")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_all(traj, kind="guidance", target=None, path_prefix="", thresholds=None, time_windows=None, title=None):
@@ -618,5 +361,4 @@ def plot_scaling(study: dict, path=None):
     method = ", ".join(SCALE_METHOD_NAMES.get(m, m) for m in sorted(methods))
     fig.suptitle(f"Scale study: Figure 14's stabilisation with N evaders ({method}, K = 100)")
     fig.tight_layout()
-    return _save(fig, path)
-
+    return save_figure(fig, path)
