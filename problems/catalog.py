@@ -388,6 +388,10 @@ def _fig16(variant):
     return base
 
 
+# Where a feedback run stops (schedule.stop = "arrival", the default; models.Trajectory.closest_approach's rule).
+ARRIVAL = "the barycenter's first pass within the reach tolerance of the target"
+
+
 def _herd_feedback(name, alias, description, drivers, final_time, release=None):
     d = _doc(name, alias, description, drivers, HERD16)
     d["objective"] = {"kind": "guidance", "target": [4.0, 4.0]}
@@ -399,23 +403,23 @@ def _herd_feedback(name, alias, description, drivers, final_time, release=None):
 
 def _fig17():
     return _herd_feedback("feedback-herd", "fig17",
-                          "feedback1: 1x16, evaders uniform in [-0.2, 0.2]^2 (seed 0), target (4, 4), feedback gain 3, t = 25 "
-                          "(past the barycenter's first pass at t = 18.6); driver at (-1, -1) (not given by the paper); the herd's diameter grows",
+                          "feedback1: 1x16, evaders uniform in [-0.2, 0.2]^2 (seed 0), target (4, 4), feedback gain 3, run until its arrival "
+                          f"({ARRIVAL}) or t = 25; driver at (-1, -1) (not given by the paper); the herd radius grows",
                           [[-1.0, -1.0]], 25.0)
 
 
 def _fig18():
     return _herd_feedback("feedback-herd-release", "fig18",
                           "feedback3: as feedback1 (fig17) plus the release hysteresis feedback2 (release above herd radius 0.3, "
-                          "resume below 0.27), t = 25; driver at (-1, -1) (not given by the paper); the diameter is held",
+                          "resume below 0.27), until its arrival or t = 25; driver at (-1, -1) (not given by the paper); the herd radius is held",
                           [[-1.0, -1.0]], 25.0, [0.3, 0.27])
 
 
 def _fig19():
     return _herd_feedback("feedback-three-drivers-release", "fig19",
                           "feedback4: 3x16, drivers (-1, 0), (-1, -2), (0, -1), evaders uniform in [-0.2, 0.2]^2 (seed 0), "
-                          "target (4, 4), feedback1 + release [0.3, 0.27], t = 25 (past the first pass at t = 21.0); "
-                          "paper: the diameter exceeds 0.3 near t = 12",
+                          "target (4, 4), feedback1 + release [0.3, 0.27], until its arrival or t = 25; "
+                          "paper: the herd radius (its \"diameter\") exceeds 0.3 near t = 12",
                           [[-1.0, 0.0], [-1.0, -2.0], [0.0, -1.0]], 25.0, [0.3, 0.27])
 
 

@@ -275,3 +275,78 @@ def test_a_comparisons_table_names_the_terms_of_its_own_kind(name, kind):
     assert terms == {"stabilization": ["J: running term", "J: evaders term", "J: state term"],
                      "guidance": ["J: terminal term", "J: running term", "J: time term"]}[kind]
     assert set(labels) <= set(ROW_NAMES.values()) and "J (total)" in labels  # no bare column names such as "evaders"
+
+
+def test_list_shows_the_comparisons_and_cuts_titles_at_a_word(capsys):
+    from problems.app.cli import LIST_WIDTH
+
+    assert main(["list"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert all(len(line) <= LIST_WIDTH for line in lines)
+    rows = {line.split()[0]: line for line in lines[1:] if line and line.split()[0] in set(catalog.aliases()) | set(catalog.COMPARISONS)}
+    for name in catalog.COMPARISONS:  # marked as what they are
+        assert rows[name].split()[2] == "comparison", rows[name]
+    entries = {e["alias"]: e["title"] for e in catalog.entries()}
+    for alias, line in rows.items():
+        if alias in entries and not line.endswith(entries[alias]):  # shortened: a prefix of the title ending at a word, then …
+            assert line.endswith(" …"), line
+            kept = line[:-2].split(None, 3)[3]
+            assert entries[alias].startswith(kept) and entries[alias][len(kept)] == " ", line
+    assert not rows["fig5-caption"].endswith(entries["fig5-caption"])  # the long title that used to be cut mid-word
+    assert main(["list", "-v"]) == 0
+    verbose = capsys.readouterr().out
+    assert all(f"gbr compare {name}" in verbose for name in catalog.COMPARISONS)
+
+
+@pytest.mark.parametrize("command", ["show", "solve", "mpc"])
+def test_a_comparison_given_as_a_problem_points_at_gbr_compare(command, capfd):
+    assert main([command, "fig12-mpc"]) == 2
+    err = capfd.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "closed-loop comparison" in err and "`gbr compare fig12-mpc` runs it" in err, err
+
+
+def test_each_commands_help_says_its_own_default_folder():
+    """simulate takes no method options, so its --out help names none; mpc's and compare's name their own folders."""
+    from problems.app.cli import build_parser
+
+    parser = build_parser()
+    helps = {name: action.choices[name].format_help() for action in parser._subparsers._group_actions for name in ("simulate", "mpc", "compare")}
+    assert "method" not in helps["simulate"] and "K200" not in helps["simulate"] and "--intervals" not in helps["simulate"]
+    assert "out/fig7-K40-mpc" in " ".join(helps["mpc"].split()) and "out/compare-fig8" in " ".join(helps["compare"].split())
+
+
+def test_default_folders_follow_one_rule():
+    from problems.app.cli import build_parser, default_out
+
+    parser = build_parser()
+    cases = [("solve fig7 --method multiple-shooting --intervals 200", "out/fig7-multiple-shooting-K200"), ("simulate fig18", "out/fig18"),
+             ("mpc fig7 --intervals 40", "out/fig7-K40-mpc"), ("compare fig8", "out/compare-fig8")]
+    for line, folder in cases:
+        args = parser.parse_args(line.split())
+        spec = None if args.command == "compare" else catalog.get(args.problem)
+        assert default_out(args, spec) == Path(folder), line
+
+
+def test_one_evader_mpc_says_nothing_of_a_herd():
+    from problems.app.cli import _mpc_line
+
+    summary = {"status": "closed loop: 70 steps, 0 failed", "cost": {"total": 0.07}, "final_time": 6.9, "miss": 0.01, "time_to_target": 6.8,
+               "max_herd_radius": 0.0, "step_solve_seconds": {"median": 0.02, "max": 0.05}, "size": "1x1"}
+    assert "herd" not in _mpc_line("fig7", summary)
+    assert "herd radius <= 0.3" in _mpc_line("fig18", summary | {"size": "1x16", "max_herd_radius": 0.3})
+
+
+def test_a_run_that_stops_at_arrival_says_what_arrival_is(capsys):
+    """fig18 stops at its arrival yet is not reached: the closing line says what each means."""
+    from types import SimpleNamespace
+
+    from problems.app.cli import _print_summary
+
+    summary = json.loads((RESULTS / "fig18" / "summary.json").read_text())
+    _print_summary(SimpleNamespace(quiet=False), summary)
+    line = capsys.readouterr().out
+    assert (f"stopped at arrival (the barycenter's first pass within 0.05 of the target) at t = {summary['final_time']:.4g}, "
+            "before the cap t = 25") in line
+    assert "not reached (miss > the reach tolerance 0.05)" in line
+    _print_summary(SimpleNamespace(quiet=False), summary | {"horizon": {"stop": "arrival", "cap": 25.0, "arrived": False}})
+    assert "no arrival (the barycenter's first pass within 0.05 of the target) before the cap t = 25: ran to it" in capsys.readouterr().out

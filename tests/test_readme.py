@@ -206,3 +206,77 @@ def test_results_readme_sections_of_the_fixed_time_and_bound_sweeps(tmp_path):
     assert results_readme.fixed_time_sweep(tmp_path / "none") == "" and results_readme.bound_sweep(tmp_path / "none") == ""
     # both sweeps are named, run by `gbr reproduce --sweeps`, and cover the experiments the notes cite
     assert {"fig10b-tf", "tf-bound"} <= set(sweeps.REPRODUCE) and set(sweeps.get("tf-bound")["parts"]) == set(sweeps.TF_BOUND_EXPERIMENTS)
+
+
+# --------------------------------------------------------------------------- the tour, as a newcomer follows it
+
+# The README's sections whose bash blocks a newcomer runs line by line.
+TOUR_SECTIONS = ("## A five-minute tour", "## Closed loop")
+# The tour's commands that take seconds: run for real. The others (solves, MPC, animations) are only parsed.
+FAST = ("list", "show", "analyze", "simulate")
+
+
+def tour() -> list[tuple[str, str]]:
+    """``(command line, its comment)`` for each command of the tour's bash blocks (``a; b`` is two commands)."""
+    text = (ROOT / "README.md").read_text()
+    found = []
+    for heading in TOUR_SECTIONS:
+        block = text.index("```bash", text.index("\n" + heading)) + len("```bash")
+        for line in text[block:text.index("```", block)].splitlines():
+            command, _, comment = line.partition("#")
+            found += [(part.strip(), comment.strip()) for part in command.split(";") if part.strip()]
+    return found
+
+
+def _writes_and_reads(line: str):
+    """What a tour command writes and reads, by the CLI's own rules (its parser, its default folders), without running it:
+    ``(argv, written path or None, read paths)``."""
+    import shlex
+
+    from problems.app.cli import build_parser, default_out
+    from problems.app.runner import load_spec, method_overrides
+
+    words = shlex.split(line)
+    assert words[0] == "gbr", line
+    redirect = words.index(">") if ">" in words else None
+    argv = words[1:redirect]
+    if redirect is not None:
+        return argv, Path(words[redirect + 1]), []
+    args = build_parser().parse_args(argv)
+    if args.command == "animate":
+        return argv, None, [Path(args.result)]
+    if args.command in ("solve", "simulate", "mpc", "compare"):
+        reads = [Path(args.problem)] if args.problem.endswith(".toml") else []
+        spec = None if args.command == "compare" else load_spec(args.problem, method_overrides(args))
+        return argv, Path(args.out) if args.out else default_out(args, spec), reads
+    return argv, None, []
+
+
+def test_the_readme_tour_reads_what_it_wrote_and_its_quick_commands_run(tmp_path, monkeypatch, capfd):
+    """Every file or folder a tour line reads is what an earlier line writes (gbr animate out/fig7-K40-mpc after
+    gbr mpc fig7 --intervals 40), every "-> folder" comment is the folder its command writes, and the commands that take
+    seconds run, in a fresh folder, writing where the rule says."""
+    from problems.app.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    lines = tour()
+    assert [line for line, _ in lines if line.startswith("gbr mpc ") or line.startswith("gbr animate ")]  # the tour's closed loop is in
+    written = set()
+    for line, comment in lines:
+        argv, writes, reads = _writes_and_reads(line)
+        unread = [str(p) for p in reads if p not in written]
+        assert not unread, f"README tour: `{line}` reads {unread}, which no earlier line writes (they write {sorted(map(str, written))})"
+        if "-> " in comment and writes is not None:
+            said = comment.split("-> ")[1].split()[0].rstrip(":,")
+            assert Path(said) == writes, f"README tour: `{line}` says it writes {said}; it writes {writes}"
+        if argv[0] in FAST:
+            code = main(argv)
+            out = capfd.readouterr().out
+            assert code == 0, (line, capfd.readouterr().err)
+            if writes is not None and ">" in line:
+                writes.write_text(out)
+            elif writes is not None:
+                assert (writes / "trajectory.csv").is_file() and (writes / "summary.json").is_file(), line
+        if writes is not None:
+            written.add(writes)
+    assert (tmp_path / "my.toml").is_file() and (tmp_path / "out" / "fig18" / "herd.png").is_file()

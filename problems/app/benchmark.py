@@ -56,7 +56,8 @@ __all__ = ["main", "bench_guidance", "bench_stabilization", "bench_peer", "run_s
 GUIDANCE_TARGETS = {"fig7": 1.0, "fig8a": 2.0, "fig8b": 2.0, "fig9a": 2.0, "fig9b": 2.0, "fig10a": 5.0, "fig10b": 5.0}
 STABILIZATION_TARGETS = {"fig11": None, "fig12": None, "fig13": 5.0, "fig14": 60.0, "fig15": 60.0}
 # The herds take a minute each: `gbr bench` leaves them out, and runs the other problems with one transcription
-# (collocation; fig7 with both, for the peer), a quick look in about two minutes; --all runs everything.
+# (collocation; fig7 with both, for the peer): the quick look, whose duration bench.json's quick_look records (what
+# gbr bench --help and the README quote); --all runs everything.
 HERDS = ("fig14", "fig15")
 TRANSCRIPTIONS = ("collocation", "multiple-shooting")
 SCALE_SIZES = (4, 8, 16, 32, 64, 128)
@@ -462,6 +463,16 @@ def _csv_cell(v) -> str:
 # --------------------------------------------------------------------------- command
 
 
+def _load_average() -> float | None:
+    """The 1-minute load average (processes running or waiting), where the system reports one."""
+    import os
+
+    try:
+        return os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return None
+
+
 def main(args) -> int:
     out = Path(getattr(args, "out", None) or DEFAULT_OUT)
     repeats = int(getattr(args, "repeats", 1))
@@ -502,7 +513,7 @@ def main(args) -> int:
     unknown = [a for a in only if a not in GUIDANCE_TARGETS and a not in STABILIZATION_TARGETS]
     if unknown:
         raise ValueError(f"gbr bench --only {','.join(unknown)}: not a benchmarked problem; choose from {', '.join([*GUIDANCE_TARGETS, *STABILIZATION_TARGETS])}")
-    t0 = time.perf_counter()
+    t0, load = time.perf_counter(), _load_average()
     result = {"repeats": repeats, "slow_seconds": SLOW_SECONDS, "wall_limit_s": WALL_LIMIT}
     result["wall_limit_s"] = wall
     # The quick look runs each problem once (collocation); --all and --only run both transcriptions.
@@ -513,7 +524,14 @@ def main(args) -> int:
         result["peer"] = bench_peer(result["guidance"], repeats, wall_limit=wall, blas=peer_blas)
     result["mpc"] = bench_closed_loop([a for a in only if a in MPC_BENCH], wall, blas)
     result["wall_s"] = time.perf_counter() - t0
+    if not both and repeats == 1:  # the quick look: how long it took, and how busy the machine was
+        result["quick_look"] = {"wall_s": result["wall_s"], "measured": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                                "cpus": multiprocessing.cpu_count(), "load_average": [load, _load_average()]}
     path = out / "bench.json"
+    if path.exists() and "quick_look" not in result:  # any other run keeps the quick look's last measurement
+        old_quick = json.loads(path.read_text()).get("quick_look")
+        if old_quick:
+            result["quick_look"] = old_quick
     if path.exists() and set(only) != set(everything):  # a partial run updates the rows it ran
         old = json.loads(path.read_text())
         for key in ("guidance", "stabilization", "mpc"):

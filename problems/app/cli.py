@@ -64,8 +64,12 @@ def _print_summary(args, summary: dict, label: str | None = None) -> None:
     values = [f"J {fmt(summary['cost']['total'])}" if key == "cost" else f"{label} {fmt(summary[key])}"
               for key, label in words if key in summary]
     if "reached" in summary:
-        values.append("reached" if summary["reached"] else "not reached")
+        tol = summary.get("reach_tolerance")
+        rule = "" if tol is None else f" (miss {'<=' if summary['reached'] else '>'} the reach tolerance {tol:g})"
+        values.append(("reached" if summary["reached"] else "not reached") + rule)
     parts.append(", ".join(values))
+    if _arrival(summary):
+        parts.insert(1, _arrival(summary))
     v = summary.get("verification")
     if isinstance(v, dict) and "max_position_error" in v:
         checks = f"re-simulation gap {v['max_position_error']:.2g}"
@@ -83,23 +87,46 @@ def _print_summary(args, summary: dict, label: str | None = None) -> None:
     print("; ".join(parts), flush=True)
 
 
+def _arrival(summary: dict) -> str | None:
+    """What a feedback run's stop at arrival means and whether it came (summary.json's ``horizon``), or None."""
+    h = summary.get("horizon")
+    if not isinstance(h, dict) or h.get("stop") != "arrival":
+        return None
+    what = f"the barycenter's first pass within {summary.get('reach_tolerance', 0.05):g} of the target"
+    if h.get("arrived"):
+        return f"stopped at arrival ({what}) at t = {summary['final_time']:.4g}, before the cap t = {h['cap']:g}"
+    return f"no arrival ({what}) before the cap t = {h['cap']:g}: ran to it"
+
+
+# `gbr list` keeps each line within this width, a title shortened at a word.
+LIST_WIDTH = 100
+
+
 def cmd_list(args) -> int:
-    """One line of at most 100 characters per problem; ``-v`` adds each one's names and long description."""
+    """One line of at most :data:`LIST_WIDTH` characters per problem, then the named closed-loop comparisons (which
+    ``gbr compare`` runs); ``-v`` adds each one's names and long description."""
+    import textwrap
+
     from .. import catalog
 
-    rows = catalog.entries()
+    rows, comparisons = catalog.entries(), catalog.comparisons()
     if not args.verbose:
-        width = max(len(r["alias"]) for r in rows) + 2
+        width = max(len(r["alias"]) for r in rows + comparisons) + 2
         print(f"{'alias':<{width}}{'size':<6}{'kind':<15}title")
-        for r in rows:
-            print(f"{r['alias']:<{width}}{r['size']:<6}{r['kind']:<15}{r['title']}"[:100])
+        for r in rows + comparisons:
+            head = f"{r['alias']:<{width}}{r['size']:<6}{r['kind']:<15}"
+            print(head + textwrap.shorten(r["title"], LIST_WIDTH - len(head), placeholder=" …"))
     else:
         for r in rows:
             print(f"{r['alias']}  (also: {r['name']}, the paper's {r['label']})  {r['size']} {r['kind']}")
             print(f"    {r['title']}; {r['description']}")
+        for r in comparisons:
+            print(f"{r['alias']}  (a closed-loop comparison: gbr compare {r['alias']})  {r['size']} on {r['base']}'s set-up")
+            print(f"    {r['title']}; {r['description']}")
     pairs = ", ".join(f"{fig} ({a}, {b})" for fig, (a, b) in catalog.scenarios().items())
     print(f"two variants side by side (gbr compare): {pairs}" if args.verbose else
-          f"\n{len(rows)} problems; gbr list -v: their other names and descriptions; gbr compare FIG: its two variants")
+          f"\n{len(rows)} problems and {len(comparisons)} closed-loop comparisons (kind comparison), which gbr compare NAME runs;\n"
+          "gbr list -v: their other names and descriptions; gbr compare FIG: a figure's two variants")
     return EXIT_OK
 
 
@@ -115,13 +142,18 @@ def _label(args, spec) -> str:
     return args.problem if not spec.source.startswith("<") else (spec.figure or spec.name)
 
 
-def default_out(args, spec) -> Path:
-    """``out/<alias or file stem>``, with the command line's method options appended (``out/fig7-multiple-shooting-K200``),
-    so that runs with other settings do not overwrite each other."""
+def default_out(args, spec=None) -> Path:
+    """The folder a command writes without ``--out``: ``out/<alias or file stem>``, with the command line's method options
+    appended (``out/fig7-multiple-shooting-K200``) so that runs with other settings do not overwrite each other; gbr mpc's
+    ends in ``-mpc`` (``out/fig7-K40-mpc``); gbr compare's is ``out/compare-<scenario or file stem>`` (no spec needed)."""
+    if args.command == "compare":
+        from .compare import default_folder
+
+        return default_folder(args.problem)
     stem = Path(args.problem).stem if not spec.source.startswith("<") else (spec.figure or spec.name)
     marks = {"intervals": "K", "degree": "d", "substeps": "m"}
     suffix = [f"{marks.get(k, '')}{v}" for k, v in method_overrides(args).items()]
-    return Path("out") / "-".join([stem, *suffix])
+    return Path("out") / "-".join([stem, *suffix, *(["mpc"] if args.command == "mpc" else [])])
 
 
 def cmd_solve(args) -> int:
@@ -197,7 +229,7 @@ def cmd_mpc(args) -> int:
     spec = with_overrides(load_spec(args.problem, method_overrides(args)), args)
     for w in spec.warnings:
         print(f"gbr: warning: {w}", file=sys.stderr)
-    out = prepare(args.out or Path(f"{default_out(args, spec)}-mpc"))
+    out = prepare(args.out or default_out(args, spec))
     activate_blas(args)  # as gbr solve: after its input is checked
     progress = Progress(args.quiet, False)
     say(args, f"closing the loop on {_label(args, spec)} ({spec.size}, {spec.kind}) -> {_shown(out)}")
@@ -212,15 +244,22 @@ def cmd_mpc(args) -> int:
     for w in summary["warnings"]:
         print(f"gbr: warning: {w}", file=sys.stderr)
     if not args.quiet:
-        fmt = lambda v: "–" if v is None else f"{v:.6g}"  # noqa: E731
-        steps = summary["step_solve_seconds"]
-        line = (f"{_label(args, spec)}: {summary['status']}; J {fmt(summary['cost']['total'])}, t_end {fmt(summary['final_time'])}, "
-                f"miss {fmt(summary['miss'])}, at the target from t = {fmt(summary['time_to_target'])}, herd radius <= {fmt(summary['max_herd_radius'])}; "
-                f"step solves: median {fmt(steps['median'])} s, max {fmt(steps['max'])} s")
-        if summary.get("open_loop"):
-            line += f"; open loop on the plant: J {fmt(summary['open_loop']['cost']['total'])}, miss {fmt(summary['open_loop']['miss'])}"
-        print(line, flush=True)
+        print(_mpc_line(_label(args, spec), summary), flush=True)
     return EXIT_OK
+
+
+def _mpc_line(label: str, summary: dict) -> str:
+    """gbr mpc's closing line; the herd radius only where there is a herd (one evader has none)."""
+    fmt = lambda v: "–" if v is None else f"{v:.6g}"  # noqa: E731
+    steps = summary["step_solve_seconds"]
+    herd = int(str(summary.get("size", "1x2")).split("x")[1]) > 1
+    line = (f"{label}: {summary['status']}; J {fmt(summary['cost']['total'])}, t_end {fmt(summary['final_time'])}, "
+            f"miss {fmt(summary['miss'])}, at the target from t = {fmt(summary['time_to_target'])}"
+            + (f", herd radius <= {fmt(summary['max_herd_radius'])}" if herd else "")
+            + f"; step solves: median {fmt(steps['median'])} s, max {fmt(steps['max'])} s")
+    if summary.get("open_loop"):
+        line += f"; open loop on the plant: J {fmt(summary['open_loop']['cost']['total'])}, miss {fmt(summary['open_loop']['miss'])}"
+    return line
 
 
 def cmd_analyze(args) -> int:
@@ -268,6 +307,11 @@ def cmd_bench(args) -> int:
 
 SOLVE_OUT_HELP = ("output folder, replaced whole when the run ends (default: out/<alias or file name>, with the method options given "
                   "here appended, e.g. out/fig7-multiple-shooting-K200)")
+# Each command's default folder as default_out() makes it.
+SIMULATE_OUT_HELP = "output folder, replaced whole when the run ends (default: out/<alias or file name>, e.g. out/fig18)"
+MPC_OUT_HELP = ("output folder, replaced whole when the run ends (default: out/<alias or file name>, with the method options given "
+                "here appended, then -mpc: e.g. out/fig7-K40-mpc for gbr mpc fig7 --intervals 40)")
+COMPARE_OUT_HELP = "output folder, replaced whole when the run ends (default: out/compare-<name or file name>, e.g. out/compare-fig8)"
 
 
 def _common(p, solver=True, out_help=SOLVE_OUT_HELP):
@@ -317,21 +361,21 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p = add("simulate", "simulate the [schedule] of a problem; write trajectory.csv, summary.json, plots", cmd_simulate)
     p.add_argument("problem", metavar="NAME|FILE")
-    _common(p, solver=False)
+    _common(p, solver=False, out_help=SIMULATE_OUT_HELP)
     p = add("sweep", "a grid of solves or simulations over problem-file keys, on Dask (pip install -e \".[sweep]\")", cmd_sweep)
     configure_sweep(p)
     p = add("animate", "write an animation (GIF; MP4 when ffmpeg is installed) of a solve, simulate or mpc output folder", cmd_animate)
     configure_animate(p)
     p = add("mpc", "receding-horizon control of a problem on its [plant]; write trajectory.csv, summary.json, steps.csv, plots", cmd_mpc)
     p.add_argument("problem", metavar="NAME|FILE")
-    _common(p)
+    _common(p, out_help=MPC_OUT_HELP)
     configure_mpc(p)
     p = add("compare", "solve the running-cost and the minimum-time variants of one scenario side by side "
                        "(fig12-mpc, fig16a-mpc, fig18-mpc: open loop or a feedback law against MPC on one mismatched plant)", cmd_compare)
     p.add_argument("problem", metavar="NAME|FILE")
     p.add_argument("--delta-time", type=float, help="delta_2 of the minimum-time variant (default: the paper's 0.01)")
     p.add_argument("--feedback", action="store_true", help="also run the feedback law of Section 5 on the scenario")
-    _common(p)
+    _common(p, out_help=COMPARE_OUT_HELP)
     p = add("analyze", "the one-driver quantities of Section 2 (r_p, bound, r_c, r_d, r_e, phases)", cmd_analyze)
     p.add_argument("problem", nargs="?", metavar="FILE", help="take kernels and friction from a problem")
     p.add_argument("--kernels", default="ko-zuazua-2020", help="kernel set: ko-zuazua-2020 (the paper's, default) or escobedo-2016")
