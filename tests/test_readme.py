@@ -37,7 +37,14 @@ def fragments() -> dict[str, str]:
     fig5, fig11, fig13, fig13s = (_summary(a) for a in ("fig5", "fig11", "fig13", "fig13-sum"))
     c, m = peer["collocation"], peer["multiple-shooting"]
     closed = {r["variant"]: r for r in json.loads((RESULTS / "fig12-mpc" / "comparison.json").read_text())["variants"]}
+    quick = bench["quick_look"]
+    # what --all adds to the quick look: the herds and multiple shooting of every guidance problem but fig7 (already in it)
+    more = sum(r["total_s"] for r in bench["stabilization"] if r["problem"] in ("fig14", "fig15"))
+    more += sum(r["total_s"] for r in bench["guidance"] if r["transcription"] == "multiple-shooting" and r["problem"] != "fig7")
     return {
+        "bench quick look": (f"this quick look took {round(quick['wall_s'], -1):.0f} s on {quick['cpus']} cores at a load average of "
+                             f"{round(sum(quick['load_average']) / len(quick['load_average'])):.0f} (results/bench.json's `quick_look`), less on a quiet machine"),
+        "bench all": f"whose solves alone take {round(more, -1):.0f} s more in results/bench.json",
         "fig14 time": f"solves in well under a minute ({fig14['total_s']:.0f} s on 2 cores",
         "fig7 time": f"solves in under a second ({_row(bench['guidance'], 'fig7', 'collocation')['total_s']:.2f} s, `gbr bench`)",
         "fig7 iterations": f"(Figure 7: {_summary('fig7')['iterations']}, `results/fig7`)",
@@ -55,6 +62,41 @@ def fragments() -> dict[str, str]:
         "fig13": f"(`fig13`) is {fig13['final_error']:.1e} and {fig13['running_unweighted']:.2f}",
         "fig12-mpc": f"the open-loop plan ends {closed['open loop']['miss']:.1f} from the target, the loop within {closed['MPC']['miss']:.0e} of it",
     }
+
+
+def test_gbr_bench_help_quotes_the_quick_look_as_measured():
+    """gbr bench --help's promise is results/bench.json's measurement of the quick look (the same rounding as the README's)."""
+    from problems.app.cli import QUICK_LOOK, QUICK_LOOK_TEXT, build_parser
+
+    quick = _bench()["quick_look"]
+    assert QUICK_LOOK == {"seconds": round(quick["wall_s"], -1), "cores": quick["cpus"],
+                          "load_average": round(sum(quick["load_average"]) / len(quick["load_average"]))}
+    bench = next(a for a in build_parser()._subparsers._group_actions).choices["bench"]
+    assert " ".join(QUICK_LOOK_TEXT.split()) in " ".join(bench.format_help().split())
+
+
+def test_the_quick_look_records_its_duration_and_other_runs_keep_it(tmp_path, monkeypatch, capsys):
+    """bench.json's quick_look (what the promise above quotes) is written by the quick look alone; --only and --all runs
+    keep the last one (nothing is solved here: the children are stubbed)."""
+    import problems.app.benchmark as bench
+    import problems.app.peer as peer
+    from problems.app.cli import main
+
+    def fake(spec_dict, repeats, wall_limit, peer=None, blas="numpy"):
+        return {"status": "Solve_Succeeded", "success": True, "iterations": 1, "cost": {"total": 0.1}, "J": 0.1, "build_s": 0.1,
+                "warm_start_s": 0.0, "solve_s": 0.1, "total_s": 0.2, "peak_gb": 0.1, "runs": 1, "blas": False, "max_interval_error": 0.0}
+
+    monkeypatch.setattr(bench, "_timed", fake)
+    monkeypatch.setattr(peer, "rockit_available", lambda: False)
+    assert main(["bench", "--only", "fig7", "--out", str(tmp_path)]) == 0
+    assert "quick_look" not in json.loads((tmp_path / "bench.json").read_text())
+    assert main(["bench", "--out", str(tmp_path)]) == 0
+    quick = json.loads((tmp_path / "bench.json").read_text())["quick_look"]
+    assert set(quick) == {"wall_s", "measured", "cpus", "load_average"} and quick["wall_s"] > 0 and len(quick["load_average"]) == 2
+    for argv in (["--only", "fig9a"], ["--all"], ["--repeats", "2", "--only", "fig7"]):
+        assert main(["bench", *argv, "--out", str(tmp_path)]) == 0
+        assert json.loads((tmp_path / "bench.json").read_text())["quick_look"] == quick, argv
+    capsys.readouterr()
 
 
 def test_the_readme_quotes_results_as_they_are():

@@ -304,6 +304,12 @@ def cmd_bench(args) -> int:
 
 # --------------------------------------------------------------------------- parser
 
+# How long gbr bench's quick look takes, as results/bench.json's quick_look measured it (seconds to the nearest 10, the
+# load average of the machine then): tests/test_readme.py holds this and the README's sentence to that measurement.
+QUICK_LOOK = {"seconds": 190, "cores": 2, "load_average": 4}
+QUICK_LOOK_TEXT = (f"{QUICK_LOOK['seconds']} s on {QUICK_LOOK['cores']} cores at a load average of {QUICK_LOOK['load_average']} "
+                   "(results/bench.json), less on a quiet machine")
+
 
 SOLVE_OUT_HELP = ("output folder, replaced whole when the run ends (default: out/<alias or file name>, with the method options given "
                   "here appended, e.g. out/fig7-multiple-shooting-K200)")
@@ -391,7 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "then README.md and index.json are rewritten")
     p.set_defaults(out="results")
     p = add("bench", "time the named problems' build and solve (one run each, or medians with --repeats) and write bench.json "
-                     "(default out/bench)", cmd_bench)
+                     f"(default out/bench); the quick look took {QUICK_LOOK_TEXT}", cmd_bench)
     p.add_argument("--repeats", type=int, default=1, metavar="N",
                    help="runs of each solve, each in a fresh process; the rows give their medians (default 1: a quick look)")
     p.add_argument("--all", action="store_true", help="both transcriptions of every guidance problem and the herds fig14, fig15 (the quick default: collocation, no herds)")
