@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -201,3 +203,31 @@ def test_fig9_hand_warm_start_is_symmetric_and_plausible():
     problem = spec.problem()
     traj = simulate(problem.model, problem.x0, PiecewiseSchedule(ws["times"], ws["kappa_p"], ws["kappa_c"]), ws["times"][-1], samples=51)
     assert np.linalg.norm(traj.evader_positions()[-1, 0] - problem.target) < 0.01
+
+
+def test_the_notes_are_one_paragraph_per_experiment():
+    """results/README.md's notes, read from problems/notes/<alias>.md: one paragraph each (wrapped lines joined by one
+    space), every placeholder naming an experiment; fig13-sum's cites its printed cost, fig5-caption's points to fig5."""
+    from problems.app.results_notes import PLACEHOLDER
+
+    notes = catalog.notes()
+    assert list(notes) == [a for a in ALIASES if a in notes] and len(notes) >= 20
+    folder = Path(catalog.__file__).parent / catalog.NOTES_FOLDER
+    for alias, text in notes.items():
+        lines = (folder / f"{alias}.md").read_text(encoding="utf-8").splitlines()
+        assert text == " ".join(lines) and "\n" not in text and "  " not in text
+        assert all(len(line) <= 100 for line in lines), alias  # prose, wrapped
+        assert {m.group(1) for m in PLACEHOLDER.finditer(text)} <= set(ALIASES), alias
+    assert "{fig13-sum.readings.printed_cost.total" in notes["fig13"] and notes["fig5-caption"].endswith("(see fig5).")
+
+
+def test_the_closed_loop_comparisons_are_named_but_are_not_problems():
+    rows = catalog.comparisons()
+    assert [r["alias"] for r in rows] == list(catalog.COMPARISONS) == ["fig12-mpc", "fig16a-mpc", "fig18-mpc"]
+    assert all(r["kind"] == "comparison" and r["size"] == SIZE.get(r["base"], "1x1") for r in rows)
+    for name, c in catalog.COMPARISONS.items():
+        assert c.base in ALIASES and c.against in ("open loop", "feedback")
+        with pytest.raises(UnknownProblemError, match=rf"{name} is a closed-loop comparison .*`gbr compare {name}` runs it; `gbr show {c.base}`"):
+            catalog.get(name)
+    with pytest.raises(UnknownProblemError, match=r"did you mean fig12-mpc"):
+        catalog.get("fig12-mcp")

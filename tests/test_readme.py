@@ -146,6 +146,25 @@ def test_results_readme_rebuilds_byte_for_byte_from_the_committed_results():
     assert results_readme.text(RESULTS, results_readme.read_summaries(RESULTS)) == (RESULTS / "README.md").read_text()
 
 
+def test_gbr_reproduce_writes_that_readme_from_the_folder_it_finds(tmp_path, capsys):
+    """gbr reproduce --only fig2 (the kernels' plot: no solve) into a copy of results/'s summaries, bench and scale files,
+    sweep tables and comparisons rewrites README.md byte for byte: the running and the assembly are wired as before."""
+    import shutil
+
+    from problems.app.reproduce import reproduce
+
+    for path in [*RESULTS.glob("*/summary.json"), *RESULTS.glob("*/comparison.json"), RESULTS / "bench.json", RESULTS / "scaling.json",
+                 *RESULTS.glob("sweeps/**/table.csv")]:
+        target = tmp_path / path.relative_to(RESULTS)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(path, target)
+    assert reproduce(tmp_path, only=["fig2"]) == 0
+    assert (tmp_path / "README.md").read_text() == (RESULTS / "README.md").read_text()
+    assert (tmp_path / "index.json").read_text() == (RESULTS / "index.json").read_text()
+    assert (tmp_path / "fig2" / "kernels.png").is_file()
+    capsys.readouterr()
+
+
 def test_every_note_is_data_a_built_package_carries(tmp_path):
     """The notes are problems/notes/<alias>.md, one per experiment that has one, and the package as setuptools builds it
     (what a wheel holds: its build_py) finds every one of them, away from the source tree."""
