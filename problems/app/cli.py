@@ -68,8 +68,9 @@ def _print_summary(args, summary: dict, label: str | None = None) -> None:
         rule = "" if tol is None else f" (miss {'<=' if summary['reached'] else '>'} the reach tolerance {tol:g})"
         values.append(("reached" if summary["reached"] else "not reached") + rule)
     parts.append(", ".join(values))
-    if _arrival(summary):
-        parts.insert(1, _arrival(summary))
+    arrival = _arrival(summary)
+    if arrival:  # before the numbers: they are those of the run's end, which the arrival decides
+        parts.insert(1, arrival)
     v = summary.get("verification")
     if isinstance(v, dict) and "max_position_error" in v:
         checks = f"re-simulation gap {v['max_position_error']:.2g}"
@@ -252,7 +253,7 @@ def _mpc_line(label: str, summary: dict) -> str:
     """gbr mpc's closing line; the herd radius only where there is a herd (one evader has none)."""
     fmt = lambda v: "–" if v is None else f"{v:.6g}"  # noqa: E731
     steps = summary["step_solve_seconds"]
-    herd = int(str(summary.get("size", "1x2")).split("x")[1]) > 1
+    herd = int(summary["size"].split("x")[1]) > 1
     line = (f"{label}: {summary['status']}; J {fmt(summary['cost']['total'])}, t_end {fmt(summary['final_time'])}, "
             f"miss {fmt(summary['miss'])}, at the target from t = {fmt(summary['time_to_target'])}"
             + (f", herd radius <= {fmt(summary['max_herd_radius'])}" if herd else "")

@@ -34,8 +34,9 @@ __all__ = [
 
 DPI = 120
 # Okabe-Ito colours (colour-blind safe): the cool ones for drivers, the warm ones for evaders
-# (a herd's evaders all share the first).  Drivers also differ in dash pattern and width in the
-# control strips, where equal controls would otherwise hide one another.
+# (a herd's evaders all share the first).  Drivers also differ in dash pattern and width in a run's
+# control strips, where equal controls would otherwise hide one another (in width alone where the dash
+# pattern says something else: a comparison's variant, herd.png's kappa_c and kappa_p).
 DRIVER_COLORS = ("#0072B2", "#56B4E9", "#009E73", "#CC79A7", "#000000", "#999999")
 DRIVER_DASHES = ("-", (0, (5, 2)), (0, (1.5, 1.5)), (0, (6, 2, 1.5, 2)))
 EVADER_COLORS = ("#D55E00", "#E69F00", "#8B0000", "#F0E442")
