@@ -17,11 +17,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from models import SimulationError, Trajectory, final_error, miss, simulate
+from models import PiecewiseSchedule, SimulationError, Trajectory, final_error, miss, simulate
 
 from .costs import price, pricing
 
-__all__ = ["resimulated", "converged_resimulation", "TOLERANCES", "AGREEMENT"]
+__all__ = ["resimulated", "converged_resimulation", "price_controls", "TOLERANCES", "AGREEMENT"]
 
 # CVODES's tolerances (rtol = atol) of the two re-simulations: the reported one first, the check second.
 TOLERANCES = (1e-12, 1e-10)
@@ -84,3 +84,14 @@ def converged_resimulation(sol) -> dict:
     convergence = {"tolerances": [r[0] for r in runs], "runs": [values(r) for r in runs], "converged": converged,
                    "rule": f"each of gap, J, final error and miss agrees within {AGREEMENT[0]:.0%} of itself plus {AGREEMENT[1]:g}"}
     return {"trajectory": traj, "numbers": numbers, "gap": gap, "convergence": convergence}
+
+
+def price_controls(problem, times, kappa_p, kappa_c, rtol: float = TOLERANCES[0]) -> dict:
+    """J's terms of ``problem`` (guidance or stabilisation) for piecewise-constant controls re-simulated from its x0:
+    ``{"total": J, name: value, ..., "running_unweighted": ...}``.  Rows k of ``kappa_p``, ``kappa_c`` (K + 1, M) act on
+    ``[times[k], times[k + 1])`` (a solution's own rows): the one pricing, for a trajectory judged by another cost."""
+    times = np.asarray(times, float)
+    schedule = PiecewiseSchedule(times, np.asarray(kappa_p, float)[:-1].T, np.asarray(kappa_c, float)[:-1].T)
+    traj = simulate(problem.model, problem.x0, schedule, float(times[-1]), times=times, rtol=rtol, atol=rtol,
+                    quadrature=pricing(problem).integrand)
+    return price(problem, traj.integrals[-1], traj.states[-1], float(times[-1]))

@@ -134,6 +134,13 @@ class Solution:
     def resimulate(self) -> Trajectory:
         return self.sample(self.times)
 
+    def priced_by(self, problem) -> dict:
+        """This solution's controls, re-simulated from x0, priced by another ``problem``'s cost (the same model and x0:
+        e.g. the printed cost of a solve with ``driver_terms = "sum"``), :func:`ocp.evaluation.price_controls`."""
+        from .evaluation import price_controls
+
+        return price_controls(problem, self.times, self.kappa_p, self.kappa_c)
+
     # ------------------------------------------------------------------ waypoints
 
     @property

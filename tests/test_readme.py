@@ -83,7 +83,7 @@ def test_the_quick_look_records_its_duration_and_other_runs_keep_it(tmp_path, mo
     from problems.app.cli import main
 
     def fake(spec_dict, repeats, wall_limit, peer=None, blas="numpy"):
-        return {"status": "Solve_Succeeded", "success": True, "iterations": 1, "cost": {"total": 0.1}, "J": 0.1, "build_s": 0.1,
+        return {"status": "Solve_Succeeded", "success": True, "verified": True, "iterations": 1, "cost": {"total": 0.1}, "J": 0.1, "build_s": 0.1,
                 "warm_start_s": 0.0, "solve_s": 0.1, "total_s": 0.2, "peak_gb": 0.1, "runs": 1, "blas": False, "max_interval_error": 0.0}
 
     monkeypatch.setattr(bench, "_timed", fake)
@@ -201,14 +201,17 @@ def test_the_notes_readings_of_the_switching_structure_and_the_printed_cost():
     fig11 = {"arcs": {"kappa_p": [[[0.0, 2.0, "upper"], [2.0, 3.0, "lower"], [3.0, 5.0, "upper"], [5.0, 6.0, "between"], [6.0, 8.5, "lower"],
                                    [8.5, 9.0, "upper"]]]}}
     fig13 = {"cost": {"total": 20.0}}
-    fig13_sum = {"size": "4x1", "running_unweighted": 10.0, "cost": {"evaders": 10.0, "running": 4.0, "state": 8.0, "total": 22.0}}
+    fig13_sum = {"size": "4x1", "running_unweighted": 10.0, "cost": {"evaders": 10.0, "running": 4.0, "state": 8.0, "total": 22.0},
+                 "cost_as_printed": {"evaders": 10.0, "running": 1.0, "state": 2.5, "total": 13.5}}
     fig8b = {"objective": {"delta_running": 0.001, "delta_time": 0.01}, "paper": {"running_unweighted": 5.0, "final_time": 7.0},
              "cost": {"total": 0.07}}
     r = results_notes.readings({"fig8b": fig8b, "fig9a": fig9a, "fig11": fig11, "fig13": fig13, "fig13-sum": fig13_sum})
     assert r["fig8b"] == {"paper_cost_at_least": pytest.approx(0.075), "than_ours": "more than"}
     assert r["fig9a"] == {"pursuit_on_0_3": [0.5, 1.0], "pursuit_on": [0.85, 1.0]}
     assert r["fig11"] == {"longest_release": [6.0, 8.5]}  # the longest arc at kappa_p = 0
-    assert r["fig13-sum"] == {"printed_cost": {"evaders": 10.0, "running": 1.0, "state": 2.0, "total": 13.0, "over_fig13": 13.0 / 20.0 - 1.0},
+    # fig13-sum's trajectory priced by the printed cost is its summary's cost_as_printed (the state term is not the summed one
+    # divided by M: only the drivers' part of it is summed, tests/test_stabilization.py prices it independently)
+    assert r["fig13-sum"] == {"printed_cost": {"evaders": 10.0, "running": 1.0, "state": 2.5, "total": 13.5, "over_fig13": 13.5 / 20.0 - 1.0},
                               "running_summed": 40.0}
     # list entries are read by index; an index past the end is a missing number, said as such
     summaries = {"fig8a": {"mean_controls": {"kappa_c": [-0.2, 0.1]}}}

@@ -345,6 +345,18 @@ def test_fig13_summed_reproduces_the_papers_pair():
     summary = solution_summary(sol, spec.name)
     assert summary["objective"] == {"kind": "stabilization", "target": [1.0, 1.0], "delta_running": 0.1, "delta_state": 0.1, "driver_terms": "sum"}
     assert summary["final_error"] == sol.final_error == pytest.approx(sol.miss**2, rel=1e-12)  # one evader
+    # ... and what the same controls cost under the printed cost (the driver sums divided by M): only the drivers' part
+    # of the state term changes, the evaders' speeds are a mean over the evaders in both
+    printed = summary["cost_as_printed"]
+    mean = replace(problem, driver_terms="mean")
+    assert printed["running"] == pytest.approx(0.1 * sol.running_unweighted, rel=1e-9)
+    assert printed["evaders"] == pytest.approx(sol.cost["evaders"], rel=1e-3)
+    assert printed["state"] == pytest.approx(dense_state_term(replace(sol, problem=mean)), rel=2e-3)
+    # not the summed term divided by M: that would divide the evaders' speed term delta_3 int (1/N) sum |u_ei'|^2 by M too
+    t = np.linspace(0.0, problem.final_time, 8001)
+    speeds = np.trapezoid(np.sum(sol.dense(t).states[:, sol.layout.evader_velocity(0)] ** 2, axis=1), t) * problem.delta_state
+    assert printed["state"] - sol.cost["state"] / 4 == pytest.approx(0.75 * speeds, rel=0.02)
+    assert printed["total"] == pytest.approx(printed["evaders"] + printed["state"] + printed["running"], rel=1e-12)
 
 
 def test_driver_terms_are_checked_where_the_problem_is_made():

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -107,6 +108,11 @@ def solution_summary(sol, name: str, paper: dict | None = None) -> dict:
         "warm_start": sol.warm_start,
         "warnings": list(sol.warnings),
     }
+    if sol.problem.kind == "stabilization" and sol.problem.driver_terms == "sum":
+        # The same controls priced by the cost as the paper prints it (driver sums divided by M), for comparison.
+        printed = sol.priced_by(replace(sol.problem, driver_terms="mean"))
+        printed.pop("running_unweighted")
+        out["cost_as_printed"] = printed
     if paper:
         out["paper"] = dict(paper)
     return out

@@ -74,19 +74,16 @@ def readings(summaries: dict) -> dict:
 
 
 def fig13_sum_repriced(summaries: dict) -> dict | None:
-    """fig13-sum's solution under the printed cost (fig13's: driver sums divided by M) and its running cost summed over
-    the drivers; None without fig13-sum's cost.  Kept apart from :func:`readings`: its repricing is to be replaced by an
-    evaluation of the trajectory under the printed cost."""
+    """fig13-sum's solution under the printed cost (fig13's: driver sums divided by M) -- its summary's
+    ``cost_as_printed``, the controls re-simulated and priced by that cost -- and its running cost summed over the
+    drivers; None without them."""
     s, printed = summaries.get("fig13-sum", {}), summaries.get("fig13", {})
-    if not (isinstance(s.get("cost"), dict) and "size" in s):
+    if not (isinstance(s.get("cost_as_printed"), dict) and "size" in s):
         return None
-    M = int(s["size"].split("x")[0])
-    c = s["cost"]
-    mean = {"evaders": c["evaders"], "running": c["running"] / M, "state": c["state"] / M}
-    mean["total"] = sum(mean.values())
+    mean = dict(s["cost_as_printed"])
     if isinstance(printed.get("cost"), dict):
         mean["over_fig13"] = mean["total"] / printed["cost"]["total"] - 1.0
-    return {"printed_cost": mean, "running_summed": M * s["running_unweighted"]}
+    return {"printed_cost": mean, "running_summed": int(s["size"].split("x")[0]) * s["running_unweighted"]}
 
 
 def with_readings(summaries: dict) -> dict:
