@@ -10,16 +10,63 @@ the validated tables into the objects of :mod:`models` and :mod:`ocp`.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .schema import (DEFAULT_BOUNDS, DEFAULT_REACH_TOLERANCE, TABLES, ProblemFileError, _check_method, _evader_positions, _int, _Invalid,
-                     check_document)
+from . import defaults
+from .checks import Invalid, ProblemFileError, integer
+from .herd import evader_positions
+from .schema import TABLES, check_document, check_method
 
-__all__ = ["ProblemSpec", "validate"]
+__all__ = ["ProblemSpec", "validate", "parameter_key", "PARAMETER_TABLES"]
+
+# Which table of the file each builder's class fills: ocp and models name their parameters (ocp.errors.ParameterError's
+# owner and parameter), the file names keys, and a parameter's key is "table.parameter" unless PARAMETER_KEYS says otherwise.
+PARAMETER_TABLES = {
+    "HerdingModel": "model", "Plant": "plant", "Horizon": "horizon", "ControlBounds": "controls",
+    "GuidanceProblem": "objective", "StabilizationProblem": "objective", "WaypointsProblem": "objective",
+    "DirectCollocation": "method", "MultipleShooting": "method", "SingleShooting": "method", "SolverOptions": "solver", "MPCOptions": "mpc",
+    "ConstantWarmStart": "warm_start", "OffBangOffWarmStart": "warm_start", "PiecewiseWarmStart": "warm_start",
+    "FeedbackWarmStart": "warm_start", "SolutionWarmStart": "warm_start", "BarycenterWarmStart": "warm_start",
+    "MultiStartWarmStart": "warm_start", "ConstantSchedule": "schedule", "OffBangOffSchedule": "schedule",
+    "PiecewiseSchedule": "schedule", "HerdingFeedback": "schedule",
+}
+PARAMETER_KEYS = {
+    ("HerdingModel", "driver_friction"): "model.friction", ("HerdingModel", "evader_friction"): "model.friction",
+    ("Plant", "driver_friction"): "plant.friction", ("Plant", "evader_friction"): "plant.friction",
+    ("StabilizationProblem", "final_time"): "horizon.final_time", ("GuidanceProblem", "horizon"): "horizon",
+    ("GuidanceProblem", "controls"): "controls", ("StabilizationProblem", "controls"): "controls", ("WaypointsProblem", "controls"): "controls",
+    ("HerdingFeedback", "target"): "objective.target", ("HerdingFeedback", "kappa_p"): "controls.pursuit",
+    ("MultiStartWarmStart", "max_wall_time"): "warm_start.time_limit",
+}
+
+
+def parameter_key(owner: str, parameter: str) -> str | None:
+    """The file's dotted key of the parameter ``parameter`` of the class ``owner`` (``("GuidanceProblem", "target")`` ->
+    ``"objective.target"``), or None for a class no table fills."""
+    if (owner, parameter) in PARAMETER_KEYS:
+        return PARAMETER_KEYS[(owner, parameter)]
+    table = PARAMETER_TABLES.get(owner)
+    return None if table is None else f"{table}.{parameter}"
+
+
+def file_error(exc: ValueError, table: str, source: str | None = None) -> ProblemFileError:
+    """A builder's ValueError as the file's error: a ParameterError (``owner``, ``parameter``) on its key, with the
+    parameter's name in the message replaced by the key; any other on its ``table`` ("table: message")."""
+    owner, parameter = getattr(exc, "owner", None), getattr(exc, "parameter", None)
+    key = parameter_key(owner, parameter) if owner and parameter else None
+    if key is None:
+        return ProblemFileError(f"{table}: {exc}", table, source)
+    text = " ".join(str(exc).split())
+    if text.startswith(parameter):
+        text = key + text[len(parameter):]
+    elif not text.startswith(key):
+        text = f"{key}: {text}"
+    return ProblemFileError(text, key, source)
 
 
 @dataclass(eq=True)
@@ -100,7 +147,12 @@ class ProblemSpec:
     @property
     def reach_tolerance(self) -> float:
         obj = self.tables["objective"]
-        return DEFAULT_REACH_TOLERANCE if obj is None else obj["reach_tolerance"]
+        return defaults.objective("guidance")["reach_tolerance"] if obj is None else obj["reach_tolerance"]
+
+    @property
+    def bounds(self) -> tuple[float, float]:
+        """``horizon.bounds`` on a free t_f, or their default (:class:`ocp.Horizon`'s) when the file gives none."""
+        return tuple((self.tables["horizon"] or {}).get("bounds", defaults.horizon()["bounds"]))
 
     def to_dict(self) -> dict:
         """The document as nested plain values (a deep copy; absent tables left out)."""
@@ -117,6 +169,16 @@ class ProblemSpec:
     def _error(self, key, message):
         return ProblemFileError(message, key, self.source)
 
+    @contextlib.contextmanager
+    def _building(self, table: str):
+        """A builder's ValueError reported on the file's key (:func:`file_error`); the file's own errors pass as they are."""
+        try:
+            yield
+        except ProblemFileError:
+            raise
+        except ValueError as exc:
+            raise file_error(exc, table, self.source) from None
+
     # ------------------------------------------------------------------ builders
     def model(self):
         """The :class:`models.HerdingModel` (built once per spec)."""
@@ -126,24 +188,20 @@ class ProblemSpec:
             m = self.tables["model"]
             fr = m["friction"]
             d_fr, e_fr = (fr["drivers"], fr["evaders"]) if isinstance(fr, dict) else (fr, fr)
-            try:
+            with self._building("model"):
                 self._cache["model"] = HerdingModel(self.n_drivers, self.n_evaders, kernel_set(m["kernels"]), d_fr, e_fr, m["flocking"])
-            except ValueError as exc:
-                raise self._error("model", f"model: {exc}") from None
         return self._cache["model"]
 
     def positions(self) -> tuple[np.ndarray, np.ndarray]:
         """Initial positions: drivers (M, 2) and evaders (N, 2) (the uniform herd drawn as documented)."""
-        return np.array(self.tables["agents"]["drivers"], dtype=float), _evader_positions(self.tables["agents"])
+        return np.array(self.tables["agents"]["drivers"], dtype=float), evader_positions(self.tables["agents"])
 
     def initial_state(self) -> np.ndarray:
         """The initial state ``x0``, shape ``(4 (M + N),)``, in the layout of :mod:`models.herding`."""
         a = self.tables["agents"]
         dp, ep = self.positions()
-        try:
+        with self._building("agents"):
             return self.model().initial_state(dp, ep, a.get("driver_velocities"), a.get("evader_velocities"))
-        except ValueError as exc:
-            raise self._error("agents", f"agents: {exc}") from None
 
     def problem(self):
         """The :class:`ocp.GuidanceProblem`, :class:`ocp.StabilizationProblem` or :class:`ocp.WaypointsProblem` of ``[objective]``."""
@@ -153,29 +211,21 @@ class ProblemSpec:
         if obj is None:
             raise self._error("objective", f"objective: this problem ({self.kind}) has no [objective], so no optimal control problem; add [objective]")
         c = self.tables["controls"]
-        try:
+        with self._building("controls"):
             controls = ControlBounds(tuple(c["pursuit"]), tuple(c["circumvention"]))
-        except ValueError as exc:
-            raise self._error("controls", f"controls: {exc}") from None
         model, x0 = self.model(), self.initial_state()
-        h = self.tables["horizon"] or {"final_time": "free", "bounds": list(DEFAULT_BOUNDS)}
-        try:
+        h = self.tables["horizon"] or defaults.horizon()
+        with self._building("objective"):
             if obj["kind"] == "waypoints":
                 return WaypointsProblem(model, x0, self.waypoints, obj["delta_running"], obj["delta_time"], controls=controls,
                                         reach_tolerance=obj["reach_tolerance"], name=self.name)
             if obj["kind"] == "stabilization":
                 return StabilizationProblem(model, x0, np.array(obj["target"]), h["final_time"], obj["delta_running"], obj["delta_state"],
                                             controls, obj["reach_tolerance"], self.name, obj["driver_terms"])
-            try:
-                horizon = Horizon(None if h["final_time"] == "free" else h["final_time"], tuple(h.get("bounds", DEFAULT_BOUNDS)))
-            except ValueError as exc:
-                raise self._error("horizon", f"horizon: {exc}") from None
+            with self._building("horizon"):
+                horizon = Horizon(None if h["final_time"] == "free" else h["final_time"], tuple(h.get("bounds", defaults.horizon()["bounds"])))
             return GuidanceProblem(model, x0, np.array(obj["target"]), obj["delta_running"], obj["delta_time"], horizon, controls,
                                    obj["reach_tolerance"], self.name, obj["driver_terms"])
-        except ValueError as exc:
-            if isinstance(exc, ProblemFileError):
-                raise
-            raise self._error("objective", f"objective: {exc}") from None
 
     def method(self, transcription=None, intervals=None, degree=None, substeps=None, scheme=None, integrator=None, form=None):
         """The transcription of ``[method]``, with optional overrides (e.g. from the command line).
@@ -190,10 +240,10 @@ class ProblemSpec:
             if value is not None:
                 raw[key] = value
         try:
-            m = _check_method(raw)
-        except _Invalid as exc:
+            m = check_method(raw)
+        except Invalid as exc:
             raise self._error(exc.key, exc.message) from None
-        try:
+        with self._building("method"):
             grading = None if m["start_grading"] == "auto" else m["start_grading"]
             if m["transcription"] == "multiple-shooting":
                 return MultipleShooting(m["intervals"], m["substeps"], m["integrator"], grading)
@@ -202,8 +252,6 @@ class ProblemSpec:
 
                 return SingleShooting(m["intervals"], m["substeps"], grading)
             return DirectCollocation(m["intervals"], m["degree"], m["scheme"], m["form"], grading)
-        except ValueError as exc:
-            raise self._error("method", f"method: {exc}") from None
 
     def warm_start(self):
         """The warm start of ``[warm_start]`` (:mod:`ocp.warmstart`); without the table, the constant-control fit."""
@@ -258,16 +306,14 @@ class ProblemSpec:
         s = self.tables["solver"]
         if max_iter is not None:
             try:
-                max_iter = _int(max_iter, "solver.max_iter", 0)
-            except _Invalid as exc:
+                max_iter = integer(max_iter, "solver.max_iter", 0)
+            except Invalid as exc:
                 raise self._error(exc.key, exc.message) from None
-        try:
+        with self._building("solver"):
             return SolverOptions(s["max_iter"] if max_iter is None else max_iter, s["tol"], dict(s["options"]), bool(verbose),
                                  hessian=s["hessian"], derivatives=s["derivatives"], parallel=s["parallel"], jit=s["jit"],
                                  memory_limit_gb=s.get("memory_limit_gb") if memory_limit_gb is None else memory_limit_gb,
                                  verify_tolerance=s["verify_tolerance"])
-        except ValueError as exc:
-            raise self._error("solver", f"solver: {exc}") from None
 
     def schedule(self):
         """``(schedule, final_time)`` of ``[schedule]``, for simulation (:mod:`models.schedules`)."""
@@ -277,7 +323,7 @@ class ProblemSpec:
         if s is None:
             raise self._error("schedule", f"schedule: this problem ({self.kind}) has no [schedule] to simulate; add one, or solve it")
         tup = lambda v: tuple(v) if isinstance(v, list) else v  # noqa: E731
-        try:
+        with self._building("schedule"):
             if s["kind"] == "constant":
                 sched = ConstantSchedule(tup(s["kappa_p"]), tup(s["kappa_c"]))
             elif s["kind"] == "off-bang-off":
@@ -290,8 +336,6 @@ class ProblemSpec:
                                       self.tables["controls"]["pursuit"][1])
                 sched = FeedbackSchedule(law)
             sched.segments(self.n_drivers, s["final_time"])  # shape checks now, not in the integrator
-        except ValueError as exc:
-            raise self._error("schedule", f"schedule: {exc}") from None
         return sched, s["final_time"]
 
     def plant(self):
@@ -303,10 +347,8 @@ class ProblemSpec:
             return Plant(self.model())
         fr = p["friction"]
         d_fr, e_fr = (fr["drivers"], fr["evaders"]) if isinstance(fr, dict) else (fr, fr)
-        try:
+        with self._building("plant"):
             return Plant.from_model(self.model(), d_fr, e_fr, p["kernel_gains"], p["acceleration_noise"], p["measurement_noise"], p["seed"])
-        except ValueError as exc:
-            raise self._error("plant", f"plant: {exc}") from None
 
     def mpc_options(self):
         """The :class:`ocp.mpc.MPCOptions` of ``[mpc]``; without the table, the defaults of its kind (README, Problem files)."""
@@ -317,7 +359,8 @@ class ProblemSpec:
             doc = self.to_dict()
             doc["mpc"] = {}
             m = validate(doc, self.source, self.base_dir).tables["mpc"]  # the one place the defaults are filled in
-        return MPCOptions(m["step"], m["horizon"], m.get("window"), m.get("duration"), m.get("max_iter"), m.get("step_time_limit"))
+        with self._building("mpc"):
+            return MPCOptions(m["step"], m["horizon"], m.get("window"), m.get("duration"), m.get("max_iter"), m.get("step_time_limit"))
 
 
 def validate(data, source: str = "<dict>", base_dir=None) -> ProblemSpec:
@@ -328,7 +371,7 @@ def validate(data, source: str = "<dict>", base_dir=None) -> ProblemSpec:
     """
     try:
         fields = check_document(data, source)
-    except _Invalid as exc:
+    except Invalid as exc:
         raise ProblemFileError(exc.message, exc.key or None, source) from None
     except RecursionError:
         raise ProblemFileError("the document is nested too deeply", None, source) from None

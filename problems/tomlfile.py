@@ -1,8 +1,9 @@
 """Problem files as TOML text: :func:`parse`, :func:`load` and :func:`from_dict` read one, :func:`dumps` writes one.
 
 Reading is the standard library's ``tomllib`` followed by :func:`problems.spec.validate`
-(the README's "Problem files" section is the reference of the format);
-``parse(dumps(spec)) == spec``.  Anything wrong raises :class:`ProblemFileError`.
+(the README's "Problem files" section is the reference of the format); writing is
+:mod:`problems.toml_literals`' keys and values in tables; ``parse(dumps(spec)) == spec``.
+Anything wrong raises :class:`ProblemFileError`.
 """
 
 from __future__ import annotations
@@ -10,8 +11,9 @@ from __future__ import annotations
 import tomllib
 from pathlib import Path
 
-from .schema import ProblemFileError, _key_text, _value_text
+from .checks import ProblemFileError
 from .spec import ProblemSpec, validate
+from .toml_literals import key_text, value_text
 
 __all__ = ["parse", "load", "from_dict", "dumps"]
 
@@ -60,13 +62,13 @@ def load(path) -> ProblemSpec:
 
 
 def _dump_table(path: list, table: dict, lines: list):
-    lines += ["", "[" + ".".join(_key_text(p) for p in path) + "]"]
+    lines += ["", "[" + ".".join(key_text(p) for p in path) + "]"]
     subs = []
     for k, v in table.items():
         if isinstance(v, dict) and tuple(path + [k]) not in _INLINE:
             subs.append((k, v))
         else:
-            lines.append(f"{_key_text(k)} = {_value_text(v)}")
+            lines.append(f"{key_text(k)} = {value_text(v)}")
     for k, v in subs:
         _dump_table(path + [k], v, lines)
 
@@ -80,7 +82,7 @@ def dumps(spec) -> str:
     data = spec.to_dict() if isinstance(spec, ProblemSpec) else spec
     if not isinstance(data, dict):
         raise TypeError("dumps takes a ProblemSpec or a dict")
-    lines = [f"{_key_text(k)} = {_value_text(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    lines = [f"{key_text(k)} = {value_text(v)}" for k, v in data.items() if not isinstance(v, dict)]
     for k, v in data.items():
         if isinstance(v, dict):
             _dump_table([k], v, lines)

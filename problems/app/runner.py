@@ -119,7 +119,7 @@ def run_fit(spec, args, out: Path, progress=None):
     progress.start("fit")
     t0 = time.perf_counter()
     if s["kind"] == "off-bang-off":
-        bounds = tuple((spec.tables["horizon"] or {}).get("bounds", (0.5, 30.0)))
+        bounds = spec.bounds
         t_off, tf = fit_off_bang_off(model, x0, target, s["t_on"], s["kappa_c"], s["kappa_p"], bounds)
         schedule, fit = OffBangOffSchedule(s["t_on"], t_off, s["kappa_c"], s["kappa_p"]), {"t_on": s["t_on"], "t_off": t_off, "final_time": tf}
     else:
