@@ -15,7 +15,7 @@ import math
 from .toml_literals import value_text
 
 __all__ = ["ProblemFileError", "Invalid", "fail", "show", "type_name", "is_number", "number", "nonnegative", "positive", "integer",
-           "boolean", "string", "choice", "array", "point", "points", "interval", "per_agent", "times", "rows", "release",
+           "boolean", "string", "choice", "known_keys", "array", "point", "points", "interval", "per_agent", "times", "rows", "release",
            "MAX_COORDINATE"]
 
 # Coordinates beyond this overflow the kernels' powers of distances (1/r^4 of 1e300 is 0, r^2 is inf).
@@ -245,3 +245,29 @@ def release(v, key) -> list[float]:
     if not 0 < lower < upper:
         fail(key, "must be [upper, lower] with 0 < lower < upper (release above upper, resume below lower)", v)
     return [upper, lower]
+
+
+def known_keys(table: dict, path: str, allowed, kind=None, by_kind=None, hints=None):
+    """Every key of ``table`` (at the dotted ``path``; "" for the top level) is one of ``allowed``.
+
+    An unknown key gets its ``hints`` entry (full key -> where it belongs), the kinds it belongs to
+    (``by_kind``: kind -> keys, ``kind`` the table's), a "did you mean", or the keys allowed.
+    """
+    for k in table:
+        if not isinstance(k, str):
+            raise Invalid(path, f"{path or 'the file'} has a non-string key {k!r}")
+        if k in allowed:
+            continue
+        full = f"{path}.{k}" if path else k
+        if full in (hints or {}):
+            raise Invalid(full, f"unknown key {full}: {hints[full]}")
+        if by_kind:
+            owners = [kd for kd, keys in by_kind.items() if k in keys]
+            if owners:
+                kinds = " or ".join(f'"{o}"' for o in owners)
+                raise Invalid(full, f'{full} is not a key of {path}.kind = "{kind}"; it belongs to kind {kinds} (remove it or change {path}.kind)')
+        close = difflib.get_close_matches(k, list(allowed), n=1, cutoff=0.6)
+        where = f"{path}." if path else ""
+        if close:
+            raise Invalid(full, f"unknown key {full}; did you mean {where}{close[0]}?")
+        raise Invalid(full, f"unknown key {full}; {'[' + path + ']' if path else 'the top level'} accepts " + ", ".join(allowed))

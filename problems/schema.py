@@ -9,14 +9,13 @@ one-line message names the offending key and the fix) by :func:`problems.spec.va
 
 from __future__ import annotations
 
-import difflib
 from pathlib import Path
 
 import numpy as np
 
 from . import defaults
-from .checks import (Invalid, ProblemFileError, array, boolean, choice, fail, integer, interval, nonnegative, number, per_agent, point, points,
-                     positive, release, rows, show, string, times, type_name)
+from .checks import (Invalid, ProblemFileError, array, boolean, choice, fail, integer, interval, known_keys, nonnegative, number, per_agent, point,
+                     points, positive, release, rows, show, string, times, type_name)
 from .herd import evader_positions, uniform_herd
 
 __all__ = ["ProblemFileError", "check_document", "KINDS", "MAX_EVADERS", "TABLES", "DRIVER_TERMS"]
@@ -103,24 +102,7 @@ def __getattr__(name):
 
 
 def _check_keys(table: dict, path: str, allowed, kind=None, by_kind=None):
-    for k in table:
-        if not isinstance(k, str):
-            raise Invalid(path, f"{path or 'the file'} has a non-string key {k!r}")
-        if k in allowed:
-            continue
-        full = f"{path}.{k}" if path else k
-        if full in _HINTS:
-            raise Invalid(full, f"unknown key {full}: {_HINTS[full]}")
-        if by_kind:
-            owners = [kd for kd, keys in by_kind.items() if k in keys]
-            if owners:
-                kinds = " or ".join(f'"{o}"' for o in owners)
-                raise Invalid(full, f'{full} is not a key of {path}.kind = "{kind}"; it belongs to kind {kinds} (remove it or change {path}.kind)')
-        close = difflib.get_close_matches(k, list(allowed), n=1, cutoff=0.6)
-        where = f"{path}." if path else ""
-        if close:
-            raise Invalid(full, f"unknown key {full}; did you mean {where}{close[0]}?")
-        raise Invalid(full, f"unknown key {full}; {'[' + path + ']' if path else 'the top level'} accepts " + ", ".join(allowed))
+    known_keys(table, path, allowed, kind, by_kind, _HINTS)
 
 
 def _table(data: dict, key: str, required=False):

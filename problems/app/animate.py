@@ -439,7 +439,6 @@ def configure_parser(p) -> None:
     p.add_argument("--out", metavar="FILE", help="the file to write (default RESULT_DIR/animation.gif, or .mp4)")
     p.add_argument("--format", choices=FORMATS, help="gif (default; Pillow) or mp4 (needs ffmpeg); default: from --out's suffix")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
     p.set_defaults(func=cmd_animate)
 
 

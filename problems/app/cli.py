@@ -19,15 +19,11 @@ import sys
 import traceback
 from pathlib import Path
 
-from .animate import cmd_animate, configure_parser as configure_animate
-from .mpc import configure_parser as configure_mpc
-from .sweep import cmd_sweep, configure_parser as configure_sweep
-from .errors import BadInput
+from .errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_NOT_CONVERGED, EXIT_NOT_VERIFIED, EXIT_OK, BadInput, first_line
 from .progress import Progress
 from .runner import check_samples, load_spec, method_overrides, run_simulate, run_solve, say
 from .staging import prepare, staged
 
-EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_NOT_VERIFIED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 BLAS_CHOICES = ("numpy", "casadi")
 # The commands that run IPOPT: ocp.blas.activate() comes before them (it must precede the first solver).
 SOLVING_COMMANDS = ("solve", "compare", "reproduce", "bench", "mpc")
@@ -274,7 +270,6 @@ def _common(p, solver=True, out_help=SOLVE_OUT_HELP):
     p.add_argument("--out", metavar="DIR", help=out_help)
     p.add_argument("--no-plot", action="store_true", help="write no PNG")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
     p.add_argument("--samples", type=int, default=1001, help="simulation output nodes (default 1001)")
     if solver:
         p.add_argument("--method", dest="transcription", choices=["collocation", "multiple-shooting", "single-shooting"], help="transcription (default: the problem's)")
@@ -296,7 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="examples:\n  " + "\n  ".join(EXAMPLES.values()),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    _debug_flag(parser, False)
     parser.add_argument("--blas", choices=BLAS_CHOICES, default="numpy",
                         help="the BLAS of IPOPT's MUMPS in the commands that solve: numpy (default) routes it to numpy's optimised "
                              "OpenBLAS (ocp.blas, built once into ~/.cache/gbr); casadi leaves casadi's own, as does GBR_BLAS=casadi")
@@ -305,26 +300,32 @@ def build_parser() -> argparse.ArgumentParser:
     def add(name, help_text, func):
         p = sub.add_parser(name, help=help_text, description=help_text, epilog=f"example:\n  {EXAMPLES[name]}", formatter_class=argparse.RawDescriptionHelpFormatter)
         p.set_defaults(func=func)
+        _debug_flag(p, argparse.SUPPRESS)  # after the command too (gbr solve fig7 --debug); absent, it leaves gbr --debug's value
         return p
 
     p = add("list", "every named problem: alias, size, kind and a title (-v: names, the paper's label, description)", cmd_list)
     p.add_argument("-v", "--verbose", action="store_true", help="each problem's other names and long description")
     p = add("show", "print a problem as a TOML problem file", cmd_show)
     p.add_argument("problem", metavar="NAME|FILE")
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
     p = add("solve", "solve a named problem or a problem file; write trajectory.csv, summary.json, plots", cmd_solve)
     p.add_argument("problem", metavar="NAME|FILE")
     _common(p)
     p = add("simulate", "simulate the [schedule] of a problem; write trajectory.csv, summary.json, plots", cmd_simulate)
     p.add_argument("problem", metavar="NAME|FILE")
     _common(p, solver=False)
-    p = add("sweep", "a grid of solves or simulations over problem-file keys, on Dask (pip install -e \".[sweep]\")", cmd_sweep)
+    p = add("sweep", "a grid of solves or simulations over problem-file keys, on Dask (pip install -e \".[sweep]\")", None)  # its func: configure_sweep's
+    from .sweep import configure_parser as configure_sweep  # the commands' modules load when their parser is built, not before
+
     configure_sweep(p)
-    p = add("animate", "write an animation (GIF; MP4 when ffmpeg is installed) of a solve, simulate or mpc output folder", cmd_animate)
+    p = add("animate", "write an animation (GIF; MP4 when ffmpeg is installed) of a solve, simulate or mpc output folder", None)  # likewise
+    from .animate import configure_parser as configure_animate
+
     configure_animate(p)
     p = add("mpc", "receding-horizon control of a problem on its [plant]; write trajectory.csv, summary.json, steps.csv, plots", cmd_mpc)
     p.add_argument("problem", metavar="NAME|FILE")
     _common(p)
+    from .mpc import configure_parser as configure_mpc
+
     configure_mpc(p)
     p = add("compare", "solve the running-cost and the minimum-time variants of one scenario side by side "
                        "(fig12-mpc, fig16a-mpc, fig18-mpc: open loop or a feedback law against MPC on one mismatched plant)", cmd_compare)
@@ -338,7 +339,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--nu", type=float, default=2.0, help="friction of both agents (default 2)")
     p.add_argument("--kappa-p", type=float, default=1.0, help="constant pursuit control (default 1)")
     p.add_argument("--kappa-c", type=float, default=1.0, help="constant circumvention control (default 1)")
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
     p = add("reproduce", "run every experiment of the paper into results/ with a comparison table", cmd_reproduce)
     p.add_argument("--only", metavar="figN,...", help="a comma-separated subset")
     p.add_argument("--sweeps", action="store_true", help="also the named sweeps fig18-seeds, fig19-seeds, reachable-set, fig10b-tf, tf-bound into "
@@ -360,8 +360,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="where bench.json (scaling.*, tuning.*) go (default out/bench; results/ only when asked)")
     p.add_argument("--peer-blas", choices=BLAS_CHOICES, default="casadi",
                    help="the BLAS of the rockit peer's solves: casadi (default, as a rockit user runs it) or numpy (gbr's, as --blas numpy)")
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
     return parser
+
+
+def _debug_flag(p, default) -> None:
+    """``--debug``, declared once: on ``gbr`` (default False) and on each command (default SUPPRESS, so that a command's
+    parser, whose values overwrite the parent's, sets it only when it is given there)."""
+    p.add_argument("--debug", action="store_true", default=default, help="show tracebacks")
 
 
 def _notify(text: str) -> None:
@@ -428,24 +433,19 @@ def _run(args) -> int:
         # Raised by the model and OCP constructors for inconsistent input.
         if args.debug:
             traceback.print_exc()
-        print(f"gbr: error: {_first_line(exc)}", file=sys.stderr)
+        print(f"gbr: error: {first_line(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except SimulationError as exc:
         # The integrator could not follow the model (agents met, where a kernel is singular): the input's doing.
         if args.debug:
             traceback.print_exc()
-        print(f"gbr: error: the simulation failed ({_first_line(exc)}); change the start positions or the controls", file=sys.stderr)
+        print(f"gbr: error: the simulation failed ({first_line(exc)}); change the start positions or the controls", file=sys.stderr)
         return EXIT_BAD_INPUT
     except Exception as exc:  # noqa: BLE001 - no traceback reaches a user: a bug is reported in one line
         if args.debug:
             traceback.print_exc()
-        print(f"gbr: internal error: {type(exc).__name__}: {_first_line(exc)}; rerun with --debug for the traceback and report it", file=sys.stderr)
+        print(f"gbr: internal error: {type(exc).__name__}: {first_line(exc)}; rerun with --debug for the traceback and report it", file=sys.stderr)
         return EXIT_INTERNAL
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    return text.splitlines()[0] if text else type(exc).__name__
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,12 +7,13 @@ seconds.  ``--quiet`` silences it, ``--verbose`` leaves IPOPT's own log instead.
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 
 from .interrupts import phase as record_phase
 
-__all__ = ["Progress", "PHASES"]
+__all__ = ["Progress", "Items", "PointProgress", "PHASES", "clock"]
 
 # The phases of a solve, in the words the closing line and the README use.
 PHASES = ("build", "warm start", "solve", "verification", "plots", "writing")
@@ -95,10 +96,56 @@ class Items:
         self.done += 1
         elapsed = time.perf_counter() - self.t0
         left = elapsed / self.done * (self.total - self.done)
-        tail = f", about {_clock(left)} left" if self.done < self.total else ""
-        return f"[{self.done}/{self.total}, {_clock(elapsed)} so far{tail}]"
+        tail = f", about {clock(left)} left" if self.done < self.total else ""
+        return f"[{self.done}/{self.total}, {clock(elapsed)} so far{tail}]"
 
 
-def _clock(seconds: float) -> str:
+class PointProgress:
+    """The points of a sweep: done / failed / running / queued, elapsed and estimated time left; one updating line on a
+    terminal, else a line every ``every`` s."""
+
+    def __init__(self, label: str, total: int, finished_before: int, quiet=False, stream=None, every=10.0):
+        self.label, self.total, self.before = label, total, finished_before
+        self.quiet, self.stream = quiet, stream or sys.stdout
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.t0, self.every, self.last = time.monotonic(), every, 0.0
+        self.done = self.failed = self.running = 0
+        self._width = 0
+
+    def line(self) -> str:
+        elapsed = time.monotonic() - self.t0
+        ran = self.done + self.failed
+        left = self.total - ran
+        eta = elapsed / ran * left if ran else None
+        return (f"{self.label}: {self.before + self.done}/{self.before + self.total} done, {self.failed} failed, {self.running} running, "
+                f"{left - self.running if left > self.running else 0} queued; {clock(elapsed, True)} elapsed, "
+                f"~{clock(eta, True) if left else '0:00:00'} left")
+
+    def update(self, done, failed, running, force=False):
+        self.done, self.failed, self.running = done, failed, running
+        if self.quiet:
+            return
+        now = time.monotonic()
+        if self.tty:
+            if force or now - self.last >= 0.5:
+                text = self.line()
+                self.stream.write("\r" + text + " " * max(0, self._width - len(text)))
+                self.stream.flush()
+                self._width, self.last = len(text), now
+        elif force or now - self.last >= self.every:
+            self.stream.write(self.line() + "\n")
+            self.stream.flush()
+            self.last = now
+
+    def close(self):
+        if not self.quiet and self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def clock(seconds, hours: bool = False) -> str:
+    """``m:ss``, or ``h:mm:ss`` past an hour (always with ``hours``); "?" for a time not known."""
+    if seconds is None or not math.isfinite(seconds):
+        return "?"
     m, s = divmod(int(round(seconds)), 60)
-    return f"{m // 60}:{m % 60:02d}:{s:02d}" if m >= 60 else f"{m}:{s:02d}"
+    return f"{m // 60}:{m % 60:02d}:{s:02d}" if m >= 60 or hours else f"{m}:{s:02d}"
