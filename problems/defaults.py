@@ -76,9 +76,15 @@ def driver_terms() -> tuple:
 def method(transcription: str) -> dict:
     """``[method]`` for a transcription: ``intervals`` (and ``substeps``) of its class, ``degree``, ``scheme`` and ``form`` of
     :class:`ocp.DirectCollocation`, ``integrator`` of :class:`ocp.MultipleShooting`; ``start_grading`` None is ``"auto"``."""
-    from ocp import DirectCollocation, MultipleShooting, SingleShooting
+    from ocp.methods import DirectCollocation, MultipleShooting
 
-    cls = {"collocation": DirectCollocation, "multiple-shooting": MultipleShooting, "single-shooting": SingleShooting}[transcription]
+    if transcription == "single-shooting":
+        import ocp.methods
+
+        # Read from the settings module when it holds single shooting's too; ocp.reduced, its solver's, loads casadi.
+        cls = getattr(ocp.methods, "SingleShooting", None) or __import__("ocp.reduced", fromlist=["SingleShooting"]).SingleShooting
+    else:
+        cls = {"collocation": DirectCollocation, "multiple-shooting": MultipleShooting}[transcription]
     shooting = cls if cls is not DirectCollocation else MultipleShooting
     grading = field_default(cls, "start_grading")
     return {"intervals": field_default(cls, "intervals"), "degree": field_default(DirectCollocation, "degree"),

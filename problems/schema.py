@@ -91,6 +91,14 @@ _HINTS = {
 }
 
 
+def table_keys(table: str) -> tuple:
+    """The keys a table of the file may hold (those of every kind, for the tables that have kinds)."""
+    keys = {"model": MODEL_KEYS, "agents": AGENT_KEYS, "horizon": HORIZON_KEYS, "controls": CONTROL_KEYS, "method": METHOD_KEYS,
+            "solver": SOLVER_KEYS, "plant": PLANT_KEYS, "mpc": MPC_KEYS, "objective": OBJECTIVE_KEYS, "warm_start": WARM_START_KEYS,
+            "schedule": SCHEDULE_KEYS}[table]
+    return tuple(dict.fromkeys(k for ks in keys.values() for k in ks)) if isinstance(keys, dict) else keys
+
+
 def __getattr__(name):
     # DRIVER_TERMS is ocp.problem's, read when asked for: importing the file format loads no solver.
     if name == "DRIVER_TERMS":

@@ -20,7 +20,7 @@ import numpy as np
 from . import defaults
 from .checks import Invalid, ProblemFileError, integer
 from .herd import evader_positions
-from .schema import TABLES, check_document, check_method
+from .schema import TABLES, check_document, check_method, table_keys
 
 __all__ = ["ProblemSpec", "validate", "parameter_key", "PARAMETER_TABLES"]
 
@@ -47,26 +47,25 @@ PARAMETER_KEYS = {
 
 def parameter_key(owner: str, parameter: str) -> str | None:
     """The file's dotted key of the parameter ``parameter`` of the class ``owner`` (``("GuidanceProblem", "target")`` ->
-    ``"objective.target"``), or None for a class no table fills."""
+    ``"objective.target"``), or None for a parameter no key of the file sets."""
     if (owner, parameter) in PARAMETER_KEYS:
         return PARAMETER_KEYS[(owner, parameter)]
     table = PARAMETER_TABLES.get(owner)
-    return None if table is None else f"{table}.{parameter}"
+    return f"{table}.{parameter}" if table is not None and parameter in table_keys(table) else None
 
 
 def file_error(exc: ValueError, table: str, source: str | None = None) -> ProblemFileError:
-    """A builder's ValueError as the file's error: a ParameterError (``owner``, ``parameter``) on its key, with the
-    parameter's name in the message replaced by the key; any other on its ``table`` ("table: message")."""
+    """A builder's ValueError as the file's error, in the words of the file: a ParameterError (``owner``, ``parameter``) on
+    its key (``"controls: controls.pursuit = [1.0, 0.0] is inverted ..."``, the parameter's name at the start of the message
+    replaced by the key); any other on the builder's ``table`` (``"table: message"``)."""
     owner, parameter = getattr(exc, "owner", None), getattr(exc, "parameter", None)
     key = parameter_key(owner, parameter) if owner and parameter else None
-    if key is None:
-        return ProblemFileError(f"{table}: {exc}", table, source)
     text = " ".join(str(exc).split())
+    if key is None:
+        return ProblemFileError(f"{table}: {text}", table, source)
     if text.startswith(parameter):
         text = key + text[len(parameter):]
-    elif not text.startswith(key):
-        text = f"{key}: {text}"
-    return ProblemFileError(text, key, source)
+    return ProblemFileError(f"{key.split('.')[0]}: {text}", key, source)
 
 
 @dataclass(eq=True)

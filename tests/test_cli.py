@@ -255,3 +255,56 @@ def test_waypoints_defaults_are_figure_4s():
     assert (problem.delta_running, problem.delta_time, problem.reach_tolerance) == (0.001, 0.01, 0.05)
     assert problem.controls.pursuit == (1.0, 1.0) and problem.controls.circumvention == (-5.0, 5.0)
     assert catalog.get("fig4", {"intervals": 40}).method().intervals == 40
+
+
+# --------------------------------------------------------------------------- what a command loads, one --debug
+
+# Modules that mean the solver was loaded: CasADi itself, and the solve machinery above the settings.
+SOLVER_MODULES = ("casadi", "ocp.engine", "ocp.entry", "ocp.transcription")
+
+
+def _loaded_after(code: str) -> list:
+    """The solver modules a fresh interpreter holds after ``code``."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    probe = f"{code}\nimport sys\nprint([m for m in {SOLVER_MODULES!r} if m in sys.modules])"
+    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
+    assert run.returncode == 0, run.stderr
+    return json.loads(run.stdout.strip().splitlines()[-1].replace("'", '"'))
+
+
+def test_checking_a_problem_file_loads_no_solver(tmp_path):
+    from problems.tomlfile import dumps
+
+    path = tmp_path / "mine.toml"
+    path.write_text(dumps(catalog.get("fig12")))  # a guidance problem with [plant] and [mpc]: every table's defaults read
+    text = repr(path.read_text())
+    assert _loaded_after(f"import problems; problems.load({str(path)!r})") == []
+    assert _loaded_after(f"import problems; problems.parse({text})") == []
+    assert _loaded_after(f"import problems, tomllib; problems.from_dict(tomllib.loads({text}))") == []
+    assert _loaded_after(f"import problems.spec, tomllib; problems.spec.validate(tomllib.loads({text}))") == []
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["solve", "--help"], ["sweep", "--help"], ["mpc", "--help"], ["show", "fig7"]])
+def test_help_and_show_load_no_solver(argv):
+    code = f"from problems.app.cli import main\ntry:\n    main({argv!r})\nexcept SystemExit:\n    pass"
+    assert _loaded_after(code) == []
+
+
+@pytest.mark.xfail(strict=True, reason="fig14 (single-shooting): SingleShooting's defaults are read from ocp.reduced, which imports casadi; "
+                                       "passes once its settings are in ocp.methods (then remove this mark)")
+def test_gbr_list_loads_no_solver():
+    assert _loaded_after("from problems.app.cli import main; main(['list'])") == []
+
+
+def test_one_debug_flag_before_or_after_the_command():
+    from problems.app.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["--debug", "solve", "fig7"]).debug is True  # the command's parser no longer resets it
+    assert parser.parse_args(["solve", "fig7", "--debug"]).debug is True
+    assert parser.parse_args(["solve", "fig7"]).debug is False
+    for command in (["list"], ["show", "fig7"], ["simulate", "fig3"], ["sweep", "--list"], ["animate", "out"], ["analyze"], ["bench"]):
+        assert parser.parse_args(["--debug", *command]).debug is True and parser.parse_args(command).debug is False

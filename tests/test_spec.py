@@ -570,3 +570,112 @@ def _no_nan(v):
 @given(st.dictionaries(KEYS, VALUES, max_size=5).filter(_no_nan))
 def test_the_toml_writer_round_trips_through_tomllib(doc):
     assert tomllib.loads(dumps(doc)) == doc
+
+
+# --------------------------------------------------------------------------- the herd draws, the defaults, ocp's parameters as keys
+
+
+def test_the_herd_draw_order_is_a_contract():
+    from problems.herd import evader_positions, uniform_herd
+
+    # the numbers of gbr 1's draws: changing the draw order changes every seeded herd, every result and every sweep key
+    plain = uniform_herd({"uniform": [[-1.0, 1.0], [0.0, 2.0]], "count": 3, "seed": 7})
+    np.testing.assert_array_equal(plain, [[0.25019093320933394, 1.794427601939151], [0.551371380490387, 0.4504143799811837],
+                                          [-0.39966743017754913, 1.7471068907925238]])
+    apart = {"uniform": [[-0.2, 0.2], [-0.2, 0.2]], "count": 4, "seed": 3, "min_separation": 0.15}
+    np.testing.assert_array_equal(uniform_herd(apart), [[-0.16574033314255027, -0.10527579736156012], [0.12050978608255875, 0.032864814425747124],
+                                                        [-0.008379480743666401, -0.1361044341451686], [0.0951351149168641, 0.18250690193443941]])
+    np.testing.assert_array_equal(evader_positions({"evaders": apart}), uniform_herd(apart))
+    assert evader_positions({"evaders": [[1.0, 2.0]]}).tolist() == [[1.0, 2.0]]
+
+
+def test_the_defaults_are_the_dataclasses():
+    from models import HerdingModel
+    from ocp.methods import DirectCollocation, MultipleShooting
+    from ocp.mpc import DEFAULT_GUIDANCE_STEP
+    from ocp.options import SolverOptions
+    from ocp.problem import ControlBounds, Horizon, WaypointsProblem
+
+    spec = parse(MINIMAL)
+    m, c, s, o = spec["model"], spec["controls"], spec["solver"], spec["objective"]
+    model = HerdingModel(1, 1)
+    assert (m["kernels"], m["friction"], m["flocking"]) == (model.kernels.name, model.driver_friction[0], model.flocking)
+    assert (tuple(c["pursuit"]), tuple(c["circumvention"])) == (ControlBounds().pursuit, ControlBounds().circumvention)
+    assert tuple(spec.bounds) == Horizon().bounds and spec.bounds == (0.5, 30.0)
+    problem = spec.problem()
+    for key in ("delta_running", "delta_time", "reach_tolerance", "driver_terms"):
+        assert o[key] == getattr(GuidanceProblem(problem.model, problem.x0, problem.target), key)
+    stab = StabilizationProblem(problem.model, problem.x0, problem.target)
+    stab_doc = from_dict(with_(base(), "objective", {"kind": "stabilization", "target": [1.0, 1.0]}) | {"horizon": {"final_time": 40.0}})
+    assert (stab_doc["objective"]["delta_running"], stab_doc["objective"]["delta_state"]) == (stab.delta_running, stab.delta_state)
+    solver = SolverOptions()
+    assert {k: s[k] for k in ("max_iter", "tol", "hessian", "derivatives", "parallel", "jit", "verify_tolerance")} == \
+        {k: getattr(solver, k) for k in ("max_iter", "tol", "hessian", "derivatives", "parallel", "jit", "verify_tolerance")}
+    method = spec["method"]
+    assert (method["intervals"], method["degree"], method["scheme"], method["form"]) == \
+        (DirectCollocation().intervals, DirectCollocation().degree, DirectCollocation().scheme, DirectCollocation().form)
+    assert (method["substeps"], method["integrator"], method["start_grading"]) == (MultipleShooting().substeps, MultipleShooting().integrator, "auto")
+    waypoints = from_dict(with_(base(), "objective", {"kind": "waypoints", "waypoints": [[-1.0, 1.0], [1.0, 1.0]]}))
+    assert waypoints["objective"]["delta_time"] == WaypointsProblem.__dataclass_fields__["delta_time"].default
+    mpc = from_dict(with_(base(), "mpc", {}))["mpc"]
+    assert mpc["step"] == DEFAULT_GUIDANCE_STEP
+
+
+def test_a_changed_default_reaches_a_problem_file(monkeypatch):
+    # the file's defaults are read from the fields when a file is checked: a new default in ocp is a new default in TOML
+    from ocp.options import SolverOptions
+    from ocp.problem import Horizon
+
+    monkeypatch.setattr(GuidanceProblem.__dataclass_fields__["delta_time"], "default", 0.5)
+    monkeypatch.setattr(Horizon.__dataclass_fields__["bounds"], "default", (1.0, 12.0))
+    monkeypatch.setattr(SolverOptions.__dataclass_fields__["tol"], "default", 1e-6)
+    spec = parse(MINIMAL)
+    assert spec["objective"]["delta_time"] == 0.5 and spec["solver"]["tol"] == 1e-6
+    assert spec["horizon"] is None and spec.bounds == (1.0, 12.0) and spec.problem().horizon.bounds == (1.0, 12.0)
+    assert from_dict(with_(base(), "horizon", {"final_time": "free"}))["horizon"]["bounds"] == [1.0, 12.0]
+
+
+def test_ocp_parameters_are_reported_on_the_file_keys():
+    from ocp.errors import ParameterError
+    from problems.spec import PARAMETER_KEYS, PARAMETER_TABLES, file_error, parameter_key
+
+    assert [parameter_key(*p) for p in (("GuidanceProblem", "target"), ("Horizon", "bounds"), ("ControlBounds", "pursuit"),
+                                        ("DirectCollocation", "intervals"), ("SolverOptions", "tol"), ("MPCOptions", "step"),
+                                        ("StabilizationProblem", "final_time"), ("HerdingModel", "evader_friction"))] == \
+        ["objective.target", "horizon.bounds", "controls.pursuit", "method.intervals", "solver.tol", "mpc.step", "horizon.final_time",
+         "model.friction"]
+    assert parameter_key("SolverOptions", "verbose") is None and parameter_key("Unknown", "target") is None  # no key of the file
+    # every class ocp raises a ParameterError for is one a table of the file fills
+    import pathlib
+    import re
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    owners = {m for path in (root / "ocp").rglob("*.py") for m in re.findall(r'(?:ParameterError|_pair|_check_int|_check_grading)\("(\w+)"', path.read_text())}
+    assert owners and owners <= set(PARAMETER_TABLES), owners - set(PARAMETER_TABLES)
+    assert all(key.split(".")[0] in PARAMETER_TABLES.values() for key in PARAMETER_KEYS.values())
+    # the message: the key where ocp names its parameter, the table first, as the builders always said
+    error = file_error(ParameterError("MPCOptions", "step", "step = -1 must be a number > 0"), "mpc", "my.toml")
+    assert (error.key, error.detail, str(error)) == ("mpc.step", "mpc: mpc.step = -1 must be a number > 0", "my.toml: mpc: mpc.step = -1 must be a number > 0")
+    assert file_error(ValueError("bad"), "model").detail == "model: bad"
+    # through a builder: a table changed behind the checks' back
+    spec = parse(MINIMAL)
+    spec.tables["controls"]["pursuit"] = [1.0, 0.0]
+    with pytest.raises(ProblemFileError) as exc:
+        spec.problem()
+    assert exc.value.key == "controls.pursuit"
+    assert exc.value.detail == "controls: controls.pursuit = [1.0, 0.0] is inverted: give [lower, upper] with lower <= upper"
+
+
+def test_the_checkers_are_public_and_name_the_key():
+    from problems import checks
+
+    assert checks.positive(2, "a.b") == 2.0 and checks.integer(3, "a.n", 1) == 3 and checks.choice("zip", "c", ("product", "zip")) == "zip"
+    for call, message in ((lambda: checks.positive(0, "solver.tol"), "solver.tol = 0 must be > 0"),
+                          (lambda: checks.integer(True, "k"), "k = true is a boolean; give an integer"),
+                          (lambda: checks.choice("zipp", "combine", ("product", "zip")),
+                           'combine = "zipp" is unknown; did you mean "zip"? use one of "product", "zip"'),
+                          (lambda: checks.point([1.0], "objective.target"), "objective.target = [1.0] is not a point; give a pair [x, y]"),
+                          (lambda: checks.known_keys({"tol": 1, "tl": 2}, "solver", ("tol",)), "unknown key solver.tl; did you mean solver.tol?")):
+        with pytest.raises(checks.Invalid) as exc:
+            call()
+        assert exc.value.message == message

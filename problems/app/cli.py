@@ -407,10 +407,15 @@ def run_here(argv) -> int:
     return _run(args) if getattr(args, "command", None) else EXIT_OK
 
 
+def _simulation_error() -> tuple:
+    """``(models.SimulationError,)`` once the simulator is loaded (only a run that simulated raises it), else ``()``, which
+    catches nothing: so that a command that simulates nothing (gbr list, show) need not load it, and CasADi with it."""
+    simulation = sys.modules.get("models.simulation")
+    return (simulation.SimulationError,) if simulation is not None else ()
+
+
 def _run(args) -> int:
     """The command, with every failure turned into one line and its exit status."""
-    from models import SimulationError
-
     from ..schema import ProblemFileError
 
     try:
@@ -435,7 +440,7 @@ def _run(args) -> int:
             traceback.print_exc()
         print(f"gbr: error: {first_line(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except SimulationError as exc:
+    except _simulation_error() as exc:
         # The integrator could not follow the model (agents met, where a kernel is singular): the input's doing.
         if args.debug:
             traceback.print_exc()
