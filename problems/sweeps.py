@@ -1,6 +1,6 @@
 """The named sweeps of ``gbr sweep NAME``: the paper's seed statistics and the reachable-set map.
 
-Each named sweep is a document in the format of a sweep file (:mod:`problems.app.sweep`
+Each named sweep is a document in the format of a sweep file (:mod:`problems.sweepfile`
 documents it; ``gbr sweep --show NAME`` prints one as TOML), returned by :func:`get` as plain
 dicts, so that a named sweep and a file are validated and run by the same code.
 
