@@ -1,8 +1,10 @@
 """Named problems and problem files of gbr: the paper's experiments and the TOML format that describes them.
 
-The format lives in :mod:`problems.schema` (keys, defaults, checks), :mod:`problems.spec`
-(:class:`ProblemSpec` and its builders) and :mod:`problems.tomlfile` (reading and writing);
-the named problems in :mod:`problems.catalog`.  The application (the ``gbr`` command, its
+The format lives in :mod:`problems.schema` (tables and keys), :mod:`problems.checks` (the checkers
+of single values), :mod:`problems.defaults` (read from the ocp and models dataclasses),
+:mod:`problems.spec` (:class:`ProblemSpec` and its builders) and :mod:`problems.tomlfile` (reading
+and writing); sweep files in :mod:`problems.sweepfile`; the named problems in :mod:`problems.catalog`.
+Importing it, or checking a file, loads no solver.  The application (the ``gbr`` command, its
 outputs, plots, comparisons and benchmarks) is :mod:`problems.app`.
 """
 

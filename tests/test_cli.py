@@ -281,15 +281,14 @@ def test_checking_a_problem_file_loads_no_solver(tmp_path):
     path = tmp_path / "mine.toml"
     path.write_text(dumps(catalog.get("fig12")))  # a guidance problem with [plant] and [mpc]: every table's defaults read
     text = repr(path.read_text())
-    assert _loaded_after(f"import problems; problems.load({str(path)!r})") == []
-    assert _loaded_after(f"import problems; problems.parse({text})") == []
-    assert _loaded_after(f"import problems, tomllib; problems.from_dict(tomllib.loads({text}))") == []
-    assert _loaded_after(f"import problems.spec, tomllib; problems.spec.validate(tomllib.loads({text}))") == []
+    # one interpreter for the four ways in (a module any of them loads stays loaded: the list is of all four)
+    assert _loaded_after(f"import problems, problems.spec, tomllib\nproblems.load({str(path)!r})\nproblems.parse({text})\n"
+                         f"problems.from_dict(tomllib.loads({text}))\nproblems.spec.validate(tomllib.loads({text}))") == []
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["solve", "--help"], ["sweep", "--help"], ["mpc", "--help"], ["show", "fig7"]])
-def test_help_and_show_load_no_solver(argv):
-    code = f"from problems.app.cli import main\ntry:\n    main({argv!r})\nexcept SystemExit:\n    pass"
+def test_help_and_show_load_no_solver():
+    argvs = [["--help"], ["solve", "--help"], ["sweep", "--help"], ["mpc", "--help"], ["animate", "--help"], ["show", "fig7"]]
+    code = f"from problems.app.cli import main\nfor argv in {argvs!r}:\n    try:\n        main(argv)\n    except SystemExit:\n        pass"
     assert _loaded_after(code) == []
 
 
