@@ -397,7 +397,8 @@ def test_interrupt_then_resume_runs_only_the_missing_points(stub, tmp_path, caps
 
 def test_a_real_gbr_child_that_does_not_converge(tmp_path):
     sweep = sf.load_sweep("fig7", ["solver.max_iter=0"], ["method.intervals=20"])
-    res = sw.run_sweep(sweep, tmp_path, **_here())
+    # casadi's BLAS: the numpy shim is built once per machine, and that build would be this test's time (ocp.blas)
+    res = sw.run_sweep(sweep, tmp_path, blas="casadi", **_here())
     row = _table(tmp_path)[0]
     assert res["exit"] == 3 and (row["status"], row["exit_code"], row["success"]) == ("not converged", "3", "false")
     assert "did not converge" in row["message"] and (tmp_path / "points" / row["key"] / "stderr.txt").is_file()
