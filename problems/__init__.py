@@ -4,7 +4,7 @@ The format lives in :mod:`problems.schema` (tables and keys), :mod:`problems.che
 of single values), :mod:`problems.defaults` (read from the ocp and models dataclasses),
 :mod:`problems.spec` (:class:`ProblemSpec` and its builders) and :mod:`problems.tomlfile` (reading
 and writing); sweep files in :mod:`problems.sweepfile`; the named problems in :mod:`problems.catalog`.
-Importing it, or checking a file, loads no solver.  The application (the ``gbr`` command, its
+Importing it loads no solver, nor does checking a file (for now, single shooting's aside).  The application (the ``gbr`` command, its
 outputs, plots, comparisons and benchmarks) is :mod:`problems.app`.
 """
 
