@@ -435,10 +435,10 @@ def _run(args) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
     except ValueError as exc:
-        # Raised by the model and OCP constructors for inconsistent input.
+        # Raised by the model and OCP constructors for inconsistent input; an ocp parameter is named as a user gives it.
         if args.debug:
             traceback.print_exc()
-        print(f"gbr: error: {first_line(exc)}", file=sys.stderr)
+        print(f"gbr: error: {first_line(exc)}{_where_given(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except _simulation_error() as exc:
         # The integrator could not follow the model (agents met, where a kernel is singular): the input's doing.
@@ -451,6 +451,23 @@ def _run(args) -> int:
             traceback.print_exc()
         print(f"gbr: internal error: {type(exc).__name__}: {first_line(exc)}; rerun with --debug for the traceback and report it", file=sys.stderr)
         return EXIT_INTERNAL
+
+
+# The command line's flags of the ocp parameters a run can refuse after the file was read (their keys: problems.spec.parameter_key).
+_FLAGS = {("SolverOptions", "memory_limit_gb"): "--memory-limit GB"}
+
+
+def _where_given(exc: BaseException) -> str:
+    """`` ([table] key in a problem file, FLAG on the command line)`` for an ocp.ParameterError a user sets in a file or a
+    flag, else nothing."""
+    owner, parameter = getattr(exc, "owner", None), getattr(exc, "parameter", None)
+    flag = _FLAGS.get((owner, parameter))
+    if flag is None:
+        return ""
+    from ..spec import parameter_key
+
+    table, _, key = parameter_key(owner, parameter).partition(".")
+    return f" ([{table}] {key} in a problem file, {flag} on the command line)"
 
 
 if __name__ == "__main__":  # pragma: no cover
