@@ -24,6 +24,7 @@ from .trajectory import hermite
 __all__ = [
     "FeedbackLaw",
     "HerdingFeedback",
+    "RELEASE_CIRCUMVENTIONS",
     "herd_radius",
     "feedback_report",
 ]
@@ -41,6 +42,10 @@ _GUARD = 1e-9
 # or thresholds).  Keeping every law alive keeps ids unique; laws are a few
 # floats, and the simulator keeps their integrators anyway.
 _LIVE_LAWS: list = []
+
+# kappa_c while feedback2 releases: "law" keeps feedback1's (the paper prints kappa_p only),
+# "zero" is the paper's release mode (kappa_p = kappa_c = 0).
+RELEASE_CIRCUMVENTIONS = ("law", "zero")
 
 
 def herd_radius(model, x):
@@ -94,8 +99,14 @@ class HerdingFeedback(FeedbackLaw):
     feedback2 (``release = (upper, lower)``): mode 0 pursues (kappa_p =
     ``kappa_p``); when the herd radius ``max_i |u_ei - u_ec|`` rises above
     ``upper`` the drivers release (mode 1, kappa_p = 0) until it falls below
-    ``lower``.  The paper sets only kappa_p in feedback2, so kappa_c stays that
-    of feedback1.
+    ``lower``.
+
+    What kappa_c does during the release (``release_circumvention``): the
+    paper's feedback2 prints kappa_p only, so with "law" (the default) kappa_c
+    stays that of feedback1 throughout.  Its text introduces the release "as
+    in the release mode", which the paper defines as kappa_p = kappa_c = 0:
+    "zero" reads it so, and sets kappa_c = 0 while released (in pursuit
+    kappa_c is the law's in both readings).
 
     Parameters
     ----------
@@ -103,12 +114,14 @@ class HerdingFeedback(FeedbackLaw):
     gain : float, kappa_bar_c >= 0
     release : (upper, lower) or None, thresholds on the herd radius, 0 < lower < upper
     kappa_p : float, the pursuit control outside release
+    release_circumvention : {"law", "zero"}, kappa_c while released (feedback1's, or 0)
     """
 
     target: Sequence[float]
     gain: float = 3.0
     release: tuple[float, float] | None = None
     kappa_p: float = 1.0
+    release_circumvention: str = "law"
 
     def __post_init__(self):
         target = np.asarray(self.target, dtype=float).ravel()
@@ -124,6 +137,9 @@ class HerdingFeedback(FeedbackLaw):
             if not (0 < lower < upper):
                 raise ValueError(f"feedback release thresholds must satisfy 0 < lower < upper (got upper={upper}, lower={lower})")
             object.__setattr__(self, "release", (float(upper), float(lower)))
+        if self.release_circumvention not in RELEASE_CIRCUMVENTIONS:
+            raise ValueError(f"feedback release_circumvention must be one of {', '.join(repr(v) for v in RELEASE_CIRCUMVENTIONS)} "
+                             f"(got {self.release_circumvention!r})")
         _LIVE_LAWS.append(self)
 
     @property
@@ -142,6 +158,8 @@ class HerdingFeedback(FeedbackLaw):
             w_perp = ca.vertcat(-w[1], w[0])
             kc.append(-self.gain * ca.dot(to_target, w_perp) / (dist_target * ca.sqrt(ca.sumsqr(w) + _GUARD**2)))
         kp_value = 0.0 if mode == 1 else self.kappa_p
+        if mode == 1 and self.release_circumvention == "zero":
+            return ca.DM.zeros(model.n_drivers), ca.DM.zeros(model.n_drivers)
         return ca.DM.ones(model.n_drivers) * kp_value, ca.vertcat(*kc)
 
     def initial_mode(self, model, x0):

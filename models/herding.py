@@ -21,6 +21,11 @@ but its own description of psi_e (attractive at long range, repulsive at short
 range, "the evaders flock but keep a positive distance") needs ``+``; with
 ``-`` the herd explodes.  gbr uses ``+``.  The driver--driver term keeps the
 equation's ``-``, which is the repulsive one for ``psi_d > 0``.
+
+The driver--driver term is divided by M as the equation prints it (``driver_repulsion =
+"mean"``, the default).  ``driver_repulsion = "sum"`` drops the 1/M: each pair of drivers repels
+M times more strongly (twice with two drivers), which is one way to read the paper's Figure 19,
+whose drivers stay "separated in the perpendicular direction toward the target".
 """
 
 from __future__ import annotations
@@ -35,7 +40,11 @@ import numpy as np
 from .analysis import stability_bound
 from .kernels import KO_ZUAZUA_2020, KernelSet
 
-__all__ = ["HerdingModel", "StateLayout", "StartConflict", "start_conflict", "MIN_START_DISTANCE"]
+__all__ = ["HerdingModel", "StateLayout", "StartConflict", "start_conflict", "MIN_START_DISTANCE", "DRIVER_REPULSIONS"]
+
+# How the driver--driver repulsion is scaled: "mean" divides the sum over the other drivers by M
+# (the paper's equation), "sum" does not.
+DRIVER_REPULSIONS = ("mean", "sum")
 
 
 @dataclass(frozen=True)
@@ -153,6 +162,10 @@ class HerdingModel:
         Friction nu per agent (>= 0); one number applies to all.
     flocking : bool
         If False, psi_e = 0 (the evaders do not interact).
+    driver_repulsion : {"mean", "sum"}
+        The driver--driver term ``-(1/M) sum_{l != j} psi_d (u_dl - u_dj)`` as the paper's
+        equation prints it ("mean", the default), or without the 1/M ("sum").  Nothing changes
+        with one driver.
     """
 
     n_drivers: int
@@ -161,12 +174,15 @@ class HerdingModel:
     driver_friction: float | Sequence[float] = 2.0
     evader_friction: float | Sequence[float] = 2.0
     flocking: bool = True
+    driver_repulsion: str = "mean"
     layout: StateLayout = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         for what, n in (("drivers", self.n_drivers), ("evaders", self.n_evaders)):
             if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
                 raise ValueError(f"number of {what} must be an integer >= 1 (got {n!r})")
+        if self.driver_repulsion not in DRIVER_REPULSIONS:
+            raise ValueError(f"driver_repulsion must be one of {', '.join(repr(v) for v in DRIVER_REPULSIONS)} (got {self.driver_repulsion!r})")
         object.__setattr__(self, "driver_friction", _as_friction(self.driver_friction, self.n_drivers, "driver"))
         object.__setattr__(self, "evader_friction", _as_friction(self.evader_friction, self.n_evaders, "evader"))
         object.__setattr__(self, "layout", StateLayout(int(self.n_drivers), int(self.n_evaders)))
@@ -196,11 +212,12 @@ class HerdingModel:
             w = d_pos[j] - barycenter
             r = ca.norm_2(w)
             d_acc.append(-kappa_p[j] * k.f_d(r) * w + kappa_c[j] * _perp(w) - self.driver_friction[j] * d_vel[j])
-        # Driver--driver repulsion, each pair once (the force is antisymmetric).
+        # Driver--driver repulsion, each pair once (the force is antisymmetric); divided by M unless "sum".
+        share = M if self.driver_repulsion == "mean" else 1
         for j in range(M):
             for l in range(j + 1, M):
                 diff = d_pos[l] - d_pos[j]
-                force = k.psi_d(ca.norm_2(diff)) * diff / M
+                force = k.psi_d(ca.norm_2(diff)) * diff / share
                 d_acc[j] = d_acc[j] - force
                 d_acc[l] = d_acc[l] + force
 
