@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
-import casadi as ca
 import numpy as np
 
 from .trajectory import hermite
@@ -50,6 +49,8 @@ RELEASE_CIRCUMVENTIONS = ("law", "zero")
 
 def herd_radius(model, x):
     """``max_i |u_ei - u_ec|``, as a CasADi expression (or a float for a numpy state)."""
+    import casadi as ca  # here: the laws' settings are read without loading casadi
+
     L = model.layout
     if isinstance(x, np.ndarray):
         e = L.evader_positions(x)
@@ -78,6 +79,8 @@ class FeedbackLaw:
 
     def evaluate(self, model, x, mode: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """The controls at a numeric state: ``(kappa_p, kappa_c)``, arrays of shape (M,)."""
+        import casadi as ca  # here: the laws' settings are read without loading casadi
+
         xs = ca.SX.sym("x", model.n_states)
         kp, kc = self.controls(model, xs, mode)
         fun = ca.Function("controls", [xs], [ca.vec(kp), ca.vec(kc)])
@@ -147,6 +150,8 @@ class HerdingFeedback(FeedbackLaw):
         return 1 if self.release is None else 2
 
     def controls(self, model, x, mode):
+        import casadi as ca  # here: the laws' settings are read without loading casadi
+
         L = model.layout
         e = [x[L.evader_position(i)] for i in range(model.n_evaders)]
         c = sum(e[1:], e[0]) / model.n_evaders

@@ -80,7 +80,8 @@ class BarycenterWarmStart(WarmStart):
         members = [labels == j for j in range(n)]
         friction = np.asarray(model.evader_friction)
         reduced = HerdingModel(model.n_drivers, n, model.kernels, model.driver_friction,
-                               tuple(float(friction[m].mean()) for m in members) if n > 1 else float(friction.mean()), model.flocking)
+                               tuple(float(friction[m].mean()) for m in members) if n > 1 else float(friction.mean()), model.flocking,
+                               driver_repulsion=model.driver_repulsion)
         x1 = reduced.layout.pack(L.driver_positions(x0), np.array([P[m].mean(axis=0) for m in members]),
                                  L.driver_velocities(x0), np.array([V[m].mean(axis=0) for m in members]))
         suffix = "-barycenter" if n == 1 else f"-{n}-representatives"

@@ -15,7 +15,7 @@ import numpy as np
 from . import blas
 from .barycenter import BarycenterWarmStart
 from .engine import solve_problem
-from .methods import DirectCollocation
+from .methods import WAYPOINTS_METHOD, DirectCollocation
 from .options import SolverOptions, check_ipopt_options
 from .problem import StabilizationProblem, WaypointsProblem
 from .reduced import SingleShooting, solve_single_shooting
@@ -23,7 +23,7 @@ from .resources import check_resources
 from .solution import Solution
 from .tuning import problem_defaults
 from .warmstart import ConstantWarmStart, SolutionWarmStart
-from .waypoints import DEFAULT_METHOD as WAYPOINTS_METHOD, WaypointWarmStart
+from .waypoints import WaypointWarmStart
 
 __all__ = ["solve", "dispatch", "recommended", "default_warm_start", "SINGLE_SHOOTING_FROM"]
 

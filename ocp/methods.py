@@ -39,7 +39,7 @@ import numpy as np
 
 from .errors import ParameterError
 
-__all__ = ["MultipleShooting", "DirectCollocation", "METHODS"]
+__all__ = ["MultipleShooting", "DirectCollocation", "METHODS", "WAYPOINTS_METHOD"]
 
 
 def _check_int(owner, name, value, lo, hi=None, what=""):
@@ -217,6 +217,8 @@ class DirectCollocation:
 
 
 METHODS = {"multiple-shooting": MultipleShooting, "collocation": DirectCollocation}
+# The transcription of a waypoints problem when none is given: 30 intervals per phase, multiple shooting with 4 RK4 steps each.
+WAYPOINTS_METHOD = MultipleShooting(intervals=30, substeps=4)
 
 # Names that moved to their own modules, still importable from here while callers move (reduced.py).
 _MOVED = {"TERM_NAMES": "costs", "stage_cost_function": "costs", "start_fractions": "transcription.grading",

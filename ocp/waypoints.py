@@ -36,7 +36,7 @@ import numpy as np
 from models import PiecewiseSchedule, SimulationError, simulate
 
 from .engine import solve_problem
-from .methods import MultipleShooting
+from .methods import WAYPOINTS_METHOD, MultipleShooting
 from .options import SolverOptions
 from .problem import ControlBounds, WaypointsProblem
 from .solution import Solution
@@ -55,9 +55,8 @@ __all__ = [
     "compare_waypoints",
 ]
 
-# The transcription of a waypoints problem when none is given (problems.schema.WAYPOINTS_METHOD's):
-# 30 intervals per phase, multiple shooting with 4 RK4 steps per interval.
-DEFAULT_METHOD = MultipleShooting(intervals=30, substeps=4)
+# The transcription of a waypoints problem when none is given (ocp.methods.WAYPOINTS_METHOD, which the file format reads).
+DEFAULT_METHOD = WAYPOINTS_METHOD
 
 @dataclass(frozen=True)
 class WaypointSegment:

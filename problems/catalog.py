@@ -415,6 +415,18 @@ def _fig18():
                           [[-1.0, -1.0]], 25.0, [0.3, 0.27])
 
 
+def _off_line(factory, alias: str, name_suffix: str = "-off-line"):
+    """fig17/fig18 with the driver at (-1, 0), 45 degrees off the line from the herd to the target (4, 4): fig17's (-1, -1)
+    lies on that line, where feedback1's circumvention barely acts (its kappa_c stays near 0: a pure pursuit)."""
+    d = factory()
+    d["name"] += name_suffix
+    d["figure"] = alias
+    d["agents"]["drivers"] = [[-1.0, 0.0]]
+    d["description"] = d["description"].split("; driver at (-1, -1)")[0] + (
+        "; driver at (-1, 0), 45 degrees off the line from the herd to the target, so that feedback1 acts")
+    return d
+
+
 def _fig19():
     return _herd_feedback("feedback-three-drivers-release", "fig19",
                           "feedback4: 3x16, drivers (-1, 0), (-1, -2), (0, -1), evaders uniform in [-0.2, 0.2]^2 (seed 0), "
@@ -472,6 +484,8 @@ _ENTRIES = [
     _Entry("fig16b", "feedback0-two", "the feedback law, two drivers", lambda: _fig16("b")),
     _Entry("fig17", "feedback1", "the feedback law herding 16 evaders", _fig17),
     _Entry("fig18", "feedback3", "as fig17 with the release hysteresis", _fig18),
+    _Entry("fig17-off-line", "feedback1-off-line", "as fig17, the driver off the line behind the herd", lambda: _off_line(_fig17, "fig17-off-line")),
+    _Entry("fig18-off-line", "feedback3-off-line", "as fig18, the driver off the line behind the herd", lambda: _off_line(_fig18, "fig18-off-line")),
     _Entry("fig19", "feedback4", "as fig18 with three drivers", _fig19),
 ]
 

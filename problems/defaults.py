@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import MISSING, fields
 
-__all__ = ["field_default", "model", "controls", "horizon", "objective", "method", "solver", "driver_terms", "mpc_constants"]
+__all__ = ["field_default", "model", "controls", "horizon", "objective", "method", "waypoints_method", "solver", "driver_terms", "mpc_constants"]
 
 
 def field_default(cls, name: str):
@@ -91,6 +91,14 @@ def method(transcription: str) -> dict:
             "scheme": field_default(DirectCollocation, "scheme"), "form": field_default(DirectCollocation, "form"),
             "substeps": field_default(shooting, "substeps"), "integrator": field_default(MultipleShooting, "integrator"),
             "start_grading": "auto" if grading is None else grading}
+
+
+def waypoints_method() -> dict:
+    """``[method]`` of a waypoints problem where the file gives none: :data:`ocp.methods.WAYPOINTS_METHOD`'s transcription,
+    intervals (per phase) and substeps."""
+    from ocp.methods import WAYPOINTS_METHOD as m
+
+    return {"transcription": m.name, "intervals": int(m.intervals), "substeps": int(m.substeps)}
 
 
 def solver() -> dict:

@@ -26,11 +26,9 @@ KINDS = ("guidance", "stabilization", "waypoints", "simulation", "feedback")
 # The defaults of keys a file leaves out are those of the ocp and models parameters they become (problems.defaults);
 # the file format's own choices are these:
 DEFAULT_TRANSCRIPTION = "collocation"  # ocp picks a transcription per problem (ocp.recommended); a file's is fixed
-# A waypoints problem (objective.kind = "waypoints", no [schedule]): method.intervals counts per waypoint (phase).
-WAYPOINTS_METHOD = {"transcription": "multiple-shooting", "intervals": 30}
 MAX_INTERVALS = 100_000  # K per problem: beyond, the NLP outgrows any machine this runs on
 
-TABLES = ("model", "agents", "objective", "horizon", "controls", "warm_start", "method", "solver", "schedule", "plant", "mpc")
+TABLES = ("model", "agents", "objective", "horizon", "controls", "warm_start", "method", "solver", "schedule", "plant", "mpc", "world")
 TOP_KEYS = ("name", "description", "figure") + TABLES
 MODEL_KEYS = ("kernels", "friction", "flocking")
 FRICTION_KEYS = ("drivers", "evaders")
@@ -63,11 +61,19 @@ SOLVER_KEYS = ("max_iter", "tol", "hessian", "derivatives", "parallel", "jit", "
 PLANT_KEYS = ("friction", "kernel_gains", "acceleration_noise", "measurement_noise", "seed")
 KERNEL_GAIN_KEYS = ("f_d", "f_e", "psi_d", "psi_e")
 MPC_KEYS = ("step", "horizon", "window", "duration", "max_iter", "step_time_limit")
+# [world]: obstacles, fences and a pen (ocp.world), the problem's constraints.
+WORLD_KEYS = ("obstacles", "fences", "pen", "fence_clearance")
+SHAPE_KEYS = {"circle": ("shape", "center", "radius"), "rectangle": ("shape", "center", "width", "height", "angle"),
+              "polygon": ("shape", "vertices")}
+OBSTACLE_KEYS = ("agents", "clearance", "name")
+FENCE_KEYS = ("start", "end", "thickness")
+PEN_KEYS = ("from_time", "clearance")
+WORLD_AGENTS = ("evaders", "drivers", "both")
 SCHEDULE_KEYS = {
     "constant": ("kind", "final_time", "kappa_p", "kappa_c"),
     "off-bang-off": ("kind", "final_time", "kappa_p", "kappa_c", "t_on", "t_off"),
     "piecewise": ("kind", "final_time", "times", "kappa_p", "kappa_c"),
-    "feedback": ("kind", "final_time", "gain", "release", "stop"),
+    "feedback": ("kind", "final_time", "gain", "release", "stop", "release_circumvention"),
 }
 # single-shooting: the reduced space of the controls, for fixed-horizon (stabilisation) problems (ocp.reduced).
 TRANSCRIPTIONS = ("collocation", "multiple-shooting", "single-shooting")
@@ -95,7 +101,7 @@ def table_keys(table: str) -> tuple:
     """The keys a table of the file may hold (those of every kind, for the tables that have kinds)."""
     keys = {"model": MODEL_KEYS, "agents": AGENT_KEYS, "horizon": HORIZON_KEYS, "controls": CONTROL_KEYS, "method": METHOD_KEYS,
             "solver": SOLVER_KEYS, "plant": PLANT_KEYS, "mpc": MPC_KEYS, "objective": OBJECTIVE_KEYS, "warm_start": WARM_START_KEYS,
-            "schedule": SCHEDULE_KEYS}[table]
+            "schedule": SCHEDULE_KEYS, "world": WORLD_KEYS}[table]
     return tuple(dict.fromkeys(k for ks in keys.values() for k in ks)) if isinstance(keys, dict) else keys
 
 
@@ -451,14 +457,14 @@ def _check_start(entry, i, n_drivers, n_evaders, bounds, model, controls, warnin
 
 
 def check_method(raw, waypoints: bool = False, kind: str | None = None) -> dict:
-    """``[method]`` with its defaults; ``waypoints``: those of a waypoints problem (:data:`WAYPOINTS_METHOD`);
+    """``[method]`` with its defaults; ``waypoints``: those of a waypoints problem (:func:`problems.defaults.waypoints_method`);
     ``kind``: the objective's, when known (single shooting needs a fixed horizon without end conditions)."""
     raw = {} if raw is None else raw
     _check_keys(raw, "method", METHOD_KEYS)
-    given = ({"transcription": DEFAULT_TRANSCRIPTION} | (WAYPOINTS_METHOD if waypoints else {}) | raw)["transcription"]
+    given = ({"transcription": DEFAULT_TRANSCRIPTION} | (defaults.waypoints_method() if waypoints else {}) | raw)["transcription"]
     transcription = choice(given, "method.transcription", TRANSCRIPTIONS, {"multiple_shooting": "multiple-shooting", "direct-collocation": "collocation"})
     # The defaults of the transcription's own class (ocp's): its intervals and substeps, collocation's degree, scheme and form.
-    merged = defaults.method(transcription) | (WAYPOINTS_METHOD if waypoints else {}) | raw
+    merged = defaults.method(transcription) | (defaults.waypoints_method() if waypoints else {}) | raw
     out = {
         "transcription": transcription,
         "intervals": integer(merged["intervals"], "method.intervals", 1, MAX_INTERVALS),
@@ -555,6 +561,13 @@ def _check_schedule(raw, n_drivers, objective) -> dict:
         if "release" in raw:
             out["release"] = release(raw["release"], "schedule.release")
         out["stop"] = choice(raw.get("stop", FEEDBACK_STOPS[0]), "schedule.stop", FEEDBACK_STOPS)
+        if "release_circumvention" in raw:  # written only when given: the default is the printed law's reading
+            if "release" not in out:
+                raise Invalid("schedule.release_circumvention", "schedule.release_circumvention belongs to a law with a release; add "
+                                                                "schedule.release = [upper, lower] or remove it")
+            from models.feedback import RELEASE_CIRCUMVENTIONS  # casadi-free: the law's settings
+
+            out["release_circumvention"] = choice(raw["release_circumvention"], "schedule.release_circumvention", RELEASE_CIRCUMVENTIONS)
         if objective is None or "target" not in objective:
             raise Invalid("schedule.kind", 'schedule.kind = "feedback" steers to objective.target: add [objective] with target = [x, y]')
     return out
@@ -611,6 +624,160 @@ def check_document(data, source: str = "<dict>") -> dict:
     raw_plant, raw_mpc = _table(data, "plant"), _table(data, "mpc")
     plant = None if raw_plant is None else _check_plant(raw_plant, model, n_drivers, n_evaders, objective)
     mpc = None if raw_mpc is None else _check_mpc(raw_mpc, objective, horizon, method)
+    raw_world = _table(data, "world")
+    world = None if raw_world is None else _check_world(raw_world, agents, model, objective, horizon)
     tables = {"model": model, "agents": agents, "objective": objective, "horizon": horizon, "controls": controls,
-              "warm_start": warm, "method": method, "solver": solver, "schedule": schedule, "plant": plant, "mpc": mpc}
+              "warm_start": warm, "method": method, "solver": solver, "schedule": schedule, "plant": plant, "mpc": mpc, "world": world}
     return {"name": name, "tables": tables, "description": description, "figure": figure, "warnings": warnings}
+
+
+# --------------------------------------------------------------------------- [world]
+
+
+def _check_shape(raw: dict, key: str, kinds, extra_keys) -> dict:
+    """One shape: ``shape = "circle"`` (center, radius), ``"rectangle"`` (center, width, height, angle in degrees) or
+    ``"polygon"`` (convex, vertices in order), with the table's own keys ``extra_keys`` beside."""
+    shape = choice(_required(raw, "shape", key, 'give shape = "' + '", "'.join(kinds) + '"'), f"{key}.shape", tuple(kinds))
+    known_keys(raw, key, SHAPE_KEYS[shape] + tuple(extra_keys), shape, {k: SHAPE_KEYS[k] for k in kinds})
+    out = {"shape": shape}
+    if shape == "circle":
+        out["center"] = point(_required(raw, "center", key, "give center = [x, y]"), f"{key}.center")
+        out["radius"] = positive(_required(raw, "radius", key, "give radius = 0.3"), f"{key}.radius")
+    elif shape == "rectangle":
+        out["center"] = point(_required(raw, "center", key, "give center = [x, y]"), f"{key}.center")
+        out["width"] = positive(_required(raw, "width", key, "give width = 0.5"), f"{key}.width")
+        out["height"] = positive(_required(raw, "height", key, "give height = 0.5"), f"{key}.height")
+        out["angle"] = number(raw.get("angle", 0.0), f"{key}.angle")
+    else:
+        out["vertices"] = points(_required(raw, "vertices", key, "give vertices = [[x1, y1], [x2, y2], [x3, y3], ...]"), f"{key}.vertices",
+                                 "the corners of a convex polygon, in order")
+    return out
+
+
+def world_shape(shape: dict):
+    """The :mod:`ocp.world` shape of a checked shape table (casadi is not loaded)."""
+    from math import radians
+
+    from ocp.world import Circle, Polygon, rectangle
+
+    if shape["shape"] == "circle":
+        return Circle(tuple(shape["center"]), shape["radius"])
+    if shape["shape"] == "rectangle":
+        return rectangle(shape["center"], shape["width"], shape["height"], radians(shape["angle"]))
+    return Polygon(tuple(map(tuple, shape["vertices"])))
+
+
+def _on(key: str, build):
+    """``build()``, an ocp.world ParameterError reported on the file's ``key``."""
+    from ocp.errors import ParameterError
+
+    try:
+        return build()
+    except ParameterError as exc:
+        raise Invalid(key, f"{key}: {exc}") from None
+
+
+def _herd_spacing(agents: dict) -> float | None:
+    """How far apart the herd keeps its evaders: ``min_separation`` of a uniform draw, else the closest two at the start."""
+    ev = agents["evaders"]
+    if isinstance(ev, dict) and ev.get("min_separation", 0.0) > 0:
+        return float(ev["min_separation"])
+    P = evader_positions(agents)
+    if len(P) < 2:
+        return None
+    d = np.linalg.norm(P[:, None] - P[None, :], axis=-1) + np.diag(np.full(len(P), np.inf))
+    return float(np.min(d))
+
+
+def _check_world(raw, agents, model, objective, horizon) -> dict:
+    """``[world]``: ``[[world.obstacles]]`` (a shape, who keeps out: evaders, drivers or both, a clearance), ``[[world.fences]]``
+    (segments with a thickness that every agent keeps out of: a fence with a gate is two) and ``[world.pen]`` (a convex shape
+    every evader is inside at t_f, or from ``from_time`` on); checked against the start and the herd's spacing."""
+    from ocp.world import Fence
+
+    if objective is None:
+        raise Invalid("world", "[world] constrains an optimisation; add an [objective] or remove [world]")
+    known_keys(raw, "world", WORLD_KEYS)
+    out = {"obstacles": [], "fences": [], "fence_clearance": nonnegative(raw.get("fence_clearance", 0.0), "world.fence_clearance")}
+    dp, ep = np.asarray(agents["drivers"], float), evader_positions(agents)
+    for i, entry in enumerate(array(raw.get("obstacles", []), "world.obstacles", 'a list of tables, e.g. [{shape = "circle", center = [0, 0], radius = 0.3}]')):
+        key = f"world.obstacles[{i}]"
+        if not isinstance(entry, dict):
+            fail(key, 'is not a table; give e.g. {shape = "circle", center = [0, 0], radius = 0.3}', entry)
+        o = _check_shape(entry, key, ("circle", "rectangle", "polygon"), OBSTACLE_KEYS)
+        o["agents"] = choice(entry.get("agents", "evaders"), f"{key}.agents", WORLD_AGENTS)
+        o["clearance"] = nonnegative(entry.get("clearance", 0.0), f"{key}.clearance")
+        if "name" in entry:
+            o["name"] = string(entry["name"], f"{key}.name")
+        shape = _on(key, lambda: world_shape(o))
+        inside = _inside(shape, o["clearance"], dp if o["agents"] != "evaders" else np.zeros((0, 2)), ep if o["agents"] != "drivers" else np.zeros((0, 2)))
+        if inside:
+            raise Invalid(key, f"{key}: {inside} starts inside it (with its clearance {o['clearance']:g}); move the agent or the obstacle")
+        out["obstacles"].append(o)
+    fences = []
+    for i, entry in enumerate(array(raw.get("fences", []), "world.fences", "a list of tables, e.g. [{start = [1, -3], end = [1, -0.2], thickness = 0.02}]")):
+        key = f"world.fences[{i}]"
+        if not isinstance(entry, dict):
+            fail(key, "is not a table; give e.g. {start = [1, -3], end = [1, -0.2], thickness = 0.02}", entry)
+        known_keys(entry, key, FENCE_KEYS)
+        f = {"start": point(_required(entry, "start", key, "give start = [x, y]"), f"{key}.start"),
+             "end": point(_required(entry, "end", key, "give end = [x, y]"), f"{key}.end"),
+             "thickness": positive(entry.get("thickness", 0.02), f"{key}.thickness")}
+        fence = _on(key, lambda: Fence(tuple(f["start"]), tuple(f["end"]), f["thickness"]))
+        inside = _inside(fence, out["fence_clearance"], dp, ep)
+        if inside:
+            raise Invalid(key, f"{key}: {inside} starts on the fence (with its thickness and clearance); move the agent or the fence")
+        fences.append(fence), out["fences"].append(f)
+    spacing = _herd_spacing(agents)
+    for i, a in enumerate(fences):
+        for j in range(i + 1, len(fences)):
+            gap = _segment_gap(a, fences[j]) - 2 * out["fence_clearance"]
+            if spacing is not None and gap < spacing:
+                raise Invalid(f"world.fences[{j}]", f"world.fences[{i}] and world.fences[{j}] leave a gate {max(gap, 0.0):.3g} wide, narrower than the "
+                                                    f"herd keeps its evaders apart ({spacing:.3g}); widen the gate or close it")
+    if "pen" in raw:
+        pen = raw["pen"]
+        if not isinstance(pen, dict):
+            fail("world.pen", 'is not a table; give [world.pen] with shape = "rectangle", center, width, height', pen)
+        p = _check_shape(pen, "world.pen", ("rectangle", "polygon"), PEN_KEYS)
+        p["clearance"] = nonnegative(pen.get("clearance", 0.0), "world.pen.clearance")
+        if "from_time" in pen:
+            p["from_time"] = nonnegative(pen["from_time"], "world.pen.from_time")
+            if horizon is None or horizon.get("final_time") == "free":
+                raise Invalid("world.pen.from_time", "world.pen.from_time needs a fixed final time (the grid moves with a free one); "
+                                                     "fix horizon.final_time or remove from_time (the pen then holds at t_f)")
+        region = _on("world.pen", lambda: world_shape(p))
+        n = len(ep)
+        if spacing is not None and (region.width - 2 * p["clearance"] < spacing or region.area < n * spacing**2 * 3**0.5 / 2):
+            raise Invalid("world.pen", f"world.pen is too small for {n} evaders kept {spacing:.3g} apart (width {region.width:.3g}, area "
+                                       f"{region.area:.3g}); make it larger")
+        out["pen"] = p
+    return out
+
+
+def _inside(shape, clearance: float, drivers, evaders) -> str | None:
+    """Which agent (if any) starts inside ``shape`` grown by ``clearance``: "driver 1", "evader 3", ..."""
+    from ocp.world import Polygon
+
+    for what, P in (("driver", drivers), ("evader", evaders)):
+        if len(P) == 0:
+            continue
+        depth = clearance - (shape.outside(P) if isinstance(shape, Polygon) else shape.distance(P))
+        if np.max(depth) > 0:
+            return f"{what} {int(np.argmax(depth)) + 1}"
+    return None
+
+
+def _segment_gap(a, b) -> float:
+    """The distance between two fences' capsules (their segments' distance less half of each thickness)."""
+    A0, A1, B0, B1 = (np.asarray(p, float) for p in (a.start, a.end, b.start, b.end))
+    candidates = [a.distance(np.array([B0, B1])) + a.thickness / 2, b.distance(np.array([A0, A1])) + b.thickness / 2]
+    d = float(np.min(np.concatenate(candidates)))
+    da, db = A1 - A0, B1 - B0
+    denom = da[0] * db[1] - da[1] * db[0]
+    if abs(denom) > 1e-15:  # crossing segments touch
+        t = ((B0 - A0)[0] * db[1] - (B0 - A0)[1] * db[0]) / denom
+        u = ((B0 - A0)[0] * da[1] - (B0 - A0)[1] * da[0]) / denom
+        if 0 <= t <= 1 and 0 <= u <= 1:
+            d = 0.0
+    return d - a.thickness / 2 - b.thickness / 2

@@ -34,6 +34,9 @@ PARAMETER_TABLES = {
     "FeedbackWarmStart": "warm_start", "SolutionWarmStart": "warm_start", "BarycenterWarmStart": "warm_start",
     "MultiStartWarmStart": "warm_start", "ConstantSchedule": "schedule", "OffBangOffSchedule": "schedule",
     "PiecewiseSchedule": "schedule", "HerdingFeedback": "schedule",
+    # [world] reports its own keys (world.obstacles[i]...), checked before the objects are built
+    **dict.fromkeys(("World", "Obstacle", "Circle", "Polygon", "Fence", "Pen", "PathConstraint", "TerminalConstraint", "RunningCost",
+                     "TerminalCost"), "world"),
 }
 PARAMETER_KEYS = {
     ("HerdingModel", "driver_friction"): "model.friction", ("HerdingModel", "evader_friction"): "model.friction",
@@ -203,7 +206,13 @@ class ProblemSpec:
             return self.model().initial_state(dp, ep, a.get("driver_velocities"), a.get("evader_velocities"))
 
     def problem(self):
-        """The :class:`ocp.GuidanceProblem`, :class:`ocp.StabilizationProblem` or :class:`ocp.WaypointsProblem` of ``[objective]``."""
+        """The :class:`ocp.GuidanceProblem`, :class:`ocp.StabilizationProblem` or :class:`ocp.WaypointsProblem` of ``[objective]``,
+        with the constraints of ``[world]`` (:meth:`world`) among its terms."""
+        problem = self._bare_problem()
+        world = self.world()
+        return problem if world is None else problem.with_terms(*world.terms())
+
+    def _bare_problem(self):
         from ocp import ControlBounds, GuidanceProblem, Horizon, StabilizationProblem, WaypointsProblem
 
         obj = self.tables["objective"]
@@ -225,6 +234,24 @@ class ProblemSpec:
                 horizon = Horizon(None if h["final_time"] == "free" else h["final_time"], tuple(h.get("bounds", defaults.horizon()["bounds"])))
             return GuidanceProblem(model, x0, np.array(obj["target"]), obj["delta_running"], obj["delta_time"], horizon, controls,
                                    obj["reach_tolerance"], self.name, obj["driver_terms"])
+
+    def world(self):
+        """The :class:`ocp.world.World` of ``[world]`` (obstacles, fences, a pen), or None without the table."""
+        w = self.tables.get("world")
+        if w is None:
+            return None
+        from ocp.world import Fence, Obstacle, Pen, World
+
+        from .schema import world_shape
+
+        obstacles = tuple(Obstacle(world_shape(o), o["agents"], o["clearance"], o.get("name", f"obstacle-{i + 1}"))
+                          for i, o in enumerate(w["obstacles"]))
+        fences = tuple(Fence(tuple(f["start"]), tuple(f["end"]), f["thickness"]) for f in w["fences"])
+        pen = None
+        if w.get("pen") is not None:
+            p = w["pen"]
+            pen = Pen(world_shape(p), p.get("from_time"), p["clearance"])
+        return World(obstacles, fences, pen, w["fence_clearance"])
 
     def method(self, transcription=None, intervals=None, degree=None, substeps=None, scheme=None, integrator=None, form=None):
         """The transcription of ``[method]``, with optional overrides (e.g. from the command line).
@@ -332,7 +359,7 @@ class ProblemSpec:
             else:
                 rel = s.get("release")
                 law = HerdingFeedback(tuple(self.tables["objective"]["target"]), s["gain"], None if rel is None else tuple(rel),
-                                      self.tables["controls"]["pursuit"][1])
+                                      self.tables["controls"]["pursuit"][1], release_circumvention=s.get("release_circumvention", "law"))
                 sched = FeedbackSchedule(law)
             sched.segments(self.n_drivers, s["final_time"])  # shape checks now, not in the integrator
         return sched, s["final_time"]

@@ -41,9 +41,9 @@ def test_every_figure_of_the_design_is_named():
     expected = {"fig1a", "fig1b", "fig3", "fig4", "fig5", "fig5-escobedo", "fig6", "fig7"} | {f"fig{n}{v}" for n in (8, 9, 10, 16) for v in "ab"}
     expected |= {f"fig{n}" for n in range(11, 16)} | {"fig17", "fig18", "fig19"} | {"fig13-sum"}
     # like-for-like and evidence variants: t_f fixed at the paper's value, fig4's multi-phase optimum, fig12 on a fine grid,
-    # the grid checks of fig11 and fig13-sum
+    # the grid checks of fig11 and fig13-sum, fig17/fig18 with the driver off the line behind the herd
     expected |= {"fig4-multiphase", "fig6-tf", "fig8a-tf", "fig8b-tf", "fig8b-tf-k100", "fig12-fine", "fig11-k400", "fig13-sum-k100", "fig13-sum-k400",
-                 "fig5-caption"}
+                 "fig5-caption", "fig17-off-line", "fig18-off-line"}
     assert set(ALIASES) == expected and set(LABELS) == expected
     assert len(set(catalog.names())) == len(ALIASES)
 

@@ -37,6 +37,10 @@ def _run_one(alias: str, out: Path, args) -> dict:
             from .feedback_readings import fig16a_readings, write_readings
 
             write_readings(stage, fig16a_readings(spec))
+        if alias == "fig19":  # the readings of fig18's and fig19's feedback herding (start, gain, friction, 1/M, the release)
+            from .feedback_herding import herding_readings, write_readings as write_herding_readings
+
+            write_herding_readings(stage, herding_readings())
     return summary
 
 
