@@ -24,17 +24,18 @@ LABELS = {
     "fig4-multiphase": "multi_target", "fig6-tf": "simus3", "fig8a-tf": "simus5", "fig8b-tf": "simus5", "fig8b-tf-k100": "simus5", "fig12-fine": "simus8-1",
     "fig11-k400": "simus8-0", "fig13-sum-k100": "simus8", "fig13-sum-k400": "simus8", "fig5-caption": "simus2",
     "fig14": "simus9", "fig15": "simus10", "fig16a": "feedback0", "fig16b": "feedback0", "fig17": "feedback1", "fig18": "feedback3", "fig19": "feedback4",
+    "fig17-off-line": "feedback1", "fig18-off-line": "feedback3",
 }
 KIND = {
     "fig1a": "simulation", "fig1b": "simulation", "fig3": "simulation", "fig4": "waypoints", "fig4-multiphase": "waypoints", "fig5": "simulation",
     "fig5-escobedo": "simulation", "fig5-caption": "simulation", "fig11": "stabilization", "fig12": "stabilization", "fig12-fine": "stabilization", "fig13": "stabilization",
     "fig11-k400": "stabilization", "fig13-sum-k100": "stabilization", "fig13-sum-k400": "stabilization",
     "fig13-sum": "stabilization", "fig14": "stabilization", "fig15": "stabilization", "fig16a": "feedback", "fig16b": "feedback", "fig17": "feedback",
-    "fig18": "feedback", "fig19": "feedback",
+    "fig18": "feedback", "fig19": "feedback", "fig17-off-line": "feedback", "fig18-off-line": "feedback",
 }
 SIZE = {"fig1a": "1x5", "fig1b": "1x5", "fig8a": "2x1", "fig8b": "2x1", "fig9a": "2x1", "fig9b": "2x1", "fig10a": "2x2",
         "fig10b": "2x2", "fig12": "2x1", "fig12-fine": "2x1", "fig8a-tf": "2x1", "fig8b-tf": "2x1", "fig8b-tf-k100": "2x1", "fig13": "4x1", "fig13-sum": "4x1", "fig13-sum-k100": "4x1", "fig13-sum-k400": "4x1", "fig14": "4x16", "fig15": "4x16", "fig16b": "2x1", "fig17": "1x16",
-        "fig18": "1x16", "fig19": "3x16"}
+        "fig18": "1x16", "fig19": "3x16", "fig17-off-line": "1x16", "fig18-off-line": "1x16"}
 
 
 def test_every_figure_of_the_design_is_named():
