@@ -31,7 +31,7 @@ every hard constraint densely on the re-simulation (a violation beyond the verif
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 from .errors import ParameterError
@@ -68,6 +68,7 @@ class PathConstraint:
     margin: float | None = None
     start: float = 0.0
     curvature_radius: float = 1.0
+    source: object = field(default=None, compare=False, repr=False)  # what made it (an ocp.world obstacle): a continuation rescales it
 
     kind = "path"
 
@@ -92,6 +93,7 @@ class TerminalConstraint:
     name: str
     g: Callable
     weight: float | None = None
+    source: object = field(default=None, compare=False, repr=False)
 
     kind = "terminal"
 

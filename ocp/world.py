@@ -245,7 +245,11 @@ class Obstacle:
         import casadi as ca
 
         return PathConstraint(self.name, lambda v: ca.vertcat(*[self.shape.keep_out(p, self.clearance) for p in self.who(v)]), margin=margin,
-                              curvature_radius=self.shape.curvature_radius + self.clearance)
+                              curvature_radius=self.shape.curvature_radius + self.clearance, source=self)
+
+    def scaled(self, s: float) -> "Obstacle":
+        """The obstacle with its shape shrunk about its centre by ``s`` (a continuation's step)."""
+        return replace(self, shape=self.shape.scaled(s))
 
     def violations(self, driver_positions, evader_positions) -> np.ndarray:
         """How far each agent it applies to is inside the shape grown by its clearance (<= 0: outside)."""

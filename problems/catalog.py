@@ -36,6 +36,7 @@ from __future__ import annotations
 import copy
 import difflib
 import math
+import re
 from dataclasses import dataclass
 from typing import Callable
 
@@ -198,7 +199,8 @@ def _fixed_time(factory, alias, final_time, intervals=None, suffix="-fixed-time"
         d["method"] = {"intervals": intervals}
     base = d["figure"]
     d["name"], d["figure"] = d["name"] + suffix, alias
-    d["description"] = f"{d['description'].split(';')[0]}; t_f fixed at the paper's {final_time} (a like-for-like variant of {base})"
+    first = re.sub(r", t_f free in \[[^\]]*\]", "", d["description"].split(";")[0])  # the base's free horizon is not this one's
+    d["description"] = f"{first}; t_f fixed at the paper's {final_time} (a like-for-like variant of {base})"
     d["horizon"] = {"final_time": final_time}
     if "final_time" in d.get("warm_start", {}):  # the warm start covers the fixed horizon
         d["warm_start"]["final_time"] = final_time
@@ -209,7 +211,8 @@ def _grid(factory, alias, intervals):
     """An experiment on another grid (K intervals): the grid checks its note cites."""
     d = factory()
     base = d["figure"]
-    d = _variant(d, f"{d['name']}-k{intervals}", alias, f"{d['description'].split(';')[0]}; on K = {intervals} (the grid check of {base})")
+    first = re.sub(r", K = \d+", "", d["description"].split(";")[0])  # the base's grid is not this one's
+    d = _variant(d, f"{d['name']}-k{intervals}", alias, f"{first}; on K = {intervals} (the grid check of {base})")
     d["method"] = {**d.get("method", {}), "intervals": intervals}
     return d
 
@@ -333,8 +336,8 @@ def _fig12():
 def _fig12_fine():
     # Evidence for fig12's note: a local error 2000 times smaller leaves the re-simulation drifting as far.
     d = _variant(_fig12(), "stabilize-two-drivers-fine", "fig12-fine",
-                 "simus8-1 as fig12, by multiple shooting with 16 RK4 substeps per interval (K = 200): a transcription error "
-                 "near 1e-7, to show that the open-loop drift comes from the unstable balance, not the grid")
+                 "simus8-1 as fig12, by multiple shooting with 16 RK4 substeps per interval (K = 200): a far smaller transcription "
+                 "error, to show that the open-loop drift comes from the unstable balance, not the grid")
     d["method"] = {"transcription": "multiple-shooting", "intervals": 200, "substeps": 16}
     return d
 
@@ -416,14 +419,14 @@ def _fig18():
 
 
 def _off_line(factory, alias: str, name_suffix: str = "-off-line"):
-    """fig17/fig18 with the driver at (-1, 0), 45 degrees off the line from the herd to the target (4, 4): fig17's (-1, -1)
+    """fig17/fig18 with the driver at (-1, 0), off the line from the herd to the target (4, 4): fig17's (-1, -1)
     lies on that line, where feedback1's circumvention barely acts (its kappa_c stays near 0: a pure pursuit)."""
     d = factory()
     d["name"] += name_suffix
     d["figure"] = alias
     d["agents"]["drivers"] = [[-1.0, 0.0]]
     d["description"] = d["description"].split("; driver at (-1, -1)")[0] + (
-        "; driver at (-1, 0), 45 degrees off the line from the herd to the target, so that feedback1 acts")
+        "; driver at (-1, 0), off the line from the herd to the target, so that feedback1 acts")
     return d
 
 
@@ -499,6 +502,10 @@ _SCENARIOS = {
 }
 _NOT_PROBLEMS = {"fig2": "fig2 is the plot of the kernels f_d, f_e, psi_d, psi_e, not a problem"}
 
+
+# The paper's reading of the feedback herds: the herd's radius first passes 0.3 near t = 5 with one driver (feedback3,
+# fig18) and near t = 12 with three (feedback4, fig19).
+PAPER_RADIUS_FIRST_PASS = {"fig18": 5.0, "fig19": 12.0}
 
 # A 1 % friction mismatch: the evaders' friction in the plant of a closed-loop comparison is 1.01 times the model's.
 MISMATCH = 1.01

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -232,3 +233,38 @@ def test_the_closed_loop_comparisons_are_named_but_are_not_problems():
             catalog.get(name)
     with pytest.raises(UnknownProblemError, match=r"did you mean fig12-mpc"):
         catalog.get("fig12-mcp")
+
+
+def _numbers(obj, out):
+    """Every number of a nested document (booleans are not numbers)."""
+    if isinstance(obj, dict):
+        for v in obj.values():
+            _numbers(v, out)
+    elif isinstance(obj, (list, tuple)):
+        for v in obj:
+            _numbers(v, out)
+    elif isinstance(obj, (int, float)) and not isinstance(obj, bool):
+        out.add(float(obj))
+    return out
+
+
+# A number as a description writes one: not inside a name (escobedo-2016), not a size (2x1) nor an index (psi_e, d1).
+_NUMBER = re.compile(r"(?<![\w.])(?<!\w-)-?\d+(?:\.\d+)?(?:e-?\d+)?(?![\w.]*[a-zA-Z(])")
+
+
+def test_the_description_check_sees_the_numbers_a_description_writes():
+    found = [m.group() for m in _NUMBER.finditer("2x1, u_d = (-3, +-0.5), t_f free in [0.5, 15], ko-zuazua-2020, psi_e, d1, first pass at t = 18.6, 1e-7")]
+    assert found == ["-3", "-0.5", "0.5", "15", "18.6", "1e-7"]
+
+
+@pytest.mark.parametrize("alias", ALIASES)
+def test_a_description_quotes_no_number_but_the_set_up_and_the_papers(alias):
+    """A catalogue description holds the set-up and the paper's numbers, never a result typed by hand (results change; a
+    description would not): each number it quotes is a value of the problem's own file, one of the paper's numbers
+    (PAPER_NUMBERS, PAPER_RADIUS_FIRST_PASS), or a number of the paper's own set-up it names (a default the file writes)."""
+    spec = catalog.get(alias)
+    allowed = _numbers(spec.to_dict() | {"description": None}, set()) | _numbers(catalog.PAPER_NUMBERS, set())
+    allowed |= _numbers(catalog.PAPER_RADIUS_FIRST_PASS, set())
+    text = (spec.description or "").replace("^2", "")
+    stray = [m.group() for m in _NUMBER.finditer(text) if not any(abs(abs(float(m.group())) - abs(v)) <= 1e-9 * max(1.0, abs(v)) for v in allowed)]
+    assert not stray, f"{alias}: {stray} in {spec.description!r}"

@@ -39,7 +39,7 @@ __all__ = ["Reading", "READINGS", "SEEDS", "PAPER_FIRST_PASS", "NEAR", "CHAIN_TI
            "write_readings", "quantiles"]
 
 # The paper: the radius first exceeds 0.3 "near t = 5" (Figure 18) and "near t = 12" (Figure 19).
-PAPER_FIRST_PASS = {"fig18": 5.0, "fig19": 12.0}
+PAPER_FIRST_PASS = catalog.PAPER_RADIUS_FIRST_PASS
 RADIUS = 0.3  # the paper's reference value (feedback2's release threshold)
 # A reading's median is "near" the paper's time when within this fraction of it: the paper reads its times off plots.
 NEAR = 0.1

@@ -49,27 +49,56 @@ def readings(summaries: dict) -> dict:
     longest arc without pursuit (the paper: no tracking from t = 9 to 15), fig10a's evaders' end separation, and
     fig13-sum's solution priced by the printed cost (:func:`fig13_sum_repriced`)."""
     out = {}
+    for alias, summary in summaries.items():  # how many starts a multi-started optimum is the best of
+        warm = summary.get("warm_start") or {}
+        if warm.get("kind") == "multi-start" and isinstance(warm.get("starts"), list):
+            out.setdefault(alias, {})["starts"] = len(warm["starts"])
     s = summaries.get("fig9a", {})
     if "arcs" in s:
         tf = s["final_time"]
-        out["fig9a"] = {"pursuit_on_0_3": [_time_at(a, "upper", 0.0, 3.0) / 3.0 for a in s["arcs"]["kappa_p"]],
+        out.setdefault("fig9a", {})
+        out["fig9a"] |= {"pursuit_on_0_3": [_time_at(a, "upper", 0.0, 3.0) / 3.0 for a in s["arcs"]["kappa_p"]],
                         "pursuit_on": [_time_at(a, "upper", 0.0, tf) / tf for a in s["arcs"]["kappa_p"]]}
     s = summaries.get("fig11", {})
     off = [[a, b] for a, b, w in s.get("arcs", {}).get("kappa_p", [[]])[0] if w == "lower"]  # kappa_p = 0: no tracking
     if off:
-        out["fig11"] = {"longest_release": max(off, key=lambda r: r[1] - r[0])}
+        out.setdefault("fig11", {})["longest_release"] = max(off, key=lambda r: r[1] - r[0])
     s = summaries.get("fig10a", {})
     if len(s.get("evaders_final", [])) == 2:
         (x1, y1), (x2, y2) = s["evaders_final"]
-        out["fig10a"] = {"evader_separation": ((x1 - x2) ** 2 + (y1 - y2) ** 2) ** 0.5}
+        out.setdefault("fig10a", {})["evader_separation"] = ((x1 - x2) ** 2 + (y1 - y2) ** 2) ** 0.5
     s = summaries.get("fig8b", {})
     if {"objective", "paper", "cost"} <= set(s):  # the paper's pair priced by the cost, without its (unprinted) terminal term
         o, paper = s["objective"], s["paper"]
         bound = o["delta_running"] * paper["running_unweighted"] + o["delta_time"] * paper["final_time"]
-        out["fig8b"] = {"paper_cost_at_least": bound, "than_ours": "more than" if bound > s["cost"]["total"] else "less than"}
+        out.setdefault("fig8b", {}).update(paper_cost_at_least=bound, than_ours="more than" if bound > s["cost"]["total"] else "less than")
     repriced = fig13_sum_repriced(summaries)
     if repriced is not None:
-        out["fig13-sum"] = repriced
+        out.setdefault("fig13-sum", {}).update(repriced)
+    herding = herding_readings(summaries)
+    if herding:
+        out.setdefault("fig19", {}).update(herding)
+    return out
+
+
+# The readings of the feedback-herding study (results/fig19/readings.json, problems.app.feedback_herding) the notes quote,
+# by a name a note can write: (figure, the study's reading).
+HERDING_READINGS = {
+    "fig17": ("fig17", "catalogue"), "fig17_off_line": ("fig17", "start (-1, 0)"),
+    "fig18": ("fig18", "catalogue"), "fig18_near": ("fig18", "start (-0.75, -0.75)"), "fig18_off_line": ("fig18", "start (-1, 0)"),
+    "fig18_zero": ("fig18", "release kappa_c zero"),
+    "fig19": ("fig19", "catalogue"), "fig19_sum": ("fig19", "driver repulsion sum"), "fig19_gain_2_5": ("fig19", "gain 2.5"),
+    "fig19_gain_4": ("fig19", "gain 4"), "fig19_zero": ("fig19", "release kappa_c zero"),
+}
+
+
+def herding_readings(summaries: dict) -> dict:
+    """The feedback-herding study's rows by the names of :data:`HERDING_READINGS` (from fig19's ``study``), and its herds' count."""
+    study = summaries.get("fig19", {}).get("study") or {}
+    rows = {(r.get("figure"), r.get("reading")): r for r in study.get("rows", [])}
+    out = {name: rows[key] for name, key in HERDING_READINGS.items() if key in rows}
+    if out:
+        out["herds"] = len(study.get("seeds", []))
     return out
 
 

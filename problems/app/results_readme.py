@@ -230,7 +230,7 @@ def _run_note(row: dict) -> str:
 
 
 # The paper's reading of Figures 18 and 19: when the herd radius first passes 0.3 (Section 5).
-SEED_STUDY_PAPER = {"fig18-seeds": 5.0, "fig19-seeds": 12.0}
+SEED_STUDY_PAPER = {f"{alias}-seeds": t for alias, t in catalog.PAPER_RADIUS_FIRST_PASS.items()}
 
 
 def _quartiles(values) -> str:
@@ -345,11 +345,15 @@ def closed_loop(out: Path) -> str:
 
 
 def read_summaries(out: Path) -> dict:
-    """Every experiment's summary.json in the results folder ``out`` (``out/<alias>/summary.json``; an unreadable one is skipped)."""
+    """Every experiment's summary.json in the results folder ``out`` (``out/<alias>/summary.json``; an unreadable one is skipped),
+    with the readings study written beside it (``readings.json``, e.g. fig19's) under ``study``."""
     found = {}
     for path in sorted(out.glob("*/summary.json")):
         try:
             found[path.parent.name] = json.loads(path.read_text())
+            study = path.parent / "readings.json"
+            if study.is_file():
+                found[path.parent.name]["study"] = json.loads(study.read_text())
         except (OSError, json.JSONDecodeError):
             continue
     return found
