@@ -23,6 +23,8 @@ _EXPORTS = {
                      "NoWarmStart", "WarmStartError", "fit_off_bang_off", "interval_averages", "grid_averages"), "warmstart"),
     **dict.fromkeys(("BarycenterWarmStart", "herd_clusters"), "barycenter"),
     "MultiStartWarmStart": "multistart",
+    "WorldContinuation": "continuation",
+    "DetourWarmStart": "warmstart",
     **dict.fromkeys(("WaypointWarmStart", "solve_waypoints"), "waypoints"),
 }
 

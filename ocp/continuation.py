@@ -74,3 +74,4 @@ class WorldContinuation(WarmStart):
             warm = SolutionWarmStart(sol)
         report("phase", name="warm start")
         return ChosenStart(warm, self.describe() | {"steps_solved": records})
+

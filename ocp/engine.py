@@ -234,7 +234,7 @@ def _times_used(tf0, grid0) -> dict:
 def _initial_vector(tr, warm_start, tf0, kp0, kc0) -> np.ndarray:
     if warm_start.simulated:
         try:
-            return tr.initial_guess(tf0, kp0, kc0)
+            return tr.initial_guess(tf0, kp0, kc0, guide=lambda ts, X: warm_start.guide_states(tr.problem, ts, X))
         except SimulationError as exc:
             raise ValueError(f"the warm start cannot be simulated ({exc}); choose another warm_start") from None
     values = {name: np.zeros(b.symbol.shape) for name, b in tr.variables.blocks.items()}

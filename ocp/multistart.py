@@ -18,7 +18,7 @@ from typing import Callable, Mapping
 from .methods import DirectCollocation
 from .options import SolverOptions, check_ipopt_options
 from .barycenter import BarycenterWarmStart
-from .warmstart import ConstantWarmStart, FeedbackWarmStart, OffBangOffWarmStart, SolutionWarmStart, WarmStart, WarmStartError
+from .warmstart import ConstantWarmStart, DetourWarmStart, FeedbackWarmStart, OffBangOffWarmStart, SolutionWarmStart, WarmStart, WarmStartError
 
 __all__ = ["MultiStartWarmStart", "ChosenStart", "Start", "default_starts", "CHOICE_RULE"]
 
@@ -77,6 +77,8 @@ def default_starts(problem) -> tuple[Start, ...]:
     starts += [OffBangOffWarmStart(kappa_c=kc, turns=n) for kc in (1.0, -1.0) for n in (0, 1, 2)]
     lo, hi = problem.horizon.bounds
     starts += [FeedbackWarmStart(), ConstantWarmStart(0.0, 0.5 * (lo + hi) if problem.horizon.free else problem.horizon.final_time)]
+    if any(type(getattr(t.source, "shape", None)).__name__ == "Circle" for t in problem.terms):  # a circular obstacle: go round it both ways
+        starts += [DetourWarmStart(ConstantWarmStart(), side) for side in (1, -1)]
     return tuple(Start(w) for w in starts)
 
 
@@ -221,6 +223,9 @@ class ChosenStart(WarmStart):
 
     def initial(self, problem):
         return self.source.initial(problem)
+
+    def guide_states(self, problem, times, states):
+        return self.source.guide_states(problem, times, states)
 
     def describe(self) -> dict:
         return {k: (list(v) if isinstance(v, list) else v) for k, v in self.record.items()}

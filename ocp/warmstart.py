@@ -26,7 +26,7 @@ off-bang-off control.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import casadi as ca
@@ -45,6 +45,7 @@ __all__ = [
     "FeedbackWarmStart",
     "SolutionWarmStart",
     "NoWarmStart",
+    "DetourWarmStart",
     "interval_averages",
     "grid_averages",
     "WarmStartError",
@@ -107,6 +108,10 @@ class WarmStart:
         """This warm start as the solve by ``method`` with ``solver`` uses it: itself, unless it solves
         (:class:`ocp.multistart.MultiStartWarmStart` takes the outer solve's method, options and progress)."""
         return self
+
+    def guide_states(self, problem, times, states):
+        """The guess's states at ``times`` (rows), as simulated from the schedule; a warm start may move them (kept here)."""
+        return states
 
     def resolve(self, problem) -> "WarmStart":
         """The warm start that gives this one's guess for ``problem``: itself, unless it chooses among candidates
@@ -509,3 +514,66 @@ def grid_averages(schedule, model, x0, grid) -> tuple[np.ndarray, np.ndarray]:
                 kc[:, k] += overlap * s.kappa_c
     h = np.diff(grid)
     return kp / h, kc / h
+
+
+@dataclass(frozen=True)
+class DetourWarmStart(WarmStart):
+    """``start``'s guess moved to pass every circular world obstacle on one ``side`` (+1: left of the way from the herd to
+    the target, -1: right): each agent's position it applies to within twice the obstacle's radius of its centre and on
+    the other side is mirrored across that way, and one inside the circle grown by ``clearance`` is moved onto it.
+
+    An interior-point solve keeps the side of an obstacle its start leans to; a detour start on each side (the multi-start
+    adds both, :func:`ocp.multistart.default_starts`) lets it find the optimum on either.  The controls are ``start``'s:
+    the moved states are only a guess (collocation needs no consistent one).
+    """
+
+    start: WarmStart
+    side: int = 1
+    clearance: float = 0.05
+    kind = "detour"
+
+    def __post_init__(self):
+        if self.side not in (1, -1):
+            raise WarmStartError("DetourWarmStart", "side", f"side = {self.side!r} must be +1 (left) or -1 (right)")
+
+    def describe(self) -> dict:
+        return {"kind": self.kind, "side": "left" if self.side == 1 else "right", "start": self.start.describe()}
+
+    def for_solve(self, method, solver, progress=None):
+        return replace(self, start=self.start.for_solve(method, solver, progress))
+
+    def resolve(self, problem):
+        return replace(self, start=self.start.resolve(problem))
+
+    def initial(self, problem):
+        return self.start.initial(problem)
+
+    def guide_states(self, problem, times, states):
+        from .world import Circle
+
+        states = self.start.guide_states(problem, times, np.array(states, float))
+        L = problem.model.layout
+        start = L.evader_positions(problem.x0).mean(axis=0)
+        way = np.asarray(problem.target, float) - start
+        way = way / max(np.linalg.norm(way), 1e-12)
+        left = np.array([-way[1], way[0]])
+        for term in problem.terms:
+            o = term.source
+            if o is None or not isinstance(getattr(o, "shape", None), Circle):
+                continue
+            c, R = np.asarray(o.shape.center), o.shape.radius + o.clearance + self.clearance
+            agents = ([] if o.agents == "evaders" else list(range(problem.model.n_drivers))) + \
+                ([] if o.agents == "drivers" else [problem.model.n_drivers + i for i in range(problem.model.n_evaders)])
+            for a in agents:
+                rows = L.position(a)
+                off = states[:, rows] - c
+                near = np.linalg.norm(off, axis=1) < 2 * R
+                if not near.any():
+                    continue
+                d = off[near]
+                wrong = np.sign(d @ left) != self.side
+                d[wrong] -= 2 * (d[wrong] @ left)[:, None] * left  # mirrored across the way through the centre
+                n = np.linalg.norm(d, axis=1)
+                d = np.where(n[:, None] > 1e-9, d / np.maximum(n, 1e-12)[:, None], self.side * left) * np.maximum(n, R)[:, None]
+                states[np.flatnonzero(near)[:, None], np.arange(rows.start, rows.stop)[None, :]] = c + d
+        return states

@@ -338,9 +338,11 @@ class World:
                      self.fence_clearance)
 
     def describe(self) -> dict:
-        out = {"obstacles": [o.shape.describe() | {"agents": o.agents, "clearance": o.clearance, "name": o.name} for o in self.keep_outs
-                             if not isinstance(o.shape, Fence) or o.name.startswith("obstacle")],
-               "fences": [f.describe() for f in self.fences]}
+        """Plain data for summary.json and the plots: each obstacle's shape (a rectangle as its polygon), who keeps out and its
+        clearance, each fence, the pen's polygon."""
+        out = {"obstacles": [o.shape.describe() | {"agents": o.agents, "clearance": o.clearance, "name": name}
+                             for o, name in zip(self.obstacles, (k.name for k in self.keep_outs))],
+               "fences": [f.describe() for f in self.fences], "fence_clearance": self.fence_clearance}
         if self.pen is not None:
             out["pen"] = self.pen.region.describe() | {"from_time": self.pen.from_time, "clearance": self.pen.clearance}
         return out

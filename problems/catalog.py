@@ -438,6 +438,60 @@ def _fig19():
                           [[-1.0, 0.0], [-1.0, -2.0], [0.0, -1.0]], 25.0, [0.3, 0.27])
 
 
+# --------------------------------------------------------------------------- herding in a world (gbr's own scenarios)
+
+POND = {"shape": "circle", "center": [-0.25, 0.75], "radius": 0.3, "name": "pond"}
+
+
+def _obstacle(agents: str = "evaders"):
+    """Figure 7's set-up with a circular pond across its optimal path (which bulges north-east of the straight line: a pond
+    on that line would never be touched), kept out of by the evader (or, ``agents = "both"``, by the driver too)."""
+    d = _fig7()
+    alias = "obstacle" if agents == "evaders" else f"obstacle-{agents}"
+    d["name"], d["figure"] = alias, alias
+    who = "the evader" if agents == "evaders" else "the evader and the driver"
+    d["description"] = (f"simus4 (fig7) with a circular pond, centre (-0.25, 0.75), radius 0.3, across its optimal path, that {who} "
+                        "keeps out of: 1x1, minimum time delta = (0.001, 0.01), target (-1, 1), t_f free in [0.5, 12]")
+    d["world"] = {"obstacles": [POND | {"agents": agents}]}
+    return d
+
+
+HERD8 = HERD16 | {"count": 8}
+GATE_DRIVERS = [[-0.8, -0.5], [-0.8, 0.0], [-0.8, 0.5]]
+FOUR_GATE_DRIVERS = [[-0.8, -0.6], [-0.8, -0.2], [-0.8, 0.2], [-0.8, 0.6]]
+GATE_FENCES = [{"start": [1.5, -3.0], "end": [1.5, -0.15], "thickness": 0.02}, {"start": [1.5, 0.15], "end": [1.5, 3.0], "thickness": 0.02}]
+GATE_PEN = {"shape": "rectangle", "center": [2.1, 0.0], "width": 0.8, "height": 0.8}
+
+
+def _gate(count: int = 8, drivers=GATE_DRIVERS, intervals: int = 40):
+    """A herd (fig14's draw, ``count`` evaders) led in minimum time through a gate 0.3 wide in a straight fence across its
+    way -- narrower than the herd's initial spread, so it must contract to pass -- into a pen behind the fence."""
+    alias = "gate" if count == 8 else f"gate-{count}"
+    d = _doc(alias, alias, f"herding through a gate: {len(drivers)}x{count}, evaders uniform in [-0.2, 0.2]^2 (seed 0, at least 0.04 apart), "
+             "a fence along x = 1.5 with a gate 0.3 wide at y = 0, a square pen 0.8 wide centred on (2.1, 0) that every evader is in "
+             "at t_f, target (2.1, 0), minimum time delta = (0.001, 0.01), t_f free in [0.5, 30]", drivers, HERD8 | {"count": count})
+    d |= _guidance([2.1, 0.0], 0.001, 0.01, [0.5, 30.0])
+    d["world"] = {"fences": copy.deepcopy(GATE_FENCES), "pen": dict(GATE_PEN)}
+    d["method"] = {"transcription": "collocation", "intervals": intervals}
+    return d
+
+
+# The corridor: centre line from (-1.5, 0) east to (2, 0), then north to (2, 2.5), walls 0.6 apart (three radii of the
+# herd's initial spread, about 0.2): each wall two fence segments meeting at the bend.
+CORRIDOR_WALLS = [{"start": [-1.5, -0.3], "end": [2.3, -0.3]}, {"start": [2.3, -0.3], "end": [2.3, 2.5]},
+                  {"start": [-1.5, 0.3], "end": [1.7, 0.3]}, {"start": [1.7, 0.3], "end": [1.7, 2.5]}]
+
+
+def _corridor():
+    d = _doc("corridor", "corridor", "herding along a corridor with one right-angle bend: 3x8, evaders uniform in [-0.2, 0.2]^2 (seed 0, at "
+             "least 0.04 apart), walls 0.6 apart from x = -1.5 east to the bend at x = 2, then north to y = 2.5, target (2, 2.2), minimum "
+             "time delta = (0.001, 0.01), t_f free in [0.5, 30]", [[-0.8, -0.15], [-0.8, 0.0], [-0.8, 0.15]], HERD8)
+    d |= _guidance([2.0, 2.2], 0.001, 0.01, [0.5, 30.0])
+    d["world"] = {"fences": [w | {"thickness": 0.02} for w in CORRIDOR_WALLS]}
+    d["method"] = {"transcription": "collocation", "intervals": 40}
+    return d
+
+
 @dataclass(frozen=True)
 class _Entry:
     alias: str
@@ -490,6 +544,11 @@ _ENTRIES = [
     _Entry("fig17-off-line", "feedback1-off-line", "as fig17, the driver off the line behind the herd", lambda: _off_line(_fig17, "fig17-off-line")),
     _Entry("fig18-off-line", "feedback3-off-line", "as fig18, the driver off the line behind the herd", lambda: _off_line(_fig18, "fig18-off-line")),
     _Entry("fig19", "feedback4", "as fig18 with three drivers", _fig19),
+    _Entry("obstacle", "world-pond", "Figure 7 with a pond across its path", _obstacle),
+    _Entry("obstacle-both", "world-pond-both", "as obstacle, the driver keeping out too", lambda: _obstacle("both")),
+    _Entry("gate", "world-gate", "a herd of 8 through a gate into a pen", _gate),
+    _Entry("gate-16", "world-gate-16", "a herd of 16 through a gate into a pen", lambda: _gate(16, FOUR_GATE_DRIVERS)),
+    _Entry("corridor", "world-corridor", "a herd of 8 along a corridor with a bend", _corridor),
 ]
 
 # Bare figN of a two-variant figure: (variant a, its meaning), (variant b, its meaning); and the paper's label.

@@ -731,8 +731,9 @@ def _check_world(raw, agents, model, objective, horizon) -> dict:
     spacing = _herd_spacing(agents)
     for i, a in enumerate(fences):
         for j in range(i + 1, len(fences)):
+            touching = _segment_gap(a, fences[j]) <= -min(a.thickness, fences[j].thickness) / 2  # joined walls: no gate between them
             gap = _segment_gap(a, fences[j]) - 2 * out["fence_clearance"]
-            if spacing is not None and gap < spacing:
+            if spacing is not None and not touching and gap < spacing:
                 raise Invalid(f"world.fences[{j}]", f"world.fences[{i}] and world.fences[{j}] leave a gate {max(gap, 0.0):.3g} wide, narrower than the "
                                                     f"herd keeps its evaders apart ({spacing:.3g}); widen the gate or close it")
     if "pen" in raw:

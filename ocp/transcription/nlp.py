@@ -175,9 +175,10 @@ class Transcription:
         """The P K + 1 node times for the time variables ``durations``: ``linspace(0, t_f, K + 1)`` for one phase."""
         return joined(self.phase_grids(durations))
 
-    def initial_guess(self, durations, kappa_p: np.ndarray, kappa_c: np.ndarray) -> np.ndarray:
+    def initial_guess(self, durations, kappa_p: np.ndarray, kappa_c: np.ndarray, guide=None) -> np.ndarray:
         """NLP vector for piecewise-constant controls (M, P K) and the time variables (t_f, or the P phase
-        durations): states by simulating the controls."""
+        durations): states by simulating the controls, then ``guide(times, states) -> states`` when given (a warm
+        start that moves the guess's states, e.g. out of an obstacle)."""
         model = self.problem.model
         durations = np.atleast_1d(np.asarray(durations, float)).ravel()
         grids = self.phase_grids(durations)
@@ -191,7 +192,7 @@ class Transcription:
         def states_at(ts):
             ts = np.ravel(ts)
             idx = np.clip(np.searchsorted(traj.times, ts - 1e-9), 0, len(traj.times) - 1)
-            return traj.states[idx]
+            return traj.states[idx] if guide is None else guide(ts, traj.states[idx])
 
         values = {"kappa_p": kappa_p, "kappa_c": kappa_c, self.time_block: durations.reshape(self.variables.shape(self.time_block))}
         values.update(self.fill_states(states_at, grids))

@@ -228,6 +228,7 @@ class _Frames:
             self.trails.append(trail)
             self.heads.append(head)
         drawing.draw_target(ax, target)
+        drawing.draw_world(ax, summary.get("world"))  # obstacles, fences and a pen, recorded by the solve
         stars = [a for a in ax.get_lines() if a.get_gid() == "target"]
         # The legend shows lines (a collection's default legend entry is a patch).
         handles = [a if isinstance(a, Line2D) else Line2D([], [], color=a.get_color()[0], linewidth=a.get_linewidth()[0],

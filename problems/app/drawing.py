@@ -305,6 +305,44 @@ def draw_closest_approach(ax, traj, target, tolerance, window=None):
     return approach
 
 
+WORLD_COLOR, PEN_COLOR = "#7f7f7f", "#2ca02c"
+
+
+def draw_world(ax, world: dict | None) -> None:
+    """The world of a run (summary.json's ``world``, :meth:`ocp.world.World.describe`): obstacles filled grey, fences as
+    grey bars of their thickness, the pen outlined in green; behind the paths, and in the legend once each."""
+    if not world:
+        return
+    from matplotlib.patches import Circle, Polygon
+
+    labels = {"obstacle": "obstacle", "fence": "fence", "pen": "pen"}
+
+    def label(kind):
+        return labels.pop(kind, None)
+
+    for o in world.get("obstacles", []):
+        if o.get("shape") == "circle":
+            patch = Circle(o["center"], o["radius"], facecolor=WORLD_COLOR, edgecolor="none", alpha=0.45, zorder=-2, label=label("obstacle"))
+        else:
+            patch = Polygon(o["vertices"], closed=True, facecolor=WORLD_COLOR, edgecolor="none", alpha=0.45, zorder=-2, label=label("obstacle"))
+        patch.set_gid("obstacle")
+        ax.add_patch(patch)
+    for f in world.get("fences", []):
+        (x0, y0), (x1, y1) = f["start"], f["end"]
+        dx, dy = x1 - x0, y1 - y0
+        n = np.hypot(dx, dy)
+        w = f["thickness"] / 2 * np.array([-dy, dx]) / n
+        bar = Polygon([[x0 + w[0], y0 + w[1]], [x1 + w[0], y1 + w[1]], [x1 - w[0], y1 - w[1]], [x0 - w[0], y0 - w[1]]], closed=True,
+                      facecolor=WORLD_COLOR, edgecolor=WORLD_COLOR, linewidth=0.8, zorder=-1, label=label("fence"))
+        bar.set_gid("fence")
+        ax.add_patch(bar)
+    pen = world.get("pen")
+    if pen:
+        outline = Polygon(pen["vertices"], closed=True, fill=False, edgecolor=PEN_COLOR, linestyle="--", linewidth=1.2, zorder=-1, label=label("pen"))
+        outline.set_gid("pen")
+        ax.add_patch(outline)
+
+
 def save_figure(fig, path):
     if path is not None:
         path = Path(path)

@@ -19,7 +19,7 @@ from matplotlib.ticker import NullFormatter
 from models.kernels import KO_ZUAZUA_2020
 
 from .drawing import (
-    DPI, DRIVER_COLORS, EVADER_COLORS, dense_trajectory, draw_agents, draw_closest_approach, draw_controls, driver_color, mark_times,
+    DPI, DRIVER_COLORS, EVADER_COLORS, dense_trajectory, draw_agents, draw_closest_approach, draw_controls, draw_world, driver_color, mark_times,
     marks_label, plane_legend, save_figure, variant_look,
 )
 
@@ -69,7 +69,7 @@ def stabilization_windows(final_time: float, split: float | None = None) -> list
 
 
 def plot_trajectory(traj, target=None, title=None, path=None, integer_marks=True, time_windows=None,
-                    driver_linestyle=None, reach_tolerance=None):
+                    driver_linestyle=None, reach_tolerance=None, world=None):
     """Paths in the plane (left) and the controls of every driver against time (right).
 
     Parameters
@@ -83,6 +83,7 @@ def plot_trajectory(traj, target=None, title=None, path=None, integer_marks=True
         One plane panel per window, as in the stabilisation Figures 11-15.
     driver_linestyle : e.g. ``"--"`` for the stabilisation figures' dashed drivers
     reach_tolerance : with ``target``, mark the closest approach (the first pass within it, gid ``"closest"``)
+    world : summary.json's ``world`` (obstacles, fences, a pen), drawn behind the paths
 
     Returns
     -------
@@ -97,6 +98,7 @@ def plot_trajectory(traj, target=None, title=None, path=None, integer_marks=True
     grid = fig.add_gridspec(1, n + 1, width_ratios=[1.0] * n + [1.1])
     for k, window in enumerate(windows):
         ax = fig.add_subplot(grid[0, k])
+        draw_world(ax, world)
         a, b = draw_agents(ax, dense, window=window, marks=marks, target=target, driver_linestyle=driver_linestyle,
                            labels=True)
         ax.set_title("trajectories" if window is None else f"trajectories, $t \\in [{a:g}, {b:g}]$")
@@ -109,7 +111,7 @@ def plot_trajectory(traj, target=None, title=None, path=None, integer_marks=True
     return save_figure(fig, path)
 
 
-def plot_herd(traj, target=None, thresholds=None, path=None, title=None, integer_marks=False):
+def plot_herd(traj, target=None, thresholds=None, path=None, title=None, integer_marks=False, world=None):
     """The four panels of Figures 17-19: trajectories, herd radius, driver-barycenter distance, controls.
 
     Parameters
@@ -120,6 +122,7 @@ def plot_herd(traj, target=None, thresholds=None, path=None, title=None, integer
         Horizontal lines on the herd-radius panel (e.g. ``(0.3, 0.27)``, the
         release and resume levels of feedback2).
     integer_marks : circles at integer times on the drivers' and barycenter's paths
+    world : summary.json's ``world`` (obstacles, fences, a pen), drawn behind the paths
 
     Returns
     -------
@@ -131,6 +134,7 @@ def plot_herd(traj, target=None, thresholds=None, path=None, title=None, integer
     fig = Figure(figsize=(11.0, 8.6), layout="constrained")
     axes = fig.subplots(2, 2)
     ax_plane, ax_diam, ax_dist, ax_ctrl = axes.ravel()
+    draw_world(ax_plane, world)
     draw_agents(ax_plane, dense, marks=marks, target=target, barycenter=dense.model.n_evaders > 1)
     ax_plane.set_title("trajectories")
     plane_legend(ax_plane, marks_label(marks))

@@ -91,10 +91,10 @@ def run_solve(spec, args, out: Path, progress=None) -> tuple[dict, object]:
     warm = spec.warm_start()
     solver = spec.solver(max_iter=getattr(args, "max_iter", None), verbose=getattr(args, "verbose", False),
                          memory_limit_gb=getattr(args, "memory_limit", None))
-    # A warm start that solves (multi-start) solves its starts as this solve is set up.
     sol = solve(problem, method, warm, solver, progress=progress)
     progress.start("writing")
-    summary = write_solution(out, sol, spec.name, paper_numbers(spec))
+    world = spec.world()
+    summary = write_solution(out, sol, spec.name, paper_numbers(spec), extra={"world": world.describe()} if world is not None else None)
     _plots(spec, sol.trajectory(), out, args, progress)
     return summary, sol
 
@@ -210,19 +210,21 @@ def run_waypoints(spec, args, out: Path, progress=None):
 
 
 def plot_run(spec, traj, out: Path) -> None:
-    """``trajectory.png`` (and ``herd.png`` for a herd) of a run of ``spec``."""
+    """``trajectory.png`` (and ``herd.png`` for a herd) of a run of ``spec``, its world (obstacles, fences, a pen) drawn."""
     from . import plots
 
-    title = f"{spec.figure or ''} {spec.name}".strip()
+    title = " ".join(dict.fromkeys(w for w in (spec.figure, spec.name) if w))  # a scenario of gbr's own is its figure and its name
     target = spec.target
+    world = spec.world()
+    world = None if world is None else world.describe()
     if spec.n_evaders > 2:
         rel = (spec.tables["schedule"] or {}).get("release")
-        plots.plot_herd(traj, target=target, thresholds=rel, path=out / "herd.png", title=title)
+        plots.plot_herd(traj, target=target, thresholds=rel, path=out / "herd.png", title=title, world=world)
     if spec.kind == "stabilization":  # the caption's two windows; the target is a set point, not a pass
         windows = plots.stabilization_windows(traj.final_time, catalog.caption_split(spec.figure, traj.final_time))
-        plots.plot_trajectory(traj, target=target, title=title, path=out / "trajectory.png", time_windows=windows)
+        plots.plot_trajectory(traj, target=target, title=title, path=out / "trajectory.png", time_windows=windows, world=world)
     else:
-        plots.plot_trajectory(traj, target=target, title=title, path=out / "trajectory.png", reach_tolerance=spec.reach_tolerance)
+        plots.plot_trajectory(traj, target=target, title=title, path=out / "trajectory.png", reach_tolerance=spec.reach_tolerance, world=world)
 
 
 # Rows of a simulation's output: at least its two ends; at most what a CSV of a herd can hold sensibly.
