@@ -26,6 +26,10 @@ _EXPORTS = {
     "WorldContinuation": "continuation",
     "DetourWarmStart": "warmstart",
     **dict.fromkeys(("WaypointWarmStart", "solve_waypoints"), "waypoints"),
+    "View": "view",
+    "outcome": "outcome",
+    **dict.fromkeys(("PathConstraint", "TerminalConstraint", "RunningCost", "TerminalCost"), "terms"),
+    **dict.fromkeys(("World", "Obstacle", "Circle", "Polygon", "rectangle", "Fence", "Pen"), "world"),
 }
 
 __all__ = list(_EXPORTS)
