@@ -15,6 +15,9 @@
 * **Fence** (a segment with a thickness; a fence with a gate is two segments): keep out of its capsule,
   ``thickness/2 + clearance - dist(p, segment) <= 0``.  Exact, and once differentiable (the distance to a
   convex set is; its curvature jumps between the sides and the round ends).
+* **Herd radius** (``herd_radius`` r): every evader within r of the evaders' barycenter at every time,
+  ``(|u_ei - u_ec|^2 - r^2) / (2 r) <= 0`` -- exact, smooth everywhere (the square), and a distance near the
+  boundary (its gradient there is the unit vector), as the back-off assumes.
 * **Pen** (a convex polygon every evader must be inside): ``n_k . p - b_k + clearance <= 0`` for every edge
   and evader, at t_f (a terminal constraint) or from ``from_time`` on (a path constraint, fixed horizons).
   Exact and smooth: inside a convex polygon is the intersection of its half-planes.
@@ -297,6 +300,7 @@ class World:
     fences: tuple = ()
     pen: Pen | None = None
     fence_clearance: float = 0.0
+    herd_radius: float | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
@@ -309,6 +313,8 @@ class World:
                 raise ParameterError("World", "fences", f"fences: {f!r} is not an ocp.world.Fence")
         if self.pen is not None and not isinstance(self.pen, Pen):
             raise ParameterError("World", "pen", "pen must be an ocp.world.Pen")
+        if self.herd_radius is not None:
+            object.__setattr__(self, "herd_radius", _positive("World", "herd_radius", self.herd_radius))
 
     @property
     def keep_outs(self) -> tuple:
@@ -318,8 +324,14 @@ class World:
         return named + fences
 
     def terms(self) -> tuple:
-        """The world as a problem's terms (:mod:`ocp.terms`): a path constraint per obstacle and fence, and the pen's."""
+        """The world as a problem's terms (:mod:`ocp.terms`): a path constraint per obstacle and fence, the herd's radius, the pen's."""
         out = tuple(o.term() for o in self.keep_outs)
+        if self.herd_radius is not None:
+            import casadi as ca
+
+            r = self.herd_radius
+            out += (PathConstraint("herd-radius", lambda v: ca.vertcat(*[(d2 - r * r) / (2 * r) for d2 in v.squared_spread()]),
+                                   curvature_radius=r),)
         return out + ((self.pen.term(),) if self.pen is not None else ())
 
     def check_start(self, model, x0) -> None:
@@ -335,14 +347,14 @@ class World:
     def scaled(self, s: float) -> "World":
         """The world with every obstacle and fence shrunk about its centre by ``s`` in (0, 1] (a continuation's step); the pen as it is."""
         return World(tuple(replace(o, shape=o.shape.scaled(s)) for o in self.obstacles), tuple(f.scaled(s) for f in self.fences), self.pen,
-                     self.fence_clearance)
+                     self.fence_clearance, self.herd_radius)
 
     def describe(self) -> dict:
         """Plain data for summary.json and the plots: each obstacle's shape (a rectangle as its polygon), who keeps out and its
         clearance, each fence, the pen's polygon."""
         out = {"obstacles": [o.shape.describe() | {"agents": o.agents, "clearance": o.clearance, "name": name}
                              for o, name in zip(self.obstacles, (k.name for k in self.keep_outs))],
-               "fences": [f.describe() for f in self.fences], "fence_clearance": self.fence_clearance}
+               "fences": [f.describe() for f in self.fences], "fence_clearance": self.fence_clearance, "herd_radius": self.herd_radius}
         if self.pen is not None:
             out["pen"] = self.pen.region.describe() | {"from_time": self.pen.from_time, "clearance": self.pen.clearance}
         return out

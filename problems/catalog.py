@@ -438,6 +438,25 @@ def _fig19():
                           [[-1.0, 0.0], [-1.0, -2.0], [0.0, -1.0]], 25.0, [0.3, 0.27])
 
 
+def _fig19_optimal():
+    """fig19's set-up as an optimal control problem: the three drivers lead the herd to (4, 4) in minimum time while every
+    evader stays within 0.3 of the evaders' barycenter at every time (the threshold at which fig19's law releases)."""
+    d = _fig19()
+    d.pop("schedule")
+    d["name"], d["figure"] = "optimal-three-drivers-held", "fig19-optimal"
+    d["description"] = ("the optimal-control counterpart of feedback4 (fig19): 3x16, drivers (-1, 0), (-1, -2), (0, -1), evaders uniform in "
+                        "[-0.2, 0.2]^2 (seed 0, at least 0.04 apart), target (4, 4), minimum time delta = (0.001, 0.01), t_f free in [0.5, 30], "
+                        "every evader within 0.3 of the evaders' barycenter at every time")
+    d |= _guidance([4.0, 4.0], 0.001, 0.01, [0.5, 30.0])
+    d["world"] = {"herd_radius": 0.3}
+    d["method"] = {"transcription": "collocation", "intervals": 40}
+    return d
+
+
+# An optimum and the feedback law it is compared with (gbr compare NAME: time to target and the largest herd radius of each).
+COUNTERPARTS = {"fig19-optimal": "fig19"}
+
+
 # --------------------------------------------------------------------------- herding in a world (gbr's own scenarios)
 
 POND = {"shape": "circle", "center": [-0.25, 0.75], "radius": 0.3, "name": "pond"}
@@ -468,7 +487,7 @@ def _gate(count: int = 8, drivers=GATE_DRIVERS, intervals: int = 40):
     way -- narrower than the herd's initial spread, so it must contract to pass -- into a pen behind the fence."""
     alias = "gate" if count == 8 else f"gate-{count}"
     d = _doc(alias, alias, f"herding through a gate: {len(drivers)}x{count}, evaders uniform in [-0.2, 0.2]^2 (seed 0, at least 0.04 apart), "
-             "a fence along x = 1.5 with a gate 0.3 wide at y = 0, a square pen 0.8 wide centred on (2.1, 0) that every evader is in "
+             "a fence along x = 1.5 with a gate from y = -0.15 to 0.15, a square pen 0.8 wide centred on (2.1, 0) that every evader is in "
              "at t_f, target (2.1, 0), minimum time delta = (0.001, 0.01), t_f free in [0.5, 30]", drivers, HERD8 | {"count": count})
     d |= _guidance([2.1, 0.0], 0.001, 0.01, [0.5, 30.0])
     d["world"] = {"fences": copy.deepcopy(GATE_FENCES), "pen": dict(GATE_PEN)}
@@ -484,7 +503,7 @@ CORRIDOR_WALLS = [{"start": [-1.5, -0.3], "end": [2.3, -0.3]}, {"start": [2.3, -
 
 def _corridor():
     d = _doc("corridor", "corridor", "herding along a corridor with one right-angle bend: 3x8, evaders uniform in [-0.2, 0.2]^2 (seed 0, at "
-             "least 0.04 apart), walls 0.6 apart from x = -1.5 east to the bend at x = 2, then north to y = 2.5, target (2, 2.2), minimum "
+             "least 0.04 apart), walls at y = -0.3 and 0.3 from x = -1.5 east to the bend, then at x = 1.7 and 2.3 north to y = 2.5, target (2, 2.2), minimum "
              "time delta = (0.001, 0.01), t_f free in [0.5, 30]", [[-0.8, -0.15], [-0.8, 0.0], [-0.8, 0.15]], HERD8)
     d |= _guidance([2.0, 2.2], 0.001, 0.01, [0.5, 30.0])
     d["world"] = {"fences": [w | {"thickness": 0.02} for w in CORRIDOR_WALLS]}
@@ -544,6 +563,7 @@ _ENTRIES = [
     _Entry("fig17-off-line", "feedback1-off-line", "as fig17, the driver off the line behind the herd", lambda: _off_line(_fig17, "fig17-off-line")),
     _Entry("fig18-off-line", "feedback3-off-line", "as fig18, the driver off the line behind the herd", lambda: _off_line(_fig18, "fig18-off-line")),
     _Entry("fig19", "feedback4", "as fig18 with three drivers", _fig19),
+    _Entry("fig19-optimal", "feedback4-optimal", "fig19's set-up solved: the herd held within 0.3, in minimum time", _fig19_optimal),
     _Entry("obstacle", "world-pond", "Figure 7 with a pond across its path", _obstacle),
     _Entry("obstacle-both", "world-pond-both", "as obstacle, the driver keeping out too", lambda: _obstacle("both")),
     _Entry("gate", "world-gate", "a herd of 8 through a gate into a pen", _gate),

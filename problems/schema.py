@@ -62,7 +62,7 @@ PLANT_KEYS = ("friction", "kernel_gains", "acceleration_noise", "measurement_noi
 KERNEL_GAIN_KEYS = ("f_d", "f_e", "psi_d", "psi_e")
 MPC_KEYS = ("step", "horizon", "window", "duration", "max_iter", "step_time_limit")
 # [world]: obstacles, fences and a pen (ocp.world), the problem's constraints.
-WORLD_KEYS = ("obstacles", "fences", "pen", "fence_clearance")
+WORLD_KEYS = ("obstacles", "fences", "pen", "fence_clearance", "herd_radius")
 SHAPE_KEYS = {"circle": ("shape", "center", "radius"), "rectangle": ("shape", "center", "width", "height", "angle"),
               "polygon": ("shape", "vertices")}
 OBSTACLE_KEYS = ("agents", "clearance", "name")
@@ -700,6 +700,12 @@ def _check_world(raw, agents, model, objective, horizon) -> dict:
     known_keys(raw, "world", WORLD_KEYS)
     out = {"obstacles": [], "fences": [], "fence_clearance": nonnegative(raw.get("fence_clearance", 0.0), "world.fence_clearance")}
     dp, ep = np.asarray(agents["drivers"], float), evader_positions(agents)
+    if "herd_radius" in raw:  # every evader within this of the barycenter at every time
+        out["herd_radius"] = positive(raw["herd_radius"], "world.herd_radius", " (a distance from the evaders' barycenter)")
+        start = float(np.max(np.linalg.norm(ep - ep.mean(axis=0), axis=1)))
+        if start > out["herd_radius"]:
+            raise Invalid("world.herd_radius", f"world.herd_radius = {out['herd_radius']:g}: the herd starts wider ({start:.3g} from its "
+                                               "barycenter); raise it or start the herd closer")
     for i, entry in enumerate(array(raw.get("obstacles", []), "world.obstacles", 'a list of tables, e.g. [{shape = "circle", center = [0, 0], radius = 0.3}]')):
         key = f"world.obstacles[{i}]"
         if not isinstance(entry, dict):

@@ -251,7 +251,7 @@ class ProblemSpec:
         if w.get("pen") is not None:
             p = w["pen"]
             pen = Pen(world_shape(p), p.get("from_time"), p["clearance"])
-        return World(obstacles, fences, pen, w["fence_clearance"])
+        return World(obstacles, fences, pen, w["fence_clearance"], w.get("herd_radius"))
 
     def method(self, transcription=None, intervals=None, degree=None, substeps=None, scheme=None, integrator=None, form=None):
         """The transcription of ``[method]``, with optional overrides (e.g. from the command line).

@@ -99,6 +99,33 @@ def _feedback_row(spec, out: Path, args) -> tuple[dict, object]:
     return summary, traj
 
 
+# The columns of an optimum against a feedback law on the same set-up.
+HELD_COLUMNS = ["variant", "success", "status", "J", "final_time", "time_to_target", "max_herd_radius", "miss", "iterations", "seconds"]
+
+
+def optimum_against_feedback(ref: str, args, out: Path) -> dict:
+    """A named optimum (:data:`problems.catalog.COUNTERPARTS`: fig19-optimal) against the feedback law of its counterpart (fig19),
+    on the same set-up: each one's time to target (the barycenter's first pass within the reach tolerance) and largest herd radius."""
+    out.mkdir(parents=True, exist_ok=True)
+    progress = Progress(getattr(args, "quiet", False), getattr(args, "verbose", False))
+    optimum, law = catalog.get(ref, method_overrides(args)), catalog.get(catalog.COUNTERPARTS[ref])
+    rows, trajs = [], {}
+    for label, spec in (("optimal", optimum), ("feedback", law)):
+        say(args, f"{label}: {spec.figure} ...")
+        progress.label = label
+        summary, run = run_solve(spec, args, out / label, progress)
+        traj = run.sample(np.linspace(0.0, run.final_time, 2001)) if hasattr(run, "sample") else run  # a solution: what its controls do
+        rows.append({"variant": label, "success": summary["success"], "status": summary["status"], "J": summary.get("cost", {}).get("total"),
+                     "final_time": summary["final_time"], "time_to_target": traj.first_within(spec.target, spec.reach_tolerance),
+                     "max_herd_radius": float(np.max(traj.herd_radius())), "miss": summary.get("miss"), "iterations": summary.get("iterations"),
+                     "seconds": sum(summary.get("seconds", {}).values())})
+        trajs[label] = traj
+    say(args, _table(rows, HELD_COLUMNS))
+    result = {"scenario": ref, "against": catalog.COUNTERPARTS[ref], "columns": HELD_COLUMNS, "variants": rows}
+    write_comparison(out, result, HELD_COLUMNS, trajs, optimum.target, plot=not getattr(args, "no_plot", False))
+    return result
+
+
 def default_folder(ref: str) -> Path:
     """``out/compare-<scenario or file stem>``."""
     return Path("out") / f"compare-{Path(ref).stem if ref.endswith('.toml') else ref}"
@@ -116,6 +143,8 @@ def compare(ref: str, args, out: Path | None = None) -> dict:
         result = compare_closed_loop(ref, args, out)
         say(args, _table(result["variants"], result["columns"]))
         return result
+    if ref in catalog.COUNTERPARTS:
+        return optimum_against_feedback(ref, args, out or default_folder(ref))
     pairs = variants(ref, getattr(args, "delta_time", None), method_overrides(args))
     base = pairs[0][1]
     out = out or default_folder(ref)
