@@ -11,7 +11,7 @@ _EXPORTS = {
     **dict.fromkeys(("HerdingModel", "StateLayout", "StartConflict", "start_conflict", "MIN_START_DISTANCE"), "herding"),
     **dict.fromkeys(("KernelSet", "KERNEL_SETS", "KO_ZUAZUA_2020", "ESCOBEDO_2016", "kernel_set"), "kernels"),
     **dict.fromkeys(("Schedule", "Segment", "ConstantSchedule", "OffBangOffSchedule", "PiecewiseSchedule", "FeedbackSchedule"), "schedules"),
-    **dict.fromkeys(("FeedbackLaw", "HerdingFeedback", "herd_radius"), "feedback"),
+    **dict.fromkeys(("FeedbackLaw", "HerdingFeedback", "herd_radius", "run_to_arrival"), "feedback"),
     **dict.fromkeys(("simulate", "simulate_intervals", "advance", "Simulator", "SimulationError"), "simulation"),
     **dict.fromkeys(("analyze", "pursuit_radius", "stability_bound", "circumvention_radius", "circumvention_orbit", "CircumventionOrbit",
                      "pursuit_velocity"), "analysis"),

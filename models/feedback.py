@@ -25,6 +25,7 @@ __all__ = [
     "HerdingFeedback",
     "RELEASE_CIRCUMVENTIONS",
     "herd_radius",
+    "run_to_arrival",
     "feedback_report",
 ]
 
@@ -267,3 +268,19 @@ def feedback_report(traj, target, reach_tolerance: float = 0.05, radius_threshol
         "t_end": float(t[-1]),
         "events": [(float(te), int(m)) for te, m in traj.events],
     }
+
+
+def run_to_arrival(model, x0, schedule, cap: float, target, tolerance: float, samples: int = 1001, quadrature=None):
+    """A (feedback) run until its arrival -- the barycenter's first pass within ``tolerance`` of ``target``
+    (:meth:`models.Trajectory.closest_approach`, gbr's one rule) -- or until ``cap`` when it never arrives:
+    ``(trajectory ending there, closest approach)``.  A probe run to the cap finds the arrival; the run is then simulated
+    to it, so its last row is the arrival's state (and its ``quadrature``'s integral up to it)."""
+    from .simulation import simulate
+
+    probe = simulate(model, x0, schedule, cap, samples=samples)
+    approach = probe.closest_approach(target, tolerance)
+    end = approach["time"] if approach["first_pass"] else float(cap)
+    if end <= 0:  # arrived at the start: nothing to run
+        end = float(probe.times[1])
+    traj = probe if end >= cap and quadrature is None else simulate(model, x0, schedule, end, samples=samples, quadrature=quadrature)
+    return traj, approach

@@ -33,7 +33,7 @@ import numpy as np
 
 from .view import View
 
-__all__ = ["TERM_NAMES", "Pricing", "pricing", "price", "stage_cost_function"]
+__all__ = ["TERM_NAMES", "Pricing", "pricing", "price", "price_run", "stage_cost_function"]
 
 # The cost terms of each problem kind, as they enter J, plus the paper's unweighted running cost.
 TERM_NAMES = {
@@ -162,3 +162,16 @@ def price(problem, integrals, final_state=None, final_time=None, phase_states=No
         for x, T, w in zip(np.asarray(phase_states, float), np.asarray(durations, float), np.asarray(problem.waypoints, float)):
             values += np.asarray(p.phase_end(x, float(T), w), float).ravel()
     return p.as_dict(values)
+
+
+def price_run(problem, trajectory, integrals=None) -> dict:
+    """J's terms (as they enter J, and ``total``) of a run that ends where it is judged -- a feedback law at its arrival, a
+    plant's closed loop at its end: the integrals of :attr:`Pricing.integrand` along it (``trajectory.integrals`` of a
+    :func:`models.simulate` run with that quadrature, or a plant run's ``integrals``) at its last row, its terminal terms
+    at its last state and time."""
+    q = np.asarray(trajectory.integrals if integrals is None else integrals, float)
+    if q.ndim != 2 or q.shape[1] != len(pricing(problem).names):
+        raise ValueError("price_run needs the run's integrals of the problem's own integrand (simulate(..., quadrature=pricing(problem).integrand))")
+    terms = price(problem, q[-1], trajectory.final_state, trajectory.final_time)
+    terms.pop(UNWEIGHTED)
+    return terms

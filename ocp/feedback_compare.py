@@ -1,10 +1,10 @@
 """The feedback law of Section 5 against the optimal control, on the same guidance problem.
 
 The feedback (feedback1, optionally with the release feedback2) is run from
-the problem's initial state until the first pass of the evaders' barycenter
-within the problem's reach tolerance of the target (its closest approach; see
-:func:`models.feedback.feedback_report`), and its cost is the guidance cost
-of :mod:`ocp.problem` evaluated there::
+the problem's initial state until its arrival, the first pass of the evaders' barycenter
+within the problem's reach tolerance of the target (:func:`models.feedback.run_to_arrival`), and its
+cost is the problem's own pricing of that run (:func:`ocp.costs.price_run`: the same terms every solve
+prices), for guidance::
 
     J = (1/N) sum_i |u_ei(t*) - u_f|^2 + (delta_running / M) sum_j int_0^t* kappa_c_j^2 dt + delta_time t*
 
@@ -23,23 +23,29 @@ from __future__ import annotations
 
 import numpy as np
 
-from models import FeedbackSchedule, final_error, simulate
-from models.feedback import HerdingFeedback, feedback_report
+from models import FeedbackSchedule, simulate
+from models.feedback import HerdingFeedback, feedback_report, run_to_arrival
+
+from .costs import price_run, pricing
 
 from .problem import GuidanceProblem
 from .entry import solve
 from .warmstart import FeedbackWarmStart
 
-__all__ = ["feedback_cost_terms", "compare_feedback_optimal"]
+__all__ = ["feedback_run", "compare_feedback_optimal"]
 
 
-def feedback_cost_terms(problem, report: dict) -> dict:
-    """Guidance cost terms (as they enter J) of a feedback run stopped at its closest approach."""
-    terminal = final_error(report["evaders_at_closest"], problem.target)
-    running = problem.running_weight * report["running"]
-    t_star = report["t_closest"]
-    terms = {"terminal": terminal, "running": float(running), "time": float(problem.delta_time * t_star)}
-    return {"total": float(sum(terms.values())), **terms}
+def feedback_run(problem, law, cap: float, samples: int = 1001):
+    """The law run on ``problem``'s set-up until its arrival (or ``cap``), with the problem's cost integrand as its
+    quadrature: ``(trajectory ending there, closest approach)`` (:func:`models.feedback.run_to_arrival`)."""
+    return run_to_arrival(problem.model, problem.x0, FeedbackSchedule(law), cap, problem.target, problem.reach_tolerance, samples,
+                          quadrature=pricing(problem).integrand)
+
+
+def _run_to(problem, law, final_time: float):
+    """The law run to a fixed ``final_time`` with the problem's cost integrand as its quadrature (a fixed horizon is judged at t_f)."""
+    return simulate(problem.model, problem.x0, FeedbackSchedule(law), final_time, samples=int(100 * final_time) + 1,
+                    quadrature=pricing(problem).integrand)
 
 
 def compare_feedback_optimal(problem, method=None, gain: float = 3.0, release=None, solver=None, samples_per_time: int = 100) -> dict:
@@ -75,6 +81,8 @@ def compare_feedback_optimal(problem, method=None, gain: float = 3.0, release=No
     t_run = horizon.bounds[1] if horizon.free else horizon.final_time
     traj = simulate(model, problem.x0, FeedbackSchedule(law), t_run, samples=int(samples_per_time * t_run) + 1)
     report = feedback_report(traj, target, reach_tolerance=problem.reach_tolerance)
+    # The run priced where it is judged: at its arrival (a free t_f), or at the fixed t_f.
+    judged = feedback_run(problem, law, t_run, int(samples_per_time * t_run) + 1)[0] if horizon.free else _run_to(problem, law, t_run)
     notes = []
     if not horizon.free:
         # A fixed horizon: the feedback is judged where the problem is, at t_f.
@@ -82,7 +90,7 @@ def compare_feedback_optimal(problem, method=None, gain: float = 3.0, release=No
     elif report["t_closest"] < horizon.bounds[0]:
         notes.append(f"the feedback's closest approach t = {report['t_closest']:.4g} is below the t_f bounds; the warm start uses the lower bound")
     t_star = float(report["t_closest"])
-    feedback_terms = feedback_cost_terms(problem, report)
+    feedback_terms = price_run(problem, judged)
     evaders = np.asarray(report["evaders_at_closest"], float)
     upto = traj.times <= t_star + 1e-12
     feedback = {

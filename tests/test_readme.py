@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -344,3 +345,36 @@ def test_the_readme_tour_reads_what_it_wrote_and_its_quick_commands_run(tmp_path
         if writes is not None:
             written.add(writes)
     assert (tmp_path / "my.toml").is_file() and (tmp_path / "out" / "fig18" / "herd.png").is_file()
+
+
+def test_the_world_sections_python_example_runs():
+    """README's "Herding in a world": its Python example solves, keeps the driver's speed and the pond, prices the effort."""
+    text = (ROOT / "README.md").read_text()
+    section = text.index("## Herding in a world")
+    start = text.index("```python", section) + len("```python")
+    code = text[start:text.index("```", start)]
+    scope = {}
+    exec(compile(code, "README.md", "exec"), scope)
+    sol = scope["sol"]
+    assert sol.verified and sol.cost["effort"] > 0 and sol.verification["constraints"]["pond"]["largest"] <= 1e-3
+    speeds = sol.layout.driver_velocities(sol.states)[:, 0]
+    assert np.max(np.linalg.norm(speeds, axis=1)) <= 2.0 + 1e-6
+    assert sol.final_time > scope["ocp"].solve(scope["fig7"]).final_time
+
+
+def test_the_world_sections_toml_example_is_a_valid_world():
+    from problems import parse
+
+    text = (ROOT / "README.md").read_text()
+    section = text.index("## Herding in a world")
+    start = text.index("```toml", section) + len("```toml")
+    world = text[start:text.index("```", start)]
+    spec = parse(catalog_fig7_text() + world)
+    w = spec.world()
+    assert [o.name for o in w.keep_outs] == ["obstacle-1", "fence-1"] and w.obstacles[0].shape.radius == 0.3
+
+
+def catalog_fig7_text() -> str:
+    from problems import catalog, dumps
+
+    return dumps(catalog.get("fig7"))

@@ -26,7 +26,7 @@ import numpy as np
 from models import Plant, SimulationError, Trajectory, final_error, miss
 
 from .. import outcome
-from ..costs import price, pricing
+from ..costs import price_run, pricing
 from ..entry import solve
 from .controller import Controller, Plan
 from .options import MPCError, MPCOptions, ROWS_PER_STEP
@@ -140,11 +140,8 @@ def run_open_loop(problem, plant: Plant, plan_solution, step: float) -> tuple[Tr
 
 
 def closed_loop_cost(problem, traj: Trajectory, integrals) -> dict:
-    """The cost terms of a plant trajectory, as they enter J (module docstring): ``integrals`` the plant's quadrature of
-    the problem's integrand (:attr:`models.PlantRun.integrals`), the terminal terms at the run's end."""
-    terms = price(problem, np.asarray(integrals)[-1], traj.final_state, traj.final_time)
-    terms.pop("running_unweighted")
-    return terms
+    """The cost terms of a plant trajectory, as they enter J (module docstring): :func:`ocp.costs.price_run` of its integrals."""
+    return price_run(problem, traj, integrals)
 
 
 def time_to_target(traj: Trajectory, target, tolerance: float) -> float | None:

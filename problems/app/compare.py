@@ -72,25 +72,22 @@ def _row(label, summary) -> dict:
 
 
 def _feedback_row(spec, out: Path, args) -> tuple[dict, object]:
-    """feedback1 (gain 3) on the scenario, stopped at the barycenter's closest approach (:meth:`models.Trajectory.closest_approach`); cost terms as in J."""
-    from models import FeedbackSchedule, HerdingFeedback, miss, simulate
-    from ocp.feedback_compare import feedback_cost_terms
+    """feedback1 (gain 3) on the scenario, run to its arrival (:func:`ocp.feedback_compare.feedback_run`); cost terms as in J."""
+    from models import HerdingFeedback, miss
+    from ocp.costs import price_run
+    from ocp.feedback_compare import feedback_run
 
     problem = spec.problem()
     law = HerdingFeedback(tuple(problem.target), gain=3.0, kappa_p=problem.controls.pursuit[1])
     hi = problem.horizon.bounds[1]
-    probe = simulate(problem.model, problem.x0, FeedbackSchedule(law), hi, samples=int(100 * hi) + 1)
-    tf = max(probe.closest_approach(problem.target, problem.reach_tolerance)["time"], float(probe.times[1]))
-    traj = simulate(problem.model, problem.x0, FeedbackSchedule(law), tf, samples=1001)
+    traj, _ = feedback_run(problem, law, hi, samples=int(100 * hi) + 1)
     evaders = traj.layout.evader_positions(traj.final_state)
-    running_u = traj.running_cost()
-    cost = feedback_cost_terms(problem, {"evaders_at_closest": evaders, "running": running_u, "t_closest": tf})
     summary = {
         "success": True,
         "status": "simulated",
-        "cost": cost,
-        "final_time": tf,
-        "running_unweighted": running_u,
+        "cost": price_run(problem, traj),
+        "final_time": traj.final_time,
+        "running_unweighted": traj.running_cost(),
         "max_abs_kappa_c": float(np.max(np.abs(traj.kappa_c))),
         "miss": miss(evaders, problem.target),
         "iterations": None,

@@ -24,12 +24,12 @@ import numpy as np
 from matplotlib.lines import Line2D
 
 from models.simulation import SimulationError
-from models.trajectory import Trajectory
+from models.trajectory import Trajectory, hermite
 
 __all__ = [
     "DPI", "DRIVER_COLORS", "DRIVER_DASHES", "EVADER_COLORS", "BARYCENTER_COLOR", "Look", "VARIANT_LOOKS", "variant_look", "FEW_EVADERS", "LAYER",
     "driver_color", "evader_color", "mark_times", "hermite_states", "dense_trajectory", "rows_at", "agents_to_draw", "agent_label",
-    "draw_target", "draw_agents", "marks_label", "plane_legend", "draw_controls", "draw_closest_approach", "save_figure",
+    "draw_target", "draw_agents", "marks_label", "plane_legend", "draw_controls", "draw_closest_approach", "draw_world", "save_figure",
 ]
 
 DPI = 120
@@ -110,12 +110,12 @@ def hermite_states(traj, times):
     t = traj.times
     k = np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 2)
     h = (t[k + 1] - t[k])[:, None, None]
-    s = ((times - t[k])[:, None, None] / np.where(h > 0, h, 1.0)).clip(0.0, 1.0)
+    h = np.where(h > 0, h, 1.0)
+    s = np.clip((times - t[k])[:, None, None], 0.0, h)
     agents = traj.states.reshape(len(t), -1, 4)
     (p0, v0), (p1, v1) = ((agents[r, :, :2], agents[r, :, 2:]) for r in (k, k + 1))
-    pos = ((2 * s**3 - 3 * s**2 + 1) * p0 + (s**3 - 2 * s**2 + s) * h * v0
-           + (3 * s**2 - 2 * s**3) * p1 + (s**3 - s**2) * h * v1)
-    vel = (1 - s) * v0 + s * v1
+    pos = hermite(p0, p1, v0, v1, h, s)
+    vel = v0 + s / h * (v1 - v0)
     return np.concatenate([pos, vel], axis=-1).reshape(len(times), -1)
 
 

@@ -139,10 +139,11 @@ def comparison(name: str):
     return from_dict(doc, source=f"<comparison {name}>"), c.against, feedback
 
 
-def _feedback_on_plant(spec, feedback: dict, until: float | None = None):
-    """The feedback law of ``feedback`` (a [schedule] table) run on the plant (its frictions and kernels), to the end of its
-    schedule or to ``until``."""
-    from models import FeedbackSchedule, HerdingFeedback, simulate
+def _feedback_on_plant(spec, feedback: dict):
+    """The feedback law of ``feedback`` (a [schedule] table) run on the plant (its frictions and kernels) until its arrival
+    (or the end of its schedule), the problem's cost integrand integrated along: ``(trajectory, closest approach)``."""
+    from models import FeedbackSchedule, HerdingFeedback, run_to_arrival
+    from ocp.costs import pricing
 
     plant = spec.plant()
     if plant.noisy:
@@ -151,8 +152,9 @@ def _feedback_on_plant(spec, feedback: dict, until: float | None = None):
     problem = spec.problem()
     rel = feedback.get("release")
     law = HerdingFeedback(tuple(problem.target), feedback["gain"], None if rel is None else tuple(rel), problem.controls.pursuit[1])
-    T = feedback["final_time"] if until is None else until
-    return simulate(plant.model, problem.x0, FeedbackSchedule(law), T, samples=int(50 * T) + 1)
+    T = feedback["final_time"]
+    return run_to_arrival(plant.model, problem.x0, FeedbackSchedule(law), T, problem.target, problem.reach_tolerance, int(50 * T) + 1,
+                          quadrature=pricing(problem).integrand)
 
 
 COMPARE_COLUMNS = ["variant", "J", "terminal", "running", "time", "evaders", "state", "final_time", "time_to_target", "max_herd_radius", "miss",
@@ -162,7 +164,7 @@ COMPARE_COLUMNS = ["variant", "J", "terminal", "running", "time", "evaders", "st
 def compare_closed_loop(name: str, args, out: Path) -> dict:
     """A named comparison: both runs on the same mismatched plant, comparison.csv/.json, comparison.png; returns the JSON
     (its ``columns`` are the table's, which ``gbr compare`` prints)."""
-    from ocp.feedback_compare import feedback_cost_terms
+    from ocp.costs import price_run
     from ocp.mpc import time_to_target
     from models import miss
 
@@ -181,18 +183,14 @@ def compare_closed_loop(name: str, args, out: Path) -> dict:
         trajs = {"open loop": result.open_loop, **trajs}
     else:
         say(f"{name}: the feedback law on the plant ...")
-        traj = _feedback_on_plant(spec, feedback)
-        approach = traj.closest_approach(problem.target, problem.reach_tolerance)
-        t_star = approach["time"]
-        # The law judged as gbr compare judges it: its guidance cost at the barycenter's closest approach (first pass).
-        stop = _feedback_on_plant(spec, feedback, until=t_star) if t_star > 0 else traj
+        # The law judged as gbr compare judges it: the problem's cost of its run to its arrival (the barycenter's first pass).
+        stop, _ = _feedback_on_plant(spec, feedback)
+        cost = price_run(problem, stop)
         evaders = stop.layout.evader_positions(stop.final_state)
-        cost = feedback_cost_terms(problem, {"evaders_at_closest": evaders, "running": traj.running_cost(until=t_star), "t_closest": t_star})
-        upto = traj.times <= t_star + 1e-12
         rows.insert(0, {"variant": "feedback", "J": cost["total"], "terminal": cost["terminal"], "running": cost["running"], "time": cost["time"],
-                        "evaders": None, "state": None, "final_time": t_star,
-                        "time_to_target": time_to_target(traj, problem.target, problem.reach_tolerance),
-                        "max_herd_radius": float(np.max(traj.herd_radius()[upto])), "miss": miss(evaders, problem.target),
+                        "evaders": None, "state": None, "final_time": stop.final_time,
+                        "time_to_target": time_to_target(stop, problem.target, problem.reach_tolerance),
+                        "max_herd_radius": float(np.max(stop.herd_radius())), "miss": miss(evaders, problem.target),
                         "failed_steps": None, "step_solve_median_s": None, "step_solve_max_s": None})
         trajs = {"feedback": stop, **trajs}
     data = {"scenario": name, "against": against, "plant": summary["plant"], "mpc": summary["mpc"], "columns": COMPARE_COLUMNS, "variants": rows}

@@ -140,7 +140,7 @@ def run_fit(spec, args, out: Path, progress=None):
 
 def run_simulate(spec, args, out: Path, progress=None):
     """Simulate the spec's ``[schedule]`` and write its outputs."""
-    from models import simulate
+    from models import run_to_arrival, simulate
 
     from .output import simulation_summary, write_simulation
 
@@ -149,14 +149,13 @@ def run_simulate(spec, args, out: Path, progress=None):
     samples = _samples(args)
     progress.start("simulation")
     t0 = time.perf_counter()
-    traj = simulate(spec.model(), spec.initial_state(), schedule, tf, samples=samples)
     extra = {}
     stop = (spec.tables["schedule"] or {}).get("stop")
     if stop == "arrival":  # a feedback run ends at its control time, when it has one within the cap
-        approach = traj.closest_approach(spec.target, spec.reach_tolerance)
+        traj, approach = run_to_arrival(spec.model(), spec.initial_state(), schedule, tf, spec.target, spec.reach_tolerance, samples)
         extra["horizon"] = {"stop": stop, "cap": tf, "arrived": approach["first_pass"]}
-        if approach["first_pass"]:
-            traj = simulate(spec.model(), spec.initial_state(), schedule, approach["time"], samples=samples)
+    else:
+        traj = simulate(spec.model(), spec.initial_state(), schedule, tf, samples=samples)
     extra["seconds"] = {"solve": time.perf_counter() - t0}
     if paper_numbers(spec):
         extra["paper"] = paper_numbers(spec)
