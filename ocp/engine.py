@@ -149,7 +149,7 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
         warm_start=warm_start.describe() | _times_used(tf0, grid0),
         raw={"w": w, "lam_g": np.asarray(result["lam_g"]).ravel(), "lam_x": np.asarray(result["lam_x"]).ravel(), "timing": timing,
              "solver": solver.describe() | {"ipopt_defaults": dict(tr.ipopt_added), "blas": blas.status()["active"]}, "n_variables": int(w.size),
-             "n_constraints": int(tr.lbg.size), "margins": margins},
+             "n_constraints": int(tr.lbg.size), "margins": margins, "multipliers": _multipliers(tr, np.asarray(result["lam_g"]).ravel())},
     )
     report("phase", name="verification")
     return finish(sol, solver, seconds)
@@ -190,6 +190,11 @@ def finish(sol: Solution, solver: SolverOptions, seconds: dict) -> Solution:
                             f"refine the grid (more intervals) and check the verification")
     sol.warnings.extend(sol.time_bound_notes())
     return sol
+
+
+def _multipliers(tr, lam_g) -> dict:
+    """Each hard constraint's largest multiplier at the solution: positive where it is active (removing it changes the optimum)."""
+    return {name: float(np.max(np.abs(lam_g[rows]))) if rows.size else 0.0 for name, rows in tr.constraint_rows().items()}
 
 
 def _set_margins(tr, w0) -> dict:
@@ -276,6 +281,9 @@ def verify(sol: Solution) -> dict:
         out["waypoint_misses"] = [float(m) for m in misses]
     if sol.problem.hard_constraints:
         out["constraints"] = constraint_check(sol)
+        for name, value in sol.raw.get("multipliers", {}).items():
+            if name in out["constraints"]:
+                out["constraints"][name]["multiplier"] = value
     return out
 
 

@@ -50,6 +50,10 @@ def _point(owner, name, value) -> np.ndarray:
     return p
 
 
+def _pair(p) -> tuple:
+    return (float(p[0]), float(p[1]))
+
+
 def _positive(owner, name, value, allow_zero=False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
         raise ParameterError(owner, name, f"{name} = {value!r} must be a finite number {'>= 0' if allow_zero else '> 0'}")
@@ -64,7 +68,7 @@ class Circle:
     radius: float
 
     def __post_init__(self):
-        object.__setattr__(self, "center", tuple(_point("Circle", "center", self.center)))
+        object.__setattr__(self, "center", _pair(_point("Circle", "center", self.center)))
         object.__setattr__(self, "radius", _positive("Circle", "radius", self.radius))
 
     def distance(self, points) -> np.ndarray:
@@ -113,7 +117,7 @@ class Polygon:
         area = 0.5 * float(np.sum(V[:, 0] * np.roll(V[:, 1], -1) - np.roll(V[:, 0], -1) * V[:, 1]))
         if area <= 0:
             raise ParameterError("Polygon", "vertices", "vertices enclose no area; give the corners of a convex shape in order")
-        object.__setattr__(self, "vertices", tuple(map(tuple, V)))
+        object.__setattr__(self, "vertices", tuple(_pair(v) for v in V))
 
     @property
     def array(self) -> np.ndarray:
@@ -189,7 +193,7 @@ class Fence:
         a, b = _point("Fence", "start", self.start), _point("Fence", "end", self.end)
         if np.linalg.norm(b - a) <= 0:
             raise ParameterError("Fence", "end", "end = start: a fence needs two different ends")
-        object.__setattr__(self, "start", tuple(a)), object.__setattr__(self, "end", tuple(b))
+        object.__setattr__(self, "start", _pair(a)), object.__setattr__(self, "end", _pair(b))
         object.__setattr__(self, "thickness", _positive("Fence", "thickness", self.thickness))
 
     def distance(self, points) -> np.ndarray:
@@ -202,10 +206,9 @@ class Fence:
     def keep_out(self, p, clearance: float):
         import casadi as ca
 
-        a, b = ca.DM(self.start), ca.DM(self.end)
-        d = b - a
-        u = ca.fmin(1, ca.fmax(0, ca.dot(p - a, d) / float(np.dot(np.ravel(d), np.ravel(d)))))
-        return self.thickness / 2 + clearance - ca.norm_2(p - (a + u * d))
+        a, d = np.asarray(self.start), np.asarray(self.end) - np.asarray(self.start)
+        u = ca.fmin(1, ca.fmax(0, ca.dot(p - ca.DM(a), ca.DM(d)) / float(d @ d)))
+        return self.thickness / 2 + clearance - ca.norm_2(p - (ca.DM(a) + u * ca.DM(d)))
 
     @property
     def curvature_radius(self) -> float:

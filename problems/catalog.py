@@ -478,16 +478,17 @@ def _obstacle(agents: str = "evaders"):
 HERD8 = HERD16 | {"count": 8}
 GATE_DRIVERS = [[-0.8, -0.5], [-0.8, 0.0], [-0.8, 0.5]]
 FOUR_GATE_DRIVERS = [[-0.8, -0.6], [-0.8, -0.2], [-0.8, 0.2], [-0.8, 0.6]]
-GATE_FENCES = [{"start": [1.5, -3.0], "end": [1.5, -0.15], "thickness": 0.02}, {"start": [1.5, 0.15], "end": [1.5, 3.0], "thickness": 0.02}]
+GATE_FENCES = [{"start": [1.5, -3.0], "end": [1.5, -0.235], "thickness": 0.02}, {"start": [1.5, 0.235], "end": [1.5, 3.0], "thickness": 0.02}]
 GATE_PEN = {"shape": "rectangle", "center": [2.1, 0.0], "width": 0.8, "height": 0.8}
 
 
 def _gate(count: int = 8, drivers=GATE_DRIVERS, intervals: int = 40):
-    """A herd (fig14's draw, ``count`` evaders) led in minimum time through a gate 0.3 wide in a straight fence across its
-    way -- narrower than the herd's initial spread, so it must contract to pass -- into a pen behind the fence."""
+    """A herd (fig14's draw, ``count`` evaders) led in minimum time through a gate in a straight fence across its way -- 0.45
+    between the posts, about three radii of a contracted herd of 8 (0.15) and narrower than the herd's initial spread (its
+    radius 0.29, so it must contract to pass) -- into a pen behind the fence."""
     alias = "gate" if count == 8 else f"gate-{count}"
     d = _doc(alias, alias, f"herding through a gate: {len(drivers)}x{count}, evaders uniform in [-0.2, 0.2]^2 (seed 0, at least 0.04 apart), "
-             "a fence along x = 1.5 with a gate from y = -0.15 to 0.15, a square pen 0.8 wide centred on (2.1, 0) that every evader is in "
+             "a fence along x = 1.5 (thickness 0.02) with a gate from y = -0.235 to 0.235, a square pen 0.8 wide centred on (2.1, 0) that every evader is in "
              "at t_f, target (2.1, 0), minimum time delta = (0.001, 0.01), t_f free in [0.5, 30]", drivers, HERD8 | {"count": count})
     d |= _guidance([2.1, 0.0], 0.001, 0.01, [0.5, 30.0])
     d["world"] = {"fences": copy.deepcopy(GATE_FENCES), "pen": dict(GATE_PEN)}

@@ -48,6 +48,7 @@ def test_a_pond_far_away_changes_nothing(fig7, fig7_solution):
     assert far.converged and far.verified
     assert far.cost["total"] == pytest.approx(fig7_solution.cost["total"], rel=1e-5)
     assert far.verification["constraints"]["pond"]["largest"] < -9.0
+    assert far.verification["constraints"]["pond"]["multiplier"] < 1e-8  # inactive
 
 
 def test_the_optimum_goes_round_the_pond(fig7_solution, around):
@@ -64,6 +65,7 @@ def test_the_optimum_goes_round_the_pond(fig7_solution, around):
         assert sol.final_time > fig7_solution.final_time + 0.3
         check = sol.verification["constraints"]["pond"]
         assert -margin - 1e-6 <= check["largest"] <= 0  # re-simulated densely: outside, by about the back-off at most
+        assert check["multiplier"] > 1e-6  # active: its multiplier is not zero
     a, b = around["collocation"], around["multiple-shooting"]
     assert a.cost["total"] == pytest.approx(b.cost["total"], rel=1e-3)
 
