@@ -16,7 +16,7 @@ import numpy as np
 
 from .view import View
 
-__all__ = ["Constraints", "path_function", "terminal_function"]
+__all__ = ["Constraints", "path_function", "terminal_function", "largest_values"]
 
 
 @dataclass(frozen=True)
@@ -66,3 +66,22 @@ def terminal_function(problem) -> Constraints | None:
     x = ca.SX.sym("x", problem.model.n_states)
     g, blocks = _stacked(terms, View(problem.model, x))
     return Constraints(ca.Function("terminal_constraints", [x], [g], ["x"], ["g"]), blocks)
+
+
+def largest_values(problem, trajectory) -> dict:
+    """Each hard constraint's largest value along ``trajectory`` (a re-simulation, a plant's run): ``{name: {"largest", "time",
+    "kind"}}``; path constraints at every row from their ``start`` on, terminal ones at the last row.  Positive: violated."""
+    out = {}
+    path = path_function(problem)
+    if path is not None:
+        G = np.asarray(path.fun.map(len(trajectory.times))(trajectory.states.T, trajectory.kappa_p.T, trajectory.kappa_c.T), float)
+        for term, rows in path.blocks:
+            g = np.where(trajectory.times[None, :] >= term.start - 1e-12, G[rows], -np.inf).max(axis=0)
+            k = int(np.argmax(g))
+            out[term.name] = {"largest": float(g[k]), "time": float(trajectory.times[k]), "kind": "path"}
+    final = terminal_function(problem)
+    if final is not None:
+        G = np.asarray(final.fun(trajectory.states[-1]), float).ravel()
+        for term, rows in final.blocks:
+            out[term.name] = {"largest": float(np.max(G[rows])), "time": float(trajectory.times[-1]), "kind": "terminal"}
+    return out

@@ -19,7 +19,7 @@ from models import SimulationError, simulate_intervals
 
 from . import blas
 from .derivatives import jit_available, nlp_derivatives
-from .constraints import path_function, terminal_function
+from .constraints import largest_values
 from .evaluation import converged_resimulation
 from .options import SolverOptions, nlpsol_options
 from .terms import auto_margin
@@ -27,7 +27,7 @@ from . import outcome
 from .solution import Solution
 from .warmstart import grid_averages
 
-__all__ = ["solve_problem", "build_solver", "verify", "finish", "LOCAL_ERROR_WARNING"]
+__all__ = ["solve_problem", "build_solver", "verify", "finish", "set_margins", "LOCAL_ERROR_WARNING"]
 
 # Above this local re-simulation error (largest position gap at an interval's end) a solve
 # says that its states are not a trajectory of the model.
@@ -37,9 +37,12 @@ LOCAL_ERROR_WARNING = 1e-3
 class _Iterations(ca.Callback):
     """IPOPT's iteration callback: each iteration's objective and constraint violation to ``report``."""
 
-    def __init__(self, n_x: int, n_g: int, report):
+    def __init__(self, n_x: int, n_g: int, report, lbg=None, ubg=None):
         ca.Callback.__init__(self)
         self.n_x, self.n_g, self.report, self.k, self.t0 = n_x, n_g, report, 0, time.perf_counter()
+        # The bounds the violation is measured against (a transcription's equalities are 0 <= g <= 0; a user's inequalities g <= 0).
+        self.lbg = np.zeros(n_g) if lbg is None else np.asarray(lbg, float)
+        self.ubg = np.zeros(n_g) if ubg is None else np.asarray(ubg, float)
         self.construct("gbr_iterations", {})
 
     def get_n_in(self):
@@ -60,7 +63,7 @@ class _Iterations(ca.Callback):
 
     def eval(self, arg):
         g = np.asarray(arg[ca.nlpsol_out().index("g")]).ravel()
-        violation = float(np.max(np.abs(g))) if g.size else 0.0  # every constraint of a transcription is g = 0
+        violation = float(np.max(np.maximum(self.lbg - g, g - self.ubg), initial=0.0)) if g.size else 0.0
         self.report("iteration", iteration=self.k, objective=float(arg[ca.nlpsol_out().index("f")]), infeasibility=violation,
                     elapsed=time.perf_counter() - self.t0)
         self.k += 1
@@ -75,7 +78,7 @@ def build_solver(tr, solver: SolverOptions, kind_defaults: dict | None = None, p
     """
     opts, tr.ipopt_added = nlpsol_options(solver, tr.nlp["x"].numel(), kind_defaults)
     if progress is not None:
-        tr.iteration_callback = _Iterations(tr.nlp["x"].numel(), tr.nlp["g"].numel(), progress)  # kept alive with tr
+        tr.iteration_callback = _Iterations(tr.nlp["x"].numel(), tr.nlp["g"].numel(), progress, tr.lbg, tr.ubg)  # kept alive with tr
         opts["iteration_callback"] = tr.iteration_callback
     if solver.derivatives == "structured" and tr.stages:
         jit = bool(solver.jit)
@@ -111,7 +114,7 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
     grid0 = tr.node_times(tf0)
     kp0, kc0 = grid_averages(schedule, problem.model, problem.x0, grid0)
     w0 = _initial_vector(tr, warm_start, tf0, kp0, kc0)
-    margins = _set_margins(tr, w0)
+    margins = set_margins(tr, w0)
     seconds["warm_start"] = time.perf_counter() - t0
 
     report("phase", name="solve")
@@ -197,7 +200,7 @@ def _multipliers(tr, lam_g) -> dict:
     return {name: float(np.max(np.abs(lam_g[rows]))) if rows.size else 0.0 for name, rows in tr.constraint_rows().items()}
 
 
-def _set_margins(tr, w0) -> dict:
+def set_margins(tr, w0) -> dict:
     """Set each hard path constraint's back-off (:func:`ocp.terms.auto_margin`) column by column, from the warm start's
     largest speed and acceleration of any agent at the column's two nodes and the spacing of its constraint points;
     return ``{term name: the largest margin set}``."""
@@ -293,29 +296,13 @@ CHECK_ROWS = 32
 
 
 def constraint_check(sol) -> dict:
-    """Each hard constraint's largest value on the re-simulation of the controls: ``{name: {"largest", "time"}}``.
-
-    Path constraints are checked at :data:`CHECK_ROWS` rows per control interval (from their ``start`` on), terminal ones
-    at t_f; ``largest`` is g without its back-off, so a positive value is a violation (:func:`ocp.outcome.verified`
-    allows the verify tolerance)."""
-    problem = sol.problem
+    """Each hard constraint's largest value on the re-simulation of the controls (:func:`ocp.constraints.largest_values`),
+    path constraints checked at :data:`CHECK_ROWS` rows per control interval (one CVODES run per interval: the rows do not
+    change the trajectory); ``largest`` is g without its back-off, so a positive value is a violation
+    (:func:`ocp.outcome.verified` allows the verify tolerance)."""
     times = np.asarray(sol.times, float)
     grid = np.concatenate([times[:1]] + [np.linspace(a, b, CHECK_ROWS + 1)[1:] for a, b in zip(times[:-1], times[1:])])
-    traj = sol.sample(grid)
-    out = {}
-    path = path_function(problem)
-    if path is not None:
-        G = np.asarray(path.fun.map(len(traj.times))(traj.states.T, traj.kappa_p.T, traj.kappa_c.T), float)
-        for term, rows in path.blocks:
-            g = np.where(traj.times[None, :] >= term.start - 1e-12, G[rows], -np.inf).max(axis=0)
-            k = int(np.argmax(g))
-            out[term.name] = {"largest": float(g[k]), "time": float(traj.times[k]), "kind": "path"}
-    final = terminal_function(problem)
-    if final is not None:
-        G = np.asarray(final.fun(traj.states[-1]), float).ravel()
-        for term, rows in final.blocks:
-            out[term.name] = {"largest": float(np.max(G[rows])), "time": float(traj.times[-1]), "kind": "terminal"}
-    return out
+    return largest_values(sol.problem, sol.sample(grid))
 
 
 def _interval_error(sol: Solution) -> float:

@@ -32,7 +32,7 @@ PARAMETER_TABLES = {
     "DirectCollocation": "method", "MultipleShooting": "method", "SingleShooting": "method", "SolverOptions": "solver", "MPCOptions": "mpc",
     "ConstantWarmStart": "warm_start", "OffBangOffWarmStart": "warm_start", "PiecewiseWarmStart": "warm_start",
     "FeedbackWarmStart": "warm_start", "SolutionWarmStart": "warm_start", "BarycenterWarmStart": "warm_start",
-    "MultiStartWarmStart": "warm_start", "ConstantSchedule": "schedule", "OffBangOffSchedule": "schedule",
+    "MultiStartWarmStart": "warm_start", "WorldContinuation": "warm_start", "ConstantSchedule": "schedule", "OffBangOffSchedule": "schedule",
     "PiecewiseSchedule": "schedule", "HerdingFeedback": "schedule",
     # [world] reports its own keys (world.obstacles[i]...), checked before the objects are built
     **dict.fromkeys(("World", "Obstacle", "Circle", "Polygon", "Fence", "Pen", "PathConstraint", "TerminalConstraint", "RunningCost",

@@ -219,3 +219,18 @@ def test_a_world_file_solves_round_its_obstacle_and_records_it(tmp_path):
                                                       "clearance": 0.0, "name": "pond"}
     assert summary["verified"] and summary["verification"]["constraints"]["pond"]["largest"] <= 0
     assert (out / "trajectory.png").stat().st_size > 0
+
+
+def test_the_closed_loop_honours_the_world(fig7):
+    """MPC plans with the world's constraints in every step's NLP: on a plant with 1 % more evader friction than the model,
+    the plant's own run keeps out of the pond (summary's constraints: the largest value along the run)."""
+    from models import Plant
+    from ocp.mpc import MPCOptions, run_mpc
+
+    q = fig7.with_terms(*World((Obstacle(Circle(tuple(POND_CENTRE), 0.3), name="pond"),)).terms())
+    plant = Plant.from_model(q.model, evader_friction=2.0 * 1.01)
+    result = run_mpc(q, plant, MPCOptions(step=0.5), ocp.DirectCollocation(30), open_loop=False)
+    E = result.trajectory.evader_positions()[:, 0]
+    assert result.accepted and result.summary["reached"]
+    assert np.min(np.linalg.norm(E - POND_CENTRE, axis=1)) >= 0.3 - 1e-3
+    assert result.summary["constraints"]["pond"]["largest"] <= 1e-3

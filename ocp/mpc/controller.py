@@ -45,6 +45,7 @@ import numpy as np
 from models.trajectory import hermite
 
 from .. import blas, outcome
+from ..constraints import path_function
 from ..engine import build_solver
 from ..entry import recommended, solve
 from ..options import SolverOptions, check_ipopt_options
@@ -215,6 +216,10 @@ class Controller:
         if "X" not in self.pos:  # the initial state must be the bounds of a variable, for one NLP to serve every step
             raise ValueError(f"mpc needs a transcription whose node states are NLP variables (collocation or multiple shooting), not {method.name}")
         self.nlp = build_solver(self.tr, step_solver, problem_defaults(planned) | STEP_IPOPT)
+        # No back-off in the steps: the loop re-plans from each measurement, so a plan's dip between its constraint points lasts one
+        # step at most, while a back-off the measured state already sits in would leave no feasible step (measured: fig7 with the pond).
+        self.ubg = self.tr.ubg.copy()
+        self.path = path_function(planned)
         self.build_seconds = time.perf_counter() - t0
         self.f = planned.model.function()
         self.K = int(method.intervals)
@@ -287,11 +292,29 @@ class Controller:
         return tr.variables.pack(values)
 
     def bounds(self, measured, t_bounds):
+        """The step's variable bounds (the measured state, t_f's range) and constraint bounds: on the first interval a
+        constraint is relaxed to what the measured state has (a plant's mismatch may have carried it past one) plus the
+        verify tolerance, so the step stays feasible and steers back out (a row it cannot yet meet would make IPOPT fail)."""
         lbx, ubx = self.tr.variables.lower.copy(), self.tr.variables.upper.copy()
         first = self.pos["X"][:, 0]
         lbx[first] = ubx[first] = measured
         tf = self.pos[self.tr.time_block].ravel()
         lbx[tf], ubx[tf] = t_bounds
+        self.tr.ubg[:] = self.ubg
+        if self.path is not None:
+            # The next instants are the measured state's: an agent heading into a constraint at its edge cannot turn at once
+            # (the drivers act through two integrations), so the first interval may dip by what the plant is judged with.
+            allowance = float(self.solver.verify_tolerance)
+            M = self.problem.model.n_drivers
+            g = np.asarray(self.path.fun(measured, np.zeros(M), np.zeros(M)), float).ravel()  # the controls do not enter a world's rows
+            for stage in self.tr.stages:
+                if stage.constraints is None or stage.intervals is None:
+                    continue
+                cols = np.flatnonzero(np.asarray(stage.intervals) == 0)
+                per = stage.constraints.size
+                for p in range(stage.points):
+                    rows = stage.rows[stage.n_equalities + p * per + np.arange(per)][:, cols]
+                    self.tr.ubg[rows] = np.maximum(self.tr.ubg[rows], np.maximum(g, 0.0)[:, None] + allowance)
         return lbx, ubx
 
     def solve_nlp(self, w0, lbx, ubx):

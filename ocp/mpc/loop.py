@@ -26,6 +26,7 @@ import numpy as np
 from models import Plant, SimulationError, Trajectory, final_error, miss
 
 from .. import outcome
+from ..constraints import largest_values
 from ..costs import price_run, pricing
 from ..entry import solve
 from .controller import Controller, Plan
@@ -153,10 +154,13 @@ def _outcome(problem, traj: Trajectory, integrals) -> dict:
     """Closed-loop cost, time to target, herd radius, final miss of a plant trajectory."""
     evaders = traj.layout.evader_positions(traj.final_state)
     largest = miss(evaders, problem.target)
-    return {"cost": closed_loop_cost(problem, traj, integrals), "final_time": traj.final_time, "running_unweighted": float(traj.running_cost()),
-            "miss": largest, "final_error": final_error(evaders, problem.target), "reached": bool(largest <= problem.reach_tolerance),
-            "time_to_target": time_to_target(traj, problem.target, problem.reach_tolerance),
-            "max_herd_radius": float(np.max(traj.herd_radius())), "max_abs_kappa_c": float(np.max(np.abs(traj.kappa_c)))}
+    out = {"cost": closed_loop_cost(problem, traj, integrals), "final_time": traj.final_time, "running_unweighted": float(traj.running_cost()),
+           "miss": largest, "final_error": final_error(evaders, problem.target), "reached": bool(largest <= problem.reach_tolerance),
+           "time_to_target": time_to_target(traj, problem.target, problem.reach_tolerance),
+           "max_herd_radius": float(np.max(traj.herd_radius())), "max_abs_kappa_c": float(np.max(np.abs(traj.kappa_c)))}
+    if problem.hard_constraints:  # the world on the plant: each constraint's largest value along the run (positive: violated)
+        out["constraints"] = largest_values(problem, traj)
+    return out
 
 
 def _stats(values) -> dict:
