@@ -41,12 +41,13 @@ from .options import SolverOptions
 from .problem import ControlBounds, WaypointsProblem
 from .solution import Solution
 from .tuning import problem_defaults
-from .warmstart import WarmStart, _barycenter, _rollout
+from .warmstart import WarmStart, WarmStartError, _barycenter, _rollout
 
 __all__ = [
     "WaypointSegment",
     "WaypointTrajectory",
     "WaypointWarmStart",
+    "RouteWarmStart",
     "DEFAULT_METHOD",
     "concatenated_off_bang_off",
     "solve_waypoints",
@@ -429,6 +430,37 @@ class WaypointWarmStart(WarmStart):
             raise ValueError(f"waypoint warm start: the chain has {len(chain.arrival_times)} arrivals for {problem.phases} waypoints")
         durations = np.clip(np.diff(np.concatenate([[0.0], chain.arrival_times])), *problem.duration_bounds)
         return durations, chain.schedule
+
+
+@dataclass(frozen=True, eq=False)
+class RouteWarmStart(WarmStart):
+    """A guidance problem's warm start along a ``route``: the off-bang-off chain (:func:`concatenated_off_bang_off`) through
+    the route's points and then the target, its control and its last arrival as the final time.
+
+    For a world whose straight way is blocked (a corridor's bend, a wall to go round): the default starts ignore the world,
+    and a chain that already follows the way leaves IPOPT a nearby optimum to find (``route`` e.g. ``((2, 0),)``, the bend).
+    """
+
+    route: tuple = ()
+    kappa_c: float = 1.0
+    kind = "route"
+
+    def __post_init__(self):
+        pts = np.asarray(self.route, float)
+        if pts.ndim != 2 or pts.shape[1] != 2 or not len(pts) or not np.all(np.isfinite(pts)):
+            raise WarmStartError(f"route warm start: route = {list(self.route)} must be points [[x, y], ...] to pass before the target")
+        object.__setattr__(self, "route", tuple((float(x), float(y)) for x, y in pts))
+
+    def describe(self) -> dict:
+        return {"kind": self.kind, "route": [list(p) for p in self.route], "kappa_c": float(self.kappa_c)}
+
+    def initial(self, problem):
+        from .warmstart import final_time_in_bounds
+
+        points = np.vstack([np.asarray(self.route, float), np.asarray(problem.target, float)[None, :]])
+        chain = concatenated_off_bang_off(problem.model, problem.x0, points, kappa_c=self.kappa_c, kappa_p=problem.controls.pursuit[1],
+                                          reach_tolerance=problem.reach_tolerance)
+        return final_time_in_bounds(problem, float(chain.final_time), "route warm start"), chain.schedule
 
 
 def _multiphase_trajectory(sol: Solution) -> WaypointTrajectory:

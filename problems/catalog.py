@@ -617,6 +617,8 @@ COMPARISONS = {
     "fig12-mpc": Comparison("fig12", "open loop", {"step": 0.3}, {}),
     "fig16a-mpc": Comparison("fig16a", "feedback", {"step": 0.1}, {"intervals": 40}),
     "fig18-mpc": Comparison("fig18", "feedback", {"step": 1.0}, {"intervals": 20}),
+    # a world on the mismatched plant: every evader through the gate, none through the fence (the largest constraint value)
+    "gate-mpc": Comparison("gate", "open loop", {"step": 0.5}, {"intervals": 20}),
 }
 
 _BY_ALIAS = {e.alias: e for e in _ENTRIES}

@@ -52,6 +52,7 @@ WARM_START_KEYS = {
     "barycenter": ("kind", "intervals", "kappa_c", "representatives"),
     "none": ("kind",),
     "multi-start": ("kind", "starts", "defaults", "max_iter", "time_limit"),
+    "route": ("kind", "route", "kappa_c"),
 }
 # A start of warm_start.starts: a [warm_start] table of its own kind (not multi-start), plus IPOPT options for its solve.
 START_KEYS = ("options",)
@@ -420,6 +421,10 @@ def _check_warm_start(raw, n_drivers, n_evaders, bounds, model, controls, warnin
                 raise Invalid("warm_start.representatives", f"warm_start.representatives = {n} is not fewer than the herd's {n_evaders} evaders; "
                                f"give fewer (1 is the barycenter)")
             out["representatives"] = n
+    elif kind == "route":  # the off-bang-off chain through these points, then the target (a way round a world's walls)
+        out["route"] = points(_required(raw, "route", "warm_start", "give route = [[x, y], ...] (the points to pass before the target)"),
+                              "warm_start.route", "the points to pass before the target")
+        out["kappa_c"] = positive(raw.get("kappa_c", 1.0), "warm_start.kappa_c", " (the chain's circumvention while on)")
     elif kind == "multi-start":
         out["defaults"] = boolean(raw.get("defaults", True), "warm_start.defaults")
         if "max_iter" in raw:

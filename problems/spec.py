@@ -32,7 +32,7 @@ PARAMETER_TABLES = {
     "DirectCollocation": "method", "MultipleShooting": "method", "SingleShooting": "method", "SolverOptions": "solver", "MPCOptions": "mpc",
     "ConstantWarmStart": "warm_start", "OffBangOffWarmStart": "warm_start", "PiecewiseWarmStart": "warm_start",
     "FeedbackWarmStart": "warm_start", "SolutionWarmStart": "warm_start", "BarycenterWarmStart": "warm_start",
-    "MultiStartWarmStart": "warm_start", "WorldContinuation": "warm_start", "ConstantSchedule": "schedule", "OffBangOffSchedule": "schedule",
+    "MultiStartWarmStart": "warm_start", "WorldContinuation": "warm_start", "RouteWarmStart": "warm_start", "ConstantSchedule": "schedule", "OffBangOffSchedule": "schedule",
     "PiecewiseSchedule": "schedule", "HerdingFeedback": "schedule",
     # [world] reports its own keys (world.obstacles[i]...), checked before the objects are built
     **dict.fromkeys(("World", "Obstacle", "Circle", "Polygon", "Fence", "Pen", "PathConstraint", "TerminalConstraint", "RunningCost",
@@ -311,6 +311,10 @@ class ProblemSpec:
             return SolutionWarmStart(path)
         if kind == "barycenter":
             return BarycenterWarmStart(w["intervals"], w["kappa_c"], w.get("representatives", 1))
+        if kind == "route":
+            from ocp.waypoints import RouteWarmStart
+
+            return RouteWarmStart(tuple(map(tuple, w["route"])), w["kappa_c"])
         if kind == "multi-start":
             return self._multi_start(w)
         return NoWarmStart()

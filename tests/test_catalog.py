@@ -230,7 +230,7 @@ def test_the_notes_are_one_paragraph_per_experiment():
 
 def test_the_closed_loop_comparisons_are_named_but_are_not_problems():
     rows = catalog.comparisons()
-    assert [r["alias"] for r in rows] == list(catalog.COMPARISONS) == ["fig12-mpc", "fig16a-mpc", "fig18-mpc"]
+    assert [r["alias"] for r in rows] == list(catalog.COMPARISONS) == ["fig12-mpc", "fig16a-mpc", "fig18-mpc", "gate-mpc"]
     assert all(r["kind"] == "comparison" and r["size"] == SIZE.get(r["base"], "1x1") for r in rows)
     for name, c in catalog.COMPARISONS.items():
         assert c.base in ALIASES and c.against in ("open loop", "feedback")

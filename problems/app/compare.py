@@ -170,7 +170,8 @@ ROW_NAMES = {"success": "success", "status": "status", "J": "J (total)", "termin
              "time": "J: time term", "evaders": "J: evaders term", "state": "J: state term", "final_time": "final time",
              "running_unweighted": "running cost ∫κc²", "max_abs_kappa_c": "max |κc|", "time_to_target": "time to target",
              "max_herd_radius": "largest herd radius", "miss": "miss", "failed_steps": "failed steps", "iterations": "iterations",
-             "seconds": "seconds", "step_solve_median_s": "step solve median [s]", "step_solve_max_s": "step solve max [s]"}
+             "seconds": "seconds", "step_solve_median_s": "step solve median [s]", "step_solve_max_s": "step solve max [s]",
+             "largest_violation": "world: largest constraint value (> 0 violated)"}
 # J's terms: a guidance cost has the terminal and time terms, a stabilisation cost the evaders and state terms, so the
 # terms no variant has belong to the other kind and are left out of the table.
 J_TERMS = ("terminal", "running", "time", "evaders", "state")
@@ -179,7 +180,7 @@ J_TERMS = ("terminal", "running", "time", "evaders", "state")
 def _table(rows, columns=COLUMNS) -> str:
     """The variants side by side: a column per variant, a row per quantity (:data:`ROW_NAMES`)."""
     fmt = lambda v: "-" if v is None else (f"{v:.6g}" if isinstance(v, float) else str(v))  # noqa: E731
-    keys = [c for c in columns if c != "variant" and not (c in J_TERMS and all(r.get(c) is None for r in rows))]
+    keys = [c for c in columns if c != "variant" and not (c in J_TERMS + ("largest_violation",) and all(r.get(c) is None for r in rows))]
     width = max(max(len(r["variant"]) for r in rows) + 2, 16)
     label = max(len(ROW_NAMES.get(k, k)) for k in keys) + 2
     lines = [" " * label + "".join(f"{r['variant']:>{width}}" for r in rows)]

@@ -158,7 +158,7 @@ def _feedback_on_plant(spec, feedback: dict):
 
 
 COMPARE_COLUMNS = ["variant", "J", "terminal", "running", "time", "evaders", "state", "final_time", "time_to_target", "max_herd_radius", "miss",
-                   "failed_steps", "step_solve_median_s", "step_solve_max_s"]
+                   "failed_steps", "step_solve_median_s", "step_solve_max_s", "largest_violation"]
 
 
 def compare_closed_loop(name: str, args, out: Path) -> dict:
@@ -191,7 +191,7 @@ def compare_closed_loop(name: str, args, out: Path) -> dict:
                         "evaders": None, "state": None, "final_time": stop.final_time,
                         "time_to_target": time_to_target(stop, problem.target, problem.reach_tolerance),
                         "max_herd_radius": float(np.max(stop.herd_radius())), "miss": miss(evaders, problem.target),
-                        "failed_steps": None, "step_solve_median_s": None, "step_solve_max_s": None})
+                        "failed_steps": None, "step_solve_median_s": None, "step_solve_max_s": None, "largest_violation": None})
         trajs = {"feedback": stop, **trajs}
     data = {"scenario": name, "against": against, "plant": summary["plant"], "mpc": summary["mpc"], "columns": COMPARE_COLUMNS, "variants": rows}
     write_comparison(out, data, COMPARE_COLUMNS, trajs, problem.target, plot=not getattr(args, "no_plot", False))
@@ -204,4 +204,5 @@ def _mpc_row(label, s) -> dict:
     return {"variant": label, "J": cost["total"], "terminal": cost.get("terminal"), "running": cost.get("running"), "time": cost.get("time"),
             "evaders": cost.get("evaders"), "state": cost.get("state"), "final_time": s["final_time"], "time_to_target": s["time_to_target"],
             "max_herd_radius": s["max_herd_radius"], "miss": s["miss"], "failed_steps": s.get("failed_steps"),
-            "step_solve_median_s": steps.get("median"), "step_solve_max_s": steps.get("max")}
+            "step_solve_median_s": steps.get("median"), "step_solve_max_s": steps.get("max"),
+            "largest_violation": max((c["largest"] for c in s.get("constraints", {}).values()), default=None)}
