@@ -496,15 +496,15 @@ def _gate(count: int = 8, drivers=GATE_DRIVERS, intervals: int = 40):
     return d
 
 
-# The corridor: centre line from (-1.5, 0) east to (2, 0), then north to (2, 2.5), walls 0.6 apart (three radii of the
-# herd's initial spread, about 0.2): each wall two fence segments meeting at the bend.
-CORRIDOR_WALLS = [{"start": [-1.5, -0.3], "end": [2.3, -0.3]}, {"start": [2.3, -0.3], "end": [2.3, 2.5]},
-                  {"start": [-1.5, 0.3], "end": [1.7, 0.3]}, {"start": [1.7, 0.3], "end": [1.7, 2.5]}]
+# The corridor: centre line from (-1.5, 0) east to (2, 0), then north to (2, 2.5), walls 0.9 apart (about three radii of the
+# herd's initial spread, 0.29): each wall two fence segments meeting at the bend.
+CORRIDOR_WALLS = [{"start": [-1.5, -0.45], "end": [2.45, -0.45]}, {"start": [2.45, -0.45], "end": [2.45, 2.5]},
+                  {"start": [-1.5, 0.45], "end": [1.55, 0.45]}, {"start": [1.55, 0.45], "end": [1.55, 2.5]}]
 
 
 def _corridor():
     d = _doc("corridor", "corridor", "herding along a corridor with one right-angle bend: 3x8, evaders uniform in [-0.2, 0.2]^2 (seed 0, at "
-             "least 0.04 apart), walls at y = -0.3 and 0.3 from x = -1.5 east to the bend, then at x = 1.7 and 2.3 north to y = 2.5, target (2, 2.2), minimum "
+             "least 0.04 apart), walls at y = -0.45 and 0.45 from x = -1.5 east to the bend, then at x = 1.55 and 2.45 north to y = 2.5, target (2, 2.2), minimum "
              "time delta = (0.001, 0.01), t_f free in [0.5, 30]", [[-0.8, -0.15], [-0.8, 0.0], [-0.8, 0.15]], HERD8)
     d |= _guidance([2.0, 2.2], 0.001, 0.01, [0.5, 30.0])
     d["world"] = {"fences": [w | {"thickness": 0.02} for w in CORRIDOR_WALLS]}

@@ -109,3 +109,18 @@ def test_the_mpc_controller_is_stepped_by_its_user(fig7):
     assert ctl.finished and t == pytest.approx(loop.trajectory.final_time, rel=1e-9)
     np.testing.assert_allclose(x, loop.trajectory.final_state, atol=1e-6)
     assert len(ctl.steps) == len(loop.steps) and loop.accepted and loop.verified
+
+
+def test_the_exit_4_message_names_what_failed_the_verdict():
+    """gbr solve's exit-4 line reads the same verification as ocp.outcome.verified, in its order."""
+    from problems.app.cli import _unverified_reason
+    base = {"max_position_error": 1e-6, "tolerance": 1e-3, "converged": True,
+            "convergence": {"rule": "each of gap, J, final error and miss agrees within 1% of itself plus 1e-07"}}
+    drift = base | {"max_position_error": 0.2}
+    assert not outcome.verified(drift) and "drifts 0.2 from the solution" in _unverified_reason({"verification": drift, "verify_tolerance": 1e-3})
+    wall = base | {"constraints": {"fence 1": {"largest": 0.01, "time": 2.5, "kind": "path"}, "pond": {"largest": -0.1, "time": 0.0}}}
+    assert not outcome.verified(wall) and "violate fence 1 by 0.01 at t = 2.5" in _unverified_reason({"verification": wall, "verify_tolerance": 1e-3})
+    loose = base | {"converged": False}
+    assert not outcome.verified(loose) and _unverified_reason({"verification": loose, "verify_tolerance": 1e-3}).startswith("verification not converged")
+    failed = {"max_position_error": None, "tolerance": 1e-3, "error": "CVODES flag -4"}
+    assert "failed (CVODES flag -4)" in _unverified_reason({"verification": failed, "verify_tolerance": 1e-3})

@@ -169,10 +169,26 @@ def cmd_solve(args) -> int:
         print(f"gbr: the solver did not converge ({summary['status']}); the last iterate is in {_shown(out)} (success = false). {_failure_hint(summary)}", file=sys.stderr)
         return EXIT_NOT_CONVERGED
     if summary.get("verified") is False:
-        print(f"gbr: converged but not verified: the re-simulation of the controls drifts {summary['verification']['max_position_error']:.3g} "
-              f"from the solution (tolerance {summary['verify_tolerance']:g}); results in {_shown(out)}, exit {EXIT_NOT_VERIFIED}", file=sys.stderr)
+        print(f"gbr: converged but not verified: {_unverified_reason(summary)}; results in {_shown(out)}, exit {EXIT_NOT_VERIFIED}", file=sys.stderr)
         return EXIT_NOT_VERIFIED
     return EXIT_OK
+
+
+def _unverified_reason(summary: dict) -> str:
+    """Why ``ocp.outcome.verified`` said no, in the order it asks."""
+    check = summary.get("verification", {})
+    tolerance = summary.get("verify_tolerance", check.get("tolerance"))
+    gap = check.get("max_position_error")
+    if gap is None:
+        return f"the re-simulation of the controls failed ({check.get('error', 'no error recorded')})"
+    if not gap <= tolerance:
+        return f"the re-simulation of the controls drifts {gap:.3g} from the solution (tolerance {tolerance:g})"
+    broken = {name: c for name, c in check.get("constraints", {}).items() if not c["largest"] <= tolerance}
+    if broken:
+        name, c = max(broken.items(), key=lambda item: item[1]["largest"])
+        return f"the re-simulated controls violate {name} by {c['largest']:.3g} at t = {c['time']:.3g} (tolerance {tolerance:g})"
+    rule = check.get("convergence", {}).get("rule", "")
+    return f"verification not converged: the re-simulations at two CVODES tolerances disagree ({rule})"
 
 
 def _shown(path: Path) -> str:
