@@ -293,7 +293,7 @@ def test_the_tuning_note_is_its_measurements_and_backs_the_defaults():
 
 
 def test_bench_default_leaves_out_the_herds(tmp_path, monkeypatch, capsys):
-    """`gbr bench` is the quick look (no fig14, fig15), `--all` adds them; a later quick run keeps the herds' rows."""
+    """`gbr bench` is the quick look (no fig14, fig15, gate, gate-16), `--all` adds them; a later quick run keeps their rows."""
     import problems.app.benchmark as bench
     import problems.app.peer as peer
 
@@ -313,3 +313,7 @@ def test_bench_default_leaves_out_the_herds(tmp_path, monkeypatch, capsys):
     assert len([r for r in quick["guidance"] if r["transcription"] == "multiple-shooting"]) == len(bench.GUIDANCE_TARGETS)  # kept from --all
     # the herds' rows of the --all run are kept beside the new ones
     assert sorted(r["problem"] for r in quick["stabilization"]) == sorted(bench.STABILIZATION_TARGETS)
+    assert sorted(r["problem"] for r in quick["world"]) == sorted(bench.WORLD_TARGETS)
+    assert "obstacle" in ran and "gate " not in ran and "gate-16" not in ran
+    pond = next(r for r in quick["world"] if r["problem"] == "obstacle")  # twice fig7's collocation total of the same run
+    assert pond["target_s"] == 2 * 0.5 and pond["ratio"] == 1.0 and pond["met"]

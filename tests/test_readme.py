@@ -39,8 +39,8 @@ def fragments() -> dict[str, str]:
     c, m = peer["collocation"], peer["multiple-shooting"]
     closed = {r["variant"]: r for r in json.loads((RESULTS / "fig12-mpc" / "comparison.json").read_text())["variants"]}
     quick = bench["quick_look"]
-    # what --all adds to the quick look: the herds and multiple shooting of every guidance problem but fig7 (already in it)
-    more = sum(r["total_s"] for r in bench["stabilization"] if r["problem"] in ("fig14", "fig15"))
+    # what --all adds to the quick look: the herds, the gates and multiple shooting of every guidance problem but fig7 (already in it)
+    more = sum(r["total_s"] for r in bench["stabilization"] + bench.get("world", []) if r["problem"] in ("fig14", "fig15", "gate", "gate-16"))
     more += sum(r["total_s"] for r in bench["guidance"] if r["transcription"] == "multiple-shooting" and r["problem"] != "fig7")
     return {
         "bench quick look": (f"this quick look took {round(quick['wall_s'], -1):.0f} s on {quick['cpus']} cores at a load average of "

@@ -5,7 +5,8 @@ stabilisation problem with its own settings, and writes ``results/bench.json``.
 Where rockit is installed (the ``peer`` extra), Figure 7 is also timed in rockit
 with both transcriptions, the same way (:mod:`problems.app.peer`); bench.json's
 ``peer`` section has those rows and each one's ``rockit_over_gbr`` (the ratio of
-the totals).
+the totals).  bench.json's ``world`` rows time the scenarios of issue 27 (``obstacle``, ``gate``,
+``gate-16``) against :data:`WORLD_TARGETS`; the pond's target is twice Figure 7's collocation total of the same run.
 ``gbr bench --scale`` solves the Figure 14 set-up (4 drivers, a seeded uniform
 herd in [-0.2, 0.2]^2, stabilisation at (1, 1), t_f = 40) for N = 4 ... 128
 evaders, each by single shooting (the reduced space, :mod:`ocp.reduced`) and by
@@ -31,7 +32,8 @@ targets: 50 ms and 0.5 s).
 
 Targets (2 cores): issue 3 -- Figure 7 build + solve <= 1 s with either
 transcription, Figures 8-9 <= 2 s, Figure 10 <= 5 s; issue 5 -- Figure 13 <= 5 s,
-Figures 14 and 15 <= 60 s, 4 x 64 <= 10 minutes and 8 GB.
+Figures 14 and 15 <= 60 s, 4 x 64 <= 10 minutes and 8 GB; issue 27 -- obstacle <= 2 x Figure 7,
+gate <= 60 s, gate-16 <= 120 s.
 """
 
 from __future__ import annotations
@@ -51,14 +53,17 @@ from ..tomlfile import from_dict
 from .output import write_json
 from .progress import Items
 
-__all__ = ["main", "bench_guidance", "bench_stabilization", "bench_peer", "run_scale", "GUIDANCE_TARGETS", "STABILIZATION_TARGETS", "SCALE_SIZES"]
+__all__ = ["main", "bench_guidance", "bench_stabilization", "bench_peer", "run_scale", "GUIDANCE_TARGETS", "STABILIZATION_TARGETS", "WORLD_TARGETS", "SCALE_SIZES"]
 
 GUIDANCE_TARGETS = {"fig7": 1.0, "fig8a": 2.0, "fig8b": 2.0, "fig9a": 2.0, "fig9b": 2.0, "fig10a": 5.0, "fig10b": 5.0}
 STABILIZATION_TARGETS = {"fig11": None, "fig12": None, "fig13": 5.0, "fig14": 60.0, "fig15": 60.0}
-# The herds take a minute each: `gbr bench` leaves them out, and runs the other problems with one transcription
+# Herding in a world (issue 27): the pond within twice Figure 7's time measured in the same run (its collocation
+# row), the gates in seconds on 2 cores.
+WORLD_TARGETS = {"obstacle": {"times": 2.0, "of": "fig7"}, "gate": {"seconds": 60.0}, "gate-16": {"seconds": 120.0}}
+# The herds and the gates take a minute or more each: `gbr bench` leaves them out, and runs the other problems with one transcription
 # (collocation; fig7 with both, for the peer): the quick look, whose duration bench.json's quick_look records (what
 # gbr bench --help and the README quote); --all runs everything.
-HERDS = ("fig14", "fig15")
+HERDS = ("fig14", "fig15", "gate", "gate-16")
 TRANSCRIPTIONS = ("collocation", "multiple-shooting")
 SCALE_SIZES = (4, 8, 16, 32, 64, 128)
 # The methods of the scale study (issue 18): the reduced space beside collocation.
@@ -238,6 +243,33 @@ def bench_guidance(aliases, repeats: int = 5, quiet: bool = False, wall_limit: f
             rows.append(row)
             if not quiet:
                 print(f"{_line(row)} {items.finished()}", flush=True)
+    return rows
+
+
+def bench_world(aliases, guidance_rows, repeats: int = 5, quiet: bool = False, wall_limit: float = WALL_LIMIT, blas: str = "numpy") -> list[dict]:
+    """The world scenarios with collocation, each against :data:`WORLD_TARGETS`; a relative target reads its
+    reference's collocation row of this run (timed here when the run has none)."""
+    rows, items = [], Items(len(aliases))
+    references = {r["problem"]: r for r in guidance_rows if r.get("transcription") == TRANSCRIPTIONS[0] and "error" not in r}
+    for alias in aliases:
+        goal = WORLD_TARGETS[alias]
+        spec = catalog.get(alias)
+        row = {"problem": alias, "transcription": spec.method().name, **_timed(spec.to_dict(), repeats, wall_limit, blas=blas)}
+        if "of" in goal:
+            if goal["of"] not in references:
+                references[goal["of"]] = _timed(catalog.get(goal["of"]).to_dict(), repeats, wall_limit, blas=blas)
+            reference = references[goal["of"]]
+            row["target_s"] = goal["times"] * reference["total_s"] if "total_s" in reference else None
+            row["target_rule"] = f"{goal['times']:g} x {goal['of']}'s total in this run"
+            if "total_s" in row and "total_s" in reference:
+                row["ratio"] = row["total_s"] / reference["total_s"]
+        else:
+            row["target_s"] = goal["seconds"]
+        row["met"] = "error" not in row and row["target_s"] is not None and outcome.met(row["status"], row["verified"], row["total_s"], row["target_s"])
+        _stamp(row, wall_limit)
+        rows.append(row)
+        if not quiet:
+            print(f"{_line(row)} {items.finished()}", flush=True)
     return rows
 
 
@@ -506,14 +538,14 @@ def main(args) -> int:
             raise ValueError(f"--methods {args.methods}: {', '.join(unknown)} is not a transcription; use collocation, multiple-shooting, single-shooting")
         run_scale(sizes, out_dir=out, wall_limit=wall, blas=blas, methods=methods)
         return 0
-    everything = list(GUIDANCE_TARGETS) + list(STABILIZATION_TARGETS)
+    everything = list(GUIDANCE_TARGETS) + list(STABILIZATION_TARGETS) + list(WORLD_TARGETS)
     if getattr(args, "only", None):
         only = [s.strip() for s in args.only.split(",")]
     else:
         only = everything if getattr(args, "all", False) else [a for a in everything if a not in HERDS]
-    unknown = [a for a in only if a not in GUIDANCE_TARGETS and a not in STABILIZATION_TARGETS]
+    unknown = [a for a in only if a not in everything]
     if unknown:
-        raise ValueError(f"gbr bench --only {','.join(unknown)}: not a benchmarked problem; choose from {', '.join([*GUIDANCE_TARGETS, *STABILIZATION_TARGETS])}")
+        raise ValueError(f"gbr bench --only {','.join(unknown)}: not a benchmarked problem; choose from {', '.join(everything)}")
     t0, load = time.perf_counter(), _load_average()
     result = {"repeats": repeats, "slow_seconds": SLOW_SECONDS, "wall_limit_s": WALL_LIMIT}
     result["wall_limit_s"] = wall
@@ -521,6 +553,7 @@ def main(args) -> int:
     both = bool(getattr(args, "all", False) or getattr(args, "only", None))
     result["guidance"] = bench_guidance([a for a in only if a in GUIDANCE_TARGETS], repeats, wall_limit=wall, blas=blas, both=both)
     result["stabilization"] = bench_stabilization([a for a in only if a in STABILIZATION_TARGETS], repeats, wall_limit=wall, blas=blas)
+    result["world"] = bench_world([a for a in only if a in WORLD_TARGETS], result["guidance"], repeats, wall_limit=wall, blas=blas)
     if PEER_PROBLEM in only:
         result["peer"] = bench_peer(result["guidance"], repeats, wall_limit=wall, blas=peer_blas)
     result["mpc"] = bench_closed_loop([a for a in only if a in MPC_BENCH], wall, blas)
@@ -535,7 +568,7 @@ def main(args) -> int:
             result["quick_look"] = old_quick
     if path.exists() and set(only) != set(everything):  # a partial run updates the rows it ran
         old = json.loads(path.read_text())
-        for key in ("guidance", "stabilization", "mpc"):
+        for key in ("guidance", "stabilization", "world", "mpc"):
             # a guidance row per transcription; a stabilisation (or MPC) problem has one row, with its own method
             row_key = (lambda r: (r["problem"], r.get("transcription"))) if key == "guidance" else (lambda r: r["problem"])
             ran = {row_key(r) for r in result[key]}

@@ -417,7 +417,7 @@ def build_parser() -> argparse.ArgumentParser:
                      f"(default out/bench); the quick look took {QUICK_LOOK_TEXT}", cmd_bench)
     p.add_argument("--repeats", type=int, default=1, metavar="N",
                    help="runs of each solve, each in a fresh process; the rows give their medians (default 1: a quick look)")
-    p.add_argument("--all", action="store_true", help="both transcriptions of every guidance problem and the herds fig14, fig15 (the quick default: collocation, no herds)")
+    p.add_argument("--all", action="store_true", help="both transcriptions of every guidance problem, the herds fig14, fig15 and the gates gate, gate-16 (the quick default: collocation, no herds, no gates)")
     p.add_argument("--scale", action="store_true", help="the 4-driver scale study N = 4 ... 128 (results/scaling.csv)")
     p.add_argument("--methods", metavar="NAME,...", help="transcriptions of the scale study (default single-shooting,collocation)")
     p.add_argument("--tuning", action="store_true", help="the measurements behind gbr's IPOPT defaults (results/tuning.md; --only names studies)")

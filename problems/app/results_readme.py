@@ -174,7 +174,7 @@ def timings(out: Path) -> str:
         lines += ["## Timings (`gbr bench`, 2 cores; each solve in its own process)", "",
                   "| problem | transcription | build + warm start + solve [s] | target [s] | met | iterations | peak memory [GB] | status | runs |",
                   "|---|---|---|---|---|---|---|---|---|"]
-        for row in data.get("guidance", []) + data.get("stabilization", []):
+        for row in data.get("guidance", []) + data.get("stabilization", []) + data.get("world", []):
             if "error" in row:
                 lines.append(f"| {row['problem']} | {row.get('transcription', '')} | error: {row['error']} | | | | | | |")
                 continue
