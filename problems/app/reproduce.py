@@ -45,9 +45,9 @@ def _run_one(alias: str, out: Path, args) -> dict:
 
 
 def _multi_starts(spec) -> bool:
-    """Which experiments `gbr reproduce` multi-starts: every guidance experiment and every stabilisation of one evader
-    (a herd's start is a minute-long solve; its one start is the barycenter's)."""
-    return spec.kind == "guidance" or (spec.kind == "stabilization" and spec.n_evaders == 1)
+    """Which experiments `gbr reproduce` multi-starts: every guidance experiment of at most two evaders (the paper's) and
+    every stabilisation of one (a herd's start is a minute-long solve; its one start is its catalogue one)."""
+    return (spec.kind == "guidance" and spec.n_evaders <= 2) or (spec.kind == "stabilization" and spec.n_evaders == 1)
 
 
 def _multi_started(spec):

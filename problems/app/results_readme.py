@@ -157,7 +157,7 @@ def local_optima(summaries: dict) -> list[str]:
                      f"{chosen if chosen is not None else '–'} ({kind}) |")
     if not lines:
         return []
-    return ["## Local optima: every guidance experiment and one-evader stabilisation from several starts", "",
+    return ["## Local optima: the guidance experiments of one or two evaders and the one-evader stabilisations from several starts", "",
             "`gbr reproduce` solves each of them from gbr's default starts and its own warm start in turn",
             "(`warm_start.kind = \"multi-start\"`, docs/outputs.md) and keeps the best verified one; the optima the starts reached",
             "(* : converged, but no start that reached it is verified: its controls do not reproduce it):", "",
