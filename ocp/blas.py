@@ -30,10 +30,15 @@ and IPOPT's BLAS calls land in this library:
   not built.
 
 The cache is ``$XDG_CACHE_HOME/gbr`` (``~/.cache/gbr``), used only when it is
-this user's and not writable by others (else the library is built into a
-private temporary directory for the process); its key covers both BLAS files
+this user's and not writable by others; else ``gbr-<uid>-blas`` in the temporary
+directory, on the same terms (one folder, reused by every run: a home folder that
+cannot be written does not mean a build each run); else a private temporary folder of
+the process, removed once the library is loaded.  The key covers both BLAS files
 and this module, and a new build removes the stale ones of its own installation (another
-virtual environment's build stays).
+virtual environment's build stays).  The source goes to the compiler on its standard
+input, and the build in progress is ``blas-shim-part-<pid>-*.part``: an interrupted build
+leaves no source, and its part is removed by the ``gbr`` command that interrupted it
+(:func:`remove_leftovers`) or by the next build.
 
 Nothing happens on import: the ``gbr`` command calls :func:`activate` before its
 first solve, a library user calls ``ocp.blas.activate()`` before creating any
@@ -51,7 +56,8 @@ When it stays off
 -----------------
 It needs Linux on x86-64, a C compiler and ``nm`` on the PATH, numpy's bundled
 ``scipy_openblas64_`` library, and must run before anything loads IPOPT in the
-process.  ``GBR_BLAS=casadi`` in the environment turns it off.  Whatever
+process.  ``GBR_BLAS=casadi`` in the environment turns it off (``numpy`` or unset: on; any other value: off, and
+:func:`status` says why; the ``gbr`` command refuses it).  Whatever
 happens, :func:`status` says whether it is on and why not; a failure never stops
 a solve, it only leaves casadi's BLAS in place.
 """
@@ -68,7 +74,9 @@ import subprocess
 import sys
 import tempfile
 
-__all__ = ["activate", "status", "fast_calls", "threads", "solve_threads", "shim_source"]
+from .resources import alive
+
+__all__ = ["activate", "status", "fast_calls", "threads", "solve_threads", "shim_source", "remove_leftovers"]
 
 SONAME = "libcasadi-tp-openblas.so.0"
 _STATE: dict = {}
@@ -200,18 +208,54 @@ def _entry_point(n: str, args: str) -> list[str]:
             f"__atomic_fetch_add(&gbr_shim_calls, 1, __ATOMIC_RELAXED); gbr_fast_{n}({names}); }}"]
 
 
+def _cache_path() -> str:
+    """``$XDG_CACHE_HOME/gbr`` (or ``~/.cache/gbr``), whether it exists or not."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "gbr")
+
+
+def _private(path: str, create: bool = True) -> bool:
+    """Whether ``path`` is a folder of this user's that nobody else may write (created, mode 0700, when missing)."""
+    try:
+        if create:
+            os.makedirs(path, mode=0o700, exist_ok=True)
+        st = os.lstat(path)
+    except OSError:
+        return False
+    import stat
+
+    return stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid() and not st.st_mode & 0o022 and os.access(path, os.W_OK)
+
+
 def _cache_dir() -> str | None:
     """``$XDG_CACHE_HOME/gbr`` (or ``~/.cache/gbr``), owned by this user and not writable by others; else None."""
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    path = os.path.join(base, "gbr")
-    try:
-        os.makedirs(path, mode=0o700, exist_ok=True)
-        st = os.stat(path)
-        if st.st_uid == os.getuid() and not st.st_mode & 0o022 and os.access(path, os.W_OK):
-            return path
-    except OSError:
-        pass
-    return None
+    path = _cache_path()
+    return path if _private(path) else None
+
+
+def _fallback_path() -> str:
+    """Where the shim is cached when the home folder cannot hold it: one folder of this user's in the temporary directory
+    (not a new one each run)."""
+    return os.path.join(tempfile.gettempdir(), f"gbr-{os.getuid()}-blas")
+
+
+def _directory() -> tuple[str, bool]:
+    """``(folder, scratch)``: where the shim is built and kept -- the cache, else this user's folder in the temporary
+    directory -- or, when neither is safe (another user's folder of that name), a scratch folder of this process's that is
+    removed once the shim is loaded (``scratch`` true)."""
+    cache = _cache_dir()
+    if cache is not None:
+        return cache, False
+    fallback = _fallback_path()
+    if _private(fallback):
+        return fallback, False
+    # Named as gbr's scratch (problems.app.scratch): an interrupted run's is removed by its parent or the next run.
+    return tempfile.mkdtemp(prefix=f"gbr-blas-{os.getpid()}-"), True
+
+
+def _part_prefix(pid: int | None = None) -> str:
+    """The name prefix of a build in progress of process ``pid`` (this one): never a name a reader loads."""
+    return f"blas-shim-part-{os.getpid() if pid is None else pid}-"
 
 
 def _install(real: str, fast: str) -> str:
@@ -227,15 +271,14 @@ def _key(real: str, fast: str) -> str:
     return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
 
 
-def _build(real: str, fast: str, notify=None) -> str:
-    cache = _cache_dir()
-    # No private cache: build into this process's own temporary directory (never a shared, guessable path).
-    directory = cache or tempfile.mkdtemp(prefix="gbr-blas-")
+def _build(real: str, fast: str, notify=None, directory: str | None = None) -> str:
+    directory = directory or _directory()[0]
     install = _install(real, fast)
     library = os.path.join(directory, f"blas-shim-{install}-{_key(real, fast)}.so")
     if os.path.exists(library):
         return library
-    fd, part = tempfile.mkstemp(dir=directory, prefix="blas-shim-", suffix=".part")  # unique per process
+    _remove_dead_parts(directory)
+    fd, part = tempfile.mkstemp(dir=directory, prefix=_part_prefix(), suffix=".part")  # unique per process
     os.close(fd)
     try:
         _compile(real, fast, part, directory, notify)
@@ -248,7 +291,9 @@ def _build(real: str, fast: str, notify=None) -> str:
 
 
 def _compile(real: str, fast: str, output: str, directory: str, notify=None) -> None:
-    """Check casadi's libraries against the forwarded names, then compile the shim into ``output``."""
+    """Check casadi's libraries against the forwarded names, then compile the shim into ``output``.
+
+    The source goes to the compiler on its standard input: no source file is left anywhere if the build is interrupted."""
     defined = _nm("--defined-only", real)
     names = _exported(defined)
     missing = _unprovided(real, defined, names)
@@ -259,12 +304,29 @@ def _compile(real: str, fast: str, output: str, directory: str, notify=None) -> 
         raise RuntimeError("no C compiler (gcc or cc) on the PATH")
     if notify is not None:
         notify(f"building the BLAS shim for MUMPS once, into {directory} (a few seconds; GBR_BLAS=casadi skips it)")
-    with tempfile.TemporaryDirectory(prefix="gbr-blas-src-") as tmp:
-        c_file = os.path.join(tmp, "shim.c")
-        with open(c_file, "w") as fh:
-            fh.write(shim_source(real, fast, names))
-        subprocess.run([compiler, "-O2", "-shared", "-fPIC", c_file, "-o", output, f"-Wl,-soname,{SONAME}", "-ldl"],
-                       check=True, capture_output=True, timeout=300)
+    subprocess.run([compiler, "-O2", "-shared", "-fPIC", "-x", "c", "-", "-o", output, f"-Wl,-soname,{SONAME}", "-ldl"],
+                   input=shim_source(real, fast, names).encode(), check=True, capture_output=True, timeout=300)
+
+
+def _remove_dead_parts(directory: str) -> None:
+    """Remove the builds in progress of processes that are gone (an interrupted first build)."""
+    for part in glob.glob(os.path.join(directory, "blas-shim-part-*-*.part")):
+        pid = os.path.basename(part)[len("blas-shim-part-"):].split("-", 1)[0]
+        if pid.isdigit() and not alive(int(pid)):
+            with contextlib.suppress(OSError):
+                os.remove(part)
+
+
+def remove_leftovers(pid: int) -> list:
+    """Remove the build in progress of process ``pid`` (killed while it built the shim) from the cache and the fallback
+    folder; return what was removed.  For the ``gbr`` command, whose parent cleans up after a killed child."""
+    removed = []
+    for directory in (_cache_path(), _fallback_path()):
+        for part in glob.glob(os.path.join(directory, _part_prefix(pid) + "*.part")):
+            with contextlib.suppress(OSError):
+                os.remove(part)
+                removed.append(part)
+    return removed
 
 
 def _remove_stale(directory: str, install: str, library: str) -> None:
@@ -296,8 +358,12 @@ def activate(notify=None) -> dict:
         return status()
     _STATE.update(active=False, reason="", library=None)
     try:
-        if os.environ.get("GBR_BLAS", "").lower() == "casadi":
+        choice = os.environ.get("GBR_BLAS", "")
+        if choice == "casadi":
             _STATE["reason"] = "GBR_BLAS=casadi"
+        elif choice not in ("", "numpy"):
+            # A value that is neither (a typo, 'casadi ' with a space) changes nothing: casadi's own BLAS, and the reason says so.
+            _STATE["reason"] = f"GBR_BLAS={choice!r} is neither numpy nor casadi (unset it, or give one of them)"
         elif not (sys.platform.startswith("linux") and platform.machine() == "x86_64"):
             _STATE["reason"] = f"needs Linux on x86-64 (this is {sys.platform} on {platform.machine()})"
         else:
@@ -313,8 +379,13 @@ def activate(notify=None) -> dict:
             else:
                 import ctypes
 
-                library = _build(real, fast, notify)
-                handle = ctypes.CDLL(library, mode=ctypes.RTLD_GLOBAL)
+                directory, scratch = _directory()
+                try:
+                    library = _build(real, fast, notify, directory)
+                    handle = ctypes.CDLL(library, mode=ctypes.RTLD_GLOBAL)
+                finally:
+                    if scratch:  # loaded (a mapping outlives its file), or failed: either way the folder goes
+                        shutil.rmtree(directory, ignore_errors=True)
                 if ctypes.c_int.in_dll(handle, "gbr_shim_ready").value:
                     _STATE.update(active=True, library=library, fast=fast, reason="numpy's OpenBLAS for dgemm, dgemmt, dtrsm, dsyrk, dgemv")
                 else:

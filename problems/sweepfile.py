@@ -92,6 +92,7 @@ class Point:
     digest: str | None = None   # the whole sha256
     toml: str | None = None
     error: str | None = None
+    simulates: bool = False     # the run simulates (gbr simulate, or a problem that is a schedule): --samples applies
 
 
 @dataclass
@@ -187,6 +188,7 @@ def _axis_values(key, spec, source):
     if kind == "seeds":
         n = checks.integer(arg, f"{path}.seeds", 1)
         first = checks.integer(spec.get("first", 0), f"{path}.first", 0)
+        _cap(n, source, f"{where}seeds = {n}")
         return list(range(first, first + n))
     if not isinstance(arg, list) or not all(isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) for a in arg):
         raise _fail(source, f"{where}{kind} = {arg!r}: expected a list of finite numbers")
@@ -195,6 +197,7 @@ def _axis_values(key, spec, source):
     if len(arg) != 3 or not isinstance(arg[2], int) or isinstance(arg[2], bool) or arg[2] < 1:
         raise _fail(source, f"{where}{kind} = {arg!r}: expected [start, stop, n] with an integer n >= 1")
     a, b, n = float(arg[0]), float(arg[1]), arg[2]
+    _cap(n, source, f"{where}{kind} = {arg!r}")
     if kind == "geomspace" and (a <= 0 or b <= 0):
         raise _fail(source, f"{where}geomspace = {arg!r}: start and stop must be > 0")
     if n == 1:
@@ -210,6 +213,12 @@ def tidy(x: float) -> float:
     return r if abs(r - x) <= 1e-12 * max(1.0, abs(x)) else x
 
 
+def _cap(n: int, source, what: str) -> None:
+    """Refuse an axis of more than :data:`MAX_POINTS` values, counted before a single one is made."""
+    if n > MAX_POINTS:
+        raise _fail(source, f"{what} has {n:,} values, more than the {MAX_POINTS:,} a sweep may have; give a coarser step or fewer values")
+
+
 def _range(arg, source="<sweep>", where=""):
     if not 1 <= len(arg) <= 3:
         raise _fail(source, f"{where}range = {arg!r}: expected [stop], [start, stop] or [start, stop, step]")
@@ -217,15 +226,17 @@ def _range(arg, source="<sweep>", where=""):
     if step == 0:
         raise _fail(source, f"{where}range = {arg!r}: the step must not be 0")
     if all(isinstance(v, int) for v in (start, stop, step)):
-        values = list(range(start, stop, step))
+        ints = range(start, stop, step)
+        n = len(ints)  # counted, not made: a range of 10**18 values costs nothing until listed
     else:
-        n = math.ceil((stop - start) / step - 1e-9)
-        values = [tidy(start + k * step) for k in range(max(n, 0))]
-    if not values:
+        ratio = (stop - start) / step
+        if not math.isfinite(ratio):
+            raise _fail(source, f"{where}range = {arg!r}: start, stop and step give no finite number of values")
+        n = max(math.ceil(ratio - 1e-9), 0)
+    if n == 0:
         raise _fail(source, f"{where}range = {arg!r} is empty")
-    if len(values) > MAX_POINTS:
-        raise _fail(source, f"{where}range = {arg!r} has {len(values)} values; at most {MAX_POINTS}")
-    return values
+    _cap(n, source, f"{where}range = {arg!r}")
+    return list(ints) if all(isinstance(v, int) for v in (start, stop, step)) else [tidy(start + k * step) for k in range(n)]
 
 
 def parse_sweep(doc: dict, source: str = "<dict>", base_dir=None) -> Sweep:
@@ -423,7 +434,7 @@ def expand(part: Part) -> list:
             raise SweepError(f"{where}: {exc.detail}", exc.key) from None
         kind_simulates = part.command == "simulate" or spec.kind in ("simulation", "feedback", "waypoints")
         digest = point_key(spec.to_dict(), part.command, part.samples if kind_simulates else None)
-        points.append(Point(i, values, digest[:16], digest, dumps(spec)))
+        points.append(Point(i, values, digest[:16], digest, dumps(spec), simulates=kind_simulates))
     if not any(p.key for p in points):
         raise SweepError(f"{label}every point is invalid; the first: {points[0].error if points else 'no points'}")
     part.points = points
@@ -527,13 +538,23 @@ def load_sweep(ref: str, vary=(), sets=(), overrides: dict | None = None) -> Swe
         if doc.get("parts"):
             raise SweepError(f"--vary/--set: {ref} has parts ({', '.join(doc['parts'])}); edit a copy of it (`gbr sweep --show {ref}`)")
         axes = _flatten(doc.get("axes") or {}, stop=_is_spec) if isinstance(doc.get("axes"), dict) else doc.get("axes", {})
+        given = set()
         for text in vary:
             key, values = parse_vary(text)
+            if key in given:
+                raise SweepError(f"--vary {key}=... is given twice; give each key once, with all its values (--vary {key}=V1,V2,...)")
+            given.add(key)
             axes[key] = values
         doc["axes"] = axes
         setd = _flatten(doc.get("set") or {}) if isinstance(doc.get("set"), dict) else doc.get("set", {})
+        set_given = set()
         for text in sets:
             key, value = parse_set(text)
+            if key in set_given:
+                raise SweepError(f"--set {key}=... is given twice; give each key once")
+            if key in given:
+                raise SweepError(f"{key} is both in --set and in --vary; keep one")
+            set_given.add(key)
             setd[key] = value
         doc["set"] = setd
         if quick:

@@ -16,6 +16,7 @@ from PIL import Image
 from problems.app import animate as anim
 from problems.app.animate import animate, cmd_animate, configure_parser
 from problems.app.errors import BadInput
+from problems.app.staging import MARKER
 
 FPS, DURATION, FRAMES = 5, 2, 10
 SIZE = (640, 720)
@@ -28,7 +29,7 @@ def fig3(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("fig3") / "out"
     assert main(["simulate", "fig3", "--out", str(out), "--no-plot", "--quiet"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["summary.json", "trajectory.csv"]
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "summary.json", "trajectory.csv"]
     return out
 
 
@@ -51,7 +52,8 @@ def _gold(frame):
 
 
 def _leftovers(folder):
-    return [p.name for p in folder.iterdir() if p.name.startswith(".")]
+    """Scratch left in ``folder`` (hidden names; gbr's ownership marker is not scratch)."""
+    return [p.name for p in folder.iterdir() if p.name.startswith(".") and p.name != MARKER]
 
 
 def test_gif_has_fps_times_duration_frames_and_the_target(result, tmp_path):

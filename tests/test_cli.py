@@ -180,9 +180,9 @@ def test_bad_input_to_a_solve_is_refused_before_the_blas_is_touched():
 
 
 def test_blas_option_is_global_and_checked(capsys):
-    with pytest.raises(SystemExit):
-        main(["--blas", "mkl", "solve", "fig7"])
-    assert "--blas" in capsys.readouterr().err
+    assert main(["--blas", "mkl", "solve", "fig7"]) == 2
+    err = capsys.readouterr().err
+    assert "--blas" in err and len(err.splitlines()) == 1  # one line, no usage block
 
 
 WAYPOINTS = """

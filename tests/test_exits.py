@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from problems.app.cli import main
+from problems.app.staging import MARKER
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -39,15 +40,17 @@ def _no_work(what):
     ("file", "it is a file, not a folder"),
     ("file/below", "a part of the path is a file"),
     ("/proc/x", "cannot write in /proc"),
-    ("foreign", "the folder exists and is not a gbr output"),
+    ("foreign", "gbr did not write this folder"),
 ])
 def test_an_output_folder_that_cannot_be_written_is_refused_before_any_work(tmp_path, capsys, monkeypatch, where, reason):
     import problems.app.cli as cli
 
     # fig14 would take a minute: refused before its BLAS, its build or its solve start (the run is a forked child:
     # a stub called there raises, and the run ends as an internal error with another exit status and message)
+    import problems.app.runner as runner
+
     monkeypatch.setattr(cli, "activate_blas", _no_work("the BLAS shim was activated"))
-    monkeypatch.setattr(cli, "run_solve", _no_work("the solve started"))
+    monkeypatch.setattr(runner, "run_solve", _no_work("the solve started"))
     (tmp_path / "file").write_text("x")
     (tmp_path / "foreign").mkdir()
     (tmp_path / "foreign" / "thesis.tex").write_text("precious")
@@ -77,13 +80,13 @@ def test_a_run_replaces_its_folder_whole_and_files_follow_the_umask(tmp_path):
     first = json.loads((out / "summary.json").read_text())
     (out / "stale.txt").write_text("from an older run")
     assert main(["solve", "fig7", "--out", str(out), "--quiet", "--intervals", "31", "--no-plot"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["summary.json", "trajectory.csv"]  # the older run's files are gone
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "summary.json", "trajectory.csv"]  # the older run's files are gone
     second = json.loads((out / "summary.json").read_text())
     assert (first["method"]["intervals"], second["method"]["intervals"]) == (30, 31)
     assert len((out / "trajectory.csv").read_text().splitlines()) == 31 + 2
     mask = os.umask(0o022)
     os.umask(mask)
-    for path in (out, out / "summary.json", out / "trajectory.csv"):
+    for path in (out, out / "summary.json", out / "trajectory.csv", out / MARKER):
         assert path.stat().st_mode & 0o777 == (0o777 if path.is_dir() else 0o666) & ~mask
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staging folder left
 
@@ -100,55 +103,39 @@ def test_two_runs_to_one_folder_never_mix_their_files(tmp_path):
 # --------------------------------------------------------------------------- interrupts
 
 
-def _interrupt(args, when, sig, tmp_path, previous=True, wait=0.0):
-    """Start ``gbr args``, wait until its output has a line starting with ``when`` (then ``wait`` seconds more), send ``sig``;
-    (exit status, output, seconds to exit)."""
+def _interrupt(args, phase, sig, tmp_path, previous=True):
+    """``gbr args --out tmp/out`` with the test hook (problems.app.interrupts) sending ``sig`` when the run enters ``phase``;
+    (exit status, stderr).  The previous results, when there are some, must be byte-identical after, and no scratch left.
+
+    No sleep and no clock: the hook signals at the phase itself, whatever the machine's speed (the child waits there to be
+    killed, so the phase it reports is the one it was in)."""
     out = tmp_path / "out"
     if previous:
         assert main(["solve", "fig7", "--out", str(out), "--quiet", "--no-plot", "--intervals", "20"]) == 0
         before = {p.name: p.read_bytes() for p in out.iterdir()}
-    proc = subprocess.Popen([sys.executable, "-m", "problems.app.cli", *args, "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    seen = []
-    for line in proc.stdout:
-        seen.append(line)
-        if line.startswith(when):
-            break
-    time.sleep(wait)
-    t0 = time.perf_counter()
-    proc.send_signal(sig)
-    rest = proc.stdout.read()
-    code = proc.wait(timeout=30)
-    took = time.perf_counter() - t0
+    code, _, err = gbr(*args, "--out", out, env={"GBR_TEST_INTERRUPT": f"{phase}:{sig.name}"})
     if previous:
         assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # the previous results exactly as they were
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
-    return code, "".join(seen) + rest, took
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staging folder, no probe, no half-written file
+    return code, err
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_an_interrupt_during_the_solve_ends_the_run_at_once_and_writes_nothing(tmp_path, sig):
-    code, err, took = _interrupt(["solve", "fig14", "--no-plot"], "solving", sig, tmp_path)
-    assert code == 130 and took < 2.0
-    assert "gbr: interrupted during" in err
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_an_interrupt_during_the_solve_ends_the_run_and_writes_nothing(tmp_path, sig):
+    code, err = _interrupt(["solve", "fig7", "--no-plot"], "solve", sig, tmp_path)
+    assert code == 130
+    assert err.strip().splitlines()[-1] == "gbr: interrupted during solve; nothing was written (the previous results are as they were)"
+    assert "Traceback" not in err
 
 
-@pytest.mark.parametrize("args, after, wait, phase", [
-    (["solve", "fig14", "--no-plot"], "solving", 0.5, "build"),            # a long symbolic build (C++)
-    (["solve", "fig14", "--no-plot"], "build ", 0.0, "warm start"),        # the barycenter's own solve
-    (["solve", "fig12", "--no-plot"], "solve ", 0.0, "verification"),      # CVODES over 60 time units
-])
-def test_an_interrupt_in_each_phase_says_which_and_writes_nothing(tmp_path, args, after, wait, phase):
-    code, err, took = _interrupt(args, after, signal.SIGINT, tmp_path, previous=False, wait=wait)
-    assert code == 130 and took < 2.0
-    assert f"interrupted during {phase};" in err, err
+@pytest.mark.parametrize("phase", ["start-up", "imports", "parsing", "checking the input", "build", "warm start", "verification",
+                                   "writing", "plots", "replacing the folder"])
+def test_an_interrupt_in_each_phase_says_which_and_writes_nothing(tmp_path, phase):
+    code, err = _interrupt(["solve", "fig7", "--intervals", "20"], phase, signal.SIGINT, tmp_path, previous=False)
+    assert code == 130
+    lines = err.strip().splitlines()
+    assert lines[-1].startswith(f"gbr: interrupted during {phase}; nothing was written") and "Traceback" not in err, err
     assert not (tmp_path / "out").exists()  # nothing written
-
-
-def test_an_interrupt_while_plotting_writes_nothing(tmp_path):
-    code, err, took = _interrupt(["solve", "fig7", "--intervals", "20"], "writing", signal.SIGINT, tmp_path)
-    assert code == 130 and took < 2.0
-    assert "interrupted during plots" in err or "interrupted during writing" in err
 
 
 # --------------------------------------------------------------------------- resource guards and caps
@@ -219,14 +206,14 @@ def test_messages_name_the_file_or_key_and_the_fix(tmp_path, capsys):
 
 
 def test_an_interrupted_runs_scratch_folders_are_removed_by_its_parent(tmp_path):
-    """The staging folder and prepare()'s probe of a killed child, found by the child's pid; another process's stay."""
-    from problems.app.interrupts import _remove_staging
-    from problems.app.staging import SCRATCH_KINDS, staging_prefix
+    """The staging folder, prepare()'s probe and a half-written file of a killed child, found by the child's pid; another
+    process's stay."""
+    from problems.app import scratch
 
     out = tmp_path / "out"
-    mine = [tmp_path / f"{staging_prefix(out, 4242, kind)}x" for kind in SCRATCH_KINDS]
-    other = tmp_path / f"{staging_prefix(out, 4243, 'probe')}x"
+    mine = [tmp_path / f"{scratch.prefix(out, kind, 4242)}x" for kind in scratch.KINDS]
+    other = tmp_path / f"{scratch.prefix(out, 'probe', 4243)}x"
     for folder in [*mine, other]:
         folder.mkdir()
-    _remove_staging(4242, [out])
+    scratch.remove_pid(4242, [tmp_path], temp=False)
     assert not any(f.exists() for f in mine) and other.is_dir()

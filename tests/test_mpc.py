@@ -145,7 +145,8 @@ def mpc_out(tmp_path_factory):
 
 
 def test_gbr_mpc_writes_its_outputs(mpc_out):
-    assert sorted(p.name for p in mpc_out.iterdir()) == ["open-loop.png", "steps.csv", "summary.json", "trajectory.csv", "trajectory.png"]
+    assert sorted(p.name for p in mpc_out.iterdir()) == [".gbr-output.json", "open-loop.png", "steps.csv", "summary.json", "trajectory.csv",
+                                                          "trajectory.png"]
     s = json.loads((mpc_out / "summary.json").read_text())
     assert s["kind"] == "mpc" and s["objective"]["target"] == [-1.0, 1.0] and s["mpc"]["step"] == 1.0
     for key in ("cost", "time_to_target", "max_herd_radius", "step_solve_seconds", "failed_steps", "failures", "open_loop", "plant"):

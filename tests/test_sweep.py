@@ -372,7 +372,10 @@ def test_interrupt_then_resume_runs_only_the_missing_points(stub, tmp_path, caps
     status = run_here(["sweep", "fig5", "--vary", values, "--command", "simulate", "--out", str(out), "--quiet", "--no-plot",
                        "--python", stub.python])
     assert status == 130
-    assert capsys.readouterr().err == "gbr: interrupted; the points that finished are kept (a re-run resumes)\n"
+    err = capsys.readouterr().err
+    assert err.startswith("gbr: interrupted while the points ran; kept the 3 of 8 points that had finished (3 of them in this run: "
+                          "schedule.kappa_c = 0.6; schedule.kappa_c = 0.7; schedule.kappa_c = 0.8), in ") and len(err.splitlines()) == 1
+    assert err.endswith("table.csv; the other 5 are pending (a re-run resumes them)\n")
     kept = sorted(p for p in (out / "points").iterdir() if not p.name.startswith("."))
     assert len(kept) == 3 and stub.launches() == 3
     for p in kept:  # every folder that is there is whole
@@ -381,7 +384,7 @@ def test_interrupt_then_resume_runs_only_the_missing_points(stub, tmp_path, caps
     assert [r["status"] for r in _table(out)] == ["done"] * 3 + ["pending"] * 5
     # and a run killed while writing a point: its staging folder is there, the point is not
     victim = kept.pop()
-    os.rename(victim, out / "points" / f".stage-{victim.name}-deadbeef")
+    os.rename(victim, out / "points" / f".{victim.name}.staging-999999999-deadbeef")  # a pid no process has
     mtimes = {p.name: (p / "point.json").stat().st_mtime_ns for p in kept}
     sweep = sf.load_sweep("fig5", [values], overrides={"command": "simulate"})
     res = sw.run_sweep(sweep, out, python=stub.python, **_here())

@@ -22,7 +22,6 @@ import json
 import math
 import os
 import shutil
-import tempfile
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -335,7 +334,26 @@ def _writer(fmt, fps):
 # --------------------------------------------------------------------------- library
 
 
-def animate(result_dir, path=None, fps=DEFAULT_FPS, duration=DEFAULT_DURATION, fmt="gif") -> Path:
+def _destination(out: Path, force: bool) -> Path:
+    """The file to write: a symbolic link followed (the file it names is written; the link stays); an existing file only
+    when gbr wrote the folder it is in (:mod:`problems.app.staging`'s marker, its own or its reproduce tree's), or ``force``."""
+    from .staging import KINDS, owner
+
+    if out.is_symlink():
+        target = out.resolve()
+        if not target.parent.is_dir():
+            raise BadInput(f"--out {out}: a symbolic link to {target}, whose folder does not exist; give another file name")
+        out = target
+    if out.exists() and not out.is_dir() and not force:
+        folder = out.parent
+        mark = owner(folder) or (owner(folder.parent) if (owner(folder.parent) or {}).get("kind") == "reproduce" else None)
+        if mark is None:
+            raise BadInput(f"--out {out}: the file exists, in a folder gbr did not write; give a new file name, or add --force to "
+                           f"replace it ({', '.join(KINDS)} folders of gbr's are written over without asking)")
+    return out
+
+
+def animate(result_dir, path=None, fps=DEFAULT_FPS, duration=DEFAULT_DURATION, fmt="gif", force=False) -> Path:
     """Write an animation of the output folder ``result_dir``; return the file's path.
 
     Parameters
@@ -359,7 +377,7 @@ def animate(result_dir, path=None, fps=DEFAULT_FPS, duration=DEFAULT_DURATION, f
     fmt = _format(fmt, path)
     data, summary = _read_result(result_dir)
     M, N, t, states, kappa_p, kappa_c = data.n_drivers, data.n_evaders, data.times, data.states, data.kappa_p, data.kappa_c
-    out = Path(path) if path is not None else Path(result_dir) / f"animation.{fmt}"
+    out = _destination(Path(path) if path is not None else Path(result_dir) / f"animation.{fmt}", force)
 
     import matplotlib
 
@@ -373,10 +391,14 @@ def animate(result_dir, path=None, fps=DEFAULT_FPS, duration=DEFAULT_DURATION, f
     title = f"{name} ({details})" if details else str(name)
     scene = _Frames(t, states, kappa_p, kappa_c, M, N, frame_times, summary, title)
 
+    from . import interrupts, scratch
+
     out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=f".{fmt}")
-    os.close(fd)
-    try:
+    scratch.remove_stale(out.parent)  # what a killed animation left here
+    # The scratch file is named with this pid (its parent, or the next run, removes it if this process is killed), and
+    # replaces the animation only once it is whole.
+    with scratch.replacing(out, suffix=f".{fmt}") as (fd, tmp):
+        os.close(fd)
         writer = _writer(fmt, fps)
         settings = {"savefig.bbox": None}
         if fmt == "mp4":
@@ -386,25 +408,17 @@ def animate(result_dir, path=None, fps=DEFAULT_FPS, duration=DEFAULT_DURATION, f
             if fmt == "gif":
                 writer.set_palette([scene.render(k).copy() for k in np.unique(np.linspace(0, frames - 1, 5).round().astype(int))])
             try:
+                interrupts.phase("frames")
                 for k in range(frames):
                     writer.add(scene.render(k))
             except BaseException:
                 proc = getattr(writer, "_proc", None)
-                if proc is not None:  # mp4: stop ffmpeg; the temporary file is removed below
+                if proc is not None:  # mp4: stop ffmpeg; the scratch file is removed on the way out
                     proc.kill()
                     proc.wait()
                 raise
+            interrupts.phase("encoding")
             writer.finish()
-        from models.trajectory import current_umask  # here: importing this module loads no numpy
-
-        os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp's 0600 is for the scratch file; the result follows the umask
-        os.replace(tmp, out)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
     return out
 
 
@@ -414,6 +428,7 @@ def animate(result_dir, path=None, fps=DEFAULT_FPS, duration=DEFAULT_DURATION, f
 def configure_parser(p) -> None:
     """The arguments of ``gbr animate`` on the sub-parser ``p``; sets ``func`` to :func:`cmd_animate`."""
     p.add_argument("result", metavar="RESULT_DIR", help="an output folder of gbr solve, gbr simulate or gbr mpc (trajectory.csv, summary.json)")
+    p.add_argument("--force", action="store_true", help="replace --out even when it is a file in a folder gbr did not write")
     p.add_argument("--fps", type=float, default=DEFAULT_FPS, help=f"frames per second (default {DEFAULT_FPS})")
     p.add_argument("--duration", type=float, default=DEFAULT_DURATION, metavar="S",
                    help=f"seconds of animation, the run's time mapped onto them: fps x S frames, at most {MAX_FRAMES} "
@@ -426,7 +441,7 @@ def configure_parser(p) -> None:
 
 def cmd_animate(args) -> int:
     """``gbr animate``: write the animation and say where it went."""
-    out = animate(args.result, path=args.out, fps=args.fps, duration=args.duration, fmt=args.format)
+    out = animate(args.result, path=args.out, fps=args.fps, duration=args.duration, fmt=args.format, force=args.force)
     if not getattr(args, "quiet", False):
         frames = _frame_count(args.fps, args.duration)
         print(f"wrote {out} ({frames} frames at {float(args.fps):g} fps)", flush=True)

@@ -48,6 +48,7 @@ from ocp import outcome
 
 from .. import catalog
 from ..tomlfile import from_dict
+from .errors import BadInput
 from .output import write_json
 from .progress import Items
 
@@ -396,7 +397,7 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
     transcriptions (``gbr bench --scale`` runs :data:`SCALE_METHODS`); the study's top-level exponents and
     ``target_met`` are the first method's, ``study["methods"]`` has each one's.
     """
-    from models.trajectory import atomic_write_text
+    from .output import atomic_write as atomic_write_text
 
     out = Path(out_dir)
     rows = []
@@ -412,7 +413,7 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
     previous = out / "scaling.json"
     if previous.exists():  # a partial run replaces the rows it ran and keeps the others (rows before issue 18 are collocation's)
         ran = {(r["N"], r["transcription"]) for r in rows}
-        kept = [{"transcription": "collocation", **r} for r in json.loads(previous.read_text()).get("rows", [])]
+        kept = [{"transcription": "collocation", **r} for r in _previous(previous).get("rows", [])]
         kept = [r for r in kept if (r.get("N"), r["transcription"]) not in ran]
         for r in kept:  # rows measured before the verdicts were written once: read them off the status
             r["accepted"], r["converged"] = outcome.accepted(r.get("status", "")), outcome.converged(r.get("status", ""))
@@ -474,7 +475,40 @@ def _load_average() -> float | None:
         return None
 
 
+def _previous(path: Path) -> dict:
+    """An earlier bench.json or scaling.json, whose rows a partial run keeps; one that is not gbr's JSON is refused (exit 2)."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise BadInput(f"{path}: not the JSON gbr bench writes ({exc}); move it away, or give another --out") from None
+    if not isinstance(data, dict):
+        raise BadInput(f"{path}: not the JSON gbr bench writes (not an object); move it away, or give another --out")
+    return data
+
+
+# Which of gbr bench's modes each of its flags applies to.
+_MODE_FLAGS = (("sizes", "--sizes", ("--scale",)), ("methods", "--methods", ("--scale",)), ("only", "--only", ("timings", "--tuning")),
+               ("all", "--all", ("timings",)))
+
+
+def _check_modes(args) -> None:
+    """Each flag of gbr bench applies to some of its modes (the timings, --scale, --tuning): one given for another is refused."""
+    scale, tuning = getattr(args, "scale", False), getattr(args, "tuning", False)
+    if scale and tuning:
+        raise BadInput("--scale and --tuning are two studies: run one at a time")
+    mode = "--scale" if scale else "--tuning" if tuning else "timings"
+    given = [flag for key, flag, modes in _MODE_FLAGS if getattr(args, key, None) not in (None, False) and mode not in modes]
+    if int(getattr(args, "repeats", 1)) != 1 and mode != "timings":
+        given.append("--repeats")
+    if given:
+        where = f"gbr bench {mode}" if mode != "timings" else "gbr bench's timings"
+        raise BadInput(f"{given[0]} does not apply to {where}; drop it")
+
+
 def main(args) -> int:
+    from .staging import claim
+
+    _check_modes(args)
     out = Path(getattr(args, "out", None) or DEFAULT_OUT)
     repeats = int(getattr(args, "repeats", 1))
     if repeats < 1:
@@ -483,6 +517,9 @@ def main(args) -> int:
     blas, peer_blas = getattr(args, "blas", "numpy"), getattr(args, "peer_blas", "casadi")
     if not wall > 0:
         raise ValueError(f"--wall-limit {wall}: give a positive number of seconds")
+    # The folder is claimed after the flags are checked and before any solve: a file or a folder of the user's is refused
+    # then, not after minutes of timing.
+    force = getattr(args, "force", False)
     if getattr(args, "tuning", False):
         from .tuning_study import STUDIES, run_tuning
 
@@ -490,6 +527,7 @@ def main(args) -> int:
         unknown = [name for name in only or () if name not in {study[0] for study in STUDIES}]
         if unknown:
             raise ValueError(f"gbr bench --tuning --only {','.join(unknown)}: not a study; choose from {', '.join(study[0] for study in STUDIES)}")
+        out = claim(out, "bench", "bench --tuning", force)
         run_tuning(out, only=only)
         print(f"wrote {out / 'tuning.md'}")
         return 0
@@ -504,6 +542,7 @@ def main(args) -> int:
         unknown = [m for m in methods if m not in ("collocation", "multiple-shooting", "single-shooting")]
         if unknown:
             raise ValueError(f"--methods {args.methods}: {', '.join(unknown)} is not a transcription; use collocation, multiple-shooting, single-shooting")
+        out = claim(out, "bench", "bench --scale", force)
         run_scale(sizes, out_dir=out, wall_limit=wall, blas=blas, methods=methods)
         return 0
     everything = list(GUIDANCE_TARGETS) + list(STABILIZATION_TARGETS)
@@ -514,6 +553,7 @@ def main(args) -> int:
     unknown = [a for a in only if a not in GUIDANCE_TARGETS and a not in STABILIZATION_TARGETS]
     if unknown:
         raise ValueError(f"gbr bench --only {','.join(unknown)}: not a benchmarked problem; choose from {', '.join([*GUIDANCE_TARGETS, *STABILIZATION_TARGETS])}")
+    out = claim(out, "bench", "bench", force)
     t0, load = time.perf_counter(), _load_average()
     result = {"repeats": repeats, "slow_seconds": SLOW_SECONDS, "wall_limit_s": WALL_LIMIT}
     result["wall_limit_s"] = wall
@@ -530,11 +570,11 @@ def main(args) -> int:
                                 "cpus": multiprocessing.cpu_count(), "load_average": [load, _load_average()]}
     path = out / "bench.json"
     if path.exists() and "quick_look" not in result:  # any other run keeps the quick look's last measurement
-        old_quick = json.loads(path.read_text()).get("quick_look")
+        old_quick = _previous(path).get("quick_look")
         if old_quick:
             result["quick_look"] = old_quick
     if path.exists() and set(only) != set(everything):  # a partial run updates the rows it ran
-        old = json.loads(path.read_text())
+        old = _previous(path)
         for key in ("guidance", "stabilization", "mpc"):
             # a guidance row per transcription; a stabilisation (or MPC) problem has one row, with its own method
             row_key = (lambda r: (r["problem"], r.get("transcription"))) if key == "guidance" else (lambda r: r["problem"])

@@ -14,15 +14,38 @@ controls drifts from the solution: ``verified`` false); 130 interrupted (Ctrl-C)
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import traceback
 from pathlib import Path
 
-from .errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_NOT_CONVERGED, EXIT_NOT_VERIFIED, EXIT_OK, BadInput, first_line
+# Light modules only (the standard library's and these): the signal handlers are installed, by main's first statement,
+# before anything heavy (numpy, casadi, the catalogue) loads, and the commands' modules load when they run.
+from . import interrupts
+from .flags import Parser, number
+from .errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_NOT_CONVERGED, EXIT_NOT_VERIFIED, EXIT_OK, BadInput, first_line, os_error_line
 from .progress import Progress
-from .runner import check_samples, load_spec, method_overrides, run_simulate, run_solve, say
 from .staging import prepare, staged
+
+
+def _runner():
+    from . import runner
+
+    return runner
+
+
+def say(args, text: str) -> None:
+    _runner().say(args, text)
+
+
+def load_spec(ref, overrides=None):
+    return _runner().load_spec(ref, overrides)
+
+
+def method_overrides(args) -> dict:
+    return _runner().method_overrides(args)
+
 
 BLAS_CHOICES = ("numpy", "casadi")
 # The commands that run IPOPT: ocp.blas.activate() comes before them (it must precede the first solver).
@@ -155,14 +178,16 @@ def default_out(args, spec=None) -> Path:
 
 def cmd_solve(args) -> int:
     spec = load_spec(args.problem, method_overrides(args))
+    check_run_flags(args, spec)
     for w in spec.warnings:
         print(f"gbr: warning: {w}", file=sys.stderr)
-    out = prepare(args.out or default_out(args, spec))
+    out = prepare(args.out or default_out(args, spec), "run", "solve", args.force)
+    _runner().preflight(spec, args)  # before the BLAS shim, the build and the warm start: a size too large stops here
     activate_blas(args)  # once the problem and the folder are known good: bad input never builds the shim
     progress = Progress(args.quiet, args.verbose)
     say(args, f"solving {_label(args, spec)} ({spec.size}, {spec.kind}) -> {_shown(out)}")
-    with staged(out) as stage:
-        summary, _ = run_solve(spec, args, stage, progress)
+    with staged(out, "run", "solve", args.force) as stage:
+        summary, _ = _runner().run_solve(spec, args, stage, progress)
     progress.end()
     _print_summary(args, summary, _label(args, spec))
     if not summary["success"]:
@@ -173,6 +198,35 @@ def cmd_solve(args) -> int:
               f"from the solution (tolerance {summary['verify_tolerance']:g}); results in {_shown(out)}, exit {EXIT_NOT_VERIFIED}", file=sys.stderr)
         return EXIT_NOT_VERIFIED
     return EXIT_OK
+
+
+# The flags of a run's transcription, and the transcriptions each applies to.
+_METHOD_FLAGS = {"degree": ("--degree", ("collocation",)), "scheme": ("--scheme", ("collocation",)), "form": ("--form", ("collocation",)),
+                 "substeps": ("--substeps", ("multiple-shooting", "single-shooting"))}
+# The flags of a solve, which a problem that is simulated (a schedule, a fit, a feedback law) does not use.
+_SOLVE_FLAGS = {"transcription": "--method", "intervals": "--intervals", "max_iter": "--max-iter", "memory_limit": "--memory-limit"}
+
+
+def check_run_flags(args, spec) -> None:
+    """Refuse a flag given for a run it cannot apply to (exit 2, naming why): a transcription's option for another
+    transcription, a solve's for a problem that is simulated, ``--samples`` for a solve whose rows are its nodes."""
+    solves = spec.kind in ("guidance", "stabilization", "waypoints")
+    label = _label(args, spec)
+    if not solves:
+        given = [flag for key, flag in {**_SOLVE_FLAGS, **{k: f for k, (f, _) in _METHOD_FLAGS.items()}}.items() if getattr(args, key, None) is not None]
+        if given:
+            raise BadInput(f"{given[0]} does not apply: {label} is a {spec.kind}, simulated, not solved (its [schedule] gives the controls); "
+                           "drop it, or give a problem with an [objective] and no [schedule]")
+        return
+    transcription = spec.method().name
+    for key, (flag, methods) in _METHOD_FLAGS.items():
+        if getattr(args, key, None) is not None and transcription not in methods:
+            raise BadInput(f"{flag} does not apply to {transcription} (it is an option of {' and '.join(methods)}); "
+                           f"drop it, or add --method {methods[0]}")
+    simulated = spec.kind == "waypoints" and spec.tables["objective"].get("primary") == "off-bang-off"
+    if getattr(args, "samples", None) is not None and args.command in ("solve", "compare") and not simulated:
+        raise BadInput(f"--samples does not apply: {label} is solved, and its trajectory.csv has the K + 1 nodes of the transcription "
+                       "(--intervals sets them); --samples sets the rows of a simulation")
 
 
 def _shown(path: Path) -> str:
@@ -196,22 +250,32 @@ def _failure_hint(summary: dict) -> str:
 
 def cmd_simulate(args) -> int:
     spec = load_spec(args.problem)
-    check_samples(args.samples)
-    out = prepare(args.out or default_out(args, spec))
+    _runner().check_samples(_runner().samples_of(args))
+    out = prepare(args.out or default_out(args, spec), "run", "simulate", args.force)
+    _runner().preflight(spec, args, simulate=True)
     progress = Progress(args.quiet, False)
     say(args, f"simulating {_label(args, spec)} ({spec.size}, {spec.kind}) -> {_shown(out)}")
-    with staged(out) as stage:
-        summary, _ = run_simulate(spec, args, stage, progress)
+    with staged(out, "run", "simulate", args.force) as stage:
+        summary, _ = _runner().run_simulate(spec, args, stage, progress)
     progress.end()
     _print_summary(args, summary, _label(args, spec))
     return EXIT_OK
 
 
 def cmd_compare(args) -> int:
-    from .compare import compare, default_folder
+    from .. import catalog
+    from .compare import compare, default_folder, variants
 
-    out = prepare(args.out or default_folder(args.problem))
-    with staged(out) as stage:
+    if args.problem in catalog.COMPARISONS:
+        given = [flag for key, flag in (("feedback", "--feedback"), ("delta_time", "--delta-time")) if getattr(args, key, None) not in (None, False)]
+        if given:
+            raise BadInput(f"{given[0]} does not apply to {args.problem}, a named closed-loop comparison (its runs are fixed: "
+                           f"{catalog.COMPARISONS[args.problem].against} against MPC on a mismatched plant); drop it")
+    else:
+        for _, spec in variants(args.problem, getattr(args, "delta_time", None), method_overrides(args)):
+            check_run_flags(args, spec)
+    out = prepare(args.out or default_folder(args.problem), "run", "compare", args.force)
+    with staged(out, "run", "compare", args.force) as stage:
         summary = compare(args.problem, args, stage)
     say(args, f"wrote {_shown(out)}")
     return EXIT_OK if all(r.get("success", True) for r in summary["variants"]) else EXIT_NOT_CONVERGED
@@ -224,14 +288,16 @@ def cmd_mpc(args) -> int:
     from .mpc import run_mpc_spec, with_overrides
 
     spec = with_overrides(load_spec(args.problem, method_overrides(args)), args)
+    check_run_flags(args, spec)
     for w in spec.warnings:
         print(f"gbr: warning: {w}", file=sys.stderr)
-    out = prepare(args.out or default_out(args, spec))
+    out = prepare(args.out or default_out(args, spec), "run", "mpc", args.force)
+    _runner().preflight(spec, args)
     activate_blas(args)  # as gbr solve: after its input is checked
     progress = Progress(args.quiet, False)
     say(args, f"closing the loop on {_label(args, spec)} ({spec.size}, {spec.kind}) -> {_shown(out)}")
     try:
-        with staged(out) as stage:
+        with staged(out, "run", "mpc", args.force) as stage:
             summary, _ = run_mpc_spec(spec, args, stage, progress)
     except MPCError as exc:
         progress.end()
@@ -263,8 +329,12 @@ def cmd_analyze(args) -> int:
     from models import analyze, kernel_set
     from models.analysis import QUANTITIES
 
-    kernels, nu = args.kernels, args.nu
+    kernels, nu = args.kernels or "ko-zuazua-2020", 2.0 if args.nu is None else args.nu
     if args.problem:
+        given = [flag for key, flag in (("kernels", "--kernels"), ("nu", "--nu")) if getattr(args, key) is not None]
+        if given:
+            raise BadInput(f"{given[0]} does not apply with a problem file: its [model] gives the kernels and the friction; "
+                           "drop one of them")
         spec = load_spec(args.problem)
         kernels = spec.tables["model"]["kernels"]
         model = spec.model()
@@ -272,8 +342,8 @@ def cmd_analyze(args) -> int:
     try:
         ks = kernel_set(kernels)
         result = analyze(ks, nu=nu, kappa_p=args.kappa_p, kappa_c=args.kappa_c)
-    except ValueError as exc:
-        raise BadInput(str(exc)) from None
+    except (ValueError, ZeroDivisionError, ArithmeticError) as exc:
+        raise BadInput(f"{first_line(exc)}; check --nu, --kappa-p and --kappa-c") from None
     for k, v in result.items():
         value = f"{v:.6g}" if isinstance(v, float) else "–" if v is None else str(v)
         print(f"{k:>16}: {value:<16} {QUANTITIES.get(k, '')}".rstrip() if k != "note" else f"{k:>16}: {value}")
@@ -281,16 +351,17 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from .reproduce import check_only, reproduce
+    from .reproduce import check_only, check_tree, reproduce
 
-    only = [s.strip() for s in args.only.split(",")] if args.only else None
+    only = [s.strip() for s in args.only.split(",")] if args.only is not None else None
     check_only(only)  # before the sweeps, which take minutes
+    out = check_tree(args.out, args.force)  # a folder of the user's is refused before anything runs
     code = 0
     if getattr(args, "sweeps", False):  # first, so that the README the experiments write has their sections
         from .sweep import reproduce_sweeps
 
-        code = reproduce_sweeps(Path(args.out), None, args)
-    return max(code, reproduce(Path(args.out), only, args))
+        code = reproduce_sweeps(out, None, args)
+    return max(code, reproduce(out, only, args))
 
 
 def cmd_bench(args) -> int:
@@ -321,7 +392,9 @@ def _common(p, solver=True, out_help=SOLVE_OUT_HELP):
     p.add_argument("--out", metavar="DIR", help=out_help)
     p.add_argument("--no-plot", action="store_true", help="write no PNG")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
-    p.add_argument("--samples", type=int, default=1001, help="simulation output nodes (default 1001)")
+    p.add_argument("--samples", type=int, help="simulation output nodes (default 1001)")
+    p.add_argument("--force", action="store_true", help="write into --out even when gbr did not write that folder (it is replaced: "
+                                                        "what it holds is deleted); without it such a folder is refused")
     if solver:
         p.add_argument("--method", dest="transcription", choices=["collocation", "multiple-shooting", "single-shooting"], help="transcription (default: the problem's)")
         p.add_argument("--intervals", type=int, metavar="K", help="control intervals")
@@ -330,13 +403,13 @@ def _common(p, solver=True, out_help=SOLVE_OUT_HELP):
         p.add_argument("--scheme", choices=["radau", "legendre"], help="collocation points")
         p.add_argument("--form", choices=["second-order", "first-order"], help="collocation variables: velocities only (default) or the whole state")
         p.add_argument("--max-iter", type=int, metavar="N", help="IPOPT iteration limit")
-        p.add_argument("--memory-limit", type=float, metavar="GB", help="refuse a solve estimated to need more memory "
+        p.add_argument("--memory-limit", type=number("a memory limit in GB", 0, above=True), metavar="GB", help="refuse a solve estimated to need more memory "
                                                                         "(default: 90 %% of the free memory; [solver] memory_limit_gb)")
         p.add_argument("--verbose", action="store_true", help="IPOPT's iteration log")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="gbr",
         description="Optimal control of herding (Ko & Zuazua's guidance-by-repulsion model): solve, simulate, compare, reproduce.",
         epilog="examples:\n  " + "\n  ".join(EXAMPLES.values()),
@@ -381,15 +454,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("compare", "solve the running-cost and the minimum-time variants of one scenario side by side "
                        "(fig12-mpc, fig16a-mpc, fig18-mpc: open loop or a feedback law against MPC on one mismatched plant)", cmd_compare)
     p.add_argument("problem", metavar="NAME|FILE")
-    p.add_argument("--delta-time", type=float, help="delta_2 of the minimum-time variant (default: the paper's 0.01)")
+    p.add_argument("--delta-time", type=number("delta_2, a weight", 0), help="delta_2 of the minimum-time variant (default: the paper's 0.01)")
     p.add_argument("--feedback", action="store_true", help="also run the feedback law of Section 5 on the scenario")
     _common(p, out_help=COMPARE_OUT_HELP)
     p = add("analyze", "the one-driver quantities of Section 2 (r_p, bound, r_c, r_d, r_e, phases)", cmd_analyze)
     p.add_argument("problem", nargs="?", metavar="FILE", help="take kernels and friction from a problem")
-    p.add_argument("--kernels", default="ko-zuazua-2020", help="kernel set: ko-zuazua-2020 (the paper's, default) or escobedo-2016")
-    p.add_argument("--nu", type=float, default=2.0, help="friction of both agents (default 2)")
-    p.add_argument("--kappa-p", type=float, default=1.0, help="constant pursuit control (default 1)")
-    p.add_argument("--kappa-c", type=float, default=1.0, help="constant circumvention control (default 1)")
+    p.add_argument("--kernels", help="kernel set: ko-zuazua-2020 (the paper's, default) or escobedo-2016")
+    p.add_argument("--nu", type=number("a friction", 0, above=True), help="friction of both agents (default 2)")
+    p.add_argument("--kappa-p", type=number("a pursuit control"), default=1.0, help="constant pursuit control (default 1)")
+    p.add_argument("--kappa-c", type=number("a circumvention control"), default=1.0, help="constant circumvention control (default 1)")
     p = add("reproduce", "run every experiment of the paper into results/ with a comparison table", cmd_reproduce)
     p.add_argument("--only", metavar="figN,...", help="a comma-separated subset")
     p.add_argument("--sweeps", action="store_true", help="also the named sweeps fig18-seeds, fig19-seeds, reachable-set, fig10b-tf, tf-bound into "
@@ -399,16 +472,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(out="results")
     p = add("bench", "time the named problems' build and solve (one run each, or medians with --repeats) and write bench.json "
                      f"(default out/bench); the quick look took {QUICK_LOOK_TEXT}", cmd_bench)
-    p.add_argument("--repeats", type=int, default=1, metavar="N",
+    p.add_argument("--repeats", type=number("a number of runs", 1, integer=True), default=1, metavar="N",
                    help="runs of each solve, each in a fresh process; the rows give their medians (default 1: a quick look)")
     p.add_argument("--all", action="store_true", help="both transcriptions of every guidance problem and the herds fig14, fig15 (the quick default: collocation, no herds)")
     p.add_argument("--scale", action="store_true", help="the 4-driver scale study N = 4 ... 128 (results/scaling.csv)")
     p.add_argument("--methods", metavar="NAME,...", help="transcriptions of the scale study (default single-shooting,collocation)")
     p.add_argument("--tuning", action="store_true", help="the measurements behind gbr's IPOPT defaults (results/tuning.md; --only names studies)")
     p.add_argument("--sizes", metavar="N,...", help="evader counts of the scale study (default 4,8,16,32,64,128)")
-    p.add_argument("--wall-limit", type=float, default=900.0, metavar="S", help="stop any one solve after S seconds (IPOPT max_wall_time; default 900)")
+    p.add_argument("--wall-limit", type=number("a number of seconds", 0, above=True), default=900.0, metavar="S", help="stop any one solve after S seconds (IPOPT max_wall_time; default 900)")
     p.add_argument("--only", metavar="figN,...", help="a comma-separated subset of the benchmarked problems (with --tuning: of the studies)")
     p.add_argument("--out", metavar="DIR", help="where bench.json (scaling.*, tuning.*) go (default out/bench; results/ only when asked)")
+    p.add_argument("--force", action="store_true", help="write into --out even when gbr did not write that folder")
     p.add_argument("--peer-blas", choices=BLAS_CHOICES, default="casadi",
                    help="the BLAS of the rockit peer's solves: casadi (default, as a rockit user runs it) or numpy (gbr's, as --blas numpy)")
     return parser
@@ -435,11 +509,34 @@ def activate_blas(args) -> None:
 
 # Commands that run in a child process, so that an interrupt ends them at once in any phase.
 INTERRUPTIBLE = ("solve", "simulate", "compare", "reproduce", "bench", "mpc")
+# The commands that read GBR_BLAS (the solving ones, and gbr sweep's points, which inherit it).
+READ_GBR_BLAS = (*SOLVING_COMMANDS, "sweep")
+GBR_BLAS_VALUES = ("", "numpy", "casadi")
+# The commands whose product is what they print: with standard output closed, they have nothing to do.
+PRINTING = ("list", "show", "analyze")
 
 
 def main(argv=None) -> int:
     """``gbr``: the commands that work run in a child process that an interrupt ends at once (:mod:`problems.app.interrupts`)."""
+    previous = interrupts.install()  # first: from here a signal ends gbr with one line and exit 130, whatever loads next
+    try:
+        interrupts.phase("imports")
+        code = _main(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a bad flag (2, one line)
+        code = exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"gbr: interrupted during {interrupts.current_phase()}; nothing was written", file=sys.stderr)
+        code = EXIT_INTERRUPTED
+    finally:
+        if argv is not None:  # called as a function (a script, a test): its caller's handlers again; the command exits now
+            interrupts.restore(previous)
+    _close_stdout()
+    return code
+
+
+def _main(argv) -> int:
     parser = build_parser()
+    interrupts.phase("parsing")
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()
@@ -447,15 +544,60 @@ def main(argv=None) -> int:
     if args.command in INTERRUPTIBLE:
         from .interrupts import run_interruptible
 
+        checked = _check_environment(args)
+        if checked is not None:
+            return checked
         where = Path(args.out) if getattr(args, "out", None) else Path("out") / "-"
         return run_interruptible(lambda: _run(args), destinations=[where])
-    return _run(args)
+    previous = interrupts.in_process()
+    try:
+        return _run(args)
+    finally:
+        interrupts.restore(previous)
 
 
 def run_here(argv) -> int:
-    """As :func:`main`, but in this process (no child, so no instant interrupts): for embedding and for tests that patch gbr."""
-    args = build_parser().parse_args(argv)
-    return _run(args) if getattr(args, "command", None) else EXIT_OK
+    """As :func:`main`, but in this process (no child, so no instant interrupts): for embedding and for tests that patch gbr.
+    A signal raises KeyboardInterrupt meanwhile (SIGTERM and SIGHUP too), which ends the command with exit 130."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
+    if not getattr(args, "command", None):
+        return EXIT_OK
+    previous = interrupts.in_process()
+    try:
+        return _run(args)
+    finally:
+        interrupts.restore(previous)
+
+
+def _close_stdout() -> None:
+    """Flush standard output now, so that a failure to (a full disk) is not reported at exit as Python's; after one, the
+    rest is dropped."""
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError, AttributeError):
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError, AttributeError):
+            pass
+
+
+def _check_environment(args) -> int | None:
+    """GBR_BLAS, when set, must be a value gbr reads (else every solve would quietly run on numpy's); standard output must
+    be open for a command whose product is what it prints.  None when all is well, else the exit status."""
+    if args.command in READ_GBR_BLAS:
+        value = os.environ.get("GBR_BLAS")
+        if value is not None and value not in GBR_BLAS_VALUES:
+            print(f"gbr: error: GBR_BLAS={value!r} is not a BLAS gbr knows: set it to numpy or casadi, or unset it "
+                  "(--blas numpy|casadi says the same on the command line)", file=sys.stderr)
+            return EXIT_BAD_INPUT
+    if args.command in PRINTING and getattr(sys, "_gbr_closed_stdout", False):
+        print(f"gbr: error: standard output is closed, and gbr {args.command} has nothing to do but print: "
+              "redirect it to a file (> FILE) instead", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return None
 
 
 def _simulation_error() -> tuple:
@@ -465,21 +607,36 @@ def _simulation_error() -> tuple:
     return (simulation.SimulationError,) if simulation is not None else ()
 
 
+def _stdout_failed() -> bool:
+    """Whether standard output is what fails (a write to it raised, and flushing it again does too)."""
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        return True
+    return False
+
+
 def _run(args) -> int:
     """The command, with every failure turned into one line and its exit status."""
-    from ..schema import ProblemFileError
+    from ..checks import ProblemFileError
 
+    interrupts.phase("checking the input")
     try:
+        checked = _check_environment(args)
+        if checked is not None:
+            return checked
         if args.command not in CHECK_THEN_ACTIVATE:
             activate_blas(args)
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # here, so that a failure to write the last lines is this command's (a full disk), not the exit's
+        return code
     except (ProblemFileError, BadInput) as exc:
         if args.debug:
             traceback.print_exc()
         print(f"gbr: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        print("gbr: interrupted; nothing was written", file=sys.stderr)
+        print(interrupts.interrupted_line(), file=sys.stderr)
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         # The reader went away (gbr list | head): nothing more to say, and no complaint at exit.
@@ -497,11 +654,34 @@ def _run(args) -> int:
             traceback.print_exc()
         print(f"gbr: error: the simulation failed ({first_line(exc)}); change the start positions or the controls", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except Exception as exc:  # noqa: BLE001 - no traceback reaches a user: a bug is reported in one line
+    except OSError as exc:
+        # The operating system's refusal of the user's setting (a full disk, a name too long, no permission): one line with
+        # the path and the fix, exit 2.  Any other OSError is gbr's bug.
+        stdout = exc.filename is None and _stdout_failed()
+        line = os_error_line(exc, "standard output" if stdout else None)
+        if stdout:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        if line is None:
+            return _internal(args, exc)
         if args.debug:
             traceback.print_exc()
-        print(f"gbr: internal error: {type(exc).__name__}: {first_line(exc)}; rerun with --debug for the traceback and report it", file=sys.stderr)
-        return EXIT_INTERNAL
+        print(f"gbr: error: {line}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except MemoryError:
+        if args.debug:
+            traceback.print_exc()
+        print("gbr: error: out of memory; solve a smaller problem (fewer intervals, evaders or --samples), or set --memory-limit "
+              "to what this machine may use", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # noqa: BLE001 - no traceback reaches a user: a bug is reported in one line
+        return _internal(args, exc)
+
+
+def _internal(args, exc) -> int:
+    if args.debug:
+        traceback.print_exc()
+    print(f"gbr: internal error: {type(exc).__name__}: {first_line(exc)}; rerun with --debug for the traceback and report it", file=sys.stderr)
+    return EXIT_INTERNAL
 
 
 # The command line's flags of the ocp parameters a run can refuse after the file was read (their keys: problems.spec.parameter_key).

@@ -18,7 +18,8 @@ import json
 import numpy as np
 
 from models import FeedbackSchedule, HerdingFeedback, simulate
-from models.trajectory import atomic_write_text
+
+from .output import atomic_write as atomic_write_text
 
 __all__ = ["fig16a_readings", "write_readings", "GAINS", "MATCH"]
 

@@ -22,6 +22,7 @@ from ..catalog import COMPARISONS, MISMATCH
 from ..schema import ProblemFileError
 from ..tomlfile import from_dict
 from .errors import BadInput
+from .flags import number
 from .output import objective_summary, write_comparison, write_json, write_rows_csv
 
 __all__ = ["configure_parser", "with_overrides", "run_mpc_spec", "comparison", "compare_closed_loop", "STEP_COLUMNS"]
@@ -31,9 +32,9 @@ STEP_COLUMNS = ("step", "time", "horizon", "status", "iterations", "solve_second
 
 def configure_parser(p) -> None:
     """The loop's own options on ``gbr mpc``'s sub-parser (the solve options come from the CLI's common ones)."""
-    p.add_argument("--step", type=float, metavar="DT", help="seconds between two solves (default: [mpc] step)")
+    p.add_argument("--step", type=number("a step in seconds", 0, above=True), metavar="DT", help="seconds between two solves (default: [mpc] step)")
     p.add_argument("--horizon", choices=["shrinking", "receding"], help="the horizon policy (default: [mpc] horizon)")
-    p.add_argument("--window", type=float, metavar="T", help="receding: the horizon's length (default: [mpc] window)")
+    p.add_argument("--window", type=number("a window in seconds", 0, above=True), metavar="T", help="receding: the horizon's length (default: [mpc] window)")
     p.add_argument("--no-open-loop", action="store_true", help="do not also apply the open-loop plan to the plant for comparison")
 
 
@@ -42,7 +43,7 @@ def with_overrides(spec, args):
     _require_loop(spec)
     given = {k: getattr(args, k, None) for k in ("step", "horizon", "window")}
     given = {k: v for k, v in given.items() if v is not None}
-    if getattr(args, "samples", 1001) != 1001:
+    if getattr(args, "samples", None) is not None:
         raise BadInput("--samples does not apply to gbr mpc: its rows are the plant's, at every control switch and at least 4 a step")
     if not given:
         return spec

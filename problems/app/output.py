@@ -13,10 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from models import final_error, miss, write_trajectory_csv
-from models.trajectory import atomic_write_text
 from ocp.options import VERIFY_TOLERANCE
 
-__all__ = ["write_json", "write_rows_csv", "write_comparison", "objective_summary", "solution_summary", "simulation_summary", "write_solution",
+from . import scratch
+
+__all__ = ["atomic_write", "write_json", "write_rows_csv", "write_comparison", "objective_summary", "solution_summary", "simulation_summary", "write_solution",
            "write_simulation", "jsonable"]
 
 
@@ -38,8 +39,22 @@ def jsonable(value):
     return value
 
 
+def atomic_write(path, data) -> None:
+    """Write ``data`` (text or bytes) to ``path`` through a scratch file beside it and a rename: the file is whole and old or
+    whole and new.  The scratch file's name carries this process's id (:mod:`problems.app.scratch`), so that a run killed
+    while writing leaves nothing for good: its parent, or the next run, removes it."""
+    import os
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with scratch.replacing(path) as (fd, _), os.fdopen(fd, "wb") as fh:
+        fh.write(data.encode("utf-8") if isinstance(data, str) else data)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
 def write_json(path, data: dict) -> None:
-    atomic_write_text(path, json.dumps(jsonable(data), indent=2, sort_keys=True) + "\n")
+    atomic_write(path, json.dumps(jsonable(data), indent=2, sort_keys=True) + "\n")
 
 
 def write_rows_csv(path, rows, columns) -> None:
@@ -51,7 +66,7 @@ def write_rows_csv(path, rows, columns) -> None:
     writer = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n", extrasaction="ignore")
     writer.writeheader()
     writer.writerows(rows)
-    atomic_write_text(path, buf.getvalue())
+    atomic_write(path, buf.getvalue())
 
 
 def write_comparison(out_dir, data: dict, columns, trajectories: dict, target, plot: bool = True) -> None:

@@ -9,29 +9,35 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from models.trajectory import atomic_write_text
-
 from .. import catalog
 from ..tomlfile import from_dict
 from . import results_readme
 from .errors import BadInput
-from .output import write_json
+from .output import atomic_write as atomic_write_text, write_json
 from .progress import Items
 from .runner import run_solve
-from .staging import staged
+from . import interrupts
+from .staging import claim, staged
 
 # The named closed-loop comparisons, run after the experiments.
 CLOSED_LOOP = tuple(catalog.COMPARISONS)
 
-__all__ = ["reproduce", "check_only", "CLOSED_LOOP"]
+__all__ = ["reproduce", "check_only", "check_tree", "CLOSED_LOOP"]
+
+
+def check_tree(out, force: bool = False) -> Path:
+    """The results folder ``out``, checked before anything runs: new, empty, or a reproduce tree of gbr's (its marker,
+    :mod:`problems.app.staging`; ``force`` adopts any other), then created and marked; returned absolute."""
+    return claim(out, "reproduce", "reproduce", force)
 
 
 def _run_one(alias: str, out: Path, args) -> dict:
-    """One experiment into ``out/alias``, replaced whole when it has finished (:mod:`problems.app.staging`)."""
+    """One experiment into ``out/alias``, replaced whole when it has finished (:mod:`problems.app.staging`): a folder of
+    the tree, whose marker is the tree's."""
     spec = catalog.get(alias)
     if _multi_starts(spec):
         spec = _multi_started(spec)
-    with staged(out / alias) as stage:
+    with staged(out / alias, member=True) as stage:
         summary, _ = run_solve(spec, args, stage)
         if alias == "fig16a":  # every reading of the paper's feedback cost that was tried, beside the run
             from .feedback_readings import fig16a_readings, write_readings
@@ -60,37 +66,51 @@ def _kernels_figure(out: Path) -> None:
 
     from .plots import plot_kernels
 
-    (out / "fig2").mkdir(parents=True, exist_ok=True)
-    plot_kernels(KO_ZUAZUA_2020, path=out / "fig2" / "kernels.png")
-    plot_kernels([KO_ZUAZUA_2020, ESCOBEDO_2016], path=out / "fig2" / "kernels-both.png")
+    with staged(out / "fig2", member=True) as stage:  # whole or as it was, as every experiment's folder
+        plot_kernels(KO_ZUAZUA_2020, path=stage / "kernels.png")
+        plot_kernels([KO_ZUAZUA_2020, ESCOBEDO_2016], path=stage / "kernels-both.png")
 
 
 def check_only(only) -> None:
     """``--only``'s names must be experiments (or fig2, or a closed-loop comparison): a one-line error otherwise."""
     unknown = [a for a in only or () if a not in catalog.aliases() and a != "fig2" and a not in CLOSED_LOOP]
     if unknown:
-        raise BadInput(f"--only: unknown experiment(s) {', '.join(unknown)}; `gbr list` shows the aliases")
+        raise BadInput(f"--only: unknown experiment(s) {', '.join(repr(a) if not a else a for a in unknown)}; `gbr list` shows the aliases")
 
 
 def reproduce(out: Path, only=None, args=None) -> int:
     """Run the experiments (all, or the aliases in ``only``); write results/README.md. Exit 0, or 3 if a solve failed."""
     check_only(only)
+    out = check_tree(out, getattr(args, "force", False))
     aliases = catalog.aliases()
     if only:
         aliases = [a for a in aliases if a in only]
-    out.mkdir(parents=True, exist_ok=True)
     quiet = getattr(args, "quiet", False)
+    replaced = []
+
+    def done(name: str) -> None:
+        """An experiment's folder is replaced: what an interrupt from now on says was written."""
+        replaced.append(name)
+        interrupts.note(f"replaced {', '.join(f'{n}/' for n in replaced)} (finished before the interrupt); the other experiments' "
+                        f"folders, README.md and index.json are as they were")
+
     if not only or "fig2" in only:
+        interrupts.phase("fig2")
         _kernels_figure(out)
+        done("fig2")
     summaries, failed = {}, []
     previous = results_readme.read_summaries(out)
     items = Items(len(aliases))
     for alias in aliases:
         t0 = time.perf_counter()
+        interrupts.phase(alias)
         if not quiet:
             print(f"{alias} ...", end=" ", flush=True)
         try:
             summary = _run_one(alias, out, args)
+            done(alias)
+        except BadInput:
+            raise  # the output cannot be written (a full disk): every experiment after this one would fail alike
         except Exception as exc:  # noqa: BLE001 - one broken experiment must not hide the others
             summary = {"name": alias, "success": False, "status": f"error: {exc}"}
         summaries[alias] = summary
@@ -102,14 +122,19 @@ def reproduce(out: Path, only=None, args=None) -> int:
         t0 = time.perf_counter()
         if not quiet:
             print(f"{name} ...", flush=True)
+        interrupts.phase(name)
         try:
             _run_closed_loop(name, out, args)
+            done(name)
+        except BadInput:
+            raise
         except Exception as exc:  # noqa: BLE001 - as for the experiments: say so, go on
             failed.append(name)
             print(f"{name}: error: {exc}", flush=True)
         if not quiet:
             print(f"{name} in {time.perf_counter() - t0:.1f} s", flush=True)
     merged = previous | summaries
+    interrupts.phase("README.md and index.json")
     write_json(out / "index.json", {a: _brief(s) for a, s in merged.items()})
     atomic_write_text(out / "README.md", results_readme.text(out, merged))
     return 3 if failed else 0
@@ -119,7 +144,7 @@ def _run_closed_loop(name: str, out: Path, args) -> None:
     """A named closed-loop comparison (:mod:`problems.app.mpc`) into ``out/name``, replaced whole when it has finished."""
     from .mpc import compare_closed_loop
 
-    with staged(out / name) as stage:
+    with staged(out / name, member=True) as stage:
         compare_closed_loop(name, args, stage)
 
 

@@ -18,7 +18,7 @@ from ..schema import ProblemFileError
 from ..tomlfile import from_dict, load
 
 __all__ = ["BadInput", "say", "method_overrides", "load_spec", "paper_numbers", "run_solve", "run_fit", "run_simulate", "run_waypoints",
-           "plot_run", "check_samples", "METHOD_OPTIONS"]
+           "plot_run", "check_samples", "samples_of", "check_run_resources", "preflight", "check_linear_solver", "METHOD_OPTIONS", "DEFAULT_SAMPLES"]
 
 # The command line's method options: [method] keys that override the problem's.
 METHOD_OPTIONS = ("transcription", "intervals", "degree", "substeps", "scheme", "form")
@@ -236,5 +236,81 @@ def check_samples(n: int) -> int:
     return n
 
 
+# Simulation rows unless --samples says otherwise.
+DEFAULT_SAMPLES = 1001
+
+
+def samples_of(args) -> int:
+    """``--samples`` as given, else :data:`DEFAULT_SAMPLES`."""
+    value = getattr(args, "samples", None)
+    return DEFAULT_SAMPLES if value is None else value
+
+
 def _samples(args) -> int:
-    return check_samples(getattr(args, "samples", 1001))
+    return check_samples(samples_of(args))
+
+
+def preflight(spec, args, simulate: bool = False) -> None:
+    """What a run of ``spec`` is checked for before anything is built: its IPOPT linear solver (:func:`check_linear_solver`)
+    and its size (:func:`check_run_resources`)."""
+    if not simulate and spec.kind in ("guidance", "stabilization", "waypoints"):
+        check_linear_solver((spec.tables.get("solver") or {}).get("options") or {})
+    check_run_resources(spec, args, simulate)
+
+
+# IPOPT's options that choose the linear solver and the libraries it loads for it at its first solve.
+_LINEAR_SOLVER_KEYS = ("linear_solver", "hsllib", "pardisolib")
+
+
+def check_linear_solver(options: dict) -> None:
+    """A ``linear_solver`` other than MUMPS (ma27, ma57, pardiso ...) loads its library at IPOPT's first solve, and fails
+    there (Invalid_Option, after the build): try it now, on a problem of one variable in a child process (IPOPT prints on
+    the C library's stdout), and refuse it in one line when IPOPT cannot use it here."""
+    given = {k[len("ipopt."):] if k.startswith("ipopt.") else k: v for k, v in options.items()}
+    chosen = {k: given[k] for k in _LINEAR_SOLVER_KEYS if k in given}
+    if not chosen or chosen.get("linear_solver", "mumps") == "mumps" and len(chosen) == 1:
+        return
+    import subprocess
+    import sys
+
+    code = ("import casadi as ca\nx = ca.MX.sym('x')\n"
+            f"opts = {{'ipopt.' + k: v for k, v in {chosen!r}.items()}}\n"
+            "opts.update({'ipopt.print_level': 0, 'ipopt.sb': 'yes', 'print_time': False})\n"
+            "s = ca.nlpsol('gbr_linear_solver_check', 'ipopt', {'x': x, 'f': (x - 1) ** 2}, opts)\ns(x0=0)\n"
+            "print(s.stats()['return_status'])\n")
+    try:
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+        status = (done.stdout.strip().splitlines() or ["no status"])[-1]
+    except (OSError, subprocess.SubprocessError) as exc:
+        status = f"the check did not run: {exc}"
+    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        what = ", ".join(f"{k} = {v!r}" for k, v in chosen.items())
+        raise BadInput(f"solver.options: {what}: IPOPT cannot use it here ({status}: its library, e.g. HSL's libhsl.so for "
+                       "ma27, ma57, ma77, ma86, ma97, cannot be loaded); install it, or leave linear_solver out (MUMPS, the default)")
+
+
+def check_run_resources(spec, args, simulate: bool = False) -> None:
+    """Refuse, before anything is built or rolled out, a run of ``spec`` whose size exceeds what this process may use
+    (:mod:`ocp.resources`: the NLP, the warm start's rollouts, a simulation's rows) or a stated cap: one line, exit 2.
+
+    ``simulate``: the run simulates the ``[schedule]`` (gbr simulate) whatever the problem's kind."""
+    from types import SimpleNamespace
+
+    from ocp import resources
+
+    limit = getattr(args, "memory_limit", None)
+    if limit is None:
+        limit = (spec.tables.get("solver") or {}).get("memory_limit_gb")
+    kind = spec.kind
+    if simulate or kind in ("simulation", "feedback"):
+        model = spec.model()
+        resources.check_simulation(model, _samples(args), limit)
+        schedule = spec.tables["schedule"] or {}
+        if not simulate and kind == "simulation" and spec.tables["objective"] is not None and schedule.get("kind") in ("off-bang-off", "constant"):
+            longest = spec.bounds[1] if schedule["kind"] == "off-bang-off" else resources.longest_time(spec.problem())
+            resources.check_fit(model, longest, limit, f"the {schedule['kind']} fit")
+        return
+    problem = spec.problem()
+    method = spec.method(**method_overrides(args))
+    warm = SimpleNamespace(kind="off-bang-off-chain") if kind == "waypoints" else spec.warm_start()
+    resources.check_resources(problem, method, limit, warm_start=warm)

@@ -48,11 +48,14 @@ import os
 import shutil
 import sys
 import time
-import uuid
 from pathlib import Path
 
+from models.trajectory import current_umask
+
 from ..sweepfile import COMBINES, COMMANDS, KEEPS, Part, Point, Sweep, describe, dumps_sweep, expand, load_sweep
-from .errors import EXIT_INTERRUPTED, EXIT_NOT_CONVERGED, EXIT_OK, BadInput
+from . import interrupts, scratch
+from .errors import EXIT_INTERRUPTED, EXIT_NOT_CONVERGED, EXIT_OK, BadInput, first_line
+from .flags import number
 from .progress import PointProgress
 from .sweep_dask import DaskExecutor, default_workers, parse_bytes, require_dask, total_memory
 from .sweep_plots import plot_map, plot_part
@@ -81,17 +84,19 @@ def _read_record(folder: Path) -> dict | None:
 
 
 def _clean_staging(points_dir: Path):
+    """The staging folders of runs that died while storing a point (their pid gone; before the pids, every one)."""
     if points_dir.is_dir():
+        scratch.remove_stale(points_dir)
         for p in points_dir.iterdir():
-            if p.name.startswith((".stage-", ".old-")):
+            if p.name.startswith((".stage-", ".old-")):  # the names of gbr before its scratch carried pids
                 shutil.rmtree(p, ignore_errors=True)
 
 
 def _store(points_dir: Path, point: Point, record: dict):
     """Write a point's folder through a staging folder and a rename: it is whole or absent."""
     points_dir.mkdir(parents=True, exist_ok=True)
-    stage = points_dir / f".stage-{point.key}-{uuid.uuid4().hex[:8]}"
-    stage.mkdir()
+    stage = scratch.scratch_folder(points_dir / point.key, "staging")
+    os.chmod(stage, 0o777 & ~current_umask())  # mkdtemp's 0700 is for the scratch name; the point's folder follows the umask
     files = record.pop("files", {}) or {}
     stderr = record.pop("stderr", "")
     (stage / "problem.toml").write_text(point.toml)
@@ -103,7 +108,8 @@ def _store(points_dir: Path, point: Point, record: dict):
     (stage / "point.json").write_text(json.dumps(record, indent=2, sort_keys=True, default=str) + "\n")
     final = points_dir / point.key
     if final.exists():
-        old = points_dir / f".old-{point.key}-{uuid.uuid4().hex[:8]}"
+        old = scratch.scratch_folder(final, "old")
+        os.rmdir(old)
         os.rename(final, old)
         os.rename(stage, final)
         shutil.rmtree(old, ignore_errors=True)
@@ -166,18 +172,39 @@ def _finish_part(folder: Path, sweep: Sweep, part: Part, plots=True, started=Non
     return {"rows": rows, "columns": columns, "counts": counts, "stats": stats, "files": files}
 
 
+class SweepInterrupted(KeyboardInterrupt):
+    """An interrupted sweep, once what finished is written: ``kept`` (the points with a record, this run's and before),
+    ``ran`` (this run's), ``total`` (the points to have), ``out`` (the sweep's folder)."""
+
+    def __init__(self, kept: list, ran: list, total: int, out: Path):
+        super().__init__()
+        self.kept, self.ran, self.total, self.out = kept, ran, total, out
+
+    def line(self) -> str:
+        where = self.out / "table.csv"
+        if not self.kept:
+            return f"no point had finished; {where} lists the {self.total} points, pending (a re-run runs them)"
+        names = "; ".join(describe(p.values) for p in self.ran[:3]) + (f"; and {len(self.ran) - 3} more" if len(self.ran) > 3 else "")
+        this_run = f" ({len(self.ran)} of them in this run: {names})" if self.ran else " (none in this run)"
+        return (f"kept the {len(self.kept)} of {self.total} points that had finished{this_run}, in {where}; "
+                f"the other {self.total - len(self.kept)} are pending (a re-run resumes them)")
+
+
 def run_sweep(sweep: Sweep, out, *, scheduler=None, workers=None, memory_limit=None, python=None, blas=None, retry_failed=False,
-              quiet=False, plots=True, allowed_failures=1, stream=None, executor=None) -> dict:
+              quiet=False, plots=True, allowed_failures=1, stream=None, executor=None, force=False) -> dict:
     """Run the sweep's points that have not finished into ``out`` and write its tables, sweep.json and plots.
 
     Returns ``{"exit": 0 | 3, "parts": {name: {counts, stats, rows, ...}}, "ran": n, "skipped": n, "seconds": s}``.
     ``executor``: where the points run (default a :class:`problems.app.sweep_dask.DaskExecutor` of ``scheduler``,
     ``workers``, the memory limit and ``allowed_failures``; :class:`problems.app.sweep_dask.InProcessExecutor` runs
-    them here).  A KeyboardInterrupt cancels the rest, writes what finished, and propagates.  From a script, call
-    it under ``if __name__ == "__main__":``: the LocalCluster spawns its workers, which import the
-    main module (the ``gbr`` command and ``python -m`` have the guard).
+    them here).  ``out`` must be new, empty or a sweep folder of gbr's (its marker, :mod:`problems.app.staging`), unless
+    ``force``.  A KeyboardInterrupt cancels the rest, writes what finished, and propagates as :class:`SweepInterrupted`,
+    which names it.  From a script, call it under ``if __name__ == "__main__":``: the LocalCluster spawns its workers,
+    which import the main module (the ``gbr`` command and ``python -m`` have the guard).
     """
-    out = Path(out)
+    from .staging import claim
+
+    out = claim(out, "sweep", "sweep", force)
     for part in sweep.parts:
         if not part.points:
             expand(part)
@@ -210,28 +237,44 @@ def run_sweep(sweep: Sweep, out, *, scheduler=None, workers=None, memory_limit=N
     elapsed = 0.0
     t0 = time.monotonic()
     if todo:
-        tasks = [task_for(part, p, mem_point, python, blas) for part, p in todo]
+        # The points' scratch folders, in one folder of this process's: removed at the end, or by whoever ends it.
+        root = scratch.temp_root("sweep")
+        tasks = [task_for(part, p, mem_point, python, blas, scratch=str(root)) for part, p in todo]
         progress = PointProgress(f"sweep {sweep.name}", len(todo), finished_before, quiet, stream)
         last_write = [time.monotonic()]
+        stored = []
 
         def on_result(i, record):
             part, p = todo[i]
             _store(_part_dir(out, part) / "points", p, record)
+            stored.append(p)
+            interrupts.note(f"{len(stored)} point(s) of this run are stored in {out}/points (a re-run resumes the others)")
+            interrupts.phase("point stored")
             if time.monotonic() - last_write[0] > 30:  # keep sweep.json and the table current during long sweeps
                 for q in sweep.parts:
                     _finish_part(_part_dir(out, q), sweep, q, plots=False, started=started)
                 last_write[0] = time.monotonic()
 
         try:
+            interrupts.phase("points")
             executor = executor or DaskExecutor(scheduler, workers, mem_point, allowed_failures)
             elapsed = executor.run(tasks, on_result, progress)
+        except KeyboardInterrupt:
+            progress.close()
+            for part in sweep.parts:
+                _finish_part(_part_dir(out, part), sweep, part, plots=False, started=started)
+            kept = [p for part in sweep.parts for p in part.points if p.key and _read_record(_part_dir(out, part) / "points" / p.key)]
+            raise SweepInterrupted(kept, stored, finished_before + len(todo), out) from None
         except BaseException:
             progress.close()
             for part in sweep.parts:
                 _finish_part(_part_dir(out, part), sweep, part, plots=False, started=started)
             raise
+        finally:
+            shutil.rmtree(root, ignore_errors=True)
         progress.update(progress.done, progress.failed, 0, force=True)
         progress.close()
+    interrupts.phase("tables and plots")
     result = {"parts": {}, "ran": len(todo), "skipped": finished_before, "seconds": elapsed, "wall": time.monotonic() - t0}
     parts_rows = []
     bad = 0
@@ -321,11 +364,14 @@ def configure_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--command", dest="run_command", choices=COMMANDS, help="gbr solve or gbr simulate each point (default: the sweep's)")
     p.add_argument("--combine", choices=COMBINES, help="product of the axes (default) or zip")
     p.add_argument("--keep", choices=KEEPS, help="summary (default) or folders (each point's trajectory.csv too)")
-    p.add_argument("--wall-limit", type=float, metavar="S", help="seconds per point (default: the sweep's, else 600)")
+    p.add_argument("--wall-limit", type=number("a number of seconds per point", 0, above=True), metavar="S",
+                   help="seconds per point (default: the sweep's, else 600)")
     p.add_argument("--samples", type=int, metavar="N", help="simulation output nodes (default 1001)")
     p.add_argument("--out", metavar="DIR", help="the sweep's folder (default out/sweeps/<name>); a re-run into it resumes")
+    p.add_argument("--force", action="store_true", help="write into --out even when gbr did not write that folder")
     p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask cluster (tcp://host:8786); default: a LocalCluster")
-    p.add_argument("--workers", type=int, metavar="N", help="LocalCluster worker processes (default: the cores), one thread each")
+    p.add_argument("--workers", type=number("a number of worker processes", 1, integer=True), metavar="N",
+                   help="LocalCluster worker processes (default: the cores), one thread each")
     p.add_argument("--memory-limit", metavar="SIZE", help="per worker and per point, e.g. 4GB (default: the memory / workers)")
     p.add_argument("--python", metavar="PATH", help="the interpreter that runs each point on the workers (default: the worker's own)")
     p.add_argument("--retry-failed", action="store_true", help="also re-run points that did not converge, were not verified or were bad input")
@@ -333,7 +379,7 @@ def configure_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--show", action="store_true", help="print the sweep as a TOML sweep file")
     p.add_argument("--list", action="store_true", help="the named sweeps")
     p.add_argument("--no-plot", action="store_true", help="write no PNG")
-    p.add_argument("--benchmark", type=int, nargs="?", const=100, metavar="N",
+    p.add_argument("--benchmark", type=number("a number of points", 1, integer=True), nargs="?", const=100, metavar="N",
                    help="N cheap points on the LocalCluster against one after another; writes OUT/sweep-bench.json (OUT default results)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=cmd_sweep)
@@ -341,8 +387,10 @@ def configure_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 
 def cmd_sweep(args) -> int:
-    """``gbr sweep``: exit 0 every point done, 3 some point failed, 2 bad input (raised as BadInput / ProblemFileError)."""
+    """``gbr sweep``: exit 0 every point done, 3 some point failed, 2 bad input (raised as BadInput / ProblemFileError),
+    130 interrupted (what finished is kept, and named)."""
     from .. import sweeps as named
+    from .staging import claim, prepare
 
     if getattr(args, "list", False):
         rows = named.entries()
@@ -351,14 +399,20 @@ def cmd_sweep(args) -> int:
             parts = f" [parts: {', '.join(r['parts'])}]" if r["parts"] else ""
             print(f"{r['name']:<{width + 2}}{r['description']}{parts}")
         return 0
+    _check_cluster_flags(args)
     if getattr(args, "benchmark", None) is not None:
         from .sweep_benchmark import benchmark_sweep
 
         require_dask()
-        benchmark_sweep(args.benchmark, args.out or "results", args.workers, args.quiet)
+        out = claim(args.out or "results", "bench", "sweep --benchmark", args.force)
+        benchmark_sweep(args.benchmark, out, args.workers, args.quiet)
         return 0
     if not args.sweep:
         raise BadInput("give a sweep file, a named sweep (`gbr sweep --list`), or a problem with --vary KEY=V1,V2,...")
+    if args.samples is not None:
+        from .runner import check_samples
+
+        check_samples(args.samples)
     overrides = {"command": args.run_command, "combine": args.combine, "keep": args.keep, "wall_limit": args.wall_limit, "samples": args.samples}
     sweep = load_sweep(args.sweep, args.vary, args.set, overrides)
     if args.show:
@@ -379,17 +433,67 @@ def cmd_sweep(args) -> int:
             valid = sum(1 for p in part.points if p.key)
             print(f"{sweep.name}{'/' + part.name if part.name else ''}: {len(part.points)} points, {valid} valid, {n_final} finished -> {folder}")
         return 0
+    out = prepare(out, "sweep", "sweep", args.force)  # a folder of the user's is refused before anything is written
     if any(not _finished(_part_dir(out, part), p) for part in sweep.parts for p in part.points if p.key):
         require_dask()
+        _check_python(args)
+        _check_scheduler(args)
     try:
         result = run_sweep(sweep, out, scheduler=args.scheduler, workers=args.workers, memory_limit=args.memory_limit, python=args.python,
                            blas=getattr(args, "blas", None) if getattr(args, "blas", None) == "casadi" else None,
-                           retry_failed=args.retry_failed, quiet=args.quiet, plots=not args.no_plot)
-    except KeyboardInterrupt:
-        # run_sweep has written what finished: unlike the other commands', this run leaves something behind.
-        print("gbr: interrupted; the points that finished are kept (a re-run resumes)", file=sys.stderr)
+                           retry_failed=args.retry_failed, quiet=args.quiet, plots=not args.no_plot, force=args.force)
+    except SweepInterrupted as exc:
+        # run_sweep has written what finished: unlike the other commands', this run leaves something behind, and says what.
+        print(f"gbr: interrupted while the points ran; {exc.line()}", file=sys.stderr)
         return EXIT_INTERRUPTED
+    failed = [r for info in result["parts"].values() for r in info["rows"] if r["status"] not in ("done", "invalid")]
+    if failed and len(failed) == sum(len(info["rows"]) for info in result["parts"].values()):
+        # Every point failed: say so where errors go, with the first reason (the table has them all).
+        print(f"gbr: every point failed; the first: {failed[0]['status']}: {failed[0].get('message') or 'no message'} "
+              f"({out / 'table.csv'} has each one's)", file=sys.stderr)
     return result["exit"]
+
+
+# The smallest memory a point may be given: less than a process of gbr takes before it solves anything.
+MIN_POINT_MEMORY = 200 * 2**20
+
+
+def _check_cluster_flags(args) -> None:
+    """The cluster's flags, checked before the sweep's folder is written: each one a value that can apply."""
+    if args.scheduler is not None and args.workers is not None:
+        raise BadInput("--workers does not apply with --scheduler: the cluster at that address has its own workers; drop one of them")
+    if args.memory_limit is not None:
+        size = parse_bytes(args.memory_limit)
+        if size < MIN_POINT_MEMORY:
+            raise BadInput(f"--memory-limit {args.memory_limit}: {size:,} bytes per worker is less than the {MIN_POINT_MEMORY // 2**20} MiB "
+                           "a point's process needs before it solves anything; give e.g. 2GB")
+        if args.scheduler is not None:
+            raise BadInput("--memory-limit does not apply with --scheduler: the cluster's workers have their own limits; drop one of them")
+
+
+def _check_python(args) -> None:
+    """``--python``: a program that exists here and may be run (checked for a LocalCluster, whose workers run here; one that
+    runs but cannot run gbr shows in every point's message, and the closing line on stderr says so)."""
+    if args.python is None or args.scheduler is not None:
+        return
+    import shutil as _shutil
+
+    if _shutil.which(args.python) is None:
+        raise BadInput(f"--python {args.python}: no such program (or it is not executable); give the path of a Python interpreter "
+                       "with gbr's dependencies, or drop --python for the workers' own")
+
+
+def _check_scheduler(args) -> None:
+    """``--scheduler``: a Dask scheduler this process can reach, connected to once before the sweep's folder is written."""
+    if args.scheduler is None:
+        return
+    distributed = require_dask()
+    fix = "give the address a running `dask scheduler` prints (tcp://HOST:8786), or drop --scheduler for a LocalCluster"
+    try:
+        client = distributed.Client(args.scheduler, timeout="10s")
+    except Exception as exc:  # noqa: BLE001 - any failure to connect is the address's: say which and why
+        raise BadInput(f"--scheduler {args.scheduler}: cannot connect ({type(exc).__name__}: {first_line(exc)}); {fix}") from None
+    client.close()
 
 
 def _finished(folder: Path, point: Point, retry_failed: bool = False) -> bool:

@@ -8,7 +8,6 @@ import json
 import math
 import os
 import sys
-import uuid
 from pathlib import Path
 
 __all__ = ["COLUMNS", "point_row", "table_columns", "write_table", "statistics", "numeric"]
@@ -106,7 +105,7 @@ def _cell(v):
 
 def write_table(folder: Path, columns, rows) -> list:
     """``table.csv`` (and ``table.parquet`` when pyarrow imports) of ``rows``; returns the files written."""
-    from models.trajectory import atomic_write_text
+    from .output import atomic_write as atomic_write_text
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -130,7 +129,11 @@ def write_table(folder: Path, columns, rows) -> list:
         elif len(kinds) > 1 or kinds == {"json"}:
             col = [None if v is None else v if isinstance(v, str) else json.dumps(v) for v in col]
         data[c] = col
-    tmp = folder / f".table.parquet.{uuid.uuid4().hex[:8]}.tmp"
+    from . import scratch
+
+    fd, tmp = scratch.scratch_file(folder / "table.parquet")
+    os.close(fd)
+    tmp = Path(tmp)
     try:
         pq.write_table(pa.table(data), tmp)
         os.replace(tmp, folder / "table.parquet")

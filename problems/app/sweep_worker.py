@@ -19,18 +19,35 @@ import time
 from pathlib import Path
 
 from .errors import EXIT_STATUS
+from .staging import MARKER
 
-__all__ = ["run_point", "task_for", "radius_first_exceeds"]
+__all__ = ["run_point", "task_for", "point_environment", "radius_first_exceeds"]
 
 
-def task_for(part, point, memory_limit, python, blas) -> dict:
-    """The task of one point (:func:`run_point`'s argument): ``gbr COMMAND`` of the point's problem file in its own process."""
+def task_for(part, point, memory_limit, python, blas, scratch=None) -> dict:
+    """The task of one point (:func:`run_point`'s argument): ``gbr COMMAND`` of the point's problem file in its own process.
+
+    ``scratch``: a folder for the points' temporary folders (the sweep's, which it removes; where it does not exist, on
+    another machine, the worker's temporary directory)."""
     argv = ["-m", "problems.app.sweep_point", f"{part.wall_limit:g}", "--"]
     if blas:
         argv += ["--blas", blas]
-    argv += [part.command, "{problem}", "--out", "{out}", "--no-plot", "--quiet", "--samples", str(part.samples)]
+    argv += [part.command, "{problem}", "--out", "{out}", "--no-plot", "--quiet"]
+    if getattr(point, "simulates", True):  # a solve's rows are its nodes: --samples is refused there
+        argv += ["--samples", str(part.samples)]
     return {"problem": point.toml, "argv": argv, "wall_limit": part.wall_limit, "memory_limit": memory_limit, "keep": part.keep,
-            "python": python, "radius_threshold": part.radius_threshold, "key": point.key}
+            "python": python, "radius_threshold": part.radius_threshold, "key": point.key, "scratch": scratch}
+
+
+def point_environment() -> dict:
+    """The environment of a point's process: gbr on its path, one BLAS thread, no display, and none of the test hooks
+    (:mod:`problems.app.interrupts`: an interrupt meant for the sweep is the sweep's, not its points')."""
+    env = {k: v for k, v in os.environ.items() if k != "GBR_TEST_INTERRUPT"}
+    env["PYTHONPATH"] = _package_root() + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(var, "1")
+    env.setdefault("MPLBACKEND", "Agg")
+    return env
 
 
 def _package_root() -> str:
@@ -106,17 +123,19 @@ def run_point(task: dict) -> dict:
     """
     t0 = time.monotonic()
     started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-    tmp = Path(tempfile.mkdtemp(prefix="gbr-point-"))
+    root = task.get("scratch")
+    root = root if root and os.path.isdir(root) else None
+    if root is None:  # on a worker of another machine: its own temporary directory, and the dead runs' leftovers there go
+        from .scratch import remove_stale
+
+        remove_stale(tempfile.gettempdir(), temp=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f"gbr-point-{os.getpid()}-", dir=root))
     record = {"status": "error", "exit_code": None, "message": "", "worker": f"{os.uname().nodename}:{os.getpid()}", "started": started}
     try:
         (tmp / "problem.toml").write_text(task["problem"])
         python = task.get("python") or sys.executable
         argv = [python] + [a.format(problem=str(tmp / "problem.toml"), out=str(tmp / "out")) for a in task["argv"]]
-        env = dict(os.environ)
-        env["PYTHONPATH"] = _package_root() + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-            env.setdefault(var, "1")
-        env.setdefault("MPLBACKEND", "Agg")
+        env = point_environment()
         wall, mem = float(task["wall_limit"]), task.get("memory_limit")
         with open(tmp / "stdout.txt", "wb") as out, open(tmp / "stderr.txt", "wb") as err:
             proc = subprocess.Popen(argv, cwd=tmp, stdout=out, stderr=err, stdin=subprocess.DEVNULL, env=env, start_new_session=True)
@@ -169,7 +188,7 @@ def run_point(task: dict) -> dict:
                 extras["radius_error"] = str(exc)
             if task.get("keep") == "folders":
                 for f in sorted(outdir.iterdir()):
-                    if f.is_file() and f.name != "summary.json":
+                    if f.is_file() and f.name not in ("summary.json", MARKER):  # the point's folder is the sweep's, not a run's
                         files[f.name] = f.read_bytes()
         record["extras"] = extras
         record["files"] = files

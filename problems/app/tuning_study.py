@@ -55,7 +55,7 @@ def _one(alias: str, transcription: str, change: dict) -> dict:
 def run_tuning(out_dir="results", quiet: bool = False, only=None) -> dict:
     """Run every study (or those named in ``only``), write ``tuning.json`` and ``tuning.md`` into ``out_dir``."""
     from .output import write_json
-    from models.trajectory import atomic_write_text
+    from .output import atomic_write as atomic_write_text
 
     studies = []
     for name, question, aliases, transcriptions, variants, choice in STUDIES:
