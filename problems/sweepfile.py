@@ -76,6 +76,8 @@ SPEC_KEYS = ("range", "linspace", "geomspace", "seeds")
 # Keys of the document that change no result: left out of the point's hash.
 META_KEYS = ("name", "description", "figure")
 MAX_POINTS = 100_000
+# What a point holds beside its problem file's text (its values, key, record, the table's row), in bytes.
+POINT_BYTES = 4_000
 
 
 class SweepError(ProblemFileError):
@@ -415,8 +417,13 @@ def expand(part: Part) -> list:
     """
     from .tomlfile import dumps, from_dict
 
+    from ocp.resources import check_points
+
     label = f"parts.{part.name}: " if part.name else ""
     combos = _combos(part)
+    # Each point holds a copy of the base document while it is checked, its problem file and its record: refused before
+    # the first is made when they would not fit in memory.
+    check_points(len(combos), POINT_BYTES + 4 * len(json.dumps(part.base_doc, default=str)))
     points = []
     for i, values in enumerate(combos):
         doc = copy.deepcopy(part.base_doc)

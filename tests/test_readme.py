@@ -153,8 +153,9 @@ def test_gbr_reproduce_writes_that_readme_from_the_folder_it_finds(tmp_path, cap
 
     from problems.app.reproduce import reproduce
 
+    # results/'s ownership marker too: gbr reproduce writes only into a reproduce tree of its own (or a new folder)
     for path in [*RESULTS.glob("*/summary.json"), *RESULTS.glob("*/comparison.json"), RESULTS / "bench.json", RESULTS / "scaling.json",
-                 *RESULTS.glob("sweeps/**/table.csv")]:
+                 *RESULTS.glob("sweeps/**/table.csv"), RESULTS / ".gbr-output.json"]:
         target = tmp_path / path.relative_to(RESULTS)
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy(path, target)

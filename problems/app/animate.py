@@ -54,7 +54,10 @@ def _frame_count(fps, duration) -> int:
         raise BadInput(f"--fps must be a number > 0, not {fps:g}: give e.g. --fps {DEFAULT_FPS}")
     if not (math.isfinite(duration) and duration > 0):
         raise BadInput(f"--duration must be a number of seconds > 0, not {duration:g}: give e.g. --duration {DEFAULT_DURATION:g}")
-    frames = math.floor(fps * duration + 0.5)
+    product = fps * duration
+    if not math.isfinite(product):  # each finite, their product not (1e308 x 8): far more than the cap
+        raise BadInput(f"--fps {fps:g} x --duration {duration:g} gives more than {MAX_FRAMES} frames: lower --fps or --duration")
+    frames = math.floor(product + 0.5)
     if frames > MAX_FRAMES:
         raise BadInput(f"--fps {fps:g} x --duration {duration:g} gives {frames} frames, more than {MAX_FRAMES}: "
                        "lower --fps or --duration")

@@ -495,7 +495,8 @@ def _debug_flag(p, default) -> None:
 
 
 def _notify(text: str) -> None:
-    """One line on stderr (ocp.blas says so before it compiles the shim the first time)."""
+    """One line on stderr (ocp.blas says so before it compiles the shim the first time); the phase an interrupt names."""
+    interrupts.phase("building the BLAS shim")
     print("gbr: " + " ".join(str(text).split()), file=sys.stderr, flush=True)
 
 
@@ -607,13 +608,33 @@ def _simulation_error() -> tuple:
     return (simulation.SimulationError,) if simulation is not None else ()
 
 
-def _stdout_failed() -> bool:
-    """Whether standard output is what fails (a write to it raised, and flushing it again does too)."""
-    try:
-        sys.stdout.flush()
-    except (OSError, ValueError):
-        return True
-    return False
+STDOUT = "standard output"
+
+
+class _Stdout:
+    """Standard output as a command writes it, its failures named (a full disk under ``gbr show > FILE``): an OSError of a
+    write or a flush carries the file name "standard output", which :func:`_run` reports.  A reader gone (EPIPE) stays a
+    BrokenPipeError, which ends the command quietly."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def _call(self, method, *args):
+        try:
+            return getattr(self._stream, method)(*args)
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, STDOUT) from None
+
+    def write(self, text):
+        return self._call("write", text)
+
+    def flush(self):
+        return self._call("flush")
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
 
 
 def _run(args) -> int:
@@ -621,6 +642,8 @@ def _run(args) -> int:
     from ..checks import ProblemFileError
 
     interrupts.phase("checking the input")
+    stdout = sys.stdout
+    sys.stdout = _Stdout(stdout)
     try:
         checked = _check_environment(args)
         if checked is not None:
@@ -640,7 +663,7 @@ def _run(args) -> int:
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         # The reader went away (gbr list | head): nothing more to say, and no complaint at exit.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        _drop(stdout)
         return EXIT_OK
     except ValueError as exc:
         # Raised by the model and OCP constructors for inconsistent input; an ocp parameter is named as a user gives it.
@@ -657,10 +680,9 @@ def _run(args) -> int:
     except OSError as exc:
         # The operating system's refusal of the user's setting (a full disk, a name too long, no permission): one line with
         # the path and the fix, exit 2.  Any other OSError is gbr's bug.
-        stdout = exc.filename is None and _stdout_failed()
-        line = os_error_line(exc, "standard output" if stdout else None)
-        if stdout:
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        if exc.filename == STDOUT:
+            _drop(stdout)  # nothing more can be written there, and nothing should fail for it at exit
+        line = os_error_line(exc)
         if line is None:
             return _internal(args, exc)
         if args.debug:
@@ -675,6 +697,16 @@ def _run(args) -> int:
         return EXIT_BAD_INPUT
     except Exception as exc:  # noqa: BLE001 - no traceback reaches a user: a bug is reported in one line
         return _internal(args, exc)
+    finally:
+        sys.stdout = stdout
+
+
+def _drop(stream) -> None:
+    """Point ``stream``'s descriptor at /dev/null and drop what it buffers."""
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), stream.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
 
 
 def _internal(args, exc) -> int:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 
 __all__ = ["number", "Parser"]
@@ -37,9 +38,20 @@ def number(what: str, low: float | None = None, above: bool = False, high: float
     return parse
 
 
+# What a value starting with "-" must look like to be taken for a number, not a flag: argparse's own rule knows no
+# exponent (--kappa-c -1e3 was "expected one argument").
+_NEGATIVE = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
+
+
 class Parser(argparse.ArgumentParser):
     """An argument parser whose errors are one line (no usage block): ``gbr: error: <what>; see <prog> --help``, exit 2."""
 
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE
+
     def error(self, message):
+        if message.endswith("expected one argument"):  # a value that looks like a flag (-x) or none at all
+            message += " (a value that starts with '-' is written --flag=-value)"
         print(f"gbr: error: {message}; see {self.prog} --help", file=sys.stderr)
         sys.exit(2)

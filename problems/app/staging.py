@@ -142,10 +142,19 @@ def _follow(path: Path, given: str, flag: str) -> Path:
     return target
 
 
+def _lexists(path: Path) -> bool:
+    """Whether ``path`` exists (a link too), False for a path the system cannot even look up (a name too long)."""
+    try:
+        os.lstat(path)
+    except (OSError, ValueError):
+        return False
+    return True
+
+
 def _check_names(path: Path, given: str, flag: str) -> None:
     """Refuse a path the file system cannot hold (a name longer than NAME_MAX, the whole longer than PATH_MAX)."""
     existing = path
-    while not existing.exists() and existing != existing.parent:
+    while not _lexists(existing) and existing != existing.parent:
         existing = existing.parent
     try:
         name_max, path_max = os.pathconf(existing, "PC_NAME_MAX"), os.pathconf(existing, "PC_PATH_MAX")
@@ -240,8 +249,13 @@ def _check_owner(path: Path, given: str, kind: str, command: str, force: bool, f
     if force:
         return
     what = entries_text(path)
-    whose = (f"the folder is {KINDS[mark['kind']]} (its {MARKER} says so), not {KINDS[kind]}" if mark is not None else
-             f"gbr did not write this folder (it has no {MARKER}; it holds {what})")
+    tree = owner(path.parent)
+    if mark is not None:
+        whose = f"the folder is {KINDS[mark['kind']]} (its {MARKER} says so), not {KINDS[kind]}"
+    elif tree is not None and tree["kind"] == "reproduce":
+        whose = f"the folder is an experiment of the gbr reproduce tree {path.parent} (gbr reproduce replaces it), not {KINDS[kind]}"
+    else:
+        whose = f"gbr did not write this folder (it has no {MARKER}; it holds {what})"
     if replaced:
         fix = f"give a new or empty folder, or add --force to replace it, deleting {what}"
     else:
