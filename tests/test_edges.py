@@ -311,17 +311,23 @@ def test_a_sweep_whose_points_do_not_fit_is_refused(monkeypatch, capsys):
 # --------------------------------------------------------------------------- 3. operating-system errors
 
 
-@pytest.fixture
-def small_disk(tmp_path):
-    """A 2 MB file system (tmpfs), nearly full: a run's files do not fit.  Root only (mount); skipped otherwise."""
-    mount = tmp_path / "full"
+@contextlib.contextmanager
+def _tmpfs(mount: Path, options: str):
+    """A small file system (tmpfs) mounted at ``mount`` for the block.  Root only (mount); the test is skipped otherwise."""
     mount.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mount)], capture_output=True).returncode != 0:
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(mount)], capture_output=True).returncode != 0:
         pytest.skip("mounting a tmpfs needs root")
     try:
         yield mount
     finally:
         subprocess.run(["umount", "-l", str(mount)], capture_output=True)
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 2 MB file system, to fill: a run's files do not fit."""
+    with _tmpfs(tmp_path / "full", "size=2m") as mount:
+        yield mount
 
 
 def _fill(mount, leave=8192):
@@ -366,16 +372,10 @@ def test_a_full_standard_output_is_one_line():
 
 
 def test_a_read_only_file_system_is_one_line(tmp_path):
-    mount = tmp_path / "ro"
-    mount.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m,ro", "tmpfs", str(mount)], capture_output=True).returncode != 0:
-        pytest.skip("mounting a tmpfs needs root")
-    try:
+    with _tmpfs(tmp_path / "ro", "size=1m,ro") as mount:
         code, _, err = gbr("solve", "fig7", "--out", mount / "x", "--no-plot")
         assert code == 2
         one_error(err, f"--out {mount / 'x'}", "read-only")
-    finally:
-        subprocess.run(["umount", "-l", str(mount)], capture_output=True)
 
 
 def test_a_name_too_long_is_refused_and_a_long_one_works(tmp_path, capsys):
