@@ -233,10 +233,11 @@ def test_a_range_is_counted_before_it_is_expanded(args):
     one_error(err, "values, more than the 100,000 a sweep may have", "coarser step")
 
 
-def test_a_sweep_files_axis_is_counted_before_it_is_expanded(tmp_path, capsys):
+def test_a_sweep_files_axis_is_counted_before_it_is_expanded(tmp_path):
     path = _problem(tmp_path, 'base = "fig7"\n[axes]\n"model.friction" = { linspace = [0.5, 2.0, 1000000000000] }\n', "s.toml")
-    assert run_here(["sweep", str(path), "--dry-run"]) == 2
-    one_error(capsys.readouterr().err, "linspace", "more than the 100,000")
+    code, _, err = gbr("sweep", path, "--dry-run", preexec=_limited(1500), timeout=120)
+    assert code == 2
+    one_error(err, "linspace", "more than the 100,000")
 
 
 def _machine(monkeypatch, free_gb=22.0, allocation_gb=25.3):
@@ -297,7 +298,10 @@ def test_the_cgroups_limit_is_read_and_applied(monkeypatch, tmp_path):
 
 
 def test_a_simulation_of_too_many_rows_is_refused(tmp_path, capsys, monkeypatch):
+    from problems.app import runner
+
     _machine(monkeypatch, free_gb=1.0)
+    monkeypatch.setattr(runner, "run_simulate", _no_work("the simulation started"))
     assert run_here(["simulate", "fig19", "--samples", "1000000", "--out", str(tmp_path / "o"), "--no-plot"]) == 2
     one_error(capsys.readouterr().err, "1,000,000 rows", "give fewer rows (--samples)")
 
@@ -565,8 +569,14 @@ MA27 = FIG7 + '[solver]\noptions = { linear_solver = "ma27" }\n'
     (["solve", "fig7", "--intervals", "many"], {}, ["argument --intervals: invalid int value: 'many'"]),
 ])
 def test_a_value_that_cannot_apply_is_refused_in_one_line(tmp_path, capsys, monkeypatch, args, env, fragments):
+    from problems.app import benchmark, compare, mpc, reproduce, runner, sweep
+
     if any(a.startswith(("--python", "--workers", "--scheduler", "--memory-limit")) for a in args) and args[0] == "sweep":
         pytest.importorskip("distributed")
+    # Refused before any work: a run, a bench or a sweep that starts is this test's failure, at once.
+    for module, name in ((runner, "run_solve"), (runner, "run_simulate"), (runner, "run_fit"), (mpc, "run_mpc_spec"), (compare, "compare"),
+                         (reproduce, "reproduce"), (benchmark, "bench_guidance"), (benchmark, "run_scale"), (sweep, "run_sweep")):
+        monkeypatch.setattr(module, name, _no_work(f"{name} ran"))
     files = {"{ma27}": str(_problem(tmp_path, MA27, "ma27.toml")), "{fig7file}": str(_problem(tmp_path, FIG7, "fig7.toml"))}
     for key, value in env.items():
         monkeypatch.setenv(key, value)

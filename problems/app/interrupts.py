@@ -149,6 +149,8 @@ def in_process() -> dict:
     if _STATE["main"] is None:  # embedded (problems.app.cli.run_here): this process is the command's
         _STATE["main"] = os.getpid()
     previous = {}
+    if threading.current_thread() is not threading.main_thread():  # signals are the main thread's to handle
+        return previous
     for s in SIGNALS:
         previous[s] = signal.signal(s, signal.default_int_handler if s == signal.SIGINT else _raise)
     return previous
@@ -173,6 +175,11 @@ def run_interruptible(work, destinations=()) -> int:
         _STATE["main"] = os.getpid()
     phase("start-up")
     note(None)
+    import tempfile
+
+    from . import scratch
+
+    scratch.remove_stale(tempfile.gettempdir(), temp=True)  # the temporary folders of gbr runs that were killed outright
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()

@@ -47,6 +47,7 @@ import json
 import os
 import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -237,7 +238,9 @@ def run_sweep(sweep: Sweep, out, *, scheduler=None, workers=None, memory_limit=N
     elapsed = 0.0
     t0 = time.monotonic()
     if todo:
-        # The points' scratch folders, in one folder of this process's: removed at the end, or by whoever ends it.
+        # The points' scratch folders, in one folder of this process's: removed at the end, or by whoever ends it; those of
+        # sweeps killed outright go now.
+        scratch.remove_stale(tempfile.gettempdir(), temp=True)
         root = scratch.temp_root("sweep")
         tasks = [task_for(part, p, mem_point, python, blas, scratch=str(root)) for part, p in todo]
         progress = PointProgress(f"sweep {sweep.name}", len(todo), finished_before, quiet, stream)
