@@ -10,11 +10,9 @@ after a sleep; nothing here depends on the machine's speed, and the memory guard
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import resource
 import shutil
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -721,9 +719,6 @@ def test_fuzz_every_flag_of_every_command(fuzz_world, monkeypatch, capsys):
         except _Reached:
             code = "reached"
         out, err = capsys.readouterr()
-        if os.environ.get("GBR_FUZZ_LOG"):
-            with open(os.environ["GBR_FUZZ_LOG"], "a") as log:
-                log.write(json.dumps([code, argv, err.strip().splitlines()[-1:] ]) + "\n")
         assert "Traceback" not in out + err, (argv, err)
         assert code in ("reached", 0, 2, 3, 4, 130), (argv, code, err)
         if code == 2:

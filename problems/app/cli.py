@@ -14,7 +14,6 @@ controls drifts from the solution: ``verified`` false); 130 interrupted (Ctrl-C)
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import traceback
