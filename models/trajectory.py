@@ -41,7 +41,7 @@ def atomic_write_text(path, text: str) -> None:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.tmp-{os.getpid()}-", suffix="")
     try:
         os.fchmod(fd, 0o666 & ~current_umask())  # mkstemp's 0600 is for the scratch file; the result follows the umask
         with os.fdopen(fd, "w", newline="") as fh:

@@ -201,10 +201,21 @@ def _try_options(ipopt: dict) -> str | None:
 
     x = ca.MX.sym("x")
     opts = {f"ipopt.{k}": v for k, v in ipopt.items()} | {"ipopt.sb": "yes", "ipopt.print_level": 0, "print_time": False}
+    import os
+    import sys
+
+    # IPOPT prints an option's documentation on the C library's stdout: keep it off the user's.
+    sys.stdout.flush()
+    saved, null = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 1)
     try:
         ca.nlpsol("gbr_option_check", "ipopt", {"x": x, "f": x**2}, opts)
     except RuntimeError as exc:
         return str(exc)
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(null)
     return None
 
 

@@ -4,16 +4,26 @@ The format lives in :mod:`problems.schema` (tables and keys), :mod:`problems.che
 of single values), :mod:`problems.defaults` (read from the ocp and models dataclasses),
 :mod:`problems.spec` (:class:`ProblemSpec` and its builders) and :mod:`problems.tomlfile` (reading
 and writing); sweep files in :mod:`problems.sweepfile`; the named problems in :mod:`problems.catalog`.
-Importing it loads no solver, nor does checking a file (for now, single shooting's aside).  The application (the ``gbr`` command, its
+Importing it loads nothing until a name is used, and no solver then, nor does checking a file (for now, single shooting's aside).  The application (the ``gbr`` command, its
 outputs, plots, comparisons and benchmarks) is :mod:`problems.app`.
 """
 
-from .catalog import PAPER_NUMBERS, UnknownProblemError, entries, get, names, scenario
-from .schema import ProblemFileError
-from .spec import ProblemSpec
-from .tomlfile import dumps, from_dict, load, parse
+from importlib import import_module
 
-__all__ = [
-    "ProblemFileError", "ProblemSpec", "parse", "load", "dumps", "from_dict",
-    "get", "names", "entries", "scenario", "UnknownProblemError", "PAPER_NUMBERS",
-]
+# Loaded on first use: `gbr` installs its signal handlers before the catalogue (and numpy) are imported.
+_EXPORTS = {"ProblemFileError": "checks", "ProblemSpec": "spec",
+            **dict.fromkeys(("parse", "load", "dumps", "from_dict"), "tomlfile"),
+            **dict.fromkeys(("get", "names", "entries", "scenario", "UnknownProblemError", "PAPER_NUMBERS"), "catalog")}
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
