@@ -455,6 +455,8 @@ def _fig19_optimal():
 
 # An optimum and the feedback law it is compared with (gbr compare NAME: time to target and the largest herd radius of each).
 COUNTERPARTS = {"fig19-optimal": "fig19"}
+# Where gbr reproduce writes each of those comparisons: fig19-optimal-vs-fig19.
+HELD = {f"{ref}-vs-{law}": ref for ref, law in COUNTERPARTS.items()}
 
 
 # --------------------------------------------------------------------------- herding in a world (gbr's own scenarios)

@@ -379,3 +379,27 @@ def catalog_fig7_text() -> str:
     from problems import catalog, dumps
 
     return dumps(catalog.get("fig7"))
+
+
+def test_results_readme_has_a_section_for_the_scenarios_in_a_world(tmp_path):
+    """The scenarios with a [world] are tabled apart from the paper's, each constraint's largest value and multiplier beside
+    its solve, and their notes follow them there (not among the differences from the paper); an optimum against its
+    feedback law gets its own table."""
+    from problems import catalog
+    from problems.app import results_readme
+
+    pond = {"name": "obstacle", "size": "1x1", "kind": "guidance", "status": "Solve_Succeeded", "verified": True, "success": True,
+            "cost": {"total": 0.082}, "final_time": 7.58, "iterations": 21, "seconds": {"solve": 1.0, "build": 0.5},
+            "world": {"obstacles": [{"kind": "circle"}], "fences": []},
+            "verification": {"resimulated": {"cost": {"total": 0.0821}, "miss": 0.001},
+                             "constraints": {"obstacle-1": {"largest": -2e-6, "time": 3.1, "multiplier": 0.7}}}}
+    text = results_readme.world({"obstacle": pond, "fig7": {"name": "fig7", "cost": {"total": 0.077}}})
+    assert text.startswith("## Herding in a world") and "| obstacle | 1x1 | Solve_Succeeded | yes | 0.082 | 0.0821 | 7.58 |" in text
+    assert "obstacle-1: -2e-06 (0.7)" in text and "fig7 |" not in text
+    assert results_readme.world({"fig7": {"name": "fig7"}}) == ""
+    row = {"variant": "optimal", "status": "Solve_Succeeded", "J": 1.5, "final_time": 9.0, "time_to_target": 8.9, "max_herd_radius": 0.3,
+           "miss": 0.2, "iterations": 80, "seconds": 30.0}
+    folder = tmp_path / next(iter(catalog.HELD))
+    folder.mkdir()
+    (folder / "comparison.json").write_text(json.dumps({"variants": [row]}))
+    assert f"| {folder.name} | optimal | Solve_Succeeded | 1.5 | 9 | 8.9 | 0.3 |" in results_readme.held(tmp_path)

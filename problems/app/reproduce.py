@@ -1,6 +1,7 @@
 """``gbr reproduce``: every experiment of the paper into ``results/<alias>/``, then ``results/README.md``.
 
-This module runs the experiments (each multi-started where that counts) and the named closed-loop comparisons;
+This module runs the experiments (each multi-started where that counts), the named closed-loop comparisons and each
+optimum against its counterpart's feedback law;
 the README is assembled from what they left in the folder by :mod:`problems.app.results_readme`.
 """
 
@@ -21,8 +22,10 @@ from .staging import claim, staged
 
 # The named closed-loop comparisons, run after the experiments.
 CLOSED_LOOP = tuple(catalog.COMPARISONS)
+# Each optimum against its counterpart's feedback law, by its folder.
+HELD = catalog.HELD
 
-__all__ = ["reproduce", "check_only", "check_tree", "CLOSED_LOOP"]
+__all__ = ["reproduce", "check_only", "check_tree", "CLOSED_LOOP", "HELD"]
 
 
 def check_tree(out, force: bool = False) -> Path:
@@ -77,7 +80,7 @@ def _kernels_figure(out: Path) -> None:
 
 def check_only(only) -> None:
     """``--only``'s names must be experiments (or fig2, or a closed-loop comparison): a one-line error otherwise."""
-    unknown = [a for a in only or () if a not in catalog.aliases() and a != "fig2" and a not in CLOSED_LOOP]
+    unknown = [a for a in only or () if a not in catalog.aliases() and a != "fig2" and a not in CLOSED_LOOP and a not in HELD]
     if unknown:
         raise BadInput(f"--only: unknown experiment(s) {', '.join(repr(a) if not a else a for a in unknown)}; `gbr list` shows the aliases")
 
@@ -122,7 +125,7 @@ def reproduce(out: Path, only=None, args=None) -> int:
             failed.append(alias)
         if not quiet:
             print(f"{summary.get('status')} in {time.perf_counter() - t0:.1f} s {items.finished()}", flush=True)
-    for name in [c for c in CLOSED_LOOP if not only or c in only]:
+    for name in [c for c in (*CLOSED_LOOP, *HELD) if not only or c in only]:
         t0 = time.perf_counter()
         if not quiet:
             print(f"{name} ...", flush=True)
@@ -145,11 +148,16 @@ def reproduce(out: Path, only=None, args=None) -> int:
 
 
 def _run_closed_loop(name: str, out: Path, args) -> None:
-    """A named closed-loop comparison (:mod:`problems.app.mpc`) into ``out/name``, replaced whole when it has finished."""
+    """A named closed-loop comparison (:mod:`problems.app.mpc`), or an optimum against its feedback law
+    (:data:`HELD`), into ``out/name``, replaced whole when it has finished."""
+    from .compare import optimum_against_feedback
     from .mpc import compare_closed_loop
 
     with staged(out / name, member=True) as stage:
-        compare_closed_loop(name, args, stage)
+        if name in HELD:
+            optimum_against_feedback(HELD[name], args, stage)
+        else:
+            compare_closed_loop(name, args, stage)
 
 
 def _brief(s: dict) -> dict:

@@ -1,9 +1,10 @@
 """results/README.md, assembled from what ``gbr reproduce`` (and ``gbr bench``, ``gbr sweep``) left in the results folder.
 
 Its sections, in order: the paper's numbers beside ours, every experiment, the local optima of the multi-started
-experiments and the notes (:mod:`problems.app.results_notes`), all from each experiment's summary.json; the timings
+experiments and the notes (:mod:`problems.app.results_notes`), herding in a world (the scenarios with a ``[world]``, their
+constraints and notes), all from each experiment's summary.json; the timings
 and the scale study (bench.json, scaling.json); the seed studies, fixed-time and t_f-bound sweeps (their
-``sweeps/<name>/table.csv``); the closed-loop comparisons (their comparison.json).  Only what is there is written:
+``sweeps/<name>/table.csv``); the closed-loop comparisons and each optimum against a feedback law (their comparison.json).  Only what is there is written:
 a section whose files are missing is left out.  Nothing here runs a solve.
 """
 
@@ -18,13 +19,13 @@ from .. import catalog
 from ..catalog import PAPER_NUMBERS
 from .results_notes import note, with_readings
 
-__all__ = ["text", "read_summaries", "local_optima", "timings", "seed_studies", "fixed_time_sweep", "bound_sweep", "closed_loop"]
+__all__ = ["text", "read_summaries", "local_optima", "world", "timings", "seed_studies", "fixed_time_sweep", "bound_sweep", "closed_loop", "held"]
 
 
 def text(out: Path, summaries: dict) -> str:
     """results/README.md's text for the results folder ``out`` and the experiments' ``summaries`` (alias -> summary.json)."""
-    return (_experiments(summaries, PAPER_NUMBERS) + timings(out) + seed_studies(out) + fixed_time_sweep(out) + bound_sweep(out)
-            + closed_loop(out))
+    return (_experiments(summaries, PAPER_NUMBERS) + world(summaries) + timings(out) + seed_studies(out) + fixed_time_sweep(out)
+            + bound_sweep(out) + closed_loop(out) + held(out))
 
 
 def _experiments(summaries: dict, paper: dict) -> str:
@@ -91,9 +92,60 @@ def _experiments(summaries: dict, paper: dict) -> str:
     lines += ["", *local_optima(summaries), "## Where we differ from the paper, and why", ""]
     read, notes = with_readings(summaries), catalog.notes()
     for alias in order:
-        if alias in notes:
+        if alias in notes and alias not in _in_a_world(summaries):
             lines += [f"**{alias}.** {note(alias, read, notes)}", ""]
     return "\n".join(lines) + "\n"
+
+
+def _in_a_world(summaries: dict) -> list[str]:
+    """The experiments with a ``[world]`` (obstacles, fences, a pen, a herd radius), in the catalogue's order: beyond the paper."""
+    return [a for a in catalog.aliases() if isinstance(summaries.get(a, {}).get("world"), dict)]
+
+
+def world(summaries: dict) -> str:
+    """The section on herding in a world: each scenario's solve and each of its constraints on the re-simulation, then its note."""
+    names = _in_a_world(summaries)
+    if not names:
+        return ""
+    lines = ["## Herding in a world (beyond the paper)", "",
+             "Each constraint's largest value is read on the CVODES re-simulation of the controls, at 32 rows per control",
+             "interval (> 0: violated; the solve is verified only when every one is within `verify_tolerance`); its multiplier",
+             "is the largest at the solution (> 0: the constraint is active, and removing it changes the optimum).", "",
+             "| scenario | size | status | verified | J | J re-simulated | t_f | miss re-simulated | iterations | seconds | constraint: largest value (multiplier) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for alias in names:
+        s = summaries[alias]
+        check = s.get("verification") if isinstance(s.get("verification"), dict) else {}
+        again = check.get("resimulated") or {}
+        secs = sum(s.get("seconds", {}).values()) if isinstance(s.get("seconds"), dict) else None
+        held = "; ".join(f"{name}: {c['largest']:.2g} ({_fmt(c.get('multiplier'))})" for name, c in check.get("constraints", {}).items()) or "–"
+        lines.append(f"| {alias} | {s.get('size', '–')} | {s.get('status')} | {_verified(s)} | {_fmt((s.get('cost') or {}).get('total'))} | "
+                     f"{_fmt((again.get('cost') or {}).get('total'))} | {_fmt(s.get('final_time'))} | {_fmt(again.get('miss'))} | "
+                     f"{_fmt(s.get('iterations'))} | {_fmt(secs)} | {held} |")
+    lines.append("")
+    read, notes = with_readings(summaries), catalog.notes()
+    lines += [line for alias in names if alias in notes for line in (f"**{alias}.** {note(alias, read, notes)}", "")]
+    return "\n".join(lines) + "\n"
+
+
+def held(out: Path) -> str:
+    """Each optimum against its counterpart's feedback law (``gbr compare fig19-optimal``), from its comparison.json."""
+    lines = []
+    for name in catalog.HELD:
+        path = out / name / "comparison.json"
+        if not path.is_file():
+            continue
+        data = json.loads(path.read_text())
+        if not lines:
+            lines += ["## An optimum against a feedback law on the same set-up (`gbr compare fig19-optimal`)", "",
+                      "Time to target: the first time the barycenter is within the reach tolerance; the herd radius: the largest",
+                      "max_i |u_ei − u_ec| along the run (the optimum's by its controls re-simulated).", "",
+                      "| comparison | run | status | J | t_f | time to target | largest herd radius | miss | iterations | seconds |",
+                      "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in data["variants"]:
+            lines.append(f"| {name} | {r['variant']} | {r['status']} | {_fmt(r['J'])} | {_fmt(r['final_time'])} | {_fmt(r['time_to_target'])} | "
+                         f"{_fmt(r['max_herd_radius'])} | {_fmt(r['miss'])} | {_fmt(r['iterations'])} | {_fmt(r['seconds'])} |")
+    return "\n".join(lines + [""]) + "\n" if lines else ""
 
 
 def _ours(summary: dict, key: str):
@@ -335,12 +387,12 @@ def closed_loop(out: Path) -> str:
                       "J is the problem's cost of the plant's trajectory (a feedback law's at its closest approach, as `gbr compare --feedback`",
                       "judges it); time to target: the first time the evaders' barycenter is within the reach tolerance; herd radius: the",
                       "largest max_i |u_ei − u_ec| of the run; step solve: the median and largest IPOPT time of one MPC step.", "",
-                      "| comparison | run | J | t_end | time to target | largest herd radius | final miss | failed steps | step solve median / max [s] |",
-                      "|---|---|---|---|---|---|---|---|---|"]
+                      "| comparison | run | J | t_end | time to target | largest herd radius | final miss | failed steps | step solve median / max [s] | largest constraint value |",
+                      "|---|---|---|---|---|---|---|---|---|---|"]
         for r in data["variants"]:
             steps = "–" if r.get("step_solve_median_s") is None else f"{r['step_solve_median_s']:.3f} / {r['step_solve_max_s']:.3f}"
             lines.append(f"| {name} | {r['variant']} | {_fmt(r['J'])} | {_fmt(r['final_time'])} | {_fmt(r['time_to_target'])} | "
-                         f"{_fmt(r['max_herd_radius'])} | {_fmt(r['miss'])} | {_fmt(r.get('failed_steps'))} | {steps} |")
+                         f"{_fmt(r['max_herd_radius'])} | {_fmt(r['miss'])} | {_fmt(r.get('failed_steps'))} | {steps} | {_fmt(r.get('largest_violation'))} |")
     return "\n".join(lines + [""]) + "\n" if lines else ""
 
 
