@@ -4,7 +4,7 @@ Importing the package loads nothing heavy: each name below is imported from its 
 time it is used (so that checking a problem file, or printing ``gbr --help``, does not load casadi).
 """
 
-from importlib import import_module
+from .lazy import lazy_exports
 
 # Each public name and the module that defines it.
 _EXPORTS = {
@@ -21,14 +21,4 @@ _EXPORTS = {
 
 __all__ = list(_EXPORTS)
 
-
-def __getattr__(name):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(import_module(f"{__name__}.{_EXPORTS[name]}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -5,7 +5,7 @@ its module the first time it is used.  ``ocp.blas.activate()`` (which the ``gbr`
 routes MUMPS's BLAS to numpy's optimised OpenBLAS.
 """
 
-from importlib import import_module
+from models.lazy import lazy_exports
 
 # Each public name and the module that defines it (a module's own name: the module itself).
 _EXPORTS = {
@@ -34,15 +34,4 @@ _EXPORTS = {
 
 __all__ = list(_EXPORTS)
 
-
-def __getattr__(name):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    module = import_module(f"{__name__}.{_EXPORTS[name]}")
-    value = module if _EXPORTS[name] == name else getattr(module, name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

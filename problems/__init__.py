@@ -8,7 +8,7 @@ Importing it loads nothing until a name is used, and no solver then, nor does ch
 outputs, plots, comparisons and benchmarks) is :mod:`problems.app`.
 """
 
-from importlib import import_module
+from models.lazy import lazy_exports
 
 # Loaded on first use: `gbr` installs its signal handlers before the catalogue (and numpy) are imported.
 _EXPORTS = {"ProblemFileError": "checks", "ProblemSpec": "spec",
@@ -16,14 +16,4 @@ _EXPORTS = {"ProblemFileError": "checks", "ProblemSpec": "spec",
             **dict.fromkeys(("get", "names", "entries", "scenario", "UnknownProblemError", "PAPER_NUMBERS"), "catalog")}
 __all__ = list(_EXPORTS)
 
-
-def __getattr__(name):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(import_module(f"{__name__}.{_EXPORTS[name]}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
