@@ -11,8 +11,7 @@ from models.lazy import lazy_exports
 _EXPORTS = {
     "blas": "blas",
     **dict.fromkeys(("GuidanceProblem", "StabilizationProblem", "WaypointsProblem", "Horizon", "ControlBounds"), "problem"),
-    **dict.fromkeys(("MultipleShooting", "DirectCollocation", "METHODS"), "methods"),
-    "SingleShooting": "reduced",
+    **dict.fromkeys(("MultipleShooting", "DirectCollocation", "SingleShooting", "METHODS"), "methods"),
     "Transcription": "transcription.nlp",
     "SolverOptions": "options",
     "ParameterError": "errors",

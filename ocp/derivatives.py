@@ -1,6 +1,6 @@
 """Fast derivatives for the NLP of a transcription: one stage differentiated, the NLP assembled.
 
-A transcription's NLP is a sum of stages (:class:`ocp.methods.Stage`): one small
+A transcription's NLP is a sum of stages (:class:`ocp.transcription.nlp.Stage`): one small
 function per interval, mapped over the K intervals.  CasADi's own AD on the
 mapped MX graph differentiates the NLP by directional sweeps, one per colour of
 the Jacobian or Hessian, each a full pass through every interval.  For a herd
@@ -16,7 +16,7 @@ by index (summing the few entries that stages share).  The functions are handed 
 ``nlpsol`` as its ``grad_f``, ``jac_g`` and ``hess_lag``.
 
 ``[solver] derivatives = "casadi"`` keeps CasADi's own AD, for comparison.  A stage that
-carries a lifted form (:class:`ocp.methods.Stage`, second-order collocation) is
+carries a lifted form (:class:`ocp.transcription.nlp.Stage`, second-order collocation) is
 differentiated through it by the chain rule.
 """
 
@@ -117,7 +117,7 @@ def _differentiate(stage, weights, hessian: bool, compiled) -> StageDerivatives:
 
 
 def _lifted_derivatives(lift, v, c, lam, sigma, weights, hessian: bool):
-    """Derivatives of ``inner(v, aux(v, c), c)`` by the chain rule (see :class:`ocp.methods.Stage`).
+    """Derivatives of ``inner(v, aux(v, c), c)`` by the chain rule (see :class:`ocp.transcription.nlp.Stage`).
 
     With P = aux(v, c) and L(v, P) = sigma l + lam' r: the Jacobian is
     dr/dv + dr/dP dP/dv, and the Hessian T' (d2L/d(v, P)2) T + sum_i (dL/dP_i) d2P_i/dv2
@@ -197,7 +197,7 @@ def nlp_derivatives(tr, hessian: bool = True, parallel: int = 1, jit: bool = Fal
 
     Parameters
     ----------
-    tr : ocp.methods.Transcription
+    tr : ocp.transcription.nlp.Transcription
     hessian : bool
         Also build the exact Hessian of the Lagrangian (not needed with ``limited-memory``).
     parallel : int

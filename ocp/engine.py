@@ -3,7 +3,7 @@
 :func:`ocp.solve` fills in the settings (:func:`ocp.entry.recommended`) and calls
 :func:`solve_problem`; so does a warm start that solves a reduced problem, and
 :func:`ocp.waypoints.solve_waypoints`.  The node times come from the transcription
-(:meth:`ocp.methods.Transcription.node_times`): ``linspace(0, t_f, K + 1)``, or a
+(:meth:`ocp.transcription.nlp.Transcription.node_times`): ``linspace(0, t_f, K + 1)``, or a
 waypoints problem's phase grid.
 """
 
@@ -265,7 +265,7 @@ def verify(sol: Solution) -> dict:
     drivers pin the evader at the target from both sides, an unstable balance).
     ``resimulated``: the cost terms, final error, miss and reached of the re-simulation
     (:func:`ocp.evaluation.resimulated`): the solution judged by its controls.
-    ``converged``: the re-simulation agrees with itself at two CVODES tolerances (``convergence``,
+    ``converged``: the re-simulation does not move as CVODES's tolerance is tightened (``convergence``,
     :func:`ocp.evaluation.converged_resimulation`); a solve whose re-simulation has not converged is not verified.
     ``waypoint_misses`` (waypoints problems): the re-simulated barycenter's distance
     to each waypoint at its arrival time.

@@ -15,10 +15,10 @@ import numpy as np
 from . import blas
 from .barycenter import BarycenterWarmStart
 from .engine import solve_problem
-from .methods import WAYPOINTS_METHOD, DirectCollocation
+from .methods import WAYPOINTS_METHOD, DirectCollocation, SingleShooting
 from .options import SolverOptions, check_ipopt_options
 from .problem import StabilizationProblem, WaypointsProblem
-from .reduced import SingleShooting, solve_single_shooting
+from .reduced import solve_single_shooting
 from .resources import check_resources
 from .solution import Solution
 from .tuning import problem_defaults
@@ -44,7 +44,7 @@ def recommended(problem):
       whole horizon for one evader (the fit reaches a worse local solution of Figure 13),
       for a herd the barycenter warm start (:class:`ocp.barycenter.BarycenterWarmStart`).
 
-    :func:`solve` without a method takes the reduced space (:class:`ocp.reduced.SingleShooting`, same K)
+    :func:`solve` without a method takes the reduced space (:class:`ocp.SingleShooting`, same K)
     instead for a stabilisation of :data:`SINGLE_SHOOTING_FROM` evaders or more, where it is faster
     (docs/large-herds.md); this function keeps returning a transcription, which the MPC loop (:mod:`ocp.mpc`) needs.
     """

@@ -8,7 +8,8 @@ are its quadratures, the terminal ones (the guidance miss, the waypoint misses) 
 at the phase ends.
 
 :func:`converged_resimulation` runs it at two tolerances (:data:`TOLERANCES`) and says whether they
-agree (:data:`AGREEMENT`): on an unstable optimum (Figure 12's drivers pin the evader from both sides)
+agree (:data:`AGREEMENT`); where they do not, a third run at :data:`TIGHTER` decides (the reported numbers
+are converged when they do not move as the tolerance is tightened): on an unstable optimum (Figure 12's drivers pin the evader from both sides)
 the re-simulation amplifies whatever error the integrator makes, and a number that moves with the
 integrator's tolerance is not a property of the controls.
 """
@@ -21,10 +22,13 @@ from models import PiecewiseSchedule, SimulationError, Trajectory, final_error, 
 
 from .costs import price, pricing
 
-__all__ = ["resimulated", "converged_resimulation", "price_controls", "TOLERANCES", "AGREEMENT"]
+__all__ = ["resimulated", "converged_resimulation", "price_controls", "TOLERANCES", "TIGHTER", "AGREEMENT"]
 
-# CVODES's tolerances (rtol = atol) of the two re-simulations: the reported one first, the check second.
+# CVODES's tolerances (rtol = atol) of the two re-simulations: the reported one first, the check second; where
+# those disagree, the reported one is checked against a tighter run (a long unstable herd run at 1e-10 can be
+# the one that has not converged).
 TOLERANCES = (1e-12, 1e-10)
+TIGHTER = 1e-13
 # Two re-simulations agree when each number (the gap, J, the final error, the miss) differs by at most
 # this fraction of itself plus this absolute floor.
 AGREEMENT = (0.01, 1e-7)
@@ -68,21 +72,28 @@ def converged_resimulation(sol) -> dict:
     gap and numbers, and ``converged`` -- whether the two agree on all of them (:data:`AGREEMENT`).
     Raises :class:`models.SimulationError` when a re-simulation breaks down."""
     L = sol.layout
-    runs = []
-    for tol in TOLERANCES:
+
+    def run(tol):
         traj, numbers = resimulated(sol, tol)
-        runs.append((tol, traj, numbers, L.position_gap(sol.states, traj.states)))
-    (_, traj, numbers, gap), checks = runs[0], runs[1:]
-    keys = ("total", "final_error", "miss")
+        return tol, traj, numbers, L.position_gap(sol.states, traj.states)
 
     def values(entry):
         n = entry[2]
         return {"gap": entry[3], "total": n["cost"]["total"], "final_error": n["final_error"], "miss": n["miss"]}
 
+    def agrees(check) -> bool:
+        return all(_agree(first[k], values(check)[k]) for k in ("gap", "total", "final_error", "miss"))
+
+    runs = [run(tol) for tol in TOLERANCES]
+    (_, traj, numbers, gap) = runs[0]
     first = values(runs[0])
-    converged = all(_agree(first[k], values(c)[k]) for c in checks for k in ("gap",) + keys)
+    converged = agrees(runs[1])
+    if not converged:  # the check disagrees: is it the reported run or the looser one that has not converged?
+        runs.append(run(TIGHTER))
+        converged = agrees(runs[-1])
     convergence = {"tolerances": [r[0] for r in runs], "runs": [values(r) for r in runs], "converged": converged,
-                   "rule": f"each of gap, J, final error and miss agrees within {AGREEMENT[0]:.0%} of itself plus {AGREEMENT[1]:g}"}
+                   "rule": f"each of gap, J, final error and miss of the run at {TOLERANCES[0]:g} agrees within {AGREEMENT[0]:.0%} of itself "
+                           f"plus {AGREEMENT[1]:g} with the run at {TOLERANCES[1]:g}, or else with one at {TIGHTER:g}"}
     return {"trajectory": traj, "numbers": numbers, "gap": gap, "convergence": convergence}
 
 

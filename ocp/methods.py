@@ -33,13 +33,13 @@ Which to pick
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .errors import ParameterError
 
-__all__ = ["MultipleShooting", "DirectCollocation", "METHODS", "WAYPOINTS_METHOD"]
+__all__ = ["MultipleShooting", "DirectCollocation", "SingleShooting", "METHODS", "WAYPOINTS_METHOD", "HERD_SUBSTEPS", "LBFGS_MEMORY", "EVALUATORS"]
 
 
 def _check_int(owner, name, value, lo, hi=None, what=""):
@@ -216,18 +216,120 @@ class DirectCollocation:
         return collocation.transcribe(self, problem)
 
 
-METHODS = {"multiple-shooting": MultipleShooting, "collocation": DirectCollocation}
+# The reduced space's L-BFGS memory (pairs of steps kept; IPOPT's limited_memory_max_history): more pairs took fewer
+# iterations on the herds (docs/large-herds.md has the measurements).
+LBFGS_MEMORY = 200
+
+# RK4's stability interval on the negative real axis (|1 + z + z^2/2 + z^3/6 + z^4/24| <= 1 for -2.785 <= z <= 0).
+RK4_STABLE = 2.78
+
+# RK4 steps per interval for a herd in the reduced space (single shooting): with 4, RK4's error amplified by an unstable end phase
+# left the 4 x 64 herd's optimum unverified; with 8 both its local optima verify (docs/large-herds.md).  The other
+# transcriptions keep their own defaults; :func:`discretisation` refines further where its estimate asks.
+HERD_SUBSTEPS = 8
+
+# The reduced space's evaluators of its objective and gradient (ocp.adjoint): the C discrete adjoint, or CasADi's reverse mode.
+EVALUATORS = ("compiled", "casadi")
+
+
+@dataclass(frozen=True)
+class SingleShooting:
+    """Reduced space (single shooting): only the controls (and a guidance problem's t_f) are unknowns.
+
+    The states are the RK4 rollout of the controls (:class:`ocp.rollout.Rollout`, the scheme of
+    :class:`MultipleShooting` with the same ``substeps`` and graded first interval, so
+    both reach the same discrete optimum).  For herds: the unknowns stay ``2 M K`` whatever N is,
+    and one gradient costs a few rollouts, ``O(K N^2)``, where collocation factorises dense
+    ``(d n_x)^2`` blocks per interval.  Stabilisation (a fixed horizon) and guidance (t_f free within
+    its bounds, or fixed); not waypoints (their phases' ends are more than box constraints).
+
+    Parameters
+    ----------
+    intervals : int
+        K, control intervals (piecewise-constant controls).
+    substeps : int
+        RK4 steps per interval (:data:`HERD_SUBSTEPS` unless given); with ``refine`` the least used.
+    start_grading : int or None
+        Halvings of the first interval (None: as :meth:`ocp.methods.MultipleShooting.grading`); with ``refine`` the least used.
+    memory : int
+        The L-BFGS memory (:data:`LBFGS_MEMORY`, IPOPT's ``limited_memory_max_history``).
+    compiled : bool
+        Use the system C compiler at all: False evaluates in CasADi's virtual machine (slow; for checking).
+    evaluator : {"compiled", "casadi"}
+        "compiled" (default): the objective and its gradient by the C discrete adjoint of :mod:`ocp.adjoint`,
+        built once per kernel set and cached (CasADi's path, with one warning, where it cannot be built);
+        "casadi": CasADi's reverse mode through :class:`ocp.rollout.Rollout`, generated as C and compiled (-O2).
+    refine : bool
+        Before the solve, refine the first interval's grading and then the substeps until the discretisation
+        error of the warm start's rollout is below :data:`ocp.reduced.REFINE_FRACTION` of the verification tolerance
+        (:func:`ocp.reduced.discretisation`).  The solution's ``method`` has the values used.
+    """
+
+    intervals: int = 100
+    substeps: int = HERD_SUBSTEPS
+    start_grading: int | None = None
+    memory: int = LBFGS_MEMORY
+    compiled: bool = True
+    evaluator: str = "compiled"
+    refine: bool = True
+
+    name = "single-shooting"
+
+    def __post_init__(self):
+        self.shooting()  # the discretisation's own checks (intervals, substeps, start_grading)
+        _check_int("SingleShooting", "memory", self.memory, 1, what=" (L-BFGS pairs)")
+        if self.evaluator not in EVALUATORS:
+            raise ParameterError("SingleShooting", "evaluator",
+                                 f"evaluator = {self.evaluator!r}: use \"compiled\" (the C discrete adjoint) or \"casadi\" (CasADi's reverse mode)")
+
+    def describe(self) -> dict:
+        out = {"transcription": self.name, "intervals": int(self.intervals), "substeps": int(self.substeps), "memory": int(self.memory),
+               "evaluator": self.evaluator if self.compiled else "casadi (virtual machine)", "refine": bool(self.refine)}
+        if self.start_grading is not None:
+            out["start_grading"] = int(self.start_grading)
+        return out
+
+    def with_intervals(self, intervals: int) -> "SingleShooting":
+        return replace(self, intervals=int(intervals))
+
+    def shooting(self) -> MultipleShooting:
+        """The multiple-shooting transcription of the same discretisation."""
+        return MultipleShooting(int(self.intervals), int(self.substeps), "rk4", self.start_grading)
+
+    def grading(self, problem) -> int:
+        return self.shooting().grading(problem)
+
+    def state_times(self, final_time: float) -> np.ndarray:
+        return np.linspace(0.0, final_time, int(self.intervals) + 1)
+
+    def check(self, problem, solver=None) -> None:
+        """Refuse a problem this mode cannot solve, or IPOPT options it would ignore (one line, before anything is built)."""
+        from .options import check_ipopt_options
+        from .transcription.grading import horizon_length
+
+        if problem.kind not in ("stabilization", "guidance"):
+            raise ParameterError("SingleShooting", "transcription", f"transcription single-shooting solves stabilisation and guidance problems; this is a {problem.kind} problem: "
+                             "use collocation or multiple-shooting")
+        if problem.terms:
+            raise ParameterError("SingleShooting", "transcription", f"transcription single-shooting does not take a problem's own terms ({', '.join(t.name for t in problem.terms)}); "
+                             "use collocation or multiple-shooting")
+        if problem.model.driver_repulsion != "mean":
+            raise ParameterError("SingleShooting", "transcription", f"transcription single-shooting divides the driver-driver repulsion by M, as the "
+                                 f"paper prints it; this model has driver_repulsion = {problem.model.driver_repulsion!r}: use collocation or multiple-shooting")
+        # RK4 is stable on the friction modes (rate nu) only for nu dt <= 2.78: beyond, the rollout blows up
+        # (J ~ 1e165 from any start) and no optimizer can repair it.  A free t_f: its upper bound, the longest steps.
+        nu = max(problem.model.driver_friction + problem.model.evader_friction)
+        tf = horizon_length(problem)
+        dt = tf / int(self.intervals) / int(self.substeps)
+        if nu * dt > RK4_STABLE:
+            need = int(np.ceil(nu * tf / int(self.intervals) / RK4_STABLE))
+            raise ParameterError("SingleShooting", "substeps", f"single-shooting: the RK4 step t_f / (K substeps) = {dt:.3g} with friction {nu:g} is unstable (friction x step must be "
+                             f"<= {RK4_STABLE}); use substeps >= {need} or more intervals")
+        if solver is not None:
+            check_ipopt_options(solver.options)
+
+
+
+METHODS = {"multiple-shooting": MultipleShooting, "collocation": DirectCollocation, "single-shooting": SingleShooting}
 # The transcription of a waypoints problem when none is given: 30 intervals per phase, multiple shooting with 4 RK4 steps each.
 WAYPOINTS_METHOD = MultipleShooting(intervals=30, substeps=4)
-
-# Names that moved to their own modules, still importable from here while callers move (reduced.py).
-_MOVED = {"TERM_NAMES": "costs", "stage_cost_function": "costs", "start_fractions": "transcription.grading",
-          "initial_stiffness": "transcription.grading", "Transcription": "transcription.nlp", "Stage": "transcription.nlp"}
-
-
-def __getattr__(name):
-    if name not in _MOVED:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    from importlib import import_module
-
-    return getattr(import_module(f"{__package__}.{_MOVED[name]}"), name)

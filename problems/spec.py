@@ -256,9 +256,9 @@ class ProblemSpec:
     def method(self, transcription=None, intervals=None, degree=None, substeps=None, scheme=None, integrator=None, form=None):
         """The transcription of ``[method]``, with optional overrides (e.g. from the command line).
 
-        Returns :class:`ocp.DirectCollocation`, :class:`ocp.MultipleShooting` or :class:`ocp.reduced.SingleShooting`.
+        Returns :class:`ocp.DirectCollocation`, :class:`ocp.MultipleShooting` or :class:`ocp.SingleShooting`.
         """
-        from ocp import DirectCollocation, MultipleShooting
+        from ocp import DirectCollocation, MultipleShooting, SingleShooting
 
         raw = dict(self.tables["method"])
         for key, value in (("transcription", transcription), ("intervals", intervals), ("degree", degree),
@@ -274,8 +274,6 @@ class ProblemSpec:
             if m["transcription"] == "multiple-shooting":
                 return MultipleShooting(m["intervals"], m["substeps"], m["integrator"], grading)
             if m["transcription"] == "single-shooting":
-                from ocp.reduced import SingleShooting
-
                 return SingleShooting(m["intervals"], m["substeps"], grading)
             return DirectCollocation(m["intervals"], m["degree"], m["scheme"], m["form"], grading)
 

@@ -386,8 +386,6 @@ def test_help_and_show_load_no_solver():
     assert _loaded_after(code) == []
 
 
-@pytest.mark.xfail(strict=True, reason="fig14 (single-shooting): SingleShooting's defaults are read from ocp.reduced, which imports casadi; "
-                                       "passes once its settings are in ocp.methods (then remove this mark)")
 def test_gbr_list_loads_no_solver():
     assert _loaded_after("from problems.app.cli import main; main(['list'])") == []
 

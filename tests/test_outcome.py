@@ -124,3 +124,23 @@ def test_the_exit_4_message_names_what_failed_the_verdict():
     assert not outcome.verified(loose) and _unverified_reason({"verification": loose, "verify_tolerance": 1e-3}).startswith("verification not converged")
     failed = {"max_position_error": None, "tolerance": 1e-3, "error": "CVODES flag -4"}
     assert "failed (CVODES flag -4)" in _unverified_reason({"verification": failed, "verify_tolerance": 1e-3})
+
+
+@pytest.mark.parametrize("tighter_gap, converged", [(1.2975e-4, True), (1.40e-4, False)])
+def test_a_check_that_disagrees_is_settled_by_a_tighter_run(monkeypatch, tighter_gap, converged):
+    """The looser check (1e-10) may be the run that has not converged (a long unstable herd): the reported run (1e-12) is
+    then converged when a tighter one (1e-13) agrees with it, and not otherwise."""
+    from types import SimpleNamespace
+
+    from ocp import evaluation
+
+    gaps = {1e-12: 1.2974e-4, 1e-10: 1.2750e-4, evaluation.TIGHTER: tighter_gap}  # 1e-10 is off by 1.7 %
+
+    def fake(sol, tol):
+        return SimpleNamespace(states=gaps[tol]), {"cost": {"total": 0.1389}, "final_error": 0.0119, "miss": 0.183}
+
+    monkeypatch.setattr(evaluation, "resimulated", fake)
+    sol = SimpleNamespace(states=0.0, layout=SimpleNamespace(position_gap=lambda a, b: abs(b - a)))
+    run = evaluation.converged_resimulation(sol)
+    assert run["gap"] == gaps[1e-12] and run["convergence"]["converged"] is converged
+    assert run["convergence"]["tolerances"] == [1e-12, 1e-10, evaluation.TIGHTER]

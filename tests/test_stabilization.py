@@ -19,7 +19,7 @@ from ocp import (
     StabilizationProblem,
     solve,
 )
-from ocp.methods import initial_stiffness
+from ocp.transcription.grading import initial_stiffness
 from ocp.barycenter import herd_clusters
 from ocp.derivatives import jit_available, nlp_derivatives
 from ocp.entry import recommended

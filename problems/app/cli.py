@@ -212,7 +212,7 @@ def _unverified_reason(summary: dict) -> str:
         name, c = max(broken.items(), key=lambda item: item[1]["largest"])
         return f"the re-simulated controls violate {name} by {c['largest']:.3g} at t = {c['time']:.3g} (tolerance {tolerance:g})"
     rule = check.get("convergence", {}).get("rule", "")
-    return f"verification not converged: the re-simulations at two CVODES tolerances disagree ({rule})"
+    return f"verification not converged: the re-simulated numbers move with CVODES's tolerance ({rule})"
 
 
 # The flags of a run's transcription, and the transcriptions each applies to.
