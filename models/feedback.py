@@ -16,15 +16,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
-import casadi as ca
 import numpy as np
 
-from .trajectory import _hermite
+from .trajectory import hermite
 
 __all__ = [
     "FeedbackLaw",
     "HerdingFeedback",
+    "RELEASE_CIRCUMVENTIONS",
     "herd_radius",
+    "run_to_arrival",
     "feedback_report",
 ]
 
@@ -42,9 +43,15 @@ _GUARD = 1e-9
 # floats, and the simulator keeps their integrators anyway.
 _LIVE_LAWS: list = []
 
+# kappa_c while feedback2 releases: "law" keeps feedback1's (the paper prints kappa_p only),
+# "zero" is the paper's release mode (kappa_p = kappa_c = 0).
+RELEASE_CIRCUMVENTIONS = ("law", "zero")
+
 
 def herd_radius(model, x):
     """``max_i |u_ei - u_ec|``, as a CasADi expression (or a float for a numpy state)."""
+    import casadi as ca  # here: the laws' settings are read without loading casadi
+
     L = model.layout
     if isinstance(x, np.ndarray):
         e = L.evader_positions(x)
@@ -73,6 +80,8 @@ class FeedbackLaw:
 
     def evaluate(self, model, x, mode: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """The controls at a numeric state: ``(kappa_p, kappa_c)``, arrays of shape (M,)."""
+        import casadi as ca  # here: the laws' settings are read without loading casadi
+
         xs = ca.SX.sym("x", model.n_states)
         kp, kc = self.controls(model, xs, mode)
         fun = ca.Function("controls", [xs], [ca.vec(kp), ca.vec(kc)])
@@ -94,8 +103,14 @@ class HerdingFeedback(FeedbackLaw):
     feedback2 (``release = (upper, lower)``): mode 0 pursues (kappa_p =
     ``kappa_p``); when the herd radius ``max_i |u_ei - u_ec|`` rises above
     ``upper`` the drivers release (mode 1, kappa_p = 0) until it falls below
-    ``lower``.  The paper sets only kappa_p in feedback2, so kappa_c stays that
-    of feedback1.
+    ``lower``.
+
+    What kappa_c does during the release (``release_circumvention``): the
+    paper's feedback2 prints kappa_p only, so with "law" (the default) kappa_c
+    stays that of feedback1 throughout.  Its text introduces the release "as
+    in the release mode", which the paper defines as kappa_p = kappa_c = 0:
+    "zero" reads it so, and sets kappa_c = 0 while released (in pursuit
+    kappa_c is the law's in both readings).
 
     Parameters
     ----------
@@ -103,12 +118,14 @@ class HerdingFeedback(FeedbackLaw):
     gain : float, kappa_bar_c >= 0
     release : (upper, lower) or None, thresholds on the herd radius, 0 < lower < upper
     kappa_p : float, the pursuit control outside release
+    release_circumvention : {"law", "zero"}, kappa_c while released (feedback1's, or 0)
     """
 
     target: Sequence[float]
     gain: float = 3.0
     release: tuple[float, float] | None = None
     kappa_p: float = 1.0
+    release_circumvention: str = "law"
 
     def __post_init__(self):
         target = np.asarray(self.target, dtype=float).ravel()
@@ -124,6 +141,9 @@ class HerdingFeedback(FeedbackLaw):
             if not (0 < lower < upper):
                 raise ValueError(f"feedback release thresholds must satisfy 0 < lower < upper (got upper={upper}, lower={lower})")
             object.__setattr__(self, "release", (float(upper), float(lower)))
+        if self.release_circumvention not in RELEASE_CIRCUMVENTIONS:
+            raise ValueError(f"feedback release_circumvention must be one of {', '.join(repr(v) for v in RELEASE_CIRCUMVENTIONS)} "
+                             f"(got {self.release_circumvention!r})")
         _LIVE_LAWS.append(self)
 
     @property
@@ -131,6 +151,8 @@ class HerdingFeedback(FeedbackLaw):
         return 1 if self.release is None else 2
 
     def controls(self, model, x, mode):
+        import casadi as ca  # here: the laws' settings are read without loading casadi
+
         L = model.layout
         e = [x[L.evader_position(i)] for i in range(model.n_evaders)]
         c = sum(e[1:], e[0]) / model.n_evaders
@@ -142,6 +164,8 @@ class HerdingFeedback(FeedbackLaw):
             w_perp = ca.vertcat(-w[1], w[0])
             kc.append(-self.gain * ca.dot(to_target, w_perp) / (dist_target * ca.sqrt(ca.sumsqr(w) + _GUARD**2)))
         kp_value = 0.0 if mode == 1 else self.kappa_p
+        if mode == 1 and self.release_circumvention == "zero":
+            return ca.DM.zeros(model.n_drivers), ca.DM.zeros(model.n_drivers)
         return ca.DM.ones(model.n_drivers) * kp_value, ca.vertcat(*kc)
 
     def initial_mode(self, model, x0):
@@ -173,7 +197,7 @@ def _evaders_at(traj, t_star) -> np.ndarray:
     p, v = L.evader_positions(traj.states[k : k + 2]), L.evader_velocities(traj.states[k : k + 2])
     if h <= 0:
         return p[0].copy()
-    return _hermite(p[0], p[1], v[0], v[1], h, float(np.clip(t_star - t[k], 0.0, h)))
+    return hermite(p[0], p[1], v[0], v[1], h, float(np.clip(t_star - t[k], 0.0, h)))
 
 
 def _release_count(traj, until=np.inf) -> int:
@@ -244,3 +268,19 @@ def feedback_report(traj, target, reach_tolerance: float = 0.05, radius_threshol
         "t_end": float(t[-1]),
         "events": [(float(te), int(m)) for te, m in traj.events],
     }
+
+
+def run_to_arrival(model, x0, schedule, cap: float, target, tolerance: float, samples: int = 1001, quadrature=None):
+    """A (feedback) run until its arrival -- the barycenter's first pass within ``tolerance`` of ``target``
+    (:meth:`models.Trajectory.closest_approach`, gbr's one rule) -- or until ``cap`` when it never arrives:
+    ``(trajectory ending there, closest approach)``.  A probe run to the cap finds the arrival; the run is then simulated
+    to it, so its last row is the arrival's state (and its ``quadrature``'s integral up to it)."""
+    from .simulation import simulate
+
+    probe = simulate(model, x0, schedule, cap, samples=samples)
+    approach = probe.closest_approach(target, tolerance)
+    end = approach["time"] if approach["first_pass"] else float(cap)
+    if end <= 0:  # arrived at the start: nothing to run
+        end = float(probe.times[1])
+    traj = probe if end >= cap and quadrature is None else simulate(model, x0, schedule, end, samples=samples, quadrature=quadrature)
+    return traj, approach

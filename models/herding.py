@@ -21,6 +21,11 @@ but its own description of psi_e (attractive at long range, repulsive at short
 range, "the evaders flock but keep a positive distance") needs ``+``; with
 ``-`` the herd explodes.  gbr uses ``+``.  The driver--driver term keeps the
 equation's ``-``, which is the repulsive one for ``psi_d > 0``.
+
+The driver--driver term is divided by M as the equation prints it (``driver_repulsion =
+"mean"``, the default).  ``driver_repulsion = "sum"`` drops the 1/M: each pair of drivers repels
+M times more strongly (twice with two drivers), which is one way to read the paper's Figure 19,
+whose drivers stay "separated in the perpendicular direction toward the target".
 """
 
 from __future__ import annotations
@@ -30,13 +35,16 @@ import weakref
 from dataclasses import dataclass, field
 from typing import Sequence
 
-import casadi as ca
 import numpy as np
 
 from .analysis import stability_bound
 from .kernels import KO_ZUAZUA_2020, KernelSet
 
-__all__ = ["HerdingModel", "StateLayout", "StartConflict", "start_conflict", "MIN_START_DISTANCE"]
+__all__ = ["HerdingModel", "StateLayout", "StartConflict", "start_conflict", "MIN_START_DISTANCE", "DRIVER_REPULSIONS"]
+
+# How the driver--driver repulsion is scaled: "mean" divides the sum over the other drivers by M
+# (the paper's equation), "sum" does not.
+DRIVER_REPULSIONS = ("mean", "sum")
 
 
 @dataclass(frozen=True)
@@ -97,6 +105,10 @@ class StateLayout:
         """Every agent's position, drivers first: (..., M + N, 2)."""
         return self._agents(x)[..., :, 0:2]
 
+    def velocities(self, x: np.ndarray) -> np.ndarray:
+        """Every agent's velocity, drivers first: (..., M + N, 2)."""
+        return self._agents(x)[..., :, 2:4]
+
     def position_gap(self, a: np.ndarray, b: np.ndarray) -> float:
         """Largest distance between any agent's position in states ``a`` and in states ``b``."""
         return float(np.max(np.linalg.norm(self.positions(a) - self.positions(b), axis=-1)))
@@ -124,6 +136,8 @@ class StateLayout:
 
 
 def _perp(v):
+    import casadi as ca
+
     return ca.vertcat(-v[1], v[0])
 
 
@@ -152,6 +166,10 @@ class HerdingModel:
         Friction nu per agent (>= 0); one number applies to all.
     flocking : bool
         If False, psi_e = 0 (the evaders do not interact).
+    driver_repulsion : {"mean", "sum"}
+        The driver--driver term ``-(1/M) sum_{l != j} psi_d (u_dl - u_dj)`` as the paper's
+        equation prints it ("mean", the default), or without the 1/M ("sum").  Nothing changes
+        with one driver.
     """
 
     n_drivers: int
@@ -160,12 +178,15 @@ class HerdingModel:
     driver_friction: float | Sequence[float] = 2.0
     evader_friction: float | Sequence[float] = 2.0
     flocking: bool = True
+    driver_repulsion: str = "mean"
     layout: StateLayout = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         for what, n in (("drivers", self.n_drivers), ("evaders", self.n_evaders)):
             if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
                 raise ValueError(f"number of {what} must be an integer >= 1 (got {n!r})")
+        if self.driver_repulsion not in DRIVER_REPULSIONS:
+            raise ValueError(f"driver_repulsion must be one of {', '.join(repr(v) for v in DRIVER_REPULSIONS)} (got {self.driver_repulsion!r})")
         object.__setattr__(self, "driver_friction", _as_friction(self.driver_friction, self.n_drivers, "driver"))
         object.__setattr__(self, "evader_friction", _as_friction(self.evader_friction, self.n_evaders, "evader"))
         object.__setattr__(self, "layout", StateLayout(int(self.n_drivers), int(self.n_evaders)))
@@ -181,6 +202,8 @@ class HerdingModel:
 
     def rhs(self, x, kappa_p, kappa_c):
         """State derivative as a CasADi expression (SX or MX), shape ``(n_states, 1)``."""
+        import casadi as ca  # here, not at the top: the model's settings are read without loading casadi
+
         M, N, L, k = self.n_drivers, self.n_evaders, self.layout, self.kernels
         d_pos = [x[L.driver_position(j)] for j in range(M)]
         d_vel = [x[L.driver_velocity(j)] for j in range(M)]
@@ -193,11 +216,12 @@ class HerdingModel:
             w = d_pos[j] - barycenter
             r = ca.norm_2(w)
             d_acc.append(-kappa_p[j] * k.f_d(r) * w + kappa_c[j] * _perp(w) - self.driver_friction[j] * d_vel[j])
-        # Driver--driver repulsion, each pair once (the force is antisymmetric).
+        # Driver--driver repulsion, each pair once (the force is antisymmetric); divided by M unless "sum".
+        share = M if self.driver_repulsion == "mean" else 1
         for j in range(M):
             for l in range(j + 1, M):
                 diff = d_pos[l] - d_pos[j]
-                force = k.psi_d(ca.norm_2(diff)) * diff / M
+                force = k.psi_d(ca.norm_2(diff)) * diff / share
                 d_acc[j] = d_acc[j] - force
                 d_acc[l] = d_acc[l] + force
 
@@ -225,12 +249,14 @@ class HerdingModel:
         a constant kappa_c at or above it does not settle into a rotation."""
         return stability_bound(self.kernels, min(self.driver_friction + self.evader_friction), kappa_p)
 
-    def function(self) -> ca.Function:
+    def function(self) -> "ca.Function":
         """``herding(x, kappa_p, kappa_c) -> xdot`` as an SX ``casadi.Function``."""
         return _cached_function(self)
 
     def symbols(self):
         """Fresh SX symbols ``(x, kappa_p, kappa_c)`` of the right sizes."""
+        import casadi as ca
+
         return ca.SX.sym("x", self.n_states), ca.SX.sym("kappa_p", self.n_drivers), ca.SX.sym("kappa_c", self.n_drivers)
 
     def initial_state(self, drivers, evaders, driver_velocities=None, evader_velocities=None) -> np.ndarray:
@@ -298,9 +324,11 @@ def start_conflict(driver_positions, evader_positions, flocking: bool = True) ->
 _FUNCTION_CACHE: "weakref.WeakKeyDictionary[HerdingModel, ca.Function]" = weakref.WeakKeyDictionary()
 
 
-def _cached_function(model: HerdingModel) -> ca.Function:
+def _cached_function(model: HerdingModel) -> "ca.Function":
     fun = _FUNCTION_CACHE.get(model)
     if fun is None:
+        import casadi as ca
+
         x, kp, kc = model.symbols()
         fun = ca.Function("herding", [x, kp, kc], [model.rhs(x, kp, kc)], ["x", "kappa_p", "kappa_c"], ["xdot"])
         _FUNCTION_CACHE[model] = fun

@@ -10,7 +10,7 @@ vectorised, the same arithmetic runs some 50 times faster (docs/large-herds.md h
 
 What
 ----
-The discrete problem is :class:`ocp.reduced.Rollout`'s, to rounding: the pieces of the graded first
+The discrete problem is :class:`ocp.rollout.Rollout`'s, to rounding: the pieces of the graded first
 interval, then intervals 1 .. K-1, each by ``substeps`` RK4 steps; the stabilisation cost by the
 same RK4 stages; guidance's terminal miss, running cost and price of time (t_f a variable: each piece
 is a fixed fraction of t_f / K).  The C (:data:`ocp.adjoint_source.TEMPLATE`):
@@ -21,7 +21,7 @@ is a fixed fraction of t_f / K).  The C (:data:`ocp.adjoint_source.TEMPLATE`):
   and evader--evader pairs each once (both agents' forces from one kernel evaluation), driver--evader
   pairs by drivers, the inner loops over evaders written for the vectoriser;
 * kernels as polynomials in ``s = 1/r^2`` (Horner, no square root or pow per pair) where
-  :func:`ocp.reduced.inverse_square_polynomial` finds one, else the model's own symbolic kernel
+  :func:`ocp.rollout.inverse_square_polynomial` finds one, else the model's own symbolic kernel
   ``r^2 -> (k, dk/dr^2)`` printed as C from its CasADi expression graph (:func:`kernel_code`);
 * the forward sweep stores x, k1, k2, k3 (and k4 when t_f is a variable) of every RK4 step; the
   reverse sweep rebuilds each stage's input from them and runs the adjoint of the step, stage by stage.
@@ -56,10 +56,12 @@ import numpy as np
 
 from .adjoint_source import TEMPLATE
 from .blas import _cache_dir
-from .methods import start_fractions
+from .methods import EVALUATORS
+from . import rollout
+from .rollout import Rollout, inverse_square_polynomial, pieces
 from .problem import GuidanceProblem, StabilizationProblem
 
-__all__ = ["evaluator", "CompiledEvaluator", "CasadiEvaluator", "kernel_code", "source", "library", "pieces", "timing", "FLAGS", "EVALUATORS", "EvaluatorError"]
+__all__ = ["evaluator", "CompiledEvaluator", "CasadiEvaluator", "kernel_code", "source", "library", "timing", "FLAGS", "EVALUATORS", "EvaluatorError"]
 
 # -O3 and -march=native vectorise the pair loops (AVX2 / AVX-512 where the machine has them); -ffast-math lets
 # the compiler reorder the pair sums, without which they stay scalar; -fno-finite-math-only keeps NaN and Inf
@@ -69,7 +71,6 @@ FLAGS = ("-O3", "-march=native", "-ffast-math", "-fno-finite-math-only")
 # without them (see library()).
 _COMPILE = ("-fPIC", "-c")
 _LINK = ("-shared",)
-EVALUATORS = ("compiled", "casadi")
 _ABI = 1
 _PAD = 8  # agents per vector block: 8 doubles, one AVX-512 register
 # gbr_evaluate's modes (the C's enum).
@@ -157,7 +158,6 @@ def _expression_code(name: str, kernel) -> str:
 
 def kernel_code(model) -> str:
     """C of the model's four kernels, each ``static inline double gbr_xx(double r2, double* dk_dr2)``."""
-    from .reduced import inverse_square_polynomial
 
     parts = []
     for kind in _KERNELS:
@@ -315,15 +315,6 @@ def _load(path: str):
 # --------------------------------------------------------------------------- the evaluators
 
 
-def pieces(intervals: int, grading: int):
-    """Per integration piece of the rollout: its length as a fraction of h and its control interval.
-
-    The ``g + 1`` graded pieces of the first interval (:func:`ocp.methods.start_fractions`, one control value), then
-    intervals 1 .. K-1: the columns of :class:`ocp.reduced.Rollout` and the pieces of the compiled evaluator."""
-    g, K = int(grading), int(intervals)
-    return np.concatenate([start_fractions(g), np.ones(K - 1)]), np.concatenate([np.zeros(g + 1, dtype=np.int64), np.arange(1, K)])
-
-
 class _Base:
     """What both evaluators share: the sizes, and the (2M, K) controls with t_f (guidance) or the fixed horizon."""
 
@@ -440,13 +431,12 @@ class CompiledEvaluator(_Base):
 
 
 class CasadiEvaluator(_Base):
-    """The same three calls by CasADi: :class:`ocp.reduced.Rollout`'s reverse mode, optionally generated as C and compiled (-O2)."""
+    """The same three calls by CasADi: :class:`ocp.rollout.Rollout`'s reverse mode, optionally generated as C and compiled (-O2)."""
 
     kind = "casadi"
 
     def __init__(self, problem, intervals: int, substeps: int, grading: int, compiled: bool = False, gradient: bool = True):
         super().__init__(problem, intervals, substeps, grading)
-        from .reduced import Rollout, _compiled
 
         roll = Rollout(problem, self.intervals, self.substeps, self.grading)
         inputs = [roll.U] + ([roll.tf] if self.guidance else [])
@@ -454,7 +444,7 @@ class CasadiEvaluator(_Base):
         self._value_grad = None
         if gradient:  # (a rollout-only evaluator, for the refinement's estimates, skips the reverse mode's construction)
             grads = [ca.gradient(roll.total, v) for v in inputs]
-            self._value_grad = _compiled(ca.Function("gbr_reduced", inputs, [roll.total, *grads]), compiled)
+            self._value_grad = rollout.compiled(ca.Function("gbr_reduced", inputs, [roll.total, *grads]), compiled)
 
     def _args(self, U, tf):
         return [np.asarray(U, float)] + ([self._tf(tf)] if self.guidance else [])

@@ -332,7 +332,7 @@ static double forward(const I* ip, const double* dp, const double* nu, const dou
 }
 
 /* J of controls U (column c of the 2M x K matrix at U + 2M c: kappa_p then kappa_c) and final time tf.
-   terms (4): the cost terms (ocp.methods.TERM_NAMES of the kind).  nodes (optional): the states at the K + 1 nodes.
+   terms (4): the cost terms (ocp.costs.TERM_NAMES of the kind).  nodes (optional): the states at the K + 1 nodes.
    mode: GBR_VALUE the forward sweep alone; GBR_TAPE the forward sweep, keeping in work what the reverse sweep needs;
    GBR_GRADIENT both sweeps; GBR_REVERSE the reverse sweep alone, from the tape an earlier call left in work for the
    same U and tf (J is not recomputed: the return value is 0).  gU, gtf: dJ/dU and dJ/dtf (the two last modes). */

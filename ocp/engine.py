@@ -1,9 +1,9 @@
 """One solve, all settings given: transcribe, build IPOPT, warm-start, solve, verify.
 
-:func:`ocp.solve` fills in the settings (:func:`ocp.solve.recommended`) and calls
+:func:`ocp.solve` fills in the settings (:func:`ocp.entry.recommended`) and calls
 :func:`solve_problem`; so does a warm start that solves a reduced problem, and
 :func:`ocp.waypoints.solve_waypoints`.  The node times come from the transcription
-(:meth:`ocp.methods.Transcription.node_times`): ``linspace(0, t_f, K + 1)``, or a
+(:meth:`ocp.transcription.nlp.Transcription.node_times`): ``linspace(0, t_f, K + 1)``, or a
 waypoints problem's phase grid.
 """
 
@@ -19,12 +19,15 @@ from models import SimulationError, simulate_intervals
 
 from . import blas
 from .derivatives import jit_available, nlp_derivatives
-from .evaluation import resimulated
+from .constraints import largest_values
+from .evaluation import converged_resimulation
 from .options import SolverOptions, nlpsol_options
-from .solution import ACCEPTABLE_STATUS, Solution
+from .terms import auto_margin
+from . import outcome
+from .solution import Solution
 from .warmstart import grid_averages
 
-__all__ = ["solve_problem", "build_solver", "verify", "finish", "LOCAL_ERROR_WARNING"]
+__all__ = ["solve_problem", "build_solver", "verify", "finish", "set_margins", "LOCAL_ERROR_WARNING"]
 
 # Above this local re-simulation error (largest position gap at an interval's end) a solve
 # says that its states are not a trajectory of the model.
@@ -34,9 +37,12 @@ LOCAL_ERROR_WARNING = 1e-3
 class _Iterations(ca.Callback):
     """IPOPT's iteration callback: each iteration's objective and constraint violation to ``report``."""
 
-    def __init__(self, n_x: int, n_g: int, report):
+    def __init__(self, n_x: int, n_g: int, report, lbg=None, ubg=None):
         ca.Callback.__init__(self)
         self.n_x, self.n_g, self.report, self.k, self.t0 = n_x, n_g, report, 0, time.perf_counter()
+        # The bounds the violation is measured against (a transcription's equalities are 0 <= g <= 0; a user's inequalities g <= 0).
+        self.lbg = np.zeros(n_g) if lbg is None else np.asarray(lbg, float)
+        self.ubg = np.zeros(n_g) if ubg is None else np.asarray(ubg, float)
         self.construct("gbr_iterations", {})
 
     def get_n_in(self):
@@ -57,7 +63,7 @@ class _Iterations(ca.Callback):
 
     def eval(self, arg):
         g = np.asarray(arg[ca.nlpsol_out().index("g")]).ravel()
-        violation = float(np.max(np.abs(g))) if g.size else 0.0  # every constraint of a transcription is g = 0
+        violation = float(np.max(np.maximum(self.lbg - g, g - self.ubg), initial=0.0)) if g.size else 0.0
         self.report("iteration", iteration=self.k, objective=float(arg[ca.nlpsol_out().index("f")]), infeasibility=violation,
                     elapsed=time.perf_counter() - self.t0)
         self.k += 1
@@ -72,7 +78,7 @@ def build_solver(tr, solver: SolverOptions, kind_defaults: dict | None = None, p
     """
     opts, tr.ipopt_added = nlpsol_options(solver, tr.nlp["x"].numel(), kind_defaults)
     if progress is not None:
-        tr.iteration_callback = _Iterations(tr.nlp["x"].numel(), tr.nlp["g"].numel(), progress)  # kept alive with tr
+        tr.iteration_callback = _Iterations(tr.nlp["x"].numel(), tr.nlp["g"].numel(), progress, tr.lbg, tr.ubg)  # kept alive with tr
         opts["iteration_callback"] = tr.iteration_callback
     if solver.derivatives == "structured" and tr.stages:
         jit = bool(solver.jit)
@@ -103,10 +109,12 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
 
     report("phase", name="warm start")
     t0 = time.perf_counter()
+    warm_start = warm_start.resolve(problem)  # a multi-start solves its starts here and returns the one it chose
     tf0, schedule = warm_start.initial(problem)  # t_f, or a waypoints problem's phase durations
     grid0 = tr.node_times(tf0)
     kp0, kc0 = grid_averages(schedule, problem.model, problem.x0, grid0)
     w0 = _initial_vector(tr, warm_start, tf0, kp0, kc0)
+    margins = set_margins(tr, w0)
     seconds["warm_start"] = time.perf_counter() - t0
 
     report("phase", name="solve")
@@ -126,10 +134,6 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
     kc = np.vstack([blocks["kappa_c"].T, blocks["kappa_c"][:, -1]])
     terms = {k: float(v) for k, v in tr.cost_terms(w=w).items()}
     running_unweighted = terms.pop("running_unweighted")
-    notes = []
-    if status == ACCEPTABLE_STATUS:
-        notes.append("IPOPT stopped at an acceptable level, not at the requested tolerance (Solved_To_Acceptable_Level)")
-        warnings.warn(notes[-1], RuntimeWarning, stacklevel=2)
 
     sol = Solution(
         problem=problem,
@@ -144,33 +148,86 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
         status=status,
         iterations=int(stats.get("iter_count", -1)),
         seconds=seconds,
-        warnings=notes,
+        warnings=[],
         warm_start=warm_start.describe() | _times_used(tf0, grid0),
         raw={"w": w, "lam_g": np.asarray(result["lam_g"]).ravel(), "lam_x": np.asarray(result["lam_x"]).ravel(), "timing": timing,
-             "solver": solver.describe() | {"ipopt_defaults": dict(tr.ipopt_added), "blas": blas.status()["active"]}, "n_variables": int(w.size), "n_constraints": int(tr.lbg.size)},
+             "solver": solver.describe() | {"ipopt_defaults": dict(tr.ipopt_added), "blas": blas.status()["active"]}, "n_variables": int(w.size),
+             "n_constraints": int(tr.lbg.size), "margins": margins, "multipliers": _multipliers(tr, np.asarray(result["lam_g"]).ravel())},
     )
     report("phase", name="verification")
     return finish(sol, solver, seconds)
 
 
 def finish(sol: Solution, solver: SolverOptions, seconds: dict) -> Solution:
-    """Verify a solution (:func:`verify`, timed into ``seconds["verify"]``) and add the warnings every solve gives."""
+    """Verify a solution (:func:`verify`, timed into ``seconds["verify"]``) and add the warnings every solve gives
+    (every transcription and the reduced space end here)."""
+    acceptable = outcome.acceptable_warning(sol.status)
+    if acceptable:
+        sol.warnings.append(acceptable)
+        warnings.warn(acceptable, RuntimeWarning, stacklevel=3)
     t0 = time.perf_counter()
     sol.verification = verify(sol) | {"tolerance": float(solver.verify_tolerance)}
     seconds["verify"] = time.perf_counter() - t0
     sol.seconds = seconds
-    if sol.success and not sol.verified:
-        sol.warnings.append(f"the solve converged but is not verified: a re-simulation of its controls drifts "
-                            f"{sol.verification.get('max_position_error', float('inf')):.3g} from its states (tolerance "
-                            f"{solver.verify_tolerance:g}); see verification.max_interval_error (the transcription's own error) "
-                            "and docs/outputs.md")
+    violated = {name: c for name, c in sol.verification.get("constraints", {}).items() if not c["largest"] <= solver.verify_tolerance}
+    if sol.accepted and violated:
+        sol.warnings.append("the re-simulation of the controls violates " + ", ".join(
+            f"{name} by {c['largest']:.3g} at t = {c['time']:.4g}" for name, c in violated.items())
+            + f" (tolerance {solver.verify_tolerance:g}): not verified; more intervals, or a larger margin, keep it between the constraint points")
+    elif sol.accepted and not sol.verified:
+        if sol.verification.get("converged", True) or "error" in sol.verification:
+            sol.warnings.append(f"the solve converged but is not verified: a re-simulation of its controls drifts "
+                                f"{sol.verification.get('max_position_error', float('inf')):.3g} from its states (tolerance "
+                                f"{solver.verify_tolerance:g}); see verification.max_interval_error (the transcription's own error) "
+                                "and docs/outputs.md")
+        else:
+            runs = sol.verification["convergence"]["runs"]
+            sol.warnings.append(f"the solve converged but its verification has not: the re-simulation's gap is {runs[0]['gap']:.4g} at "
+                                f"CVODES tolerance {sol.verification['convergence']['tolerances'][0]:g} and {runs[1]['gap']:.4g} at "
+                                f"{sol.verification['convergence']['tolerances'][1]:g} (an unstable trajectory amplifies the integrator's "
+                                "own error); not verified, see verification.convergence in docs/outputs.md")
     local = sol.verification.get("max_interval_error", 0.0)
     if not local <= LOCAL_ERROR_WARNING:
         sol.warnings.append(f"the transcription's local error is {local:.2g} (> {LOCAL_ERROR_WARNING:g}): the solution is not a trajectory "
                             f"of the model between its nodes (a driver passing an evader faster than the grid resolves?); "
-                            f"refine the grid (--intervals) and check verification")
+                            f"refine the grid (more intervals) and check the verification")
     sol.warnings.extend(sol.time_bound_notes())
     return sol
+
+
+def _multipliers(tr, lam_g) -> dict:
+    """Each hard constraint's largest multiplier at the solution: positive where it is active (removing it changes the optimum)."""
+    return {name: float(np.max(np.abs(lam_g[rows]))) if rows.size else 0.0 for name, rows in tr.constraint_rows().items()}
+
+
+def set_margins(tr, w0) -> dict:
+    """Set each hard path constraint's back-off (:func:`ocp.terms.auto_margin`) column by column, from the warm start's
+    largest speed and acceleration of any agent at the column's two nodes and the spacing of its constraint points;
+    return ``{term name: the largest margin set}``."""
+    stage = next((st for st in tr.stages if st.constraints is not None and st.intervals is not None), None)
+    if stage is None:
+        return {}
+    model, L = tr.problem.model, tr.problem.model.layout
+    blocks = tr.variables.unpack(w0)
+    X, kp, kc = blocks["X"].T, blocks["kappa_p"].T, blocks["kappa_c"].T
+    times = tr.node_times(tr.durations(w0))
+    K = len(times) - 1
+    rows = np.minimum(np.arange(K + 1), K - 1)
+    xdot = np.asarray(model.function().map(K + 1)(X.T, kp[rows].T, kc[rows].T)).T
+    speed = np.max(np.linalg.norm(L.positions(xdot), axis=-1), axis=-1)  # the position rows of xdot are the velocities
+    accel = np.max(np.linalg.norm(L.velocities(xdot), axis=-1), axis=-1)
+    k = np.asarray(stage.intervals, np.int64)
+    spacing = tr.point_spacing * (times[k + 1] - times[k]) * np.asarray(stage.params[0], float)
+    v, a = np.maximum(speed[k], speed[k + 1]), np.maximum(accel[k], accel[k + 1])
+    per, out = stage.constraints.size, {}
+    for term, local in stage.constraints.blocks:
+        margin = np.array([auto_margin(term, d, s, c) for d, s, c in zip(spacing, v, a)])
+        for p in range(stage.points):
+            idx = stage.rows[stage.n_equalities + p * per + np.arange(per)[local]]  # (rows of the term, columns)
+            finite = np.isfinite(tr.ubg[idx])
+            tr.ubg[idx] = np.where(finite, -margin[None, :], tr.ubg[idx])
+        out[term.name] = float(np.max(margin))
+    return out
 
 
 def _times_used(tf0, grid0) -> dict:
@@ -185,7 +242,7 @@ def _times_used(tf0, grid0) -> dict:
 def _initial_vector(tr, warm_start, tf0, kp0, kc0) -> np.ndarray:
     if warm_start.simulated:
         try:
-            return tr.initial_guess(tf0, kp0, kc0)
+            return tr.initial_guess(tf0, kp0, kc0, guide=lambda ts, X: warm_start.guide_states(tr.problem, ts, X))
         except SimulationError as exc:
             raise ValueError(f"the warm start cannot be simulated ({exc}); choose another warm_start") from None
     values = {name: np.zeros(b.symbol.shape) for name, b in tr.variables.blocks.items()}
@@ -208,21 +265,44 @@ def verify(sol: Solution) -> dict:
     drivers pin the evader at the target from both sides, an unstable balance).
     ``resimulated``: the cost terms, final error, miss and reached of the re-simulation
     (:func:`ocp.evaluation.resimulated`): the solution judged by its controls.
+    ``converged``: the re-simulation does not move as CVODES's tolerance is tightened (``convergence``,
+    :func:`ocp.evaluation.converged_resimulation`); a solve whose re-simulation has not converged is not verified.
     ``waypoint_misses`` (waypoints problems): the re-simulated barycenter's distance
     to each waypoint at its arrival time.
     """
     try:
-        traj, numbers = resimulated(sol)
+        run = converged_resimulation(sol)
     except SimulationError as exc:
-        return {"max_position_error": float("inf"), "max_interval_error": float("inf"), "error": str(exc)}
-    L = sol.layout
-    out = {"max_position_error": L.position_gap(sol.states, traj.states), "final_position_error": L.position_gap(sol.states[-1], traj.states[-1]),
-           "max_interval_error": _interval_error(sol), "integrator": "cvodes", "resimulated": numbers}
+        return {"max_position_error": float("inf"), "max_interval_error": float("inf"), "converged": False, "error": str(exc)}
+    traj, L = run["trajectory"], sol.layout
+    out = {"max_position_error": run["gap"], "final_position_error": L.position_gap(sol.states[-1], traj.states[-1]),
+           "max_interval_error": _interval_error(sol), "integrator": "cvodes", "resimulated": run["numbers"],
+           "converged": bool(run["convergence"]["converged"]), "convergence": run["convergence"]}
     ends = sol.phase_ends
     if ends is not None:  # waypoints: the re-simulated barycenter's distance to each waypoint at its arrival time
         misses = np.linalg.norm(traj.barycenter()[ends] - sol.problem.waypoints, axis=1)
         out["waypoint_misses"] = [float(m) for m in misses]
+    if sol.problem.hard_constraints:
+        out["constraints"] = constraint_check(sol)
+        for name, value in sol.raw.get("multipliers", {}).items():
+            if name in out["constraints"]:
+                out["constraints"][name]["multiplier"] = value
     return out
+
+
+# Re-simulated rows per control interval at which the hard path constraints are checked (one CVODES run per interval:
+# the rows do not change the trajectory, :mod:`models.simulation`).
+CHECK_ROWS = 32
+
+
+def constraint_check(sol) -> dict:
+    """Each hard constraint's largest value on the re-simulation of the controls (:func:`ocp.constraints.largest_values`),
+    path constraints checked at :data:`CHECK_ROWS` rows per control interval (one CVODES run per interval: the rows do not
+    change the trajectory); ``largest`` is g without its back-off, so a positive value is a violation
+    (:func:`ocp.outcome.verified` allows the verify tolerance)."""
+    times = np.asarray(sol.times, float)
+    grid = np.concatenate([times[:1]] + [np.linspace(a, b, CHECK_ROWS + 1)[1:] for a, b in zip(times[:-1], times[1:])])
+    return largest_values(sol.problem, sol.sample(grid))
 
 
 def _interval_error(sol: Solution) -> float:

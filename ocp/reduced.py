@@ -1,230 +1,38 @@
-"""Reduced-space (single-shooting) building blocks: the states as a function of the controls.
+"""The reduced space (single shooting): a herd's problem solved over its controls (and t_f) alone.
 
 A fixed-horizon problem (stabilisation) has only box constraints on its controls, and a guidance
 problem only those and the bounds of its free final time, so their true unknowns are the ``2 M K``
-control values (and t_f); the states of all ``M + N`` agents follow from them by integration.  This
-module writes that map in CasADi so that it stays cheap for herds (:class:`Rollout`, the reference
-that :mod:`ocp.adjoint`'s compiled evaluator is tested against, and its fallback):
-
-* the pairwise forces as ``N x N`` (and ``M x N``, ``M x M``) matrix operations on MX
-  (one matrix node per operation instead of one scalar node per pair: five times cheaper
-  to evaluate than the model's straight-line SX at 4 x 64, and small enough to compile);
-* one RK4 interval (``substeps`` steps, the same scheme and graded first interval as
-  :class:`ocp.methods.MultipleShooting`, so the discrete problems are the same) as a
-  function, rolled over the intervals by ``mapaccum``;
-* the stabilisation cost's quadrature by the same RK4 stages; guidance's terminal miss and price of time.
-
-:class:`SingleShooting` is the solve mode built on it (``[method] transcription = "single-shooting"``):
-the controls (and t_f) are the only unknowns, the objective and its gradient come from the C discrete
-adjoint of :mod:`ocp.adjoint` (or CasADi's reverse mode through :class:`Rollout`), and the
-bound-constrained problem is solved by IPOPT with a limited-memory (L-BFGS) Hessian from the warm
-start's controls, the objective and gradient handed to it through a callback.  The discretisation is
-chosen by an error estimate (:func:`discretisation`).  Why this route and not another:
-docs/large-herds.md has each route's measured cost per iteration, iterations and J.
+control values (and t_f); the states of all ``M + N`` agents follow from them by integration
+(:mod:`ocp.rollout`).  :func:`solve_single_shooting` solves the bound-constrained problem by IPOPT with a
+limited-memory (L-BFGS) Hessian from the warm start's controls, the objective and its gradient (the C
+discrete adjoint of :mod:`ocp.adjoint`, or CasADi's reverse mode through :class:`ocp.rollout.Rollout`)
+handed to it through a callback; the discretisation is chosen by an error estimate (:func:`discretisation`).
+The settings are :class:`ocp.methods.SingleShooting` (``[method] transcription = "single-shooting"``).  Why
+this route and not another: docs/large-herds.md has each route's measured cost per iteration, iterations and J.
 
 Nothing here is compiled or evaluated at import.
 """
 
 from __future__ import annotations
 
-import subprocess
 import time
-import warnings
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
 
-from models.rk4 import rk4_step
-
 from . import adjoint, blas
-from .derivatives import compile_function, jit_available
+from .costs import TERM_NAMES
 from .engine import _Iterations, finish
-from .options import VERIFY_TOLERANCE, check_ipopt_options, nlpsol_options
-from .methods import TERM_NAMES, MultipleShooting, _evader_mean_square, _horizon_length, stage_cost_function
-from .problem import GuidanceProblem, StabilizationProblem
-from .solution import ACCEPTABLE_STATUS, SUCCESS_STATUSES, Solution
+from .methods import LBFGS_MEMORY, SingleShooting
+from .options import VERIFY_TOLERANCE, nlpsol_options
+from .outcome import ACCEPTED_STATUSES
+from .problem import GuidanceProblem
+from .solution import Solution
 from .warmstart import grid_averages
 
-__all__ = ["pair_rhs", "inverse_square_polynomial", "interval_step", "Rollout", "SingleShooting", "solve_single_shooting", "LBFGS_MEMORY"]
+__all__ = ["SingleShooting", "solve_single_shooting", "discretisation", "ipopt_options", "IPOPT_DEFAULTS", "LBFGS_MEMORY"]
 
-
-# Values of s = 1 / r^2 at which a kernel is fitted, and others at which the fit is checked.
-_FIT_S = np.linspace(0.2, 5.0, 9)
-_CHECK_S = np.array([0.03, 0.7, 3.3, 40.0, 400.0])
-
-
-def inverse_square_polynomial(kernel, degree: int = 4):
-    """Coefficients ``c`` with ``kernel(r) = sum_p c_p r^(-2 p)`` (p = 0 .. degree), or None when it is not such a polynomial.
-
-    The paper's kernels are (1/r^2, psi_e = 10 (0.1^2/r^2 - 0.1^4/r^4), ...): written in
-    s = 1/r^2 they need no square root and no pow() per pair, which is most of the cost of an
-    N x N evaluation.  Found by fitting at a few distances and checking the fit far outside them,
-    so a kernel of another form keeps its own expression (:func:`_kernel_of_r2`).
-    """
-    def values(s):
-        return np.array([float(kernel(1.0 / np.sqrt(v))) for v in s])
-
-    c = np.polynomial.polynomial.polyfit(_FIT_S, values(_FIT_S), degree)
-    c[np.abs(c) < 1e-9 * np.max(np.abs(c))] = 0.0
-    exact = values(_CHECK_S)
-    if not np.allclose(np.polynomial.polynomial.polyval(_CHECK_S, c), exact, rtol=1e-9, atol=0):
-        return None
-    return c
-
-
-def _kernel_of_r2(kernel):
-    """``r2 -> kernel(sqrt(r2))``: a polynomial in ``1 / r2`` (Horner) where the kernel is one, else the kernel itself."""
-    c = inverse_square_polynomial(kernel)
-    if c is None:
-        return lambda r2: kernel(ca.sqrt(r2))
-    top = int(np.max(np.nonzero(c)[0])) if np.any(c) else 0
-
-    def value(r2):
-        if top == 0:
-            return float(c[0])
-        s = 1 / r2
-        v = float(c[top])
-        for p in range(top - 1, -1, -1):
-            v = v * s + float(c[p]) if c[p] != 0 else v * s
-        return v
-
-    return value
-
-
-def _incidence(rows, signs, n_rows: int) -> ca.DM:
-    """The constant sparse ``(n_rows, P)`` matrix that adds pair p's force, times ``signs[k][p]``, to agent ``rows[k][p]``."""
-    P = len(rows[0])
-    r = np.concatenate([np.asarray(rw, np.int64) for rw in rows])
-    c = np.concatenate([np.arange(P)] * len(rows))
-    v = np.concatenate([np.broadcast_to(np.asarray(sg, float), (P,)) for sg in signs])
-    return ca.DM.triplet(r.tolist(), c.tolist(), ca.DM(v), n_rows, P)
-
-
-def pair_rhs(model) -> ca.Function:
-    """``rhs(x, kappa_p, kappa_c) -> xdot`` of the herding model (MX) on lists of pairs, each pair once.
-
-    The equations of :meth:`models.HerdingModel.rhs` (the tests check it against it), written so that
-    the cost does not grow with the number of expression nodes: every pair kind (evader--evader,
-    driver--evader, driver--driver) is a handful of vector operations over all its pairs, and the
-    forces are summed onto the agents by constant sparse incidence matrices.  Generated C is then a
-    few loops whatever N is, and the kernels in ``1 / r^2`` need no square root or pow() per pair.
-    """
-    M, N, k = model.n_drivers, model.n_evaders, model.kernels
-    A = M + N
-    f_d, f_e, psi_d, psi_e = (_kernel_of_r2(fn) for fn in (k.f_d, k.f_e, k.psi_d, k.psi_e))
-    x, kp, kc = ca.MX.sym("x", model.n_states), ca.MX.sym("kappa_p", M), ca.MX.sym("kappa_c", M)
-    agents = np.arange(A)
-
-    def coord(who, c):  # entry c (0, 1: position; 2, 3: velocity) of the agents ``who``
-        return x[(4 * np.asarray(who, np.int64) + c).tolist()]
-
-    vx, vy = coord(agents, 2), coord(agents, 3)
-    nu = ca.DM(np.concatenate([model.driver_friction, model.evader_friction]))
-    ax, ay = -nu * vx, -nu * vy
-    # The drivers' pursuit of the barycenter and their circumvention.
-    ev = np.arange(M, A)
-    wx = coord(np.arange(M), 0) - ca.sum1(coord(ev, 0)) / N
-    wy = coord(np.arange(M), 1) - ca.sum1(coord(ev, 1)) / N
-    pull = kp * f_d(wx * wx + wy * wy)
-    own = _incidence([np.arange(M)], [1.0], A)
-    ax, ay = ax + ca.mtimes(own, -pull * wx - kc * wy), ay + ca.mtimes(own, -pull * wy + kc * wx)
-    blocks = []
-    if M > 1:  # a_j -= (1/M) psi_d (d_l - d_j), a_l += the same
-        j, l = np.triu_indices(M, 1)
-        blocks.append((j, l, lambda r2: psi_d(r2) / M, _incidence([j, l], [-1.0, 1.0], A)))
-    j, i = np.meshgrid(np.arange(M), np.arange(N), indexing="ij")  # a_i -= (1/M) f_e (d_j - e_i)
-    blocks.append((M + i.ravel(), j.ravel(), lambda r2: f_e(r2) / M, _incidence([M + i.ravel()], [-1.0], A)))
-    if model.flocking and N > 1:  # a_i += (1/N) psi_e (e_m - e_i), a_m -= the same
-        i, m = np.triu_indices(N, 1)
-        blocks.append((M + i, M + m, lambda r2: psi_e(r2) / N, _incidence([M + i, M + m], [1.0, -1.0], A)))
-    for first, second, kernel, C in blocks:
-        dx, dy = coord(second, 0) - coord(first, 0), coord(second, 1) - coord(first, 1)
-        strength = kernel(dx * dx + dy * dy)
-        ax, ay = ax + ca.mtimes(C, strength * dx), ay + ca.mtimes(C, strength * dy)
-    # xdot in the layout's order: (vx, vy, ax, ay) of each agent.
-    stacked = ca.vertcat(vx, vy, ax, ay)
-    order = np.ravel(np.arange(4)[None, :] * A + agents[:, None])  # xdot[4 a + c] = stacked[c A + a]
-    return ca.Function("pair_rhs", [x, kp, kc], [stacked[order.tolist()]], ["x", "kappa_p", "kappa_c"], ["xdot"])
-
-
-def interval_step(problem, substeps: int) -> ca.Function:
-    """``(x, [kappa_p; kappa_c; h]) -> (x_next, terms)``: one interval of ``substeps`` RK4 steps (MX).
-
-    The scheme of :class:`ocp.methods.MultipleShooting` (:func:`models.rk4.rk4_step`, a stabilisation's cost
-    by the same stages); ``terms`` are the interval's cost terms (``ocp.methods.TERM_NAMES[problem.kind]``;
-    a guidance problem's interval has only its running cost).
-    """
-    model = problem.model
-    M = model.n_drivers
-    stabilization = isinstance(problem, StabilizationProblem)
-    f = pair_rhs(model)
-    l = stage_cost_function(problem) if stabilization else None
-    x, u = ca.MX.sym("x", model.n_states), ca.MX.sym("u", 2 * M + 1)
-    kp, kc, h = u[:M], u[M : 2 * M], u[2 * M]
-    dt = h / int(substeps)
-    xk, q = x, 0
-    for _ in range(int(substeps)):
-        if stabilization:
-            xk, dq = rk4_step(f, xk, kp, kc, dt, quadrature=l)
-            q = q + dq
-        else:
-            xk = rk4_step(f, xk, kp, kc, dt)
-    kc2 = ca.sumsqr(kc) / M
-    if stabilization:
-        terms = ca.vertcat(q[0], q[1], problem.running_weight * h * kc2, h * kc2)
-    else:
-        terms = ca.vertcat(0, problem.running_weight * h * kc2, 0, h * kc2)
-    return ca.Function("interval", [x, u], [xk, terms], ["x", "u"], ["x_next", "terms"])
-
-
-class Rollout:
-    """The states and cost of a stabilisation or guidance problem as functions of its controls (and a guidance problem's t_f).
-
-    Columns are the integration pieces: the ``g + 1`` graded pieces of the first interval (one
-    control value, lengths ``h ocp.methods.start_fractions(g)``), then intervals 1 .. K-1; ``h = t_f / K``.
-
-    Attributes
-    ----------
-    U : MX (2 M, K), the controls (kappa_p rows, then kappa_c rows)
-    tf : MX scalar (guidance: the free final time) or None (stabilisation: the problem's fixed horizon)
-    states : MX (n_x, K + 1), the states at the nodes
-    terms : MX (4,), the cost terms summed over the horizon (``ocp.methods.TERM_NAMES[problem.kind]``)
-    total : MX, J
-    """
-
-    def __init__(self, problem, intervals: int, substeps: int, grading: int):
-        model = problem.model
-        M, K, g = model.n_drivers, int(intervals), int(grading)
-        guidance = isinstance(problem, GuidanceProblem)
-        self.tf = ca.MX.sym("t_f") if guidance else None
-        h = (self.tf if guidance else problem.final_time) / K
-        step = interval_step(problem, substeps)
-        fractions, control = adjoint.pieces(K, g)
-        self.U = ca.MX.sym("U", 2 * M, K)
-        cols = ca.vertcat(self.U[:, control.tolist()], h * ca.DM(fractions).T)
-        X, T = step.mapaccum("rollout", len(control))(ca.DM(problem.x0), cols)
-        self.states = ca.horzcat(ca.DM(problem.x0), X[:, list(range(g, g + K))])  # column g + k - 1 ends interval k - 1
-        self.terms = ca.sum2(T)
-        if guidance:  # the terminal miss and the price of time
-            terminal = _evader_mean_square(model, self.states[:, K], ca.DM(problem.target))
-            self.terms = self.terms + ca.vertcat(terminal, 0, problem.delta_time * self.tf, 0)
-        self.total = self.terms[0] + self.terms[1] + self.terms[2]
-        self.grading, self.intervals, self.substeps = g, K, int(substeps)
-
-
-# The L-BFGS memory (pairs of steps kept; IPOPT's limited_memory_max_history).  Measured with scipy's
-# L-BFGS-B from the barycenter's controls on Figure 14's set-up at 4 x 4: the default 10 took 245
-# iterations, 50 took 142, 200 took 131 (docs/large-herds.md).
-LBFGS_MEMORY = 200
-
-# RK4's stability interval on the negative real axis (|1 + z + z^2/2 + z^3/6 + z^4/24| <= 1 for -2.785 <= z <= 0).
-RK4_STABLE = 2.78
-
-# RK4 steps per interval for a herd in the reduced space: with 4, RK4's error amplified by an unstable end phase
-# left the 4 x 64 herd's optimum unverified; with 8 both its local optima verify (docs/large-herds.md).  The other
-# transcriptions keep their own defaults; :func:`discretisation` refines further where its estimate asks.
-HERD_SUBSTEPS = 8
 
 # The discretisation error that :func:`discretisation` accepts, as a fraction of the verification tolerance
 # (ocp.options.VERIFY_TOLERANCE).  Before the solve, on the warm start's controls: room for the optimum's
@@ -250,107 +58,6 @@ GRADING_HELPS = 0.75
 # there: Solved_To_Acceptable_Level); the extended augmented system costs less per iteration than the default
 # Sherman-Morrison update (docs/large-herds.md has both measurements).
 IPOPT_DEFAULTS = {"acceptable_iter": 0, "limited_memory_aug_solver": "extended"}
-
-
-@dataclass(frozen=True)
-class SingleShooting:
-    """Reduced space (single shooting): only the controls (and a guidance problem's t_f) are unknowns.
-
-    The states are the RK4 rollout of the controls (:class:`Rollout`, the scheme of
-    :class:`ocp.methods.MultipleShooting` with the same ``substeps`` and graded first interval, so
-    both reach the same discrete optimum).  For herds: the unknowns stay ``2 M K`` whatever N is,
-    and one gradient costs a few rollouts, ``O(K N^2)``, where collocation factorises dense
-    ``(d n_x)^2`` blocks per interval.  Stabilisation (a fixed horizon) and guidance (t_f free within
-    its bounds, or fixed); not waypoints (their phases' ends are more than box constraints).
-
-    Parameters
-    ----------
-    intervals : int
-        K, control intervals (piecewise-constant controls).
-    substeps : int
-        RK4 steps per interval (:data:`HERD_SUBSTEPS` unless given); with ``refine`` the least used.
-    start_grading : int or None
-        Halvings of the first interval (None: as :meth:`ocp.methods.MultipleShooting.grading`); with ``refine`` the least used.
-    memory : int
-        The L-BFGS memory (:data:`LBFGS_MEMORY`, IPOPT's ``limited_memory_max_history``).
-    compiled : bool
-        Use the system C compiler at all: False evaluates in CasADi's virtual machine (slow; for checking).
-    evaluator : {"compiled", "casadi"}
-        "compiled" (default): the objective and its gradient by the C discrete adjoint of :mod:`ocp.adjoint`,
-        built once per kernel set and cached (CasADi's path, with one warning, where it cannot be built);
-        "casadi": CasADi's reverse mode through :class:`Rollout`, generated as C and compiled (-O2).
-    refine : bool
-        Before the solve, refine the first interval's grading and then the substeps until the discretisation
-        error of the warm start's rollout is below :data:`REFINE_FRACTION` of the verification tolerance
-        (:func:`discretisation`).  The solution's ``method`` has the values used.
-    """
-
-    intervals: int = 100
-    substeps: int = HERD_SUBSTEPS
-    start_grading: int | None = None
-    memory: int = LBFGS_MEMORY
-    compiled: bool = True
-    evaluator: str = "compiled"
-    refine: bool = True
-
-    name = "single-shooting"
-
-    def __post_init__(self):
-        self.shooting()  # the discretisation's own checks (intervals, substeps, start_grading)
-        if int(self.memory) < 1:
-            raise ValueError(f"memory = {self.memory} must be >= 1 (L-BFGS pairs)")
-        if self.evaluator not in adjoint.EVALUATORS:
-            raise ValueError(f"evaluator = {self.evaluator!r}: use \"compiled\" (the C discrete adjoint) or \"casadi\" (CasADi's reverse mode)")
-
-    def describe(self) -> dict:
-        out = {"transcription": self.name, "intervals": int(self.intervals), "substeps": int(self.substeps), "memory": int(self.memory),
-               "evaluator": self.evaluator if self.compiled else "casadi (virtual machine)", "refine": bool(self.refine)}
-        if self.start_grading is not None:
-            out["start_grading"] = int(self.start_grading)
-        return out
-
-    def with_intervals(self, intervals: int) -> "SingleShooting":
-        return replace(self, intervals=int(intervals))
-
-    def shooting(self) -> MultipleShooting:
-        """The multiple-shooting transcription of the same discretisation."""
-        return MultipleShooting(int(self.intervals), int(self.substeps), "rk4", self.start_grading)
-
-    def grading(self, problem) -> int:
-        return self.shooting().grading(problem)
-
-    def state_times(self, final_time: float) -> np.ndarray:
-        return np.linspace(0.0, final_time, int(self.intervals) + 1)
-
-    def check(self, problem, solver=None) -> None:
-        """Refuse a problem this mode cannot solve, or IPOPT options it would ignore (one line, before anything is built)."""
-        if not isinstance(problem, (StabilizationProblem, GuidanceProblem)):
-            raise ValueError(f"transcription single-shooting solves stabilisation and guidance problems; this is a {problem.kind} problem: "
-                             "use collocation or multiple-shooting")
-        # RK4 is stable on the friction modes (rate nu) only for nu dt <= 2.78: beyond, the rollout blows up
-        # (J ~ 1e165 from any start) and no optimizer can repair it.  A free t_f: its upper bound, the longest steps.
-        nu = max(problem.model.driver_friction + problem.model.evader_friction)
-        tf = problem.final_time if isinstance(problem, StabilizationProblem) else _horizon_length(problem)
-        dt = tf / int(self.intervals) / int(self.substeps)
-        if nu * dt > RK4_STABLE:
-            need = int(np.ceil(nu * tf / int(self.intervals) / RK4_STABLE))
-            raise ValueError(f"single-shooting: the RK4 step t_f / (K substeps) = {dt:.3g} with friction {nu:g} is unstable (friction x step must be "
-                             f"<= {RK4_STABLE}); use substeps >= {need} or more intervals")
-        if solver is not None:
-            check_ipopt_options(solver.options)
-
-
-def _compiled(fun: ca.Function, wanted: bool) -> ca.Function:
-    if not wanted:
-        return fun
-    if not jit_available():
-        warnings.warn("single-shooting: no C compiler (gcc/cc) on the PATH: evaluating in CasADi's virtual machine (slower)", RuntimeWarning, stacklevel=3)
-        return fun
-    try:
-        return compile_function(fun, ("-O2",))
-    except (OSError, RuntimeError, subprocess.CalledProcessError) as exc:
-        warnings.warn(f"single-shooting: compiling the gradient failed ({exc}); evaluating in CasADi's virtual machine", RuntimeWarning, stacklevel=3)
-        return fun
 
 
 def _evaluator(problem, method: SingleShooting, substeps: int, grading: int):
@@ -561,6 +268,7 @@ def solve_single_shooting(problem, method: SingleShooting, warm_start, solver, s
 
     report("phase", name="warm start")
     t0 = time.perf_counter()
+    warm_start = warm_start.resolve(problem)
     tf0, schedule = warm_start.initial(problem)
     tf0 = float(np.clip(float(np.atleast_1d(tf0)[0]), lower[-1], upper[-1])) if guidance else None
     grid = method.state_times(tf0 if guidance else problem.final_time)
@@ -592,7 +300,7 @@ def solve_single_shooting(problem, method: SingleShooting, warm_start, solver, s
         runs.append({"substeps": int(substeps), "start_grading": int(grading), "status": status, "iterations": int(stats.get("iter_count", 0)),
                      "evaluations": int(objective.evaluations), "gradients": int(objective.gradients)})
         again = None
-        if method.refine and status in SUCCESS_STATUSES:
+        if method.refine and status in ACCEPTED_STATUSES:
             again = discretisation(problem, replace(method, substeps=substeps, start_grading=grading), U_opt, tf, fraction=OPTIMUM_FRACTION)
             runs[-1]["estimate"] = again[2]["tried"][0]["estimate"]  # the optimum's own
         seconds["solve"] += time.perf_counter() - t_solve
@@ -609,15 +317,11 @@ def solve_single_shooting(problem, method: SingleShooting, warm_start, solver, s
     times = method.state_times(tf if guidance else problem.final_time)
     kp, kc = U_opt[:M].T, U_opt[M:].T
     used = replace(method, substeps=int(substeps), start_grading=int(grading))
-    notes = []
-    if status == ACCEPTABLE_STATUS:
-        notes.append("IPOPT stopped at an acceptable level, not at the requested tolerance (Solved_To_Acceptable_Level)")
-        warnings.warn(notes[-1], RuntimeWarning, stacklevel=2)
     evaluations, gradients = sum(r["evaluations"] for r in runs), sum(r["gradients"] for r in runs)
     sol = Solution(
         problem=problem, method=used, times=times, states=X, kappa_p=np.vstack([kp, kp[-1:]]), kappa_c=np.vstack([kc, kc[-1:]]),
         final_time=float(times[-1]), cost=terms, running_unweighted=float(T[3]), status=status, iterations=iterations,
-        seconds=seconds, warnings=notes, warm_start=warm_start.describe() | {"final_time_used": float(grid[-1])},
+        seconds=seconds, warnings=[], warm_start=warm_start.describe() | {"final_time_used": float(grid[-1])},
         raw={"w": w, "lam_g": np.zeros(0), "lam_x": np.asarray(result["lam_x"], float).ravel(), "n_variables": int(n), "n_constraints": 0,
              "optimality_error": error, "discretisation": record | {"substeps": int(substeps), "start_grading": int(grading), "solves": runs},
              "timing": {"evaluations": float(evaluations), "gradients": float(gradients),

@@ -36,6 +36,7 @@ from __future__ import annotations
 import copy
 import difflib
 import math
+import re
 from dataclasses import dataclass
 from typing import Callable
 
@@ -43,7 +44,8 @@ from .schema import ProblemFileError
 from .spec import ProblemSpec
 from .tomlfile import from_dict
 
-__all__ = ["get", "names", "entries", "scenario", "scenarios", "aliases", "UnknownProblemError", "PAPER_NUMBERS", "CAPTION_SPLITS", "caption_split"]
+__all__ = ["get", "names", "entries", "scenario", "scenarios", "aliases", "notes", "comparisons", "UnknownProblemError", "PAPER_NUMBERS",
+           "CAPTION_SPLITS", "caption_split", "COMPARISONS", "Comparison", "MISMATCH"]
 
 
 class UnknownProblemError(ProblemFileError):
@@ -118,7 +120,7 @@ def _guidance(target, delta_running, delta_time, bounds):
 
 
 def _stabilization(target, delta, final_time, herd=False, intervals=100):
-    # The settings of ocp.solve.recommended (IPOPT's theta_max_fact = 10 comes with every
+    # The settings of ocp.entry.recommended (IPOPT's theta_max_fact = 10 comes with every
     # stabilisation solve, ocp.tuning.problem_defaults): second-order Radau collocation (K = 100);
     # one evader starts from kappa_c = 0, a herd from its barycenter's solution.
     # The 60-s horizons of Figures 11 and 12 take K = 200 (h = 0.3): at K = 100 the largest local
@@ -197,7 +199,8 @@ def _fixed_time(factory, alias, final_time, intervals=None, suffix="-fixed-time"
         d["method"] = {"intervals": intervals}
     base = d["figure"]
     d["name"], d["figure"] = d["name"] + suffix, alias
-    d["description"] = f"{d['description'].split(';')[0]}; t_f fixed at the paper's {final_time} (a like-for-like variant of {base})"
+    first = re.sub(r", t_f free in \[[^\]]*\]", "", d["description"].split(";")[0])  # the base's free horizon is not this one's
+    d["description"] = f"{first}; t_f fixed at the paper's {final_time} (a like-for-like variant of {base})"
     d["horizon"] = {"final_time": final_time}
     if "final_time" in d.get("warm_start", {}):  # the warm start covers the fixed horizon
         d["warm_start"]["final_time"] = final_time
@@ -208,7 +211,8 @@ def _grid(factory, alias, intervals):
     """An experiment on another grid (K intervals): the grid checks its note cites."""
     d = factory()
     base = d["figure"]
-    d = _variant(d, f"{d['name']}-k{intervals}", alias, f"{d['description'].split(';')[0]}; on K = {intervals} (the grid check of {base})")
+    first = re.sub(r", K = \d+", "", d["description"].split(";")[0])  # the base's grid is not this one's
+    d = _variant(d, f"{d['name']}-k{intervals}", alias, f"{first}; on K = {intervals} (the grid check of {base})")
     d["method"] = {**d.get("method", {}), "intervals": intervals}
     return d
 
@@ -332,8 +336,8 @@ def _fig12():
 def _fig12_fine():
     # Evidence for fig12's note: a local error 2000 times smaller leaves the re-simulation drifting as far.
     d = _variant(_fig12(), "stabilize-two-drivers-fine", "fig12-fine",
-                 "simus8-1 as fig12, by multiple shooting with 16 RK4 substeps per interval (K = 200): a transcription error "
-                 "near 1e-7, to show that the open-loop drift comes from the unstable balance, not the grid")
+                 "simus8-1 as fig12, by multiple shooting with 16 RK4 substeps per interval (K = 200): a far smaller transcription "
+                 "error, to show that the open-loop drift comes from the unstable balance, not the grid")
     d["method"] = {"transcription": "multiple-shooting", "intervals": 200, "substeps": 16}
     return d
 
@@ -387,6 +391,10 @@ def _fig16(variant):
     return base
 
 
+# Where a feedback run stops (schedule.stop = "arrival", the default; models.Trajectory.closest_approach's rule).
+ARRIVAL = "the barycenter's first pass within the reach tolerance of the target"
+
+
 def _herd_feedback(name, alias, description, drivers, final_time, release=None):
     d = _doc(name, alias, description, drivers, HERD16)
     d["objective"] = {"kind": "guidance", "target": [4.0, 4.0]}
@@ -398,24 +406,112 @@ def _herd_feedback(name, alias, description, drivers, final_time, release=None):
 
 def _fig17():
     return _herd_feedback("feedback-herd", "fig17",
-                          "feedback1: 1x16, evaders uniform in [-0.2, 0.2]^2 (seed 0), target (4, 4), feedback gain 3, t = 25 "
-                          "(past the barycenter's first pass at t = 18.6); driver at (-1, -1) (not given by the paper); the herd's diameter grows",
+                          "feedback1: 1x16, evaders uniform in [-0.2, 0.2]^2 (seed 0), target (4, 4), feedback gain 3, run until its arrival "
+                          f"({ARRIVAL}) or t = 25; driver at (-1, -1) (not given by the paper); the herd radius grows",
                           [[-1.0, -1.0]], 25.0)
 
 
 def _fig18():
     return _herd_feedback("feedback-herd-release", "fig18",
                           "feedback3: as feedback1 (fig17) plus the release hysteresis feedback2 (release above herd radius 0.3, "
-                          "resume below 0.27), t = 25; driver at (-1, -1) (not given by the paper); the diameter is held",
+                          "resume below 0.27), until its arrival or t = 25; driver at (-1, -1) (not given by the paper); the herd radius is held",
                           [[-1.0, -1.0]], 25.0, [0.3, 0.27])
+
+
+def _off_line(factory, alias: str, name_suffix: str = "-off-line"):
+    """fig17/fig18 with the driver at (-1, 0), off the line from the herd to the target (4, 4): fig17's (-1, -1)
+    lies on that line, where feedback1's circumvention barely acts (its kappa_c stays near 0: a pure pursuit)."""
+    d = factory()
+    d["name"] += name_suffix
+    d["figure"] = alias
+    d["agents"]["drivers"] = [[-1.0, 0.0]]
+    d["description"] = d["description"].split("; driver at (-1, -1)")[0] + (
+        "; driver at (-1, 0), off the line from the herd to the target, so that feedback1 acts")
+    return d
 
 
 def _fig19():
     return _herd_feedback("feedback-three-drivers-release", "fig19",
                           "feedback4: 3x16, drivers (-1, 0), (-1, -2), (0, -1), evaders uniform in [-0.2, 0.2]^2 (seed 0), "
-                          "target (4, 4), feedback1 + release [0.3, 0.27], t = 25 (past the first pass at t = 21.0); "
-                          "paper: the diameter exceeds 0.3 near t = 12",
+                          "target (4, 4), feedback1 + release [0.3, 0.27], until its arrival or t = 25; "
+                          "paper: the herd radius (its \"diameter\") exceeds 0.3 near t = 12",
                           [[-1.0, 0.0], [-1.0, -2.0], [0.0, -1.0]], 25.0, [0.3, 0.27])
+
+
+def _fig19_optimal():
+    """fig19's set-up as an optimal control problem: the three drivers lead the herd to (4, 4) in minimum time while every
+    evader stays within 0.3 of the evaders' barycenter at every time (the threshold at which fig19's law releases)."""
+    d = _fig19()
+    d.pop("schedule")
+    d["name"], d["figure"] = "optimal-three-drivers-held", "fig19-optimal"
+    d["description"] = ("the optimal-control counterpart of feedback4 (fig19): 3x16, drivers (-1, 0), (-1, -2), (0, -1), evaders uniform in "
+                        "[-0.2, 0.2]^2 (seed 0, at least 0.04 apart), target (4, 4), minimum time delta = (0.001, 0.01), t_f free in [0.5, 30], "
+                        "every evader within 0.3 of the evaders' barycenter at every time")
+    d |= _guidance([4.0, 4.0], 0.001, 0.01, [0.5, 30.0])
+    d["world"] = {"herd_radius": 0.3}
+    d["method"] = {"transcription": "collocation", "intervals": 40}
+    return d
+
+
+# An optimum and the feedback law it is compared with (gbr compare NAME: time to target and the largest herd radius of each).
+COUNTERPARTS = {"fig19-optimal": "fig19"}
+# Where gbr reproduce writes each of those comparisons: fig19-optimal-vs-fig19.
+HELD = {f"{ref}-vs-{law}": ref for ref, law in COUNTERPARTS.items()}
+
+
+# --------------------------------------------------------------------------- herding in a world (gbr's own scenarios)
+
+POND = {"shape": "circle", "center": [-0.25, 0.75], "radius": 0.3, "name": "pond"}
+
+
+def _obstacle(agents: str = "evaders"):
+    """Figure 7's set-up with a circular pond across its optimal path (which bulges north-east of the straight line: a pond
+    on that line would never be touched), kept out of by the evader (or, ``agents = "both"``, by the driver too)."""
+    d = _fig7()
+    alias = "obstacle" if agents == "evaders" else f"obstacle-{agents}"
+    d["name"], d["figure"] = alias, alias
+    who = "the evader" if agents == "evaders" else "the evader and the driver"
+    d["description"] = (f"simus4 (fig7) with a circular pond, centre (-0.25, 0.75), radius 0.3, across its optimal path, that {who} "
+                        "keeps out of: 1x1, minimum time delta = (0.001, 0.01), target (-1, 1), t_f free in [0.5, 12]")
+    d["world"] = {"obstacles": [POND | {"agents": agents}]}
+    return d
+
+
+HERD8 = HERD16 | {"count": 8}
+GATE_DRIVERS = [[-0.8, -0.5], [-0.8, 0.0], [-0.8, 0.5]]
+FOUR_GATE_DRIVERS = [[-0.8, -0.6], [-0.8, -0.2], [-0.8, 0.2], [-0.8, 0.6]]
+GATE_FENCES = [{"start": [1.5, -3.0], "end": [1.5, -0.235], "thickness": 0.02}, {"start": [1.5, 0.235], "end": [1.5, 3.0], "thickness": 0.02}]
+GATE_PEN = {"shape": "rectangle", "center": [2.1, 0.0], "width": 0.8, "height": 0.8}
+
+
+def _gate(count: int = 8, drivers=GATE_DRIVERS, intervals: int = 40):
+    """A herd (fig14's draw, ``count`` evaders) led in minimum time through a gate in a straight fence across its way -- 0.45
+    between the posts, about three radii of a contracted herd of 8 (0.15) and narrower than the herd's initial spread (its
+    radius 0.29, so it must contract to pass) -- into a pen behind the fence."""
+    alias = "gate" if count == 8 else f"gate-{count}"
+    d = _doc(alias, alias, f"herding through a gate: {len(drivers)}x{count}, evaders uniform in [-0.2, 0.2]^2 (seed 0, at least 0.04 apart), "
+             "a fence along x = 1.5 (thickness 0.02) with a gate from y = -0.235 to 0.235, a square pen 0.8 wide centred on (2.1, 0) that every evader is in "
+             "at t_f, target (2.1, 0), minimum time delta = (0.001, 0.01), t_f free in [0.5, 30]", drivers, HERD8 | {"count": count})
+    d |= _guidance([2.1, 0.0], 0.001, 0.01, [0.5, 30.0])
+    d["world"] = {"fences": copy.deepcopy(GATE_FENCES), "pen": dict(GATE_PEN)}
+    d["method"] = {"transcription": "collocation", "intervals": intervals}
+    return d
+
+
+# The corridor: centre line from (-1.5, 0) east to (2, 0), then north to (2, 2.5), walls 0.9 apart (about three radii of the
+# herd's initial spread, 0.29): each wall two fence segments meeting at the bend.
+CORRIDOR_WALLS = [{"start": [-1.5, -0.45], "end": [2.45, -0.45]}, {"start": [2.45, -0.45], "end": [2.45, 2.5]},
+                  {"start": [-1.5, 0.45], "end": [1.55, 0.45]}, {"start": [1.55, 0.45], "end": [1.55, 2.5]}]
+
+
+def _corridor():
+    d = _doc("corridor", "corridor", "herding along a corridor with one right-angle bend: 3x8, evaders uniform in [-0.2, 0.2]^2 (seed 0, at "
+             "least 0.04 apart), walls at y = -0.45 and 0.45 from x = -1.5 east to the bend, then at x = 1.55 and 2.45 north to y = 2.5, target (2, 2.2), minimum "
+             "time delta = (0.001, 0.01), t_f free in [0.5, 30]", [[-0.8, -0.15], [-0.8, 0.0], [-0.8, 0.15]], HERD8)
+    d |= _guidance([2.0, 2.2], 0.001, 0.01, [0.5, 30.0])
+    d["world"] = {"fences": [w | {"thickness": 0.02} for w in CORRIDOR_WALLS]}
+    d["method"] = {"transcription": "collocation", "intervals": 40}
+    return d
 
 
 @dataclass(frozen=True)
@@ -467,7 +563,15 @@ _ENTRIES = [
     _Entry("fig16b", "feedback0-two", "the feedback law, two drivers", lambda: _fig16("b")),
     _Entry("fig17", "feedback1", "the feedback law herding 16 evaders", _fig17),
     _Entry("fig18", "feedback3", "as fig17 with the release hysteresis", _fig18),
+    _Entry("fig17-off-line", "feedback1-off-line", "as fig17, the driver off the line behind the herd", lambda: _off_line(_fig17, "fig17-off-line")),
+    _Entry("fig18-off-line", "feedback3-off-line", "as fig18, the driver off the line behind the herd", lambda: _off_line(_fig18, "fig18-off-line")),
     _Entry("fig19", "feedback4", "as fig18 with three drivers", _fig19),
+    _Entry("fig19-optimal", "feedback4-optimal", "fig19's set-up solved: the herd held within 0.3, in minimum time", _fig19_optimal),
+    _Entry("obstacle", "world-pond", "Figure 7 with a pond across its path", _obstacle),
+    _Entry("obstacle-both", "world-pond-both", "as obstacle, the driver keeping out too", lambda: _obstacle("both")),
+    _Entry("gate", "world-gate", "a herd of 8 through a gate into a pen", _gate),
+    _Entry("gate-16", "world-gate-16", "a herd of 16 through a gate into a pen", lambda: _gate(16, FOUR_GATE_DRIVERS)),
+    _Entry("corridor", "world-corridor", "a herd of 8 along a corridor with a bend", _corridor),
 ]
 
 # Bare figN of a two-variant figure: (variant a, its meaning), (variant b, its meaning); and the paper's label.
@@ -479,6 +583,45 @@ _SCENARIOS = {
     "fig16": (("fig16a", "one driver"), ("fig16b", "two drivers"), "feedback0"),
 }
 _NOT_PROBLEMS = {"fig2": "fig2 is the plot of the kernels f_d, f_e, psi_d, psi_e, not a problem"}
+
+
+# The paper's reading of the feedback herds: the herd's radius first passes 0.3 near t = 5 with one driver (feedback3,
+# fig18) and near t = 12 with three (feedback4, fig19).
+PAPER_RADIUS_FIRST_PASS = {"fig18": 5.0, "fig19": 12.0}
+
+# A 1 % friction mismatch: the evaders' friction in the plant of a closed-loop comparison is 1.01 times the model's.
+MISMATCH = 1.01
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """A named closed-loop comparison (``gbr compare NAME``, run by :mod:`problems.app.mpc`): not a problem, but MPC on
+    ``base``'s set-up against ``against`` (its open-loop optimum, or its feedback law), both on a plant whose evaders
+    have :data:`MISMATCH` times the model's friction."""
+
+    base: str
+    against: str  # "open loop" or "feedback"
+    mpc: dict  # the loop's [mpc] table
+    method: dict  # [method] overrides of the plans
+
+    @property
+    def title(self) -> str:
+        return f"{self.base}'s {'open-loop optimum' if self.against == 'open loop' else 'feedback law'} against MPC on a mismatched plant"
+
+    @property
+    def description(self) -> str:
+        return f"{self.base}'s set-up, {self.against} against MPC, the evaders' friction {MISMATCH:g} x the model's in the plant"
+
+
+# fig12: the open-loop optimum against MPC; fig16a and fig18: their feedback laws against MPC on the same set-up (a guidance
+# problem with the law's target).
+COMPARISONS = {
+    "fig12-mpc": Comparison("fig12", "open loop", {"step": 0.3}, {}),
+    "fig16a-mpc": Comparison("fig16a", "feedback", {"step": 0.1}, {"intervals": 40}),
+    "fig18-mpc": Comparison("fig18", "feedback", {"step": 1.0}, {"intervals": 20}),
+    # a world on the mismatched plant: every evader through the gate, none through the fence (the largest constraint value)
+    "gate-mpc": Comparison("gate", "open loop", {"step": 0.5}, {"intervals": 20}),
+}
 
 _BY_ALIAS = {e.alias: e for e in _ENTRIES}
 _NAMES: dict[str, str] = {}  # descriptive name -> alias, filled lazily (the names live in the documents)
@@ -513,7 +656,11 @@ def _resolve(name) -> str:
         raise UnknownProblemError(f"{key} has two variants: {a} ({what_a}) and {b} ({what_b}); `gbr compare {key}` runs both", key)
     if key in _NOT_PROBLEMS:
         raise UnknownProblemError(_NOT_PROBLEMS[key], key)
-    choices = list(_BY_ALIAS) + list(_names()) + list(labels) + list(_SCENARIOS)
+    if key in COMPARISONS:
+        c = COMPARISONS[key]
+        raise UnknownProblemError(f"{key} is a closed-loop comparison ({c.title}), not a problem: `gbr compare {key}` runs it; "
+                                  f"`gbr show {c.base}` shows its problem", key)
+    choices = list(_BY_ALIAS) + list(_names()) + list(labels) + list(_SCENARIOS) + list(COMPARISONS)
     close = difflib.get_close_matches(key, choices, n=4, cutoff=0.5)
     hint = f"did you mean {', '.join(close)}?" if close else "`gbr list` shows them all"
     raise UnknownProblemError(f"no named problem {name!r}; {hint}", str(name))
@@ -560,6 +707,16 @@ def entries() -> list[dict]:
     return out
 
 
+def comparisons() -> list[dict]:
+    """One dict per named closed-loop comparison, as :func:`entries` has them (``kind`` "comparison", the base problem's
+    ``size``), plus ``base``."""
+    out = []
+    for alias, c in COMPARISONS.items():
+        size = from_dict(_BY_ALIAS[c.base].document(), source=f"<named problem {c.base}>").size
+        out.append({"alias": alias, "base": c.base, "size": size, "kind": "comparison", "title": c.title, "description": c.description})
+    return out
+
+
 def scenarios() -> dict[str, tuple[str, str]]:
     """The bare two-variant aliases (``fig8`` -> ``("fig8a", "fig8b")``), which `gbr compare` runs side by side."""
     return {fig: (s[0][0], s[1][0]) for fig, s in _SCENARIOS.items()}
@@ -574,3 +731,23 @@ def scenario(name: str) -> list[str]:
     if key in _SCENARIOS:
         return [_SCENARIOS[key][0][0], _SCENARIOS[key][1][0]]
     return [_resolve(name)]
+
+
+# Why an experiment's numbers differ from the paper (results/README.md's notes): one Markdown paragraph per
+# experiment in problems/notes/<alias>.md, wrapped as prose is; its {experiment.key.path:format} placeholders
+# are filled in from the summaries by gbr reproduce (problems.app.results_notes).
+NOTES_FOLDER = "notes"
+
+
+def notes() -> dict[str, str]:
+    """``{alias: note}`` for every experiment that has a note, in the paper's order; each note is its file's lines
+    joined by single spaces (one paragraph), read from the installed package's data."""
+    from importlib import resources
+
+    folder = resources.files(__package__).joinpath(NOTES_FOLDER)
+    out = {}
+    for alias in aliases():
+        path = folder.joinpath(f"{alias}.md")
+        if path.is_file():
+            out[alias] = " ".join(line.strip() for line in path.read_text(encoding="utf-8").splitlines() if line.strip())
+    return out

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -22,26 +25,32 @@ LABELS = {
     "fig4-multiphase": "multi_target", "fig6-tf": "simus3", "fig8a-tf": "simus5", "fig8b-tf": "simus5", "fig8b-tf-k100": "simus5", "fig12-fine": "simus8-1",
     "fig11-k400": "simus8-0", "fig13-sum-k100": "simus8", "fig13-sum-k400": "simus8", "fig5-caption": "simus2",
     "fig14": "simus9", "fig15": "simus10", "fig16a": "feedback0", "fig16b": "feedback0", "fig17": "feedback1", "fig18": "feedback3", "fig19": "feedback4",
+    "fig17-off-line": "feedback1", "fig18-off-line": "feedback3", "fig19-optimal": "feedback4",
+    # gbr's own scenarios name what they are
+    "obstacle": "simus4", "obstacle-both": "simus4", "gate": "through a gate", "gate-16": "through a gate", "corridor": "along a corridor",
 }
 KIND = {
     "fig1a": "simulation", "fig1b": "simulation", "fig3": "simulation", "fig4": "waypoints", "fig4-multiphase": "waypoints", "fig5": "simulation",
     "fig5-escobedo": "simulation", "fig5-caption": "simulation", "fig11": "stabilization", "fig12": "stabilization", "fig12-fine": "stabilization", "fig13": "stabilization",
     "fig11-k400": "stabilization", "fig13-sum-k100": "stabilization", "fig13-sum-k400": "stabilization",
     "fig13-sum": "stabilization", "fig14": "stabilization", "fig15": "stabilization", "fig16a": "feedback", "fig16b": "feedback", "fig17": "feedback",
-    "fig18": "feedback", "fig19": "feedback",
+    "fig18": "feedback", "fig19": "feedback", "fig17-off-line": "feedback", "fig18-off-line": "feedback",
 }
 SIZE = {"fig1a": "1x5", "fig1b": "1x5", "fig8a": "2x1", "fig8b": "2x1", "fig9a": "2x1", "fig9b": "2x1", "fig10a": "2x2",
         "fig10b": "2x2", "fig12": "2x1", "fig12-fine": "2x1", "fig8a-tf": "2x1", "fig8b-tf": "2x1", "fig8b-tf-k100": "2x1", "fig13": "4x1", "fig13-sum": "4x1", "fig13-sum-k100": "4x1", "fig13-sum-k400": "4x1", "fig14": "4x16", "fig15": "4x16", "fig16b": "2x1", "fig17": "1x16",
-        "fig18": "1x16", "fig19": "3x16"}
+        "fig18": "1x16", "fig19": "3x16", "fig17-off-line": "1x16", "fig18-off-line": "1x16",
+        "fig19-optimal": "3x16", "gate": "3x8", "gate-16": "4x16", "corridor": "3x8"}
 
 
 def test_every_figure_of_the_design_is_named():
     expected = {"fig1a", "fig1b", "fig3", "fig4", "fig5", "fig5-escobedo", "fig6", "fig7"} | {f"fig{n}{v}" for n in (8, 9, 10, 16) for v in "ab"}
     expected |= {f"fig{n}" for n in range(11, 16)} | {"fig17", "fig18", "fig19"} | {"fig13-sum"}
     # like-for-like and evidence variants: t_f fixed at the paper's value, fig4's multi-phase optimum, fig12 on a fine grid,
-    # the grid checks of fig11 and fig13-sum
+    # the grid checks of fig11 and fig13-sum, fig17/fig18 with the driver off the line behind the herd
     expected |= {"fig4-multiphase", "fig6-tf", "fig8a-tf", "fig8b-tf", "fig8b-tf-k100", "fig12-fine", "fig11-k400", "fig13-sum-k100", "fig13-sum-k400",
-                 "fig5-caption"}
+                 "fig5-caption", "fig17-off-line", "fig18-off-line", "fig19-optimal"}
+    # herding in a world: gbr's own scenarios
+    expected |= {"obstacle", "obstacle-both", "gate", "gate-16", "corridor"}
     assert set(ALIASES) == expected and set(LABELS) == expected
     assert len(set(catalog.names())) == len(ALIASES)
 
@@ -61,7 +70,7 @@ def test_named_problem_round_trips_and_builds(alias, tmp_path):
     model = spec.model()
     x0 = spec.initial_state()
     assert x0.shape == (model.n_states,) and np.all(x0[2::4] == 0) and np.all(x0[3::4] == 0)  # zero initial velocities
-    from ocp.reduced import SingleShooting
+    from ocp.methods import SingleShooting
 
     # the herds are solved in the reduced space (docs/large-herds.md), the others by a transcription
     assert isinstance(spec.method(), SingleShooting if alias in ("fig14", "fig15") else (DirectCollocation, MultipleShooting))
@@ -201,3 +210,66 @@ def test_fig9_hand_warm_start_is_symmetric_and_plausible():
     problem = spec.problem()
     traj = simulate(problem.model, problem.x0, PiecewiseSchedule(ws["times"], ws["kappa_p"], ws["kappa_c"]), ws["times"][-1], samples=51)
     assert np.linalg.norm(traj.evader_positions()[-1, 0] - problem.target) < 0.01
+
+
+def test_the_notes_are_one_paragraph_per_experiment():
+    """results/README.md's notes, read from problems/notes/<alias>.md: one paragraph each (wrapped lines joined by one
+    space), every placeholder naming an experiment; fig13-sum's cites its printed cost, fig5-caption's points to fig5."""
+    from problems.app.results_notes import PLACEHOLDER
+
+    notes = catalog.notes()
+    assert list(notes) == [a for a in ALIASES if a in notes] and len(notes) >= 20
+    folder = Path(catalog.__file__).parent / catalog.NOTES_FOLDER
+    for alias, text in notes.items():
+        lines = (folder / f"{alias}.md").read_text(encoding="utf-8").splitlines()
+        assert text == " ".join(lines) and "\n" not in text and "  " not in text
+        assert all(len(line) <= 100 for line in lines), alias  # prose, wrapped
+        assert {m.group(1) for m in PLACEHOLDER.finditer(text)} <= set(ALIASES), alias
+    assert "{fig13-sum.readings.printed_cost.total" in notes["fig13"] and notes["fig5-caption"].endswith("(see fig5).")
+
+
+def test_the_closed_loop_comparisons_are_named_but_are_not_problems():
+    rows = catalog.comparisons()
+    assert [r["alias"] for r in rows] == list(catalog.COMPARISONS) == ["fig12-mpc", "fig16a-mpc", "fig18-mpc", "gate-mpc"]
+    assert all(r["kind"] == "comparison" and r["size"] == SIZE.get(r["base"], "1x1") for r in rows)
+    for name, c in catalog.COMPARISONS.items():
+        assert c.base in ALIASES and c.against in ("open loop", "feedback")
+        with pytest.raises(UnknownProblemError, match=rf"{name} is a closed-loop comparison .*`gbr compare {name}` runs it; `gbr show {c.base}`"):
+            catalog.get(name)
+    with pytest.raises(UnknownProblemError, match=r"did you mean fig12-mpc"):
+        catalog.get("fig12-mcp")
+
+
+def _numbers(obj, out):
+    """Every number of a nested document (booleans are not numbers)."""
+    if isinstance(obj, dict):
+        for v in obj.values():
+            _numbers(v, out)
+    elif isinstance(obj, (list, tuple)):
+        for v in obj:
+            _numbers(v, out)
+    elif isinstance(obj, (int, float)) and not isinstance(obj, bool):
+        out.add(float(obj))
+    return out
+
+
+# A number as a description writes one: not inside a name (escobedo-2016), not a size (2x1) nor an index (psi_e, d1).
+_NUMBER = re.compile(r"(?<![\w.])(?<!\w-)-?\d+(?:\.\d+)?(?:e-?\d+)?(?![\w.]*[a-zA-Z(])")
+
+
+def test_the_description_check_sees_the_numbers_a_description_writes():
+    found = [m.group() for m in _NUMBER.finditer("2x1, u_d = (-3, +-0.5), t_f free in [0.5, 15], ko-zuazua-2020, psi_e, d1, first pass at t = 18.6, 1e-7")]
+    assert found == ["-3", "-0.5", "0.5", "15", "18.6", "1e-7"]
+
+
+@pytest.mark.parametrize("alias", ALIASES)
+def test_a_description_quotes_no_number_but_the_set_up_and_the_papers(alias):
+    """A catalogue description holds the set-up and the paper's numbers, never a result typed by hand (results change; a
+    description would not): each number it quotes is a value of the problem's own file, one of the paper's numbers
+    (PAPER_NUMBERS, PAPER_RADIUS_FIRST_PASS), or a number of the paper's own set-up it names (a default the file writes)."""
+    spec = catalog.get(alias)
+    allowed = _numbers(spec.to_dict() | {"description": None}, set()) | _numbers(catalog.PAPER_NUMBERS, set())
+    allowed |= _numbers(catalog.PAPER_RADIUS_FIRST_PASS, set())
+    text = (spec.description or "").replace("^2", "")
+    stray = [m.group() for m in _NUMBER.finditer(text) if not any(abs(abs(float(m.group())) - abs(v)) <= 1e-9 * max(1.0, abs(v)) for v in allowed)]
+    assert not stray, f"{alias}: {stray} in {spec.description!r}"

@@ -12,7 +12,8 @@ from models import HerdingModel
 from models.kernels import ESCOBEDO_2016, KO_ZUAZUA_2020
 from ocp import MultipleShooting, PiecewiseWarmStart, SolverOptions, solve
 from ocp.methods import DirectCollocation
-from ocp.reduced import SingleShooting, inverse_square_polynomial, pair_rhs
+from ocp.methods import SingleShooting
+from ocp.rollout import inverse_square_polynomial, pair_rhs
 from ocp.resources import estimate
 from problems.app.benchmark import scale_spec
 from problems.schema import ProblemFileError

@@ -55,10 +55,10 @@ def test_a_failed_step_falls_back_to_the_shifted_previous_plan(fig7, monkeypatch
 
 
 def test_one_failed_step_is_counted_and_the_loop_goes_on(fig7, monkeypatch):
-    from ocp import mpc
+    from ocp.mpc.controller import Controller
 
     spec, problem = fig7
-    real = mpc._Controller.solve_nlp
+    real = Controller.solve_nlp
     calls = []
 
     def flaky(self, w0, lbx, ubx):
@@ -66,7 +66,7 @@ def test_one_failed_step_is_counted_and_the_loop_goes_on(fig7, monkeypatch):
         w, status, it = real(self, w0, lbx, ubx)
         return (w, "Restoration_Failed", it) if len(calls) == 3 else (w, status, it)
 
-    monkeypatch.setattr(mpc._Controller, "solve_nlp", flaky)
+    monkeypatch.setattr(Controller, "solve_nlp", flaky)
     s = _run(spec, problem).summary
     assert s["failed_steps"] == 1 and s["failures"][0]["step"] == 3 and s["failures"][0]["status"] == "Restoration_Failed"
     assert s["cost"]["total"] == pytest.approx(s["open_loop_plan_cost"], rel=0.01)  # one shifted plan costs (almost) nothing here
@@ -145,7 +145,8 @@ def mpc_out(tmp_path_factory):
 
 
 def test_gbr_mpc_writes_its_outputs(mpc_out):
-    assert sorted(p.name for p in mpc_out.iterdir()) == ["open-loop.png", "steps.csv", "summary.json", "trajectory.csv", "trajectory.png"]
+    assert sorted(p.name for p in mpc_out.iterdir()) == [".gbr-output.json", "open-loop.png", "steps.csv", "summary.json", "trajectory.csv",
+                                                          "trajectory.png"]
     s = json.loads((mpc_out / "summary.json").read_text())
     assert s["kind"] == "mpc" and s["objective"]["target"] == [-1.0, 1.0] and s["mpc"]["step"] == 1.0
     for key in ("cost", "time_to_target", "max_herd_radius", "step_solve_seconds", "failed_steps", "failures", "open_loop", "plant"):

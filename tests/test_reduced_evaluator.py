@@ -20,7 +20,9 @@ from models.kernels import ESCOBEDO_2016, KO_ZUAZUA_2020, KernelSet
 from ocp import ControlBounds, GuidanceProblem, Horizon, SolverOptions, StabilizationProblem, WaypointsProblem, adjoint, solve
 from ocp.methods import DirectCollocation
 from ocp.options import VERIFY_TOLERANCE
-from ocp.reduced import IPOPT_DEFAULTS, OPTIMUM_FRACTION, REFINE_FRACTION, Rollout, SingleShooting, discretisation, ipopt_options
+from ocp.methods import SingleShooting
+from ocp.reduced import IPOPT_DEFAULTS, OPTIMUM_FRACTION, REFINE_FRACTION, discretisation, ipopt_options
+from ocp.rollout import Rollout
 from problems import catalog
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -5,7 +5,8 @@ stabilisation problem with its own settings, and writes ``results/bench.json``.
 Where rockit is installed (the ``peer`` extra), Figure 7 is also timed in rockit
 with both transcriptions, the same way (:mod:`problems.app.peer`); bench.json's
 ``peer`` section has those rows and each one's ``rockit_over_gbr`` (the ratio of
-the totals).
+the totals).  bench.json's ``world`` rows time the scenarios of issue 27 (``obstacle``, ``gate``,
+``gate-16``) against :data:`WORLD_TARGETS`; the pond's target is twice Figure 7's collocation total of the same run.
 ``gbr bench --scale`` solves the Figure 14 set-up (4 drivers, a seeded uniform
 herd in [-0.2, 0.2]^2, stabilisation at (1, 1), t_f = 40) for N = 4 ... 128
 evaders, each by single shooting (the reduced space, :mod:`ocp.reduced`) and by
@@ -31,7 +32,8 @@ targets: 50 ms and 0.5 s).
 
 Targets (2 cores): issue 3 -- Figure 7 build + solve <= 1 s with either
 transcription, Figures 8-9 <= 2 s, Figure 10 <= 5 s; issue 5 -- Figure 13 <= 5 s,
-Figures 14 and 15 <= 60 s, 4 x 64 <= 10 minutes and 8 GB.
+Figures 14 and 15 <= 60 s, 4 x 64 <= 10 minutes and 8 GB; issue 27 -- obstacle <= 2 x Figure 7,
+gate <= 60 s, gate-16 <= 120 s.
 """
 
 from __future__ import annotations
@@ -44,20 +46,25 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-from ocp.options import VERIFY_TOLERANCE
+from ocp import outcome
 
 from .. import catalog
 from ..tomlfile import from_dict
+from .errors import BadInput
 from .output import write_json
 from .progress import Items
 
-__all__ = ["main", "bench_guidance", "bench_stabilization", "bench_peer", "run_scale", "GUIDANCE_TARGETS", "STABILIZATION_TARGETS", "SCALE_SIZES"]
+__all__ = ["main", "bench_guidance", "bench_stabilization", "bench_peer", "run_scale", "GUIDANCE_TARGETS", "STABILIZATION_TARGETS", "WORLD_TARGETS", "SCALE_SIZES"]
 
 GUIDANCE_TARGETS = {"fig7": 1.0, "fig8a": 2.0, "fig8b": 2.0, "fig9a": 2.0, "fig9b": 2.0, "fig10a": 5.0, "fig10b": 5.0}
 STABILIZATION_TARGETS = {"fig11": None, "fig12": None, "fig13": 5.0, "fig14": 60.0, "fig15": 60.0}
-# The herds take a minute each: `gbr bench` leaves them out, and runs the other problems with one transcription
-# (collocation; fig7 with both, for the peer), a quick look in about two minutes; --all runs everything.
-HERDS = ("fig14", "fig15")
+# Herding in a world (issue 27): the pond within twice Figure 7's time measured in the same run (its collocation
+# row), the gates in seconds on 2 cores.
+WORLD_TARGETS = {"obstacle": {"times": 2.0, "of": "fig7"}, "gate": {"seconds": 60.0}, "gate-16": {"seconds": 120.0}}
+# The herds and the gates take a minute or more each: `gbr bench` leaves them out, and runs the other problems with one transcription
+# (collocation; fig7 with both, for the peer): the quick look, whose duration bench.json's quick_look records (what
+# gbr bench --help and the README quote); --all runs everything.
+HERDS = ("fig14", "fig15", "gate", "gate-16")
 TRANSCRIPTIONS = ("collocation", "multiple-shooting")
 SCALE_SIZES = (4, 8, 16, 32, 64, 128)
 # The methods of the scale study (issue 18): the reduced space beside collocation.
@@ -97,13 +104,15 @@ def _solve_once(spec_dict: dict, wall_limit: float) -> dict:
     from ocp import blas, solve
 
     spec = from_dict(spec_dict)
-    solver = spec.solver()
-    solver = replace(solver, options={**solver.options, "max_wall_time": float(wall_limit)})
+    solver = replace(spec.solver(), time_limit=float(wall_limit))
     sol = solve(spec.problem(), spec.method(), spec.warm_start(), solver)
     v = sol.verification
     return {
         "status": sol.status,
-        "success": bool(sol.success),
+        "success": bool(sol.accepted),
+        "accepted": bool(sol.accepted),
+        "converged": bool(sol.converged),
+        "verified": bool(sol.verified),
         "iterations": int(sol.iterations),
         "seconds": dict(sol.seconds),
         "timing": dict(sol.raw.get("timing", {})),
@@ -230,11 +239,38 @@ def bench_guidance(aliases, repeats: int = 5, quiet: bool = False, wall_limit: f
             row = {"problem": alias, "transcription": transcription, **_timed(spec.to_dict(), repeats, wall_limit, blas=blas)}
             target = GUIDANCE_TARGETS.get(alias)
             row["target_s"] = target
-            row["met"] = "error" not in row and row["success"] and row["total_s"] <= (target or math.inf)
+            row["met"] = "error" not in row and outcome.met(row["status"], row["verified"], row["total_s"], target)
             _stamp(row, wall_limit)
             rows.append(row)
             if not quiet:
                 print(f"{_line(row)} {items.finished()}", flush=True)
+    return rows
+
+
+def bench_world(aliases, guidance_rows, repeats: int = 5, quiet: bool = False, wall_limit: float = WALL_LIMIT, blas: str = "numpy") -> list[dict]:
+    """The world scenarios with collocation, each against :data:`WORLD_TARGETS`; a relative target reads its
+    reference's collocation row of this run (timed here when the run has none)."""
+    rows, items = [], Items(len(aliases))
+    references = {r["problem"]: r for r in guidance_rows if r.get("transcription") == TRANSCRIPTIONS[0] and "error" not in r}
+    for alias in aliases:
+        goal = WORLD_TARGETS[alias]
+        spec = catalog.get(alias)
+        row = {"problem": alias, "transcription": spec.method().name, **_timed(spec.to_dict(), repeats, wall_limit, blas=blas)}
+        if "of" in goal:
+            if goal["of"] not in references:
+                references[goal["of"]] = _timed(catalog.get(goal["of"]).to_dict(), repeats, wall_limit, blas=blas)
+            reference = references[goal["of"]]
+            row["target_s"] = goal["times"] * reference["total_s"] if "total_s" in reference else None
+            row["target_rule"] = f"{goal['times']:g} x {goal['of']}'s total in this run"
+            if "total_s" in row and "total_s" in reference:
+                row["ratio"] = row["total_s"] / reference["total_s"]
+        else:
+            row["target_s"] = goal["seconds"]
+        row["met"] = "error" not in row and row["target_s"] is not None and outcome.met(row["status"], row["verified"], row["total_s"], row["target_s"])
+        _stamp(row, wall_limit)
+        rows.append(row)
+        if not quiet:
+            print(f"{_line(row)} {items.finished()}", flush=True)
     return rows
 
 
@@ -292,7 +328,7 @@ def bench_stabilization(aliases, repeats: int = 3, quiet: bool = False, wall_lim
         row = {"problem": alias, "transcription": spec.method().name, **_timed(spec.to_dict(), repeats, wall_limit, blas=blas)}
         target = STABILIZATION_TARGETS.get(alias)
         row["target_s"] = target
-        row["met"] = "error" not in row and row["success"] and row["total_s"] <= (target or math.inf) and row["max_interval_error"] <= VERIFY_TOLERANCE
+        row["met"] = "error" not in row and outcome.met(row["status"], row["verified"], row["total_s"], target)
         _stamp(row, wall_limit)
         rows.append(row)
         if not quiet:
@@ -353,15 +389,14 @@ SCALE_COLUMNS = ("transcription", "N", "n_variables", "n_constraints", "status",
 
 def _scale_row(n: int, transcription: str, r: dict) -> dict:
     if "error" in r:
-        return {"transcription": transcription, "N": n, "status": "error", "converged": False, "error": r["error"]}
+        return {"transcription": transcription, "N": n, "status": "error", "accepted": False, "converged": False, "error": r["error"]}
     s = r["seconds"]
-    v_ok = r["max_position_error"] <= VERIFY_TOLERANCE and r["max_interval_error"] <= VERIFY_TOLERANCE
     return {"transcription": transcription, "N": n, "n_variables": r["n_variables"], "n_constraints": r["n_constraints"], "status": r["status"],
-            "converged": bool(r["status"] == "Solve_Succeeded"), "iterations": r["iterations"], "build_s": s.get("build", 0.0),
+            "accepted": bool(r["accepted"]), "converged": bool(r["converged"]), "iterations": r["iterations"], "build_s": s.get("build", 0.0),
             "warm_start_s": s.get("warm_start", 0.0), "solve_s": s.get("solve", 0.0), "total_s": _work_seconds(s),
             "seconds_per_iteration": s.get("solve", 0.0) / max(1, r["iterations"]), "peak_gb": r["peak_gb"], "J": r["cost"]["total"],
-            "miss": r["miss"], "max_position_error": r["max_position_error"], "max_interval_error": r["max_interval_error"], "verified": v_ok,
-            "success": r["success"], "timing": r["timing"], "blas": r.get("blas"), "method": r.get("method")}
+            "miss": r["miss"], "max_position_error": r["max_position_error"], "max_interval_error": r["max_interval_error"],
+            "verified": bool(r["verified"]), "success": r["success"], "timing": r["timing"], "blas": r.get("blas"), "method": r.get("method")}
 
 
 # The reduced-space evaluator's own time, per objective + gradient (issue 28): medians of this many calls.
@@ -383,7 +418,7 @@ def _scale_line(row: dict) -> str:
     head = f"{row['transcription']:<16} N = {row['N']:3d}:"
     if "error" in row:
         return f"{head} ERROR {row['error']}"
-    mark = "" if row["converged"] else "  NOT CONVERGED"
+    mark = "" if row["converged"] else "  (accepted, not converged)" if row.get("accepted") else "  NOT CONVERGED"
     vs = f" ({row['J_vs_collocation']:+.1e} vs collocation)" if row.get("J_vs_collocation") is not None else ""
     ev = f", {row['evaluation_ms']:.2f} ms per objective + gradient" if row.get("evaluation_ms") is not None else ""
     return (f"{head} {row['status']}{mark}, {row['iterations']} it, total {row['total_s']:.1f} s ({row['seconds_per_iteration']:.3f} s/it), "
@@ -391,7 +426,7 @@ def _scale_line(row: dict) -> str:
 
 
 def _exponents(rows) -> dict:
-    good = [r for r in rows if r.get("converged")]
+    good = [r for r in rows if r.get("accepted", r.get("converged"))]  # a solve that found a solution is timed, at either level
     if len(good) < 2:
         return {}
     ns = [r["N"] for r in good]
@@ -410,7 +445,7 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
     transcriptions (``gbr bench --scale`` runs :data:`SCALE_METHODS`); the study's top-level exponents and
     ``target_met`` are the first method's, ``study["methods"]`` has each one's.
     """
-    from models.trajectory import atomic_write_text
+    from .output import atomic_write as atomic_write_text
 
     out = Path(out_dir)
     rows = []
@@ -428,14 +463,14 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
     previous = out / "scaling.json"
     if previous.exists():  # a partial run replaces the rows it ran and keeps the others (rows before issue 18 are collocation's)
         ran = {(r["N"], r["transcription"]) for r in rows}
-        kept = [{"transcription": "collocation", **r} for r in json.loads(previous.read_text()).get("rows", [])]
+        kept = [{"transcription": "collocation", **r} for r in _previous(previous).get("rows", [])]
         kept = [r for r in kept if (r.get("N"), r["transcription"]) not in ran]
-        for r in kept:
-            r.setdefault("converged", r.get("status") == "Solve_Succeeded")
+        for r in kept:  # rows measured before the verdicts were written once: read them off the status
+            r["accepted"], r["converged"] = outcome.accepted(r.get("status", "")), outcome.converged(r.get("status", ""))
         rows = kept + rows
     order = list(methods)
     rows.sort(key=lambda r: (order.index(r["transcription"]) if r["transcription"] in order else len(order), r["transcription"], r["N"]))
-    reference = {r["N"]: r["J"] for r in rows if r["transcription"] == "collocation" and r.get("converged")}
+    reference = {r["N"]: r["J"] for r in rows if r["transcription"] == "collocation" and r.get("accepted")}
     for r in rows:
         r["J_vs_collocation"] = (r["J"] - reference[r["N"]]) / reference[r["N"]] if "J" in r and r["N"] in reference else None
     names = list(methods) + sorted({r["transcription"] for r in rows} - set(methods))
@@ -444,7 +479,7 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
     for t in names:
         big = next((r for r in rows if r["transcription"] == t and r["N"] == SCALE_TARGET["N"] and "error" not in r), None)
         if big is not None:
-            study["methods"][t]["target_met"] = bool(big["converged"] and big["verified"] and big["total_s"] <= SCALE_TARGET["seconds"]
+            study["methods"][t]["target_met"] = bool(outcome.met(big["status"], big["verified"], big["total_s"], SCALE_TARGET["seconds"])
                                                      and big["peak_gb"] <= SCALE_TARGET["peak_gb"])
     study.update({k: v for k, v in study["methods"][names[0]].items() if k != "fitted_on"})
     lines = [",".join(SCALE_COLUMNS)]
@@ -457,8 +492,8 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
 
         for t in names:  # one picture per method: scaling.png (the first), scaling-<method>.png
             part = [r for r in rows if r["transcription"] == t]
-            if any(r.get("converged") for r in part):
-                sub = {"rows": [r | {"success": r.get("converged")} for r in part], "target": SCALE_TARGET, **study["methods"][t]}
+            if any(r.get("accepted") for r in part):
+                sub = {"rows": [r | {"success": r.get("accepted")} for r in part], "target": SCALE_TARGET, **study["methods"][t]}
                 plot_scaling(sub, out / ("scaling.png" if t == names[0] else f"scaling-{t}.png"))
     if not quiet:
         for t in names:
@@ -480,7 +515,50 @@ def _csv_cell(v) -> str:
 # --------------------------------------------------------------------------- command
 
 
+def _load_average() -> float | None:
+    """The 1-minute load average (processes running or waiting), where the system reports one."""
+    import os
+
+    try:
+        return os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return None
+
+
+def _previous(path: Path) -> dict:
+    """An earlier bench.json or scaling.json, whose rows a partial run keeps; one that is not gbr's JSON is refused (exit 2)."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise BadInput(f"{path}: not the JSON gbr bench writes ({exc}); move it away, or give another --out") from None
+    if not isinstance(data, dict):
+        raise BadInput(f"{path}: not the JSON gbr bench writes (not an object); move it away, or give another --out")
+    return data
+
+
+# Which of gbr bench's modes each of its flags applies to.
+_MODE_FLAGS = (("sizes", "--sizes", ("--scale",)), ("methods", "--methods", ("--scale",)), ("only", "--only", ("timings", "--tuning")),
+               ("all", "--all", ("timings",)))
+
+
+def _check_modes(args) -> None:
+    """Each flag of gbr bench applies to some of its modes (the timings, --scale, --tuning): one given for another is refused."""
+    scale, tuning = getattr(args, "scale", False), getattr(args, "tuning", False)
+    if scale and tuning:
+        raise BadInput("--scale and --tuning are two studies: run one at a time")
+    mode = "--scale" if scale else "--tuning" if tuning else "timings"
+    given = [flag for key, flag, modes in _MODE_FLAGS if getattr(args, key, None) not in (None, False) and mode not in modes]
+    if int(getattr(args, "repeats", 1)) != 1 and mode != "timings":
+        given.append("--repeats")
+    if given:
+        where = f"gbr bench {mode}" if mode != "timings" else "gbr bench's timings"
+        raise BadInput(f"{given[0]} does not apply to {where}; drop it")
+
+
 def main(args) -> int:
+    from .staging import claim
+
+    _check_modes(args)
     out = Path(getattr(args, "out", None) or DEFAULT_OUT)
     repeats = int(getattr(args, "repeats", 1))
     if repeats < 1:
@@ -489,6 +567,9 @@ def main(args) -> int:
     blas, peer_blas = getattr(args, "blas", "numpy"), getattr(args, "peer_blas", "casadi")
     if not wall > 0:
         raise ValueError(f"--wall-limit {wall}: give a positive number of seconds")
+    # The folder is claimed after the flags are checked and before any solve: a file or a folder of the user's is refused
+    # then, not after minutes of timing.
+    force = getattr(args, "force", False)
     if getattr(args, "tuning", False):
         from .tuning_study import STUDIES, run_tuning
 
@@ -496,6 +577,7 @@ def main(args) -> int:
         unknown = [name for name in only or () if name not in {study[0] for study in STUDIES}]
         if unknown:
             raise ValueError(f"gbr bench --tuning --only {','.join(unknown)}: not a study; choose from {', '.join(study[0] for study in STUDIES)}")
+        out = claim(out, "bench", "bench --tuning", force)
         run_tuning(out, only=only)
         print(f"wrote {out / 'tuning.md'}")
         return 0
@@ -510,31 +592,41 @@ def main(args) -> int:
         unknown = [m for m in methods if m not in ("collocation", "multiple-shooting", "single-shooting")]
         if unknown:
             raise ValueError(f"--methods {args.methods}: {', '.join(unknown)} is not a transcription; use collocation, multiple-shooting, single-shooting")
+        out = claim(out, "bench", "bench --scale", force)
         run_scale(sizes, out_dir=out, wall_limit=wall, blas=blas, methods=methods)
         return 0
-    everything = list(GUIDANCE_TARGETS) + list(STABILIZATION_TARGETS)
+    everything = list(GUIDANCE_TARGETS) + list(STABILIZATION_TARGETS) + list(WORLD_TARGETS)
     if getattr(args, "only", None):
         only = [s.strip() for s in args.only.split(",")]
     else:
         only = everything if getattr(args, "all", False) else [a for a in everything if a not in HERDS]
-    unknown = [a for a in only if a not in GUIDANCE_TARGETS and a not in STABILIZATION_TARGETS]
+    unknown = [a for a in only if a not in everything]
     if unknown:
-        raise ValueError(f"gbr bench --only {','.join(unknown)}: not a benchmarked problem; choose from {', '.join([*GUIDANCE_TARGETS, *STABILIZATION_TARGETS])}")
-    t0 = time.perf_counter()
+        raise ValueError(f"gbr bench --only {','.join(unknown)}: not a benchmarked problem; choose from {', '.join(everything)}")
+    out = claim(out, "bench", "bench", force)
+    t0, load = time.perf_counter(), _load_average()
     result = {"repeats": repeats, "slow_seconds": SLOW_SECONDS, "wall_limit_s": WALL_LIMIT}
     result["wall_limit_s"] = wall
     # The quick look runs each problem once (collocation); --all and --only run both transcriptions.
     both = bool(getattr(args, "all", False) or getattr(args, "only", None))
     result["guidance"] = bench_guidance([a for a in only if a in GUIDANCE_TARGETS], repeats, wall_limit=wall, blas=blas, both=both)
     result["stabilization"] = bench_stabilization([a for a in only if a in STABILIZATION_TARGETS], repeats, wall_limit=wall, blas=blas)
+    result["world"] = bench_world([a for a in only if a in WORLD_TARGETS], result["guidance"], repeats, wall_limit=wall, blas=blas)
     if PEER_PROBLEM in only:
         result["peer"] = bench_peer(result["guidance"], repeats, wall_limit=wall, blas=peer_blas)
     result["mpc"] = bench_closed_loop([a for a in only if a in MPC_BENCH], wall, blas)
     result["wall_s"] = time.perf_counter() - t0
+    if not both and repeats == 1:  # the quick look: how long it took, and how busy the machine was
+        result["quick_look"] = {"wall_s": result["wall_s"], "measured": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                                "cpus": multiprocessing.cpu_count(), "load_average": [load, _load_average()]}
     path = out / "bench.json"
+    if path.exists() and "quick_look" not in result:  # any other run keeps the quick look's last measurement
+        old_quick = _previous(path).get("quick_look")
+        if old_quick:
+            result["quick_look"] = old_quick
     if path.exists() and set(only) != set(everything):  # a partial run updates the rows it ran
-        old = json.loads(path.read_text())
-        for key in ("guidance", "stabilization", "mpc"):
+        old = _previous(path)
+        for key in ("guidance", "stabilization", "world", "mpc"):
             # a guidance row per transcription; a stabilisation (or MPC) problem has one row, with its own method
             row_key = (lambda r: (r["problem"], r.get("transcription"))) if key == "guidance" else (lambda r: r["problem"])
             ran = {row_key(r) for r in result[key]}

@@ -19,15 +19,33 @@ import sys
 import traceback
 from pathlib import Path
 
-from .animate import cmd_animate, configure_parser as configure_animate
-from .mpc import configure_parser as configure_mpc
-from .sweep import cmd_sweep, configure_parser as configure_sweep
-from .errors import BadInput
+# Light modules only (the standard library's and these): the signal handlers are installed, by main's first statement,
+# before anything heavy (numpy, casadi, the catalogue) loads, and the commands' modules load when they run.
+from . import interrupts
+from .flags import Parser, number
+from .errors import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_NOT_CONVERGED, EXIT_NOT_VERIFIED, EXIT_OK, BadInput, first_line, os_error_line
 from .progress import Progress
-from .runner import check_samples, load_spec, method_overrides, run_simulate, run_solve, say
 from .staging import prepare, staged
 
-EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_NOT_VERIFIED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
+
+def _runner():
+    from . import runner
+
+    return runner
+
+
+def say(args, text: str) -> None:
+    _runner().say(args, text)
+
+
+def load_spec(ref, overrides=None):
+    return _runner().load_spec(ref, overrides)
+
+
+def method_overrides(args) -> dict:
+    return _runner().method_overrides(args)
+
+
 BLAS_CHOICES = ("numpy", "casadi")
 # The commands that run IPOPT: ocp.blas.activate() comes before them (it must precede the first solver).
 SOLVING_COMMANDS = ("solve", "compare", "reproduce", "bench", "mpc")
@@ -64,8 +82,13 @@ def _print_summary(args, summary: dict, label: str | None = None) -> None:
     values = [f"J {fmt(summary['cost']['total'])}" if key == "cost" else f"{label} {fmt(summary[key])}"
               for key, label in words if key in summary]
     if "reached" in summary:
-        values.append("reached" if summary["reached"] else "not reached")
+        tol = summary.get("reach_tolerance")
+        rule = "" if tol is None else f" (miss {'<=' if summary['reached'] else '>'} the reach tolerance {tol:g})"
+        values.append(("reached" if summary["reached"] else "not reached") + rule)
     parts.append(", ".join(values))
+    arrival = _arrival(summary)
+    if arrival:  # before the numbers: they are those of the run's end, which the arrival decides
+        parts.insert(1, arrival)
     v = summary.get("verification")
     if isinstance(v, dict) and "max_position_error" in v:
         checks = f"re-simulation gap {v['max_position_error']:.2g}"
@@ -83,23 +106,46 @@ def _print_summary(args, summary: dict, label: str | None = None) -> None:
     print("; ".join(parts), flush=True)
 
 
+def _arrival(summary: dict) -> str | None:
+    """What a feedback run's stop at arrival means and whether it came (summary.json's ``horizon``), or None."""
+    h = summary.get("horizon")
+    if not isinstance(h, dict) or h.get("stop") != "arrival":
+        return None
+    what = f"the barycenter's first pass within {summary.get('reach_tolerance', 0.05):g} of the target"
+    if h.get("arrived"):
+        return f"stopped at arrival ({what}) at t = {summary['final_time']:.4g}, before the cap t = {h['cap']:g}"
+    return f"no arrival ({what}) before the cap t = {h['cap']:g}: ran to it"
+
+
+# `gbr list` keeps each line within this width, a title shortened at a word.
+LIST_WIDTH = 100
+
+
 def cmd_list(args) -> int:
-    """One line of at most 100 characters per problem; ``-v`` adds each one's names and long description."""
+    """One line of at most :data:`LIST_WIDTH` characters per problem, then the named closed-loop comparisons (which
+    ``gbr compare`` runs); ``-v`` adds each one's names and long description."""
+    import textwrap
+
     from .. import catalog
 
-    rows = catalog.entries()
+    rows, comparisons = catalog.entries(), catalog.comparisons()
     if not args.verbose:
-        width = max(len(r["alias"]) for r in rows) + 2
+        width = max(len(r["alias"]) for r in rows + comparisons) + 2
         print(f"{'alias':<{width}}{'size':<6}{'kind':<15}title")
-        for r in rows:
-            print(f"{r['alias']:<{width}}{r['size']:<6}{r['kind']:<15}{r['title']}"[:100])
+        for r in rows + comparisons:
+            head = f"{r['alias']:<{width}}{r['size']:<6}{r['kind']:<15}"
+            print(head + textwrap.shorten(r["title"], LIST_WIDTH - len(head), placeholder=" …"))
     else:
         for r in rows:
             print(f"{r['alias']}  (also: {r['name']}, the paper's {r['label']})  {r['size']} {r['kind']}")
             print(f"    {r['title']}; {r['description']}")
+        for r in comparisons:
+            print(f"{r['alias']}  (a closed-loop comparison: gbr compare {r['alias']})  {r['size']} on {r['base']}'s set-up")
+            print(f"    {r['title']}; {r['description']}")
     pairs = ", ".join(f"{fig} ({a}, {b})" for fig, (a, b) in catalog.scenarios().items())
     print(f"two variants side by side (gbr compare): {pairs}" if args.verbose else
-          f"\n{len(rows)} problems; gbr list -v: their other names and descriptions; gbr compare FIG: its two variants")
+          f"\n{len(rows)} problems and {len(comparisons)} closed-loop comparisons (kind comparison), which gbr compare NAME runs;\n"
+          "gbr list -v: their other names and descriptions; gbr compare FIG: a figure's two variants")
     return EXIT_OK
 
 
@@ -115,35 +161,87 @@ def _label(args, spec) -> str:
     return args.problem if not spec.source.startswith("<") else (spec.figure or spec.name)
 
 
-def default_out(args, spec) -> Path:
-    """``out/<alias or file stem>``, with the command line's method options appended (``out/fig7-multiple-shooting-K200``),
-    so that runs with other settings do not overwrite each other."""
+def default_out(args, spec=None) -> Path:
+    """The folder a command writes without ``--out``: ``out/<alias or file stem>``, with the command line's method options
+    appended (``out/fig7-multiple-shooting-K200``) so that runs with other settings do not overwrite each other; gbr mpc's
+    ends in ``-mpc`` (``out/fig7-K40-mpc``); gbr compare's is ``out/compare-<scenario or file stem>`` (no spec needed)."""
+    if args.command == "compare":
+        from .compare import default_folder
+
+        return default_folder(args.problem)
     stem = Path(args.problem).stem if not spec.source.startswith("<") else (spec.figure or spec.name)
     marks = {"intervals": "K", "degree": "d", "substeps": "m"}
     suffix = [f"{marks.get(k, '')}{v}" for k, v in method_overrides(args).items()]
-    return Path("out") / "-".join([stem, *suffix])
+    return Path("out") / "-".join([stem, *suffix, *(["mpc"] if args.command == "mpc" else [])])
 
 
 def cmd_solve(args) -> int:
     spec = load_spec(args.problem, method_overrides(args))
+    check_run_flags(args, spec)
     for w in spec.warnings:
         print(f"gbr: warning: {w}", file=sys.stderr)
-    out = prepare(args.out or default_out(args, spec))
+    out = prepare(args.out or default_out(args, spec), "run", "solve", args.force)
+    _runner().preflight(spec, args)  # before the BLAS shim, the build and the warm start: a size too large stops here
     activate_blas(args)  # once the problem and the folder are known good: bad input never builds the shim
     progress = Progress(args.quiet, args.verbose)
     say(args, f"solving {_label(args, spec)} ({spec.size}, {spec.kind}) -> {_shown(out)}")
-    with staged(out) as stage:
-        summary, _ = run_solve(spec, args, stage, progress)
+    with staged(out, "run", "solve", args.force) as stage:
+        summary, _ = _runner().run_solve(spec, args, stage, progress)
     progress.end()
     _print_summary(args, summary, _label(args, spec))
     if not summary["success"]:
         print(f"gbr: the solver did not converge ({summary['status']}); the last iterate is in {_shown(out)} (success = false). {_failure_hint(summary)}", file=sys.stderr)
         return EXIT_NOT_CONVERGED
     if summary.get("verified") is False:
-        print(f"gbr: converged but not verified: the re-simulation of the controls drifts {summary['verification']['max_position_error']:.3g} "
-              f"from the solution (tolerance {summary['verify_tolerance']:g}); results in {_shown(out)}, exit {EXIT_NOT_VERIFIED}", file=sys.stderr)
+        print(f"gbr: converged but not verified: {_unverified_reason(summary)}; results in {_shown(out)}, exit {EXIT_NOT_VERIFIED}", file=sys.stderr)
         return EXIT_NOT_VERIFIED
     return EXIT_OK
+
+
+def _unverified_reason(summary: dict) -> str:
+    """Why ``ocp.outcome.verified`` said no, in the order it asks."""
+    check = summary.get("verification", {})
+    tolerance = summary.get("verify_tolerance", check.get("tolerance"))
+    gap = check.get("max_position_error")
+    if gap is None:
+        return f"the re-simulation of the controls failed ({check.get('error', 'no error recorded')})"
+    if not gap <= tolerance:
+        return f"the re-simulation of the controls drifts {gap:.3g} from the solution (tolerance {tolerance:g})"
+    broken = {name: c for name, c in check.get("constraints", {}).items() if not c["largest"] <= tolerance}
+    if broken:
+        name, c = max(broken.items(), key=lambda item: item[1]["largest"])
+        return f"the re-simulated controls violate {name} by {c['largest']:.3g} at t = {c['time']:.3g} (tolerance {tolerance:g})"
+    rule = check.get("convergence", {}).get("rule", "")
+    return f"verification not converged: the re-simulated numbers move with CVODES's tolerance ({rule})"
+
+
+# The flags of a run's transcription, and the transcriptions each applies to.
+_METHOD_FLAGS = {"degree": ("--degree", ("collocation",)), "scheme": ("--scheme", ("collocation",)), "form": ("--form", ("collocation",)),
+                 "substeps": ("--substeps", ("multiple-shooting", "single-shooting"))}
+# The flags of a solve, which a problem that is simulated (a schedule, a fit, a feedback law) does not use.
+_SOLVE_FLAGS = {"transcription": "--method", "intervals": "--intervals", "max_iter": "--max-iter", "memory_limit": "--memory-limit"}
+
+
+def check_run_flags(args, spec) -> None:
+    """Refuse a flag given for a run it cannot apply to (exit 2, naming why): a transcription's option for another
+    transcription, a solve's for a problem that is simulated, ``--samples`` for a solve whose rows are its nodes."""
+    solves = spec.kind in ("guidance", "stabilization", "waypoints")
+    label = _label(args, spec)
+    if not solves:
+        given = [flag for key, flag in {**_SOLVE_FLAGS, **{k: f for k, (f, _) in _METHOD_FLAGS.items()}}.items() if getattr(args, key, None) is not None]
+        if given:
+            raise BadInput(f"{given[0]} does not apply: {label} is a {spec.kind}, simulated, not solved (its [schedule] gives the controls); "
+                           "drop it, or give a problem with an [objective] and no [schedule]")
+        return
+    transcription = spec.method().name
+    for key, (flag, methods) in _METHOD_FLAGS.items():
+        if getattr(args, key, None) is not None and transcription not in methods:
+            raise BadInput(f"{flag} does not apply to {transcription} (it is an option of {' and '.join(methods)}); "
+                           f"drop it, or add --method {methods[0]}")
+    simulated = spec.kind == "waypoints" and spec.tables["objective"].get("primary") == "off-bang-off"
+    if getattr(args, "samples", None) is not None and args.command in ("solve", "compare") and not simulated:
+        raise BadInput(f"--samples does not apply: {label} is solved, and its trajectory.csv has the K + 1 nodes of the transcription "
+                       "(--intervals sets them); --samples sets the rows of a simulation")
 
 
 def _shown(path: Path) -> str:
@@ -167,22 +265,32 @@ def _failure_hint(summary: dict) -> str:
 
 def cmd_simulate(args) -> int:
     spec = load_spec(args.problem)
-    check_samples(args.samples)
-    out = prepare(args.out or default_out(args, spec))
+    _runner().check_samples(_runner().samples_of(args))
+    out = prepare(args.out or default_out(args, spec), "run", "simulate", args.force)
+    _runner().preflight(spec, args, simulate=True)
     progress = Progress(args.quiet, False)
     say(args, f"simulating {_label(args, spec)} ({spec.size}, {spec.kind}) -> {_shown(out)}")
-    with staged(out) as stage:
-        summary, _ = run_simulate(spec, args, stage, progress)
+    with staged(out, "run", "simulate", args.force) as stage:
+        summary, _ = _runner().run_simulate(spec, args, stage, progress)
     progress.end()
     _print_summary(args, summary, _label(args, spec))
     return EXIT_OK
 
 
 def cmd_compare(args) -> int:
-    from .compare import compare, default_folder
+    from .. import catalog
+    from .compare import compare, default_folder, variants
 
-    out = prepare(args.out or default_folder(args.problem))
-    with staged(out) as stage:
+    if args.problem in catalog.COMPARISONS:
+        given = [flag for key, flag in (("feedback", "--feedback"), ("delta_time", "--delta-time")) if getattr(args, key, None) not in (None, False)]
+        if given:
+            raise BadInput(f"{given[0]} does not apply to {args.problem}, a named closed-loop comparison (its runs are fixed: "
+                           f"{catalog.COMPARISONS[args.problem].against} against MPC on a mismatched plant); drop it")
+    else:
+        for _, spec in variants(args.problem, getattr(args, "delta_time", None), method_overrides(args)):
+            check_run_flags(args, spec)
+    out = prepare(args.out or default_folder(args.problem), "run", "compare", args.force)
+    with staged(out, "run", "compare", args.force) as stage:
         summary = compare(args.problem, args, stage)
     say(args, f"wrote {_shown(out)}")
     return EXIT_OK if all(r.get("success", True) for r in summary["variants"]) else EXIT_NOT_CONVERGED
@@ -195,14 +303,16 @@ def cmd_mpc(args) -> int:
     from .mpc import run_mpc_spec, with_overrides
 
     spec = with_overrides(load_spec(args.problem, method_overrides(args)), args)
+    check_run_flags(args, spec)
     for w in spec.warnings:
         print(f"gbr: warning: {w}", file=sys.stderr)
-    out = prepare(args.out or Path(f"{default_out(args, spec)}-mpc"))
+    out = prepare(args.out or default_out(args, spec), "run", "mpc", args.force)
+    _runner().preflight(spec, args)
     activate_blas(args)  # as gbr solve: after its input is checked
     progress = Progress(args.quiet, False)
     say(args, f"closing the loop on {_label(args, spec)} ({spec.size}, {spec.kind}) -> {_shown(out)}")
     try:
-        with staged(out) as stage:
+        with staged(out, "run", "mpc", args.force) as stage:
             summary, _ = run_mpc_spec(spec, args, stage, progress)
     except MPCError as exc:
         progress.end()
@@ -212,23 +322,34 @@ def cmd_mpc(args) -> int:
     for w in summary["warnings"]:
         print(f"gbr: warning: {w}", file=sys.stderr)
     if not args.quiet:
-        fmt = lambda v: "–" if v is None else f"{v:.6g}"  # noqa: E731
-        steps = summary["step_solve_seconds"]
-        line = (f"{_label(args, spec)}: {summary['status']}; J {fmt(summary['cost']['total'])}, t_end {fmt(summary['final_time'])}, "
-                f"miss {fmt(summary['miss'])}, at the target from t = {fmt(summary['time_to_target'])}, herd radius <= {fmt(summary['max_herd_radius'])}; "
-                f"step solves: median {fmt(steps['median'])} s, max {fmt(steps['max'])} s")
-        if summary.get("open_loop"):
-            line += f"; open loop on the plant: J {fmt(summary['open_loop']['cost']['total'])}, miss {fmt(summary['open_loop']['miss'])}"
-        print(line, flush=True)
+        print(_mpc_line(_label(args, spec), summary), flush=True)
     return EXIT_OK
+
+
+def _mpc_line(label: str, summary: dict) -> str:
+    """gbr mpc's closing line; the herd radius only where there is a herd (one evader has none)."""
+    fmt = lambda v: "–" if v is None else f"{v:.6g}"  # noqa: E731
+    steps = summary["step_solve_seconds"]
+    herd = int(summary["size"].split("x")[1]) > 1
+    line = (f"{label}: {summary['status']}; J {fmt(summary['cost']['total'])}, t_end {fmt(summary['final_time'])}, "
+            f"miss {fmt(summary['miss'])}, at the target from t = {fmt(summary['time_to_target'])}"
+            + (f", herd radius <= {fmt(summary['max_herd_radius'])}" if herd else "")
+            + f"; step solves: median {fmt(steps['median'])} s, max {fmt(steps['max'])} s")
+    if summary.get("open_loop"):
+        line += f"; open loop on the plant: J {fmt(summary['open_loop']['cost']['total'])}, miss {fmt(summary['open_loop']['miss'])}"
+    return line
 
 
 def cmd_analyze(args) -> int:
     from models import analyze, kernel_set
     from models.analysis import QUANTITIES
 
-    kernels, nu = args.kernels, args.nu
+    kernels, nu = args.kernels or "ko-zuazua-2020", 2.0 if args.nu is None else args.nu
     if args.problem:
+        given = [flag for key, flag in (("kernels", "--kernels"), ("nu", "--nu")) if getattr(args, key) is not None]
+        if given:
+            raise BadInput(f"{given[0]} does not apply with a problem file: its [model] gives the kernels and the friction; "
+                           "drop one of them")
         spec = load_spec(args.problem)
         kernels = spec.tables["model"]["kernels"]
         model = spec.model()
@@ -236,8 +357,8 @@ def cmd_analyze(args) -> int:
     try:
         ks = kernel_set(kernels)
         result = analyze(ks, nu=nu, kappa_p=args.kappa_p, kappa_c=args.kappa_c)
-    except ValueError as exc:
-        raise BadInput(str(exc)) from None
+    except (ValueError, ZeroDivisionError, ArithmeticError) as exc:
+        raise BadInput(f"{first_line(exc)}; check --nu, --kappa-p and --kappa-c") from None
     for k, v in result.items():
         value = f"{v:.6g}" if isinstance(v, float) else "–" if v is None else str(v)
         print(f"{k:>16}: {value:<16} {QUANTITIES.get(k, '')}".rstrip() if k != "note" else f"{k:>16}: {value}")
@@ -245,16 +366,17 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from .reproduce import check_only, reproduce
+    from .reproduce import check_only, check_tree, reproduce
 
-    only = [s.strip() for s in args.only.split(",")] if args.only else None
+    only = [s.strip() for s in args.only.split(",")] if args.only is not None else None
     check_only(only)  # before the sweeps, which take minutes
+    out = check_tree(args.out, args.force)  # a folder of the user's is refused before anything runs
     code = 0
     if getattr(args, "sweeps", False):  # first, so that the README the experiments write has their sections
         from .sweep import reproduce_sweeps
 
-        code = reproduce_sweeps(Path(args.out), None, args)
-    return max(code, reproduce(Path(args.out), only, args))
+        code = reproduce_sweeps(out, None, args)
+    return max(code, reproduce(out, only, args))
 
 
 def cmd_bench(args) -> int:
@@ -265,17 +387,29 @@ def cmd_bench(args) -> int:
 
 # --------------------------------------------------------------------------- parser
 
+# How long gbr bench's quick look takes, as results/bench.json's quick_look measured it (seconds to the nearest 10, the
+# load average of the machine then): tests/test_readme.py holds this and the README's sentence to that measurement.
+QUICK_LOOK = {"seconds": 190, "cores": 2, "load_average": 4}
+QUICK_LOOK_TEXT = (f"{QUICK_LOOK['seconds']} s on {QUICK_LOOK['cores']} cores at a load average of {QUICK_LOOK['load_average']} "
+                   "(results/bench.json), less on a quiet machine")
+
 
 SOLVE_OUT_HELP = ("output folder, replaced whole when the run ends (default: out/<alias or file name>, with the method options given "
                   "here appended, e.g. out/fig7-multiple-shooting-K200)")
+# Each command's default folder as default_out() makes it.
+SIMULATE_OUT_HELP = "output folder, replaced whole when the run ends (default: out/<alias or file name>, e.g. out/fig18)"
+MPC_OUT_HELP = ("output folder, replaced whole when the run ends (default: out/<alias or file name>, with the method options given "
+                "here appended, then -mpc: e.g. out/fig7-K40-mpc for gbr mpc fig7 --intervals 40)")
+COMPARE_OUT_HELP = "output folder, replaced whole when the run ends (default: out/compare-<name or file name>, e.g. out/compare-fig8)"
 
 
 def _common(p, solver=True, out_help=SOLVE_OUT_HELP):
     p.add_argument("--out", metavar="DIR", help=out_help)
     p.add_argument("--no-plot", action="store_true", help="write no PNG")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
-    p.add_argument("--samples", type=int, default=1001, help="simulation output nodes (default 1001)")
+    p.add_argument("--samples", type=int, help="simulation output nodes (default 1001)")
+    p.add_argument("--force", action="store_true", help="write into --out even when gbr did not write that folder (it is replaced: "
+                                                        "what it holds is deleted); without it such a folder is refused")
     if solver:
         p.add_argument("--method", dest="transcription", choices=["collocation", "multiple-shooting", "single-shooting"], help="transcription (default: the problem's)")
         p.add_argument("--intervals", type=int, metavar="K", help="control intervals")
@@ -284,19 +418,19 @@ def _common(p, solver=True, out_help=SOLVE_OUT_HELP):
         p.add_argument("--scheme", choices=["radau", "legendre"], help="collocation points")
         p.add_argument("--form", choices=["second-order", "first-order"], help="collocation variables: velocities only (default) or the whole state")
         p.add_argument("--max-iter", type=int, metavar="N", help="IPOPT iteration limit")
-        p.add_argument("--memory-limit", type=float, metavar="GB", help="refuse a solve estimated to need more memory "
+        p.add_argument("--memory-limit", type=number("a memory limit in GB", 0, above=True), metavar="GB", help="refuse a solve estimated to need more memory "
                                                                         "(default: 90 %% of the free memory; [solver] memory_limit_gb)")
         p.add_argument("--verbose", action="store_true", help="IPOPT's iteration log")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="gbr",
         description="Optimal control of herding (Ko & Zuazua's guidance-by-repulsion model): solve, simulate, compare, reproduce.",
         epilog="examples:\n  " + "\n  ".join(EXAMPLES.values()),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    _debug_flag(parser, False)
     parser.add_argument("--blas", choices=BLAS_CHOICES, default="numpy",
                         help="the BLAS of IPOPT's MUMPS in the commands that solve: numpy (default) routes it to numpy's optimised "
                              "OpenBLAS (ocp.blas, built once into ~/.cache/gbr); casadi leaves casadi's own, as does GBR_BLAS=casadi")
@@ -305,40 +439,45 @@ def build_parser() -> argparse.ArgumentParser:
     def add(name, help_text, func):
         p = sub.add_parser(name, help=help_text, description=help_text, epilog=f"example:\n  {EXAMPLES[name]}", formatter_class=argparse.RawDescriptionHelpFormatter)
         p.set_defaults(func=func)
+        _debug_flag(p, argparse.SUPPRESS)  # after the command too (gbr solve fig7 --debug); absent, it leaves gbr --debug's value
         return p
 
     p = add("list", "every named problem: alias, size, kind and a title (-v: names, the paper's label, description)", cmd_list)
     p.add_argument("-v", "--verbose", action="store_true", help="each problem's other names and long description")
     p = add("show", "print a problem as a TOML problem file", cmd_show)
     p.add_argument("problem", metavar="NAME|FILE")
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
     p = add("solve", "solve a named problem or a problem file; write trajectory.csv, summary.json, plots", cmd_solve)
     p.add_argument("problem", metavar="NAME|FILE")
     _common(p)
     p = add("simulate", "simulate the [schedule] of a problem; write trajectory.csv, summary.json, plots", cmd_simulate)
     p.add_argument("problem", metavar="NAME|FILE")
-    _common(p, solver=False)
-    p = add("sweep", "a grid of solves or simulations over problem-file keys, on Dask (pip install -e \".[sweep]\")", cmd_sweep)
+    _common(p, solver=False, out_help=SIMULATE_OUT_HELP)
+    p = add("sweep", "a grid of solves or simulations over problem-file keys, on Dask (pip install -e \".[sweep]\")", None)  # its func: configure_sweep's
+    from .sweep import configure_parser as configure_sweep  # the commands' modules load when their parser is built, not before
+
     configure_sweep(p)
-    p = add("animate", "write an animation (GIF; MP4 when ffmpeg is installed) of a solve, simulate or mpc output folder", cmd_animate)
+    p = add("animate", "write an animation (GIF; MP4 when ffmpeg is installed) of a solve, simulate or mpc output folder", None)  # likewise
+    from .animate import configure_parser as configure_animate
+
     configure_animate(p)
     p = add("mpc", "receding-horizon control of a problem on its [plant]; write trajectory.csv, summary.json, steps.csv, plots", cmd_mpc)
     p.add_argument("problem", metavar="NAME|FILE")
-    _common(p)
+    _common(p, out_help=MPC_OUT_HELP)
+    from .mpc import configure_parser as configure_mpc
+
     configure_mpc(p)
     p = add("compare", "solve the running-cost and the minimum-time variants of one scenario side by side "
                        "(fig12-mpc, fig16a-mpc, fig18-mpc: open loop or a feedback law against MPC on one mismatched plant)", cmd_compare)
     p.add_argument("problem", metavar="NAME|FILE")
-    p.add_argument("--delta-time", type=float, help="delta_2 of the minimum-time variant (default: the paper's 0.01)")
+    p.add_argument("--delta-time", type=number("delta_2, a weight", 0), help="delta_2 of the minimum-time variant (default: the paper's 0.01)")
     p.add_argument("--feedback", action="store_true", help="also run the feedback law of Section 5 on the scenario")
-    _common(p)
+    _common(p, out_help=COMPARE_OUT_HELP)
     p = add("analyze", "the one-driver quantities of Section 2 (r_p, bound, r_c, r_d, r_e, phases)", cmd_analyze)
     p.add_argument("problem", nargs="?", metavar="FILE", help="take kernels and friction from a problem")
-    p.add_argument("--kernels", default="ko-zuazua-2020", help="kernel set: ko-zuazua-2020 (the paper's, default) or escobedo-2016")
-    p.add_argument("--nu", type=float, default=2.0, help="friction of both agents (default 2)")
-    p.add_argument("--kappa-p", type=float, default=1.0, help="constant pursuit control (default 1)")
-    p.add_argument("--kappa-c", type=float, default=1.0, help="constant circumvention control (default 1)")
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    p.add_argument("--kernels", help="kernel set: ko-zuazua-2020 (the paper's, default) or escobedo-2016")
+    p.add_argument("--nu", type=number("a friction", 0, above=True), help="friction of both agents (default 2)")
+    p.add_argument("--kappa-p", type=number("a pursuit control"), default=1.0, help="constant pursuit control (default 1)")
+    p.add_argument("--kappa-c", type=number("a circumvention control"), default=1.0, help="constant circumvention control (default 1)")
     p = add("reproduce", "run every experiment of the paper into results/ with a comparison table", cmd_reproduce)
     p.add_argument("--only", metavar="figN,...", help="a comma-separated subset")
     p.add_argument("--sweeps", action="store_true", help="also the named sweeps fig18-seeds, fig19-seeds, reachable-set, fig10b-tf, tf-bound into "
@@ -347,25 +486,32 @@ def build_parser() -> argparse.ArgumentParser:
                         "then README.md and index.json are rewritten")
     p.set_defaults(out="results")
     p = add("bench", "time the named problems' build and solve (one run each, or medians with --repeats) and write bench.json "
-                     "(default out/bench)", cmd_bench)
-    p.add_argument("--repeats", type=int, default=1, metavar="N",
+                     f"(default out/bench); the quick look took {QUICK_LOOK_TEXT}", cmd_bench)
+    p.add_argument("--repeats", type=number("a number of runs", 1, integer=True), default=1, metavar="N",
                    help="runs of each solve, each in a fresh process; the rows give their medians (default 1: a quick look)")
-    p.add_argument("--all", action="store_true", help="both transcriptions of every guidance problem and the herds fig14, fig15 (the quick default: collocation, no herds)")
+    p.add_argument("--all", action="store_true", help="both transcriptions of every guidance problem, the herds fig14, fig15 and the gates gate, gate-16 (the quick default: collocation, no herds, no gates)")
     p.add_argument("--scale", action="store_true", help="the 4-driver scale study N = 4 ... 128 (results/scaling.csv)")
     p.add_argument("--methods", metavar="NAME,...", help="transcriptions of the scale study (default single-shooting,collocation)")
     p.add_argument("--tuning", action="store_true", help="the measurements behind gbr's IPOPT defaults (results/tuning.md; --only names studies)")
     p.add_argument("--sizes", metavar="N,...", help="evader counts of the scale study (default 4,8,16,32,64,128)")
-    p.add_argument("--wall-limit", type=float, default=900.0, metavar="S", help="stop any one solve after S seconds (IPOPT max_wall_time; default 900)")
+    p.add_argument("--wall-limit", type=number("a number of seconds", 0, above=True), default=900.0, metavar="S", help="stop any one solve after S seconds (IPOPT max_wall_time; default 900)")
     p.add_argument("--only", metavar="figN,...", help="a comma-separated subset of the benchmarked problems (with --tuning: of the studies)")
     p.add_argument("--out", metavar="DIR", help="where bench.json (scaling.*, tuning.*) go (default out/bench; results/ only when asked)")
+    p.add_argument("--force", action="store_true", help="write into --out even when gbr did not write that folder")
     p.add_argument("--peer-blas", choices=BLAS_CHOICES, default="casadi",
                    help="the BLAS of the rockit peer's solves: casadi (default, as a rockit user runs it) or numpy (gbr's, as --blas numpy)")
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
     return parser
 
 
+def _debug_flag(p, default) -> None:
+    """``--debug``, declared once: on ``gbr`` (default False) and on each command (default SUPPRESS, so that a command's
+    parser, whose values overwrite the parent's, sets it only when it is given there)."""
+    p.add_argument("--debug", action="store_true", default=default, help="show tracebacks")
+
+
 def _notify(text: str) -> None:
-    """One line on stderr (ocp.blas says so before it compiles the shim the first time)."""
+    """One line on stderr (ocp.blas says so before it compiles the shim the first time); the phase an interrupt names."""
+    interrupts.phase("building the BLAS shim")
     print("gbr: " + " ".join(str(text).split()), file=sys.stderr, flush=True)
 
 
@@ -379,11 +525,34 @@ def activate_blas(args) -> None:
 
 # Commands that run in a child process, so that an interrupt ends them at once in any phase.
 INTERRUPTIBLE = ("solve", "simulate", "compare", "reproduce", "bench", "mpc")
+# The commands that read GBR_BLAS (the solving ones, and gbr sweep's points, which inherit it).
+READ_GBR_BLAS = (*SOLVING_COMMANDS, "sweep")
+GBR_BLAS_VALUES = ("", "numpy", "casadi")
+# The commands whose product is what they print: with standard output closed, they have nothing to do.
+PRINTING = ("list", "show", "analyze")
 
 
 def main(argv=None) -> int:
     """``gbr``: the commands that work run in a child process that an interrupt ends at once (:mod:`problems.app.interrupts`)."""
+    previous = interrupts.install()  # first: from here a signal ends gbr with one line and exit 130, whatever loads next
+    try:
+        interrupts.phase("imports")
+        code = _main(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a bad flag (2, one line)
+        code = exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"gbr: interrupted during {interrupts.current_phase()}; nothing was written", file=sys.stderr)
+        code = EXIT_INTERRUPTED
+    finally:
+        if argv is not None:  # called as a function (a script, a test): its caller's handlers again; the command exits now
+            interrupts.restore(previous)
+    _close_stdout()
+    return code
+
+
+def _main(argv) -> int:
     parser = build_parser()
+    interrupts.phase("parsing")
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()
@@ -391,61 +560,192 @@ def main(argv=None) -> int:
     if args.command in INTERRUPTIBLE:
         from .interrupts import run_interruptible
 
+        checked = _check_environment(args)
+        if checked is not None:
+            return checked
         where = Path(args.out) if getattr(args, "out", None) else Path("out") / "-"
         return run_interruptible(lambda: _run(args), destinations=[where])
-    return _run(args)
+    previous = interrupts.in_process()
+    try:
+        return _run(args)
+    finally:
+        interrupts.restore(previous)
 
 
 def run_here(argv) -> int:
-    """As :func:`main`, but in this process (no child, so no instant interrupts): for embedding and for tests that patch gbr."""
-    args = build_parser().parse_args(argv)
-    return _run(args) if getattr(args, "command", None) else EXIT_OK
+    """As :func:`main`, but in this process (no child, so no instant interrupts): for embedding and for tests that patch gbr.
+    A signal raises KeyboardInterrupt meanwhile (SIGTERM and SIGHUP too), which ends the command with exit 130."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
+    if not getattr(args, "command", None):
+        return EXIT_OK
+    previous = interrupts.in_process()
+    try:
+        return _run(args)
+    finally:
+        interrupts.restore(previous)
+
+
+def _close_stdout() -> None:
+    """Flush standard output now, so that a failure to (a full disk) is not reported at exit as Python's; after one, the
+    rest is dropped."""
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError, AttributeError):
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError, AttributeError):
+            pass
+
+
+def _check_environment(args) -> int | None:
+    """GBR_BLAS, when set, must be a value gbr reads (else every solve would quietly run on numpy's); standard output must
+    be open for a command whose product is what it prints.  None when all is well, else the exit status."""
+    if args.command in READ_GBR_BLAS:
+        value = os.environ.get("GBR_BLAS")
+        if value is not None and value not in GBR_BLAS_VALUES:
+            print(f"gbr: error: GBR_BLAS={value!r} is not a BLAS gbr knows: set it to numpy or casadi, or unset it "
+                  "(--blas numpy|casadi says the same on the command line)", file=sys.stderr)
+            return EXIT_BAD_INPUT
+    if args.command in PRINTING and getattr(sys, "_gbr_closed_stdout", False):
+        print(f"gbr: error: standard output is closed, and gbr {args.command} has nothing to do but print: "
+              "redirect it to a file (> FILE) instead", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return None
+
+
+def _simulation_error() -> tuple:
+    """``(models.SimulationError,)`` once the simulator is loaded (only a run that simulated raises it), else ``()``, which
+    catches nothing: so that a command that simulates nothing (gbr list, show) need not load it, and CasADi with it."""
+    simulation = sys.modules.get("models.simulation")
+    return (simulation.SimulationError,) if simulation is not None else ()
+
+
+STDOUT = "standard output"
+
+
+class _Stdout:
+    """Standard output as a command writes it, its failures named (a full disk under ``gbr show > FILE``): an OSError of a
+    write or a flush carries the file name "standard output", which :func:`_run` reports.  A reader gone (EPIPE) stays a
+    BrokenPipeError, which ends the command quietly."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def _call(self, method, *args):
+        try:
+            return getattr(self._stream, method)(*args)
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, STDOUT) from None
+
+    def write(self, text):
+        return self._call("write", text)
+
+    def flush(self):
+        return self._call("flush")
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
 
 
 def _run(args) -> int:
     """The command, with every failure turned into one line and its exit status."""
-    from models import SimulationError
+    from ..checks import ProblemFileError
 
-    from ..schema import ProblemFileError
-
+    interrupts.phase("checking the input")
+    stdout = sys.stdout
+    sys.stdout = _Stdout(stdout)
     try:
+        checked = _check_environment(args)
+        if checked is not None:
+            return checked
         if args.command not in CHECK_THEN_ACTIVATE:
             activate_blas(args)
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # here, so that a failure to write the last lines is this command's (a full disk), not the exit's
+        return code
     except (ProblemFileError, BadInput) as exc:
         if args.debug:
             traceback.print_exc()
         print(f"gbr: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        print("gbr: interrupted; nothing was written", file=sys.stderr)
+        print(interrupts.interrupted_line(), file=sys.stderr)
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         # The reader went away (gbr list | head): nothing more to say, and no complaint at exit.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        _drop(stdout)
         return EXIT_OK
     except ValueError as exc:
-        # Raised by the model and OCP constructors for inconsistent input.
+        # Raised by the model and OCP constructors for inconsistent input; an ocp parameter is named as a user gives it.
         if args.debug:
             traceback.print_exc()
-        print(f"gbr: error: {_first_line(exc)}", file=sys.stderr)
+        print(f"gbr: error: {first_line(exc)}{_where_given(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except SimulationError as exc:
+    except _simulation_error() as exc:
         # The integrator could not follow the model (agents met, where a kernel is singular): the input's doing.
         if args.debug:
             traceback.print_exc()
-        print(f"gbr: error: the simulation failed ({_first_line(exc)}); change the start positions or the controls", file=sys.stderr)
+        print(f"gbr: error: the simulation failed ({first_line(exc)}); change the start positions or the controls", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except Exception as exc:  # noqa: BLE001 - no traceback reaches a user: a bug is reported in one line
+    except OSError as exc:
+        # The operating system's refusal of the user's setting (a full disk, a name too long, no permission): one line with
+        # the path and the fix, exit 2.  Any other OSError is gbr's bug.
+        if exc.filename == STDOUT:
+            _drop(stdout)  # nothing more can be written there, and nothing should fail for it at exit
+        line = os_error_line(exc)
+        if line is None:
+            return _internal(args, exc)
         if args.debug:
             traceback.print_exc()
-        print(f"gbr: internal error: {type(exc).__name__}: {_first_line(exc)}; rerun with --debug for the traceback and report it", file=sys.stderr)
-        return EXIT_INTERNAL
+        print(f"gbr: error: {line}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except MemoryError:
+        if args.debug:
+            traceback.print_exc()
+        print("gbr: error: out of memory; solve a smaller problem (fewer intervals, evaders or --samples), or set --memory-limit "
+              "to what this machine may use", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # noqa: BLE001 - no traceback reaches a user: a bug is reported in one line
+        return _internal(args, exc)
+    finally:
+        sys.stdout = stdout
 
 
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    return text.splitlines()[0] if text else type(exc).__name__
+def _drop(stream) -> None:
+    """Point ``stream``'s descriptor at /dev/null and drop what it buffers."""
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), stream.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+def _internal(args, exc) -> int:
+    if args.debug:
+        traceback.print_exc()
+    print(f"gbr: internal error: {type(exc).__name__}: {first_line(exc)}; rerun with --debug for the traceback and report it", file=sys.stderr)
+    return EXIT_INTERNAL
+
+
+# The command line's flags of the ocp parameters a run can refuse after the file was read (their keys: problems.spec.parameter_key).
+_FLAGS = {("SolverOptions", "memory_limit_gb"): "--memory-limit GB"}
+
+
+def _where_given(exc: BaseException) -> str:
+    """`` ([table] key in a problem file, FLAG on the command line)`` for an ocp.ParameterError a user sets in a file or a
+    flag, else nothing."""
+    owner, parameter = getattr(exc, "owner", None), getattr(exc, "parameter", None)
+    flag = _FLAGS.get((owner, parameter))
+    if flag is None:
+        return ""
+    from ..spec import parameter_key
+
+    table, _, key = parameter_key(owner, parameter).partition(".")
+    return f" ([{table}] {key} in a problem file, {flag} on the command line)"
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -6,37 +6,35 @@ step solve times, failed steps and what was applied then, the open-loop plan on 
 ``steps.csv`` (one row per step) and, unless ``--no-plot``, ``trajectory.png`` (``herd.png`` for a herd)
 and ``open-loop.png`` (the loop against the open-loop plan on the same plant).
 
-Also the named closed-loop comparisons of ``gbr compare`` (:data:`COMPARISONS`): open loop, feedback
+Also the named closed-loop comparisons of ``gbr compare`` (:data:`problems.catalog.COMPARISONS`): open loop, feedback
 laws and MPC on one mismatched plant.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import time
 from pathlib import Path
 
 import numpy as np
 
-from models.trajectory import atomic_write_text
-
 from .. import catalog
+from ..catalog import COMPARISONS, MISMATCH
 from ..schema import ProblemFileError
 from ..tomlfile import from_dict
 from .errors import BadInput
-from .output import objective_summary, write_json
+from .flags import number
+from .output import objective_summary, write_comparison, write_json, write_rows_csv
 
-__all__ = ["configure_parser", "with_overrides", "run_mpc_spec", "COMPARISONS", "comparison", "compare_closed_loop", "STEP_COLUMNS"]
+__all__ = ["configure_parser", "with_overrides", "run_mpc_spec", "comparison", "compare_closed_loop", "STEP_COLUMNS"]
 
 STEP_COLUMNS = ("step", "time", "horizon", "status", "iterations", "solve_seconds", "warm_seconds", "accepted", "applied")
 
 
 def configure_parser(p) -> None:
     """The loop's own options on ``gbr mpc``'s sub-parser (the solve options come from the CLI's common ones)."""
-    p.add_argument("--step", type=float, metavar="DT", help="seconds between two solves (default: [mpc] step)")
+    p.add_argument("--step", type=number("a step in seconds", 0, above=True), metavar="DT", help="seconds between two solves (default: [mpc] step)")
     p.add_argument("--horizon", choices=["shrinking", "receding"], help="the horizon policy (default: [mpc] horizon)")
-    p.add_argument("--window", type=float, metavar="T", help="receding: the horizon's length (default: [mpc] window)")
+    p.add_argument("--window", type=number("a window in seconds", 0, above=True), metavar="T", help="receding: the horizon's length (default: [mpc] window)")
     p.add_argument("--no-open-loop", action="store_true", help="do not also apply the open-loop plan to the plant for comparison")
 
 
@@ -45,7 +43,7 @@ def with_overrides(spec, args):
     _require_loop(spec)
     given = {k: getattr(args, k, None) for k in ("step", "horizon", "window")}
     given = {k: v for k, v in given.items() if v is not None}
-    if getattr(args, "samples", 1001) != 1001:
+    if getattr(args, "samples", None) is not None:
         raise BadInput("--samples does not apply to gbr mpc: its rows are the plant's, at every control switch and at least 4 a step")
     if not given:
         return spec
@@ -101,7 +99,7 @@ def run_mpc_spec(spec, args, out: Path, progress=None) -> tuple[dict, object]:
     out.mkdir(parents=True, exist_ok=True)
     result.trajectory.write_csv(out / "trajectory.csv")
     write_json(out / "summary.json", summary)
-    atomic_write_text(out / "steps.csv", _steps_csv(result.steps))
+    write_rows_csv(out / "steps.csv", result.steps, STEP_COLUMNS)
     if not getattr(args, "no_plot", False):
         from .plots import plot_comparison
 
@@ -114,26 +112,7 @@ def run_mpc_spec(spec, args, out: Path, progress=None) -> tuple[dict, object]:
     return summary, result
 
 
-def _steps_csv(steps) -> str:
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=STEP_COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows({k: s[k] for k in STEP_COLUMNS} for s in steps)
-    return buf.getvalue()
-
-
 # --------------------------------------------------------------------------- named closed-loop comparisons
-
-# A 1 % friction mismatch: the evaders' friction in the plant is 1.01 times the model's.
-MISMATCH = 1.01
-# name -> (base problem, what is compared, [mpc] table, [method] overrides).  fig12: the open-loop optimum against
-# MPC; fig16a and fig18: their feedback laws against MPC on the same set-up (a guidance problem with the law's target).
-COMPARISONS = {
-    "fig12-mpc": ("fig12", "open loop", {"step": 0.3}, {}),
-    "fig16a-mpc": ("fig16a", "feedback", {"step": 0.1}, {"intervals": 40}),
-    "fig18-mpc": ("fig18", "feedback", {"step": 1.0}, {"intervals": 20}),
-}
-
 
 def mismatched(doc: dict, factor: float = MISMATCH) -> dict:
     """``[plant]`` with the evaders' friction ``factor`` times the model's (and nothing else different)."""
@@ -146,25 +125,26 @@ def mismatched(doc: dict, factor: float = MISMATCH) -> dict:
 
 def comparison(name: str):
     """``(spec of the MPC run, what it is compared with, the feedback schedule table or None)`` of a named comparison."""
-    base, against, mpc, method = COMPARISONS[name]
-    doc = catalog.get(base).to_dict()
+    c = COMPARISONS[name]
+    doc = catalog.get(c.base).to_dict()
     feedback = doc.pop("schedule", None)
     doc["name"], doc["figure"] = name, name
-    doc["description"] = f"{base}'s set-up, {against} against MPC, the evaders' friction {MISMATCH:g} x the model's in the plant"
+    doc["description"] = c.description
     doc.setdefault("objective", {})
-    doc["plant"], doc["mpc"] = mismatched(doc), dict(mpc)
-    doc["method"] = doc.get("method", {}) | method
+    doc["plant"], doc["mpc"] = mismatched(doc), dict(c.mpc)
+    doc["method"] = doc.get("method", {}) | c.method
     if feedback is not None:  # the law steers by a guidance OCP's weights: the problem's objective, its t_f free
         doc["horizon"] = doc.get("horizon") or {"final_time": "free", "bounds": [0.5, 30.0]}
         # The first plan starts from the law it is compared with (a herd's constant-control fit is far from any optimum).
         doc["warm_start"] = {"kind": "feedback", "gain": feedback["gain"], **({"release": feedback["release"]} if "release" in feedback else {})}
-    return from_dict(doc, source=f"<comparison {name}>"), against, feedback
+    return from_dict(doc, source=f"<comparison {name}>"), c.against, feedback
 
 
-def _feedback_on_plant(spec, feedback: dict, until: float | None = None):
-    """The feedback law of ``feedback`` (a [schedule] table) run on the plant (its frictions and kernels), to the end of its
-    schedule or to ``until``."""
-    from models import FeedbackSchedule, HerdingFeedback, simulate
+def _feedback_on_plant(spec, feedback: dict):
+    """The feedback law of ``feedback`` (a [schedule] table) run on the plant (its frictions and kernels) until its arrival
+    (or the end of its schedule), the problem's cost integrand integrated along: ``(trajectory, closest approach)``."""
+    from models import FeedbackSchedule, HerdingFeedback, run_to_arrival
+    from ocp.costs import pricing
 
     plant = spec.plant()
     if plant.noisy:
@@ -173,18 +153,19 @@ def _feedback_on_plant(spec, feedback: dict, until: float | None = None):
     problem = spec.problem()
     rel = feedback.get("release")
     law = HerdingFeedback(tuple(problem.target), feedback["gain"], None if rel is None else tuple(rel), problem.controls.pursuit[1])
-    T = feedback["final_time"] if until is None else until
-    return simulate(plant.model, problem.x0, FeedbackSchedule(law), T, samples=int(50 * T) + 1)
+    T = feedback["final_time"]
+    return run_to_arrival(plant.model, problem.x0, FeedbackSchedule(law), T, problem.target, problem.reach_tolerance, int(50 * T) + 1,
+                          quadrature=pricing(problem).integrand)
 
 
 COMPARE_COLUMNS = ["variant", "J", "terminal", "running", "time", "evaders", "state", "final_time", "time_to_target", "max_herd_radius", "miss",
-                   "failed_steps", "step_solve_median_s", "step_solve_max_s"]
+                   "failed_steps", "step_solve_median_s", "step_solve_max_s", "largest_violation"]
 
 
 def compare_closed_loop(name: str, args, out: Path) -> dict:
     """A named comparison: both runs on the same mismatched plant, comparison.csv/.json, comparison.png; returns the JSON
     (its ``columns`` are the table's, which ``gbr compare`` prints)."""
-    from ocp.feedback_compare import feedback_cost_terms
+    from ocp.costs import price_run
     from ocp.mpc import time_to_target
     from models import miss
 
@@ -203,31 +184,18 @@ def compare_closed_loop(name: str, args, out: Path) -> dict:
         trajs = {"open loop": result.open_loop, **trajs}
     else:
         say(f"{name}: the feedback law on the plant ...")
-        traj = _feedback_on_plant(spec, feedback)
-        approach = traj.closest_approach(problem.target, problem.reach_tolerance)
-        t_star = approach["time"]
-        # The law judged as gbr compare judges it: its guidance cost at the barycenter's closest approach (first pass).
-        stop = _feedback_on_plant(spec, feedback, until=t_star) if t_star > 0 else traj
+        # The law judged as gbr compare judges it: the problem's cost of its run to its arrival (the barycenter's first pass).
+        stop, _ = _feedback_on_plant(spec, feedback)
+        cost = price_run(problem, stop)
         evaders = stop.layout.evader_positions(stop.final_state)
-        cost = feedback_cost_terms(problem, {"evaders_at_closest": evaders, "running": traj.running_cost(until=t_star), "t_closest": t_star})
-        upto = traj.times <= t_star + 1e-12
         rows.insert(0, {"variant": "feedback", "J": cost["total"], "terminal": cost["terminal"], "running": cost["running"], "time": cost["time"],
-                        "evaders": None, "state": None, "final_time": t_star,
-                        "time_to_target": time_to_target(traj, problem.target, problem.reach_tolerance),
-                        "max_herd_radius": float(np.max(traj.herd_radius()[upto])), "miss": miss(evaders, problem.target),
-                        "failed_steps": None, "step_solve_median_s": None, "step_solve_max_s": None})
+                        "evaders": None, "state": None, "final_time": stop.final_time,
+                        "time_to_target": time_to_target(stop, problem.target, problem.reach_tolerance),
+                        "max_herd_radius": float(np.max(stop.herd_radius())), "miss": miss(evaders, problem.target),
+                        "failed_steps": None, "step_solve_median_s": None, "step_solve_max_s": None, "largest_violation": None})
         trajs = {"feedback": stop, **trajs}
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=COMPARE_COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    atomic_write_text(out / "comparison.csv", buf.getvalue())
     data = {"scenario": name, "against": against, "plant": summary["plant"], "mpc": summary["mpc"], "columns": COMPARE_COLUMNS, "variants": rows}
-    write_json(out / "comparison.json", data)
-    if not getattr(args, "no_plot", False):
-        from .plots import plot_comparison
-
-        plot_comparison(trajs, target=problem.target, path=out / "comparison.png", title=f"{name}: " + " vs ".join(trajs))
+    write_comparison(out, data, COMPARE_COLUMNS, trajs, problem.target, plot=not getattr(args, "no_plot", False))
     return data
 
 
@@ -237,4 +205,5 @@ def _mpc_row(label, s) -> dict:
     return {"variant": label, "J": cost["total"], "terminal": cost.get("terminal"), "running": cost.get("running"), "time": cost.get("time"),
             "evaders": cost.get("evaders"), "state": cost.get("state"), "final_time": s["final_time"], "time_to_target": s["time_to_target"],
             "max_herd_radius": s["max_herd_radius"], "miss": s["miss"], "failed_steps": s.get("failed_steps"),
-            "step_solve_median_s": steps.get("median"), "step_solve_max_s": steps.get("max")}
+            "step_solve_median_s": steps.get("median"), "step_solve_max_s": steps.get("max"),
+            "largest_violation": max((c["largest"] for c in s.get("constraints", {}).values()), default=None)}

@@ -1,4 +1,4 @@
-"""What ``gbr`` writes: ``trajectory.csv`` and ``summary.json``, each file written atomically.
+"""What ``gbr`` writes: ``trajectory.csv``, ``summary.json`` and the comparisons' files, each file written atomically.
 
 The keys and their meaning are the contract of docs/outputs.md; a key added here is added there.
 """
@@ -7,15 +7,18 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from models import final_error, miss, write_trajectory_csv
-from models.trajectory import atomic_write_text
 from ocp.options import VERIFY_TOLERANCE
 
-__all__ = ["write_json", "objective_summary", "solution_summary", "simulation_summary", "write_solution", "write_simulation", "jsonable"]
+from . import scratch
+
+__all__ = ["atomic_write", "write_json", "write_rows_csv", "write_comparison", "objective_summary", "solution_summary", "simulation_summary", "write_solution",
+           "write_simulation", "jsonable"]
 
 
 def jsonable(value):
@@ -36,8 +39,46 @@ def jsonable(value):
     return value
 
 
+def atomic_write(path, data) -> None:
+    """Write ``data`` (text or bytes) to ``path`` through a scratch file beside it and a rename: the file is whole and old or
+    whole and new.  The scratch file's name carries this process's id (:mod:`problems.app.scratch`), so that a run killed
+    while writing leaves nothing for good: its parent, or the next run, removes it."""
+    import os
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with scratch.replacing(path) as (fd, _), os.fdopen(fd, "wb") as fh:
+        fh.write(data.encode("utf-8") if isinstance(data, str) else data)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
 def write_json(path, data: dict) -> None:
-    atomic_write_text(path, json.dumps(jsonable(data), indent=2, sort_keys=True) + "\n")
+    atomic_write(path, json.dumps(jsonable(data), indent=2, sort_keys=True) + "\n")
+
+
+def write_rows_csv(path, rows, columns) -> None:
+    """A CSV with the header ``columns`` and one line per dict of ``rows`` (its keys beyond ``columns`` left out)."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n", extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write(path, buf.getvalue())
+
+
+def write_comparison(out_dir, data: dict, columns, trajectories: dict, target, plot: bool = True) -> None:
+    """What ``gbr compare`` writes (docs/outputs.md): comparison.csv (a row per variant of ``data["variants"]``, ``columns``),
+    comparison.json (``data``) and, with ``plot``, comparison.png (the ``trajectories`` overlaid, titled by ``data["scenario"]``)."""
+    out_dir = Path(out_dir)
+    write_rows_csv(out_dir / "comparison.csv", data["variants"], columns)
+    write_json(out_dir / "comparison.json", data)
+    if plot:
+        from .plots import plot_comparison
+
+        plot_comparison(trajectories, target=target, path=out_dir / "comparison.png", title=f"{data['scenario']}: " + " vs ".join(trajectories))
 
 
 def objective_summary(problem) -> dict:
@@ -54,7 +95,9 @@ def solution_summary(sol, name: str, paper: dict | None = None) -> dict:
         "name": name,
         "kind": sol.problem.kind,
         "size": f"{sol.model.n_drivers}x{sol.model.n_evaders}",
-        "success": bool(sol.success),
+        "success": bool(sol.accepted),
+        "accepted": bool(sol.accepted),
+        "converged": bool(sol.converged),
         "status": sol.status,
         "method": sol.method.describe(),
         "solver": sol.raw.get("solver", {}),
@@ -80,6 +123,11 @@ def solution_summary(sol, name: str, paper: dict | None = None) -> dict:
         "warm_start": sol.warm_start,
         "warnings": list(sol.warnings),
     }
+    if sol.problem.kind == "stabilization" and sol.problem.driver_terms == "sum":
+        # The same controls priced by the cost as the paper prints it (driver sums divided by M), for comparison.
+        printed = sol.priced_by(replace(sol.problem, driver_terms="mean"))
+        printed.pop("running_unweighted")
+        out["cost_as_printed"] = printed
     if paper:
         out["paper"] = dict(paper)
     return out
@@ -123,12 +171,12 @@ def simulation_summary(traj, name: str, kind: str = "simulation", target=None, r
     return out
 
 
-def write_solution(out_dir, sol, name: str, paper: dict | None = None) -> dict:
-    """Write ``trajectory.csv`` (K+1 node rows) and ``summary.json``; return the summary."""
+def write_solution(out_dir, sol, name: str, paper: dict | None = None, extra: dict | None = None) -> dict:
+    """Write ``trajectory.csv`` (K+1 node rows) and ``summary.json`` (with the keys of ``extra`` added); return the summary."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_trajectory_csv(out_dir / "trajectory.csv", sol.layout, sol.times, sol.states, sol.kappa_p, sol.kappa_c)
-    summary = solution_summary(sol, name, paper)
+    summary = solution_summary(sol, name, paper) | dict(extra or {})
     write_json(out_dir / "summary.json", summary)
     return summary
 
