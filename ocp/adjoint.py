@@ -50,6 +50,7 @@ import shutil
 import subprocess
 import tempfile
 import warnings
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
@@ -325,6 +326,12 @@ class _Base:
         self.guidance = isinstance(problem, GuidanceProblem)
         self.shape = (2 * problem.model.n_drivers, self.intervals)
 
+    def set_start(self, x0, final_time: float | None = None) -> None:
+        """Roll out from ``x0`` from now on (and, a fixed horizon, over ``final_time``): an MPC step's measured state."""
+        changes = {"x0": np.asarray(x0, float)} | ({} if final_time is None or self.guidance else {"final_time": float(final_time)})
+        self.problem = replace(self.problem, **changes)
+        self._restart()
+
     def _tf(self, tf) -> float:
         if self.guidance:
             if tf is None:
@@ -374,6 +381,10 @@ class CompiledEvaluator(_Base):
         self._U = np.zeros(self.shape[::-1])
         self._taped = None  # (U, tf) of the tape in self._work[True], with its J
         self.A = A
+
+    def _restart(self) -> None:
+        self._x0 = self._soa(self.problem.x0)
+        self._taped = None
 
     @staticmethod
     def _ptr(a, kind=ctypes.c_double):
@@ -437,7 +448,12 @@ class CasadiEvaluator(_Base):
 
     def __init__(self, problem, intervals: int, substeps: int, grading: int, compiled: bool = False, gradient: bool = True):
         super().__init__(problem, intervals, substeps, grading)
+        self._options = {"compiled": compiled, "gradient": gradient}
+        self._restart()
 
+    def _restart(self) -> None:
+        """The rollout's functions for this problem's x0 (it is a constant of them): built again on a new start."""
+        problem, compiled, gradient = self.problem, self._options["compiled"], self._options["gradient"]
         roll = Rollout(problem, self.intervals, self.substeps, self.grading)
         inputs = [roll.U] + ([roll.tf] if self.guidance else [])
         self._outputs = ca.Function("gbr_reduced_states", inputs, [roll.states, roll.terms])

@@ -135,6 +135,11 @@ class _Objective:
         self.ev, self.shape, self.n_u = ev, shape, shape[0] * shape[1]
         self.last_value, self.last_grad, self.evaluations, self.gradients = None, None, 0, 0
 
+    def set_start(self, x0, final_time: float | None = None) -> None:
+        """Evaluate from ``x0`` (an MPC step's measured state) from now on; the kept values were another start's."""
+        self.ev.set_start(x0, final_time)
+        self.last_value = self.last_grad = None
+
     def split(self, w: np.ndarray):
         U = w[: self.n_u].reshape(self.shape, order="F")
         return U, (float(w[self.n_u]) if self.ev.guidance else None)

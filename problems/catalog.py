@@ -618,7 +618,8 @@ class Comparison:
 COMPARISONS = {
     "fig12-mpc": Comparison("fig12", "open loop", {"step": 0.3}, {}),
     "fig16a-mpc": Comparison("fig16a", "feedback", {"step": 0.1}, {"intervals": 40}),
-    "fig18-mpc": Comparison("fig18", "feedback", {"step": 1.0}, {"intervals": 20}),
+    # the herd in the reduced space: one step's NLP is the 2 K controls and t_f, whatever the herd
+    "fig18-mpc": Comparison("fig18", "feedback", {"step": 1.0}, {"transcription": "single-shooting", "intervals": 40}),
     # a world on the mismatched plant: every evader through the gate, none through the fence (the largest constraint value)
     "gate-mpc": Comparison("gate", "open loop", {"step": 0.5}, {"intervals": 20}),
 }

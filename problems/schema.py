@@ -76,7 +76,7 @@ SCHEDULE_KEYS = {
     "piecewise": ("kind", "final_time", "times", "kappa_p", "kappa_c"),
     "feedback": ("kind", "final_time", "gain", "release", "stop", "release_circumvention"),
 }
-# single-shooting: the reduced space of the controls, for fixed-horizon (stabilisation) problems (ocp.reduced).
+# single-shooting: the reduced space of the controls (and t_f), for stabilisation and guidance problems (ocp.reduced).
 TRANSCRIPTIONS = ("collocation", "multiple-shooting", "single-shooting")
 # Where a feedback run ends: at its control time (the barycenter's first pass within the reach tolerance,
 # final_time then a cap), or at final_time whatever happens.
@@ -480,9 +480,9 @@ def check_method(raw, waypoints: bool = False, kind: str | None = None) -> dict:
         "integrator": choice(merged["integrator"], "method.integrator", INTEGRATORS),
         "start_grading": _grading(merged["start_grading"]),
     }
-    if out["transcription"] == "single-shooting" and kind not in (None, "stabilization"):
-        raise Invalid("method.transcription", f'method.transcription = "single-shooting" solves stabilisation problems (a fixed horizon, '
-                       f'box-constrained controls); this objective is "{kind}": use "collocation" or "multiple-shooting"')
+    if out["transcription"] == "single-shooting" and kind not in (None, "stabilization", "guidance"):
+        raise Invalid("method.transcription", f'method.transcription = "single-shooting" solves stabilisation and guidance problems (only the '
+                       f'controls and t_f are unknowns, within their bounds); this objective is "{kind}": use "collocation" or "multiple-shooting"')
 
     return out
 

@@ -175,3 +175,29 @@ def test_mpc_tables_round_trip_and_take_their_kinds_defaults():
     assert again.mpc_options().horizon == "shrinking" and again.plant().describe()["kernel_gains"]["f_e"] == 1.1
     with pytest.raises(ValueError, match="mpc.window belongs to"):
         from_dict(spec.to_dict() | {"mpc": {"horizon": "shrinking", "window": 5.0}})
+
+
+def test_a_herd_steps_in_the_reduced_space_and_reproduces_its_open_loop_optimum():
+    """Single shooting in the loop (issue 28): each step's NLP is the controls and t_f of the first plan's discretisation, its
+    objective rolled out from the measured state; without mismatch the loop again reproduces the open-loop optimum."""
+    from ocp import GuidanceProblem, Horizon, SingleShooting
+    from ocp.mpc import Controller
+    from ocp.mpc.steps import ReducedSteps
+    from ocp.warmstart import FeedbackWarmStart
+
+    model = HerdingModel(1, 4)
+    x0 = model.layout.pack([[-1.0, -0.6]], [[0.0, 0.0], [0.2, 0.05], [0.05, 0.22], [0.22, 0.2]])
+    problem = GuidanceProblem(model, x0, target=(2.0, 2.0), delta_running=0.001, delta_time=0.01, horizon=Horizon(bounds=(0.5, 20.0)))
+    options = MPCOptions(step=1.0)
+    r = run_mpc(problem, None, options, SingleShooting(20), FeedbackWarmStart(), None, open_loop=False)
+    s = r.summary
+    assert r.initial.method.name == "single-shooting" and r.initial.verified
+    assert s["failed_steps"] == 0 and s["steps"] >= 4
+    assert s["cost"]["total"] == pytest.approx(s["open_loop_plan_cost"], rel=0.01)
+    assert s["final_time"] == pytest.approx(r.initial.final_time, rel=0.01)
+    controller = Controller(problem, SingleShooting(20), None, options, FeedbackWarmStart())
+    controller.step(x0, 0.0)
+    assert isinstance(controller.nlp, ReducedSteps) and controller.nlp.objective.ev.problem.x0 is not x0
+    shifted = controller.plan.states_at([1.0])[0] + 1e-3  # a measurement off the plan: the step rolls out from it
+    controller.step(shifted, 1.0)
+    np.testing.assert_array_equal(controller.nlp.objective.ev.problem.x0, shifted)

@@ -10,7 +10,7 @@ from models.lazy import lazy_exports
 
 _EXPORTS = {
     **dict.fromkeys(("MPCOptions", "MPCError", "HORIZONS", "DEFAULT_GUIDANCE_STEP", "STEP_IPOPT", "RECEDING_WINDOW_FRACTION",
-                     "ROWS_PER_STEP", "default_options", "receding_window"), "options"),
+                     "ROWS_PER_STEP", "REDUCED_STEP_TOL", "REDUCED_STEP_MEMORY", "default_options", "receding_window"), "options"),
     **dict.fromkeys(("Controller", "StepControls", "Plan"), "controller"),
     **dict.fromkeys(("MPCResult", "run_mpc", "run_open_loop", "closed_loop_cost", "time_to_target", "bench_mpc", "summarise"), "loop"),
 }

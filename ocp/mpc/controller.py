@@ -4,10 +4,12 @@ The plant is the user's own (a robot, a simulator, :class:`models.Plant`): each 
 ask the controller what to apply until the next step, and apply it.  :func:`ocp.mpc.run_mpc` is this
 loop around a :class:`models.Plant`.
 
-* **One NLP for every step.**  The transcriptions fix the initial state only through the bounds of the
-  first node's states, and the final time only through the bounds of ``t_f``; so the IPOPT solver is
-  built once (:func:`ocp.engine.build_solver`) and each step only changes those bounds and the initial
-  guess.  (The grid's ``start_grading`` is resolved once, from the first state.)
+* **One NLP for every step** (:mod:`.steps`).  The transcriptions fix the initial state only through the
+  bounds of the first node's states, and the final time only through the bounds of ``t_f``; so the IPOPT
+  solver is built once (:func:`ocp.engine.build_solver`) and each step only changes those bounds and the
+  initial guess.  In the reduced space (``SingleShooting``, a herd) the unknowns are the controls and t_f,
+  and each step points the objective at the measured state.  (The grid's ``start_grading`` is resolved
+  once, from the first state; the reduced space's substeps are the first plan's.)
 * **Horizons.**  Guidance: the final time stays free and shrinks toward the target -- at time t the
   remaining time lies within ``[max(lo - t, step / 10), hi - t]`` for the problem's t_f bounds
   ``(lo, hi)``, and the cost is J of the remaining run (its constant parts dropped): without mismatch
@@ -24,7 +26,8 @@ loop around a :class:`models.Plant`.
   midpoints of the new intervals; states (nodes and collocation points alike, through the
   transcription's own ``fill_states``) by cubic Hermite interpolation of its node states (positions
   with the velocities, velocities with the model's accelerations), plus the gap between the measured
-  state and the plan's prediction, fading linearly to zero over the horizon.  Beyond the previous
+  state and the plan's prediction, fading linearly to zero over the horizon (the reduced space needs only
+  the controls).  Beyond the previous
   plan's end (receding) its last state and controls are held.  IPOPT starts at a small barrier, with
   the guess left on its active bounds (:data:`ocp.mpc.options.STEP_IPOPT`, unless ``solver.options`` gives them).
 * **Fallback.**  A step whose solve is not accepted (:func:`ocp.outcome.accepted`; the iteration limit
@@ -42,53 +45,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from models.trajectory import hermite
-
-from .. import blas, outcome
-from ..constraints import path_function
-from ..engine import build_solver
+from .. import outcome
 from ..entry import recommended, solve
+from ..methods import SingleShooting
 from ..options import SolverOptions, check_ipopt_options
 from ..tuning import problem_defaults
-from ..transcription.nlp import positions
 from .options import MPCError, MPCOptions, STEP_IPOPT, default_options, receding_window
+from .steps import Plan, ReducedSteps, TranscribedSteps
 
 __all__ = ["Controller", "StepControls", "Plan"]
-
-
-@dataclass
-class Plan:
-    """A solved (or shifted) plan in absolute time: node times (K + 1,), states (K + 1, n_x), controls (K, M)."""
-
-    times: np.ndarray
-    states: np.ndarray
-    kappa_p: np.ndarray
-    kappa_c: np.ndarray
-    slopes0: np.ndarray  # state derivative at each interval's start (K, n_x), under its controls
-    slopes1: np.ndarray  # ... and at its end
-
-    @property
-    def end(self) -> float:
-        return float(self.times[-1])
-
-    def rows(self, ts) -> np.ndarray:
-        """The interval each absolute time lies in (clipped to the plan: held before and after)."""
-        return np.clip(np.searchsorted(self.times, ts, side="right") - 1, 0, len(self.kappa_p) - 1)
-
-    def controls(self, a: float, b: float):
-        """``(breaks, kappa_p, kappa_c)``: the plan's pieces over the absolute time span [a, b] (its last control held beyond its end)."""
-        inner = self.times[(self.times > a + 1e-12) & (self.times < b - 1e-12)]
-        breaks = np.concatenate([[a], inner, [b]])
-        k = self.rows(breaks[:-1])
-        return breaks, self.kappa_p[k], self.kappa_c[k]
-
-    def states_at(self, ts) -> np.ndarray:
-        """(n, n_x) states at absolute times: cubic Hermite in each interval; the end state held beyond the plan."""
-        ts = np.clip(np.asarray(ts, float).ravel(), self.times[0], self.times[-1])
-        k = self.rows(ts)
-        h = self.times[k + 1] - self.times[k]
-        s = (ts - self.times[k])[:, None]
-        return hermite(self.states[k], self.states[k + 1], self.slopes0[k], self.slopes1[k], h[:, None], s)
 
 
 @dataclass
@@ -199,7 +164,7 @@ class Controller:
                            "solve the problem alone (gbr solve) and fix its warm start or method first")
         self.initial = initial
         self.report("phase", name="build")
-        self._build(planned, method)
+        self._build(planned, initial.method if method.name == SingleShooting.name else method)  # the reduced space's refined substeps
         self.plan = self.plan_of(initial.raw["w"], 0.0)
         self.report("phase", name="loop")
         return {"status": initial.status, "iterations": int(initial.iterations), "accepted": True, "solve_seconds": self.initial_seconds,
@@ -211,29 +176,13 @@ class Controller:
                               time_limit=options.step_time_limit if options.step_time_limit is not None else solver.time_limit, verbose=False)
         check_ipopt_options(step_solver.options)
         t0 = time.perf_counter()
-        self.tr = method.transcribe(planned)
-        self.pos = positions(self.tr.variables)
-        if "X" not in self.pos:  # the initial state must be the bounds of a variable, for one NLP to serve every step
-            raise ValueError(f"mpc needs a transcription whose node states are NLP variables (collocation or multiple shooting), not {method.name}")
-        self.nlp = build_solver(self.tr, step_solver, problem_defaults(planned) | STEP_IPOPT)
-        # No back-off in the steps: the loop re-plans from each measurement, so a plan's dip between its constraint points lasts one
-        # step at most, while a back-off the measured state already sits in would leave no feasible step (measured: fig7 with the pond).
-        self.ubg = self.tr.ubg.copy()
-        self.path = path_function(planned)
+        kind = ReducedSteps if method.name == SingleShooting.name else TranscribedSteps
+        self.nlp = kind(planned, method, step_solver, problem_defaults(planned) | STEP_IPOPT, solver.verify_tolerance)
         self.build_seconds = time.perf_counter() - t0
-        self.f = planned.model.function()
-        self.K = int(method.intervals)
 
     def plan_of(self, w, start: float) -> Plan:
         """The plan of an NLP vector, its nodes shifted to absolute time ``start``."""
-        blocks = self.tr.variables.unpack(w)
-        times = start + self.tr.node_times(self.tr.durations(w))
-        X = np.asarray(blocks["X"], float).T
-        kp, kc = np.asarray(blocks["kappa_p"], float).T, np.asarray(blocks["kappa_c"], float).T
-        fm = self.f.map(self.K)
-        s0 = np.asarray(fm(X[:-1].T, kp.T, kc.T)).T
-        s1 = np.asarray(fm(X[1:].T, kp.T, kc.T)).T
-        return Plan(times, X, kp, kc, s0, s1)
+        return self.nlp.plan_of(w, start)
 
     def _horizon(self, t: float):
         """``(warm-start horizon, (lower, upper) bounds of the NLP's t_f)`` at time t; None when the run is over."""
@@ -275,51 +224,12 @@ class Controller:
 
     def guess(self, plan: Plan, t: float, horizon: float, measured) -> np.ndarray:
         """The previous plan shifted to start at ``t`` over ``horizon``, pulled onto the measured state (module docstring)."""
-        tr = self.tr
-        grids = tr.phase_grids(horizon)
-        grid = grids[0]
-        mid = t + 0.5 * (grid[:-1] + grid[1:])
-        k = plan.rows(mid)
-        gap = np.asarray(measured, float) - plan.states_at([t])[0]
-
-        def states_at(ts):
-            ts = np.ravel(ts)
-            fade = np.clip(1.0 - ts / horizon, 0.0, 1.0)[:, None]
-            return plan.states_at(t + ts) + fade * gap
-
-        values = {"kappa_p": plan.kappa_p[k].T, "kappa_c": plan.kappa_c[k].T, tr.time_block: np.reshape(horizon, tr.variables.shape(tr.time_block))}
-        values.update(tr.fill_states(states_at, grids))
-        return tr.variables.pack(values)
+        return self.nlp.guess(plan, t, horizon, measured)
 
     def bounds(self, measured, t_bounds):
-        """The step's variable bounds (the measured state, t_f's range) and constraint bounds: on the first interval a
-        constraint is relaxed to what the measured state has (a plant's mismatch may have carried it past one) plus the
-        verify tolerance, so the step stays feasible and steers back out (a row it cannot yet meet would make IPOPT fail)."""
-        lbx, ubx = self.tr.variables.lower.copy(), self.tr.variables.upper.copy()
-        first = self.pos["X"][:, 0]
-        lbx[first] = ubx[first] = measured
-        tf = self.pos[self.tr.time_block].ravel()
-        lbx[tf], ubx[tf] = t_bounds
-        self.tr.ubg[:] = self.ubg
-        if self.path is not None:
-            # The next instants are the measured state's: an agent heading into a constraint at its edge cannot turn at once
-            # (the drivers act through two integrations), so the first interval may dip by what the plant is judged with.
-            allowance = float(self.solver.verify_tolerance)
-            M = self.problem.model.n_drivers
-            g = np.asarray(self.path.fun(measured, np.zeros(M), np.zeros(M)), float).ravel()  # the controls do not enter a world's rows
-            for stage in self.tr.stages:
-                if stage.constraints is None or stage.intervals is None:
-                    continue
-                cols = np.flatnonzero(np.asarray(stage.intervals) == 0)
-                per = stage.constraints.size
-                for p in range(stage.points):
-                    rows = stage.rows[stage.n_equalities + p * per + np.arange(per)][:, cols]
-                    self.tr.ubg[rows] = np.maximum(self.tr.ubg[rows], np.maximum(g, 0.0)[:, None] + allowance)
-        return lbx, ubx
+        """The step's bounds: the measured state, t_f's range (and the world's rows, relaxed on the first interval)."""
+        return self.nlp.bounds(measured, t_bounds)
 
     def solve_nlp(self, w0, lbx, ubx):
         """One IPOPT solve: ``(w, status, iterations)``.  (A seam for tests that make a step fail.)"""
-        with blas.solve_threads():
-            result = self.nlp(x0=w0, lbx=lbx, ubx=ubx, lbg=self.tr.lbg, ubg=self.tr.ubg)
-        stats = self.nlp.stats()
-        return np.asarray(result["x"]).ravel(), str(stats.get("return_status", "unknown")), int(stats.get("iter_count", -1))
+        return self.nlp.solve(w0, lbx, ubx)

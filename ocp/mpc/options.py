@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from ..errors import ParameterError
 
-__all__ = ["MPCOptions", "MPCError", "HORIZONS", "DEFAULT_GUIDANCE_STEP", "STEP_IPOPT", "RECEDING_WINDOW_FRACTION", "ROWS_PER_STEP", "default_options",
+__all__ = ["MPCOptions", "MPCError", "HORIZONS", "DEFAULT_GUIDANCE_STEP", "STEP_IPOPT", "RECEDING_WINDOW_FRACTION", "ROWS_PER_STEP", "REDUCED_STEP_TOL", "REDUCED_STEP_MEMORY", "default_options",
            "receding_window"]
 
 HORIZONS = ("shrinking", "receding")
@@ -18,6 +18,13 @@ DEFAULT_GUIDANCE_STEP = 0.1
 # estimate of the constraint multipliers (one factorisation less).  fig7 at K = 40, step 0.1: median 6
 # iterations, about 40 ms a step, against 11 iterations, 67 ms with IPOPT's defaults but mu_init.
 STEP_IPOPT = {"mu_init": 1e-4, "bound_push": 1e-8, "bound_frac": 1e-8, "constr_mult_init_max": 0.0}
+# The reduced space's step tolerance (IPOPT's tol, unless the solver's is looser): a step's plan is replaced one step
+# later, and the limited-memory iterations from here to the solve's 1e-8 take as long again without changing what the
+# plant is given before the next measurement (the fig18-mpc comparison in results/ has the closed loop's outcome).
+REDUCED_STEP_TOL = 1e-6
+# ... and its L-BFGS memory at most: each step's solve starts its memory afresh, and IPOPT's compact limited-memory
+# algebra grows with the pairs kept (on a step's 2 M K + 1 unknowns 50 pairs took fewer iterations and less time than 200).
+REDUCED_STEP_MEMORY = 50
 # The default receding window: this fraction of a stabilisation problem's horizon (fig13: 10 s of 40; at the
 # problem's grid spacing, K = 25 instead of 100: a step solve of 0.3 s instead of 1 s, measured on 2 cores).
 RECEDING_WINDOW_FRACTION = 4.0

@@ -75,8 +75,10 @@ SLOW_SECONDS = 120.0
 DEFAULT_OUT = Path("out") / "bench"
 # The problem also timed in a peer tool (rockit, when installed): issue 3's comparison.
 PEER_PROBLEM = "fig7"
-# The closed loop's real-time targets: median step solve of fig7 at a step of 0.1 and of fig13 at 0.4 (ocp.mpc).
-MPC_BENCH = {"fig7": {"step": 0.1, "intervals": 40, "median_s": 0.05}, "fig13": {"step": 0.4, "intervals": None, "median_s": 0.5}}
+# The closed loop's real-time targets: median step solve of fig7 at a step of 0.1, of fig13 at 0.4 (ocp.mpc), and of the
+# herd of fig18-mpc (its comparison's set-up in the reduced space, without the plant's mismatch) at 1.0 (issue 28).
+MPC_BENCH = {"fig7": {"step": 0.1, "intervals": 40, "median_s": 0.05}, "fig13": {"step": 0.4, "intervals": None, "median_s": 0.5},
+             "fig18-mpc": {"step": 1.0, "intervals": None, "median_s": 0.2}}
 # A solve of the benchmark stops here (IPOPT's max_wall_time), so one bad case cannot hold up the rest.
 WALL_LIMIT = 900.0
 
@@ -342,8 +344,14 @@ def bench_closed_loop(aliases, wall_limit: float = WALL_LIMIT, blas: str = "nump
     rows = []
     for alias in aliases:
         target = MPC_BENCH[alias]
-        spec = catalog.get(alias, {"intervals": target["intervals"]} if target["intervals"] else None)
-        r = _timed(spec.to_dict() | {"mpc": {"step": target["step"]}}, 1, wall_limit, peer="mpc", blas=blas)
+        if alias in catalog.COMPARISONS:  # a named comparison's MPC run, on the model itself
+            from .mpc import comparison
+
+            doc = comparison(alias)[0].to_dict()
+            doc.pop("plant", None)
+        else:
+            doc = catalog.get(alias, {"intervals": target["intervals"]} if target["intervals"] else None).to_dict()
+        r = _timed(doc | {"mpc": {"step": target["step"]}}, 1, wall_limit, peer="mpc", blas=blas)
         row = {"problem": alias, "step": target["step"], "target_s": target["median_s"], **r}
         if "median_s" in row:
             row["met"] = bool(row["median_s"] is not None and row["median_s"] <= target["median_s"])
@@ -595,7 +603,8 @@ def main(args) -> int:
         out = claim(out, "bench", "bench --scale", force)
         run_scale(sizes, out_dir=out, wall_limit=wall, blas=blas, methods=methods)
         return 0
-    everything = list(GUIDANCE_TARGETS) + list(STABILIZATION_TARGETS) + list(WORLD_TARGETS)
+    solved = list(GUIDANCE_TARGETS) + list(STABILIZATION_TARGETS) + list(WORLD_TARGETS)
+    everything = solved + [a for a in MPC_BENCH if a not in solved]  # and the closed loops that are no problem's own
     if getattr(args, "only", None):
         only = [s.strip() for s in args.only.split(",")]
     else:
