@@ -21,7 +21,7 @@ is a fixed fraction of t_f / K).  The C (:data:`ocp.adjoint_source.TEMPLATE`):
   and evader--evader pairs each once (both agents' forces from one kernel evaluation), driver--evader
   pairs by drivers, the inner loops over evaders written for the vectoriser;
 * kernels as polynomials in ``s = 1/r^2`` (Horner, no square root or pow per pair) where
-  :func:`ocp.rollout.inverse_square_polynomial` finds one, else the model's own symbolic kernel
+  :func:`ocp.pairs.inverse_square_polynomial` finds one, else the model's own symbolic kernel
   ``r^2 -> (k, dk/dr^2)`` printed as C from its CasADi expression graph (:func:`kernel_code`);
 * the forward sweep stores x, k1, k2, k3 (and k4 when t_f is a variable) of every RK4 step; the
   reverse sweep rebuilds each stage's input from them and runs the adjoint of the step, stage by stage.
@@ -59,7 +59,8 @@ from .adjoint_source import TEMPLATE
 from .blas import _cache_dir
 from .methods import EVALUATORS
 from . import rollout
-from .rollout import Rollout, inverse_square_polynomial, pieces
+from .pairs import inverse_square_polynomial
+from .rollout import Rollout, pieces
 from .problem import GuidanceProblem, StabilizationProblem
 
 __all__ = ["evaluator", "CompiledEvaluator", "CasadiEvaluator", "kernel_code", "source", "library", "timing", "FLAGS", "EVALUATORS", "EvaluatorError"]

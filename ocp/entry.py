@@ -17,7 +17,7 @@ from .barycenter import BarycenterWarmStart
 from .engine import solve_problem
 from .methods import WAYPOINTS_METHOD, DirectCollocation, SingleShooting
 from .options import SolverOptions, check_ipopt_options
-from .problem import StabilizationProblem, WaypointsProblem
+from .problem import GuidanceProblem, StabilizationProblem, WaypointsProblem
 from .reduced import solve_single_shooting
 from .resources import check_resources
 from .solution import Solution
@@ -27,11 +27,16 @@ from .waypoints import WaypointWarmStart
 
 __all__ = ["solve", "dispatch", "recommended", "default_warm_start", "SINGLE_SHOOTING_FROM"]
 
-# The herd size from which a stabilisation is solved in the reduced space by default.  Measured side by
-# side (gbr bench --scale, the same load; docs/large-herds.md): 4 x 4 a tie (15.0 s against collocation's
-# 15.4 s), 4 x 16 single shooting 87 s against 131 s, 4 x 64 single shooting converges (acceptably) where
-# collocation did not in 6000 s.
+# The herd size from which a stabilisation or a guidance problem is solved in the reduced space by default: there it
+# was faster, and verified where collocation was not (docs/large-herds.md has the side-by-side measurements).
 SINGLE_SHOOTING_FROM = 16
+
+
+def reduced_by_default(problem) -> bool:
+    """Whether :func:`solve` without a method takes the reduced space: a herd of :data:`SINGLE_SHOOTING_FROM` or more, in a
+    stabilisation or a guidance problem with no terms of its own (the reduced space keeps only the controls' bounds)."""
+    return (isinstance(problem, (StabilizationProblem, GuidanceProblem)) and problem.model.n_evaders >= SINGLE_SHOOTING_FROM
+            and not problem.terms and problem.model.driver_repulsion == "mean")
 
 
 def recommended(problem):
@@ -91,7 +96,7 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
     """
     if method is None or solver is None or warm_start is None:
         rec = recommended(problem)
-        if method is None and isinstance(problem, StabilizationProblem) and problem.model.n_evaders >= SINGLE_SHOOTING_FROM:
+        if method is None and reduced_by_default(problem):
             rec = (SingleShooting(int(rec[0].intervals)), *rec[1:])
         method, solver, warm_start = method or rec[0], solver or rec[1], warm_start or rec[2]
     if method.name == SingleShooting.name:

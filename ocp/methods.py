@@ -228,6 +228,10 @@ RK4_STABLE = 2.78
 # transcriptions keep their own defaults; :func:`discretisation` refines further where its estimate asks.
 HERD_SUBSTEPS = 8
 
+# The finest discretisation the reduced space's refinement goes to (ocp.reduced.discretisation): 64 substeps, 30 halvings
+# of the first interval.
+MAX_SUBSTEPS = 64
+MAX_GRADING = 30
 # The reduced space's evaluators of its objective and gradient (ocp.adjoint): the C discrete adjoint, or CasADi's reverse mode.
 EVALUATORS = ("compiled", "casadi")
 

@@ -24,7 +24,7 @@ import numpy as np
 from . import adjoint, blas
 from .costs import TERM_NAMES
 from .engine import _Iterations, finish
-from .methods import LBFGS_MEMORY, SingleShooting
+from .methods import LBFGS_MEMORY, MAX_GRADING, MAX_SUBSTEPS, SingleShooting
 from .options import VERIFY_TOLERANCE, nlpsol_options
 from .outcome import ACCEPTED_STATUSES
 from .problem import GuidanceProblem
@@ -41,9 +41,6 @@ __all__ = ["SingleShooting", "solve_single_shooting", "discretisation", "ipopt_o
 # about as many iterations as the solve, so it is not spent on an optimum that verifies.
 REFINE_FRACTION = 0.25
 OPTIMUM_FRACTION = 0.5
-# The finest discretisation the refinement goes to: 64 substeps, 30 halvings of the first interval.
-MAX_SUBSTEPS = 64
-MAX_GRADING = 30
 # Re-solves after a refinement from the optimum's controls (each from the last optimum, with IPOPT's initial barrier
 # parameter at RESOLVE_MU unless solver.options set mu_init: the default 0.1 would push the optimum away from its bounds).
 MAX_RESOLVES = 2

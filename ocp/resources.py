@@ -35,6 +35,7 @@ from __future__ import annotations
 import os
 
 from .errors import ParameterError
+from .methods import MAX_GRADING, MAX_SUBSTEPS
 
 __all__ = ["estimate", "check_resources", "check_simulation", "check_points", "available_bytes", "memory_room", "rollout_steps",
            "check_fit", "longest_time", "alive", "ResourceError", "SizeError", "MAX_ROLLOUT_STEPS"]
@@ -120,7 +121,8 @@ def estimate(problem, method, warm_start=None) -> dict:
         # Only the controls are unknowns; the reverse sweep keeps the rollout's states at every RK4 stage
         # (about 10 vectors of n_x per substep), and the L-BFGS memory its pairs.
         n_variables = 2 * M * K
-        stages = K * (int(method.substeps) + 1) * 10
+        substeps = MAX_SUBSTEPS if getattr(method, "refine", False) else int(method.substeps)  # the refinement may go as far
+        stages = (K + MAX_GRADING) * (substeps + 1) * 10
         nlp = _BASE + 8.0 * (stages * nx + 2 * int(method.memory) * n_variables)
     else:
         if method.name == "collocation":

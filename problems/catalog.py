@@ -418,6 +418,20 @@ def _fig18():
                           [[-1.0, -1.0]], 25.0, [0.3, 0.27])
 
 
+def _fig17_optimal():
+    """fig17's set-up as an optimal control problem: the one driver leads the herd of 16 to (4, 4) in minimum time, solved in
+    the reduced space (only the controls and t_f are unknowns), from the feedback law's controls."""
+    d = _fig17()
+    law = d.pop("schedule")
+    d["name"], d["figure"] = "optimal-one-driver-herd", "fig17-optimal"
+    d["description"] = ("the optimal-control counterpart of feedback1 (fig17): 1x16, driver (-1, -1), evaders uniform in [-0.2, 0.2]^2 (seed 0, "
+                        "at least 0.04 apart), target (4, 4), minimum time delta = (0.001, 0.01), t_f free in [0.5, 30]")
+    d |= _guidance([4.0, 4.0], 0.001, 0.01, [0.5, 30.0])
+    d["warm_start"] = {"kind": "feedback", "gain": law["gain"]}
+    d["method"] = {"transcription": "single-shooting", "intervals": 40}
+    return d
+
+
 def _off_line(factory, alias: str, name_suffix: str = "-off-line"):
     """fig17/fig18 with the driver at (-1, 0), off the line from the herd to the target (4, 4): fig17's (-1, -1)
     lies on that line, where feedback1's circumvention barely acts (its kappa_c stays near 0: a pure pursuit)."""
@@ -454,7 +468,7 @@ def _fig19_optimal():
 
 
 # An optimum and the feedback law it is compared with (gbr compare NAME: time to target and the largest herd radius of each).
-COUNTERPARTS = {"fig19-optimal": "fig19"}
+COUNTERPARTS = {"fig17-optimal": "fig17", "fig19-optimal": "fig19"}
 # Where gbr reproduce writes each of those comparisons: fig19-optimal-vs-fig19.
 HELD = {f"{ref}-vs-{law}": ref for ref, law in COUNTERPARTS.items()}
 
@@ -566,6 +580,7 @@ _ENTRIES = [
     _Entry("fig17-off-line", "feedback1-off-line", "as fig17, the driver off the line behind the herd", lambda: _off_line(_fig17, "fig17-off-line")),
     _Entry("fig18-off-line", "feedback3-off-line", "as fig18, the driver off the line behind the herd", lambda: _off_line(_fig18, "fig18-off-line")),
     _Entry("fig19", "feedback4", "as fig18 with three drivers", _fig19),
+    _Entry("fig17-optimal", "feedback1-optimal", "fig17's set-up solved: one driver, the herd to (4, 4) in minimum time", _fig17_optimal),
     _Entry("fig19-optimal", "feedback4-optimal", "fig19's set-up solved: the herd held within 0.3, in minimum time", _fig19_optimal),
     _Entry("obstacle", "world-pond", "Figure 7 with a pond across its path", _obstacle),
     _Entry("obstacle-both", "world-pond-both", "as obstacle, the driver keeping out too", lambda: _obstacle("both")),

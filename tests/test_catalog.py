@@ -25,7 +25,7 @@ LABELS = {
     "fig4-multiphase": "multi_target", "fig6-tf": "simus3", "fig8a-tf": "simus5", "fig8b-tf": "simus5", "fig8b-tf-k100": "simus5", "fig12-fine": "simus8-1",
     "fig11-k400": "simus8-0", "fig13-sum-k100": "simus8", "fig13-sum-k400": "simus8", "fig5-caption": "simus2",
     "fig14": "simus9", "fig15": "simus10", "fig16a": "feedback0", "fig16b": "feedback0", "fig17": "feedback1", "fig18": "feedback3", "fig19": "feedback4",
-    "fig17-off-line": "feedback1", "fig18-off-line": "feedback3", "fig19-optimal": "feedback4",
+    "fig17-off-line": "feedback1", "fig18-off-line": "feedback3", "fig17-optimal": "feedback1", "fig19-optimal": "feedback4",
     # gbr's own scenarios name what they are
     "obstacle": "simus4", "obstacle-both": "simus4", "gate": "through a gate", "gate-16": "through a gate", "corridor": "along a corridor",
 }
@@ -39,7 +39,7 @@ KIND = {
 SIZE = {"fig1a": "1x5", "fig1b": "1x5", "fig8a": "2x1", "fig8b": "2x1", "fig9a": "2x1", "fig9b": "2x1", "fig10a": "2x2",
         "fig10b": "2x2", "fig12": "2x1", "fig12-fine": "2x1", "fig8a-tf": "2x1", "fig8b-tf": "2x1", "fig8b-tf-k100": "2x1", "fig13": "4x1", "fig13-sum": "4x1", "fig13-sum-k100": "4x1", "fig13-sum-k400": "4x1", "fig14": "4x16", "fig15": "4x16", "fig16b": "2x1", "fig17": "1x16",
         "fig18": "1x16", "fig19": "3x16", "fig17-off-line": "1x16", "fig18-off-line": "1x16",
-        "fig19-optimal": "3x16", "gate": "3x8", "gate-16": "4x16", "corridor": "3x8"}
+        "fig17-optimal": "1x16", "fig19-optimal": "3x16", "gate": "3x8", "gate-16": "4x16", "corridor": "3x8"}
 
 
 def test_every_figure_of_the_design_is_named():
@@ -48,7 +48,7 @@ def test_every_figure_of_the_design_is_named():
     # like-for-like and evidence variants: t_f fixed at the paper's value, fig4's multi-phase optimum, fig12 on a fine grid,
     # the grid checks of fig11 and fig13-sum, fig17/fig18 with the driver off the line behind the herd
     expected |= {"fig4-multiphase", "fig6-tf", "fig8a-tf", "fig8b-tf", "fig8b-tf-k100", "fig12-fine", "fig11-k400", "fig13-sum-k100", "fig13-sum-k400",
-                 "fig5-caption", "fig17-off-line", "fig18-off-line", "fig19-optimal"}
+                 "fig5-caption", "fig17-off-line", "fig18-off-line", "fig17-optimal", "fig19-optimal"}
     # herding in a world: gbr's own scenarios
     expected |= {"obstacle", "obstacle-both", "gate", "gate-16", "corridor"}
     assert set(ALIASES) == expected and set(LABELS) == expected
@@ -72,8 +72,8 @@ def test_named_problem_round_trips_and_builds(alias, tmp_path):
     assert x0.shape == (model.n_states,) and np.all(x0[2::4] == 0) and np.all(x0[3::4] == 0)  # zero initial velocities
     from ocp.methods import SingleShooting
 
-    # the herds are solved in the reduced space (docs/large-herds.md), the others by a transcription
-    assert isinstance(spec.method(), SingleShooting if alias in ("fig14", "fig15") else (DirectCollocation, MultipleShooting))
+    # the herds without a world are solved in the reduced space (docs/large-herds.md), the others by a transcription
+    assert isinstance(spec.method(), SingleShooting if alias in ("fig14", "fig15", "fig17-optimal") else (DirectCollocation, MultipleShooting))
     spec.solver()
     objective = spec["objective"]
     if objective is not None and objective["kind"] != "waypoints":

@@ -13,7 +13,7 @@ from models.kernels import ESCOBEDO_2016, KO_ZUAZUA_2020
 from ocp import MultipleShooting, PiecewiseWarmStart, SolverOptions, solve
 from ocp.methods import DirectCollocation
 from ocp.methods import SingleShooting
-from ocp.rollout import inverse_square_polynomial, pair_rhs
+from ocp.pairs import inverse_square_polynomial, pair_rhs
 from ocp.resources import estimate
 from problems.app.benchmark import scale_spec
 from problems.schema import ProblemFileError

@@ -26,9 +26,15 @@ def initial_stiffness(problem) -> float:
     bound, kappa_c = 0.)
     """
     model = problem.model
-    pos = model.layout.position_rows().tolist()
-    x, kp, kc = model.symbols()
-    acc = model.function()(x, kp, kc)[model.layout.velocity_rows().tolist()]
+    pos, vel = model.layout.position_rows().tolist(), model.layout.velocity_rows().tolist()
+    if model.driver_repulsion == "mean":  # the pair lists' MX Jacobian: the model's SX one takes seconds for a large herd
+        from ..pairs import pair_rhs
+
+        x, kp, kc = ca.MX.sym("x", model.n_states), ca.MX.sym("kappa_p", model.n_drivers), ca.MX.sym("kappa_c", model.n_drivers)
+        acc = pair_rhs(model)(x, kp, kc)[vel]
+    else:
+        x, kp, kc = model.symbols()
+        acc = model.function()(x, kp, kc)[vel]
     jac = ca.Function("dacc_dpos", [x, kp, kc], [ca.jacobian(acc, x)[:, pos]])
     A = np.asarray(jac(problem.x0, np.full(model.n_drivers, problem.controls.pursuit[1]), np.zeros(model.n_drivers)))
     return float(np.sqrt(np.max(np.abs(np.linalg.eigvals(A)))))
