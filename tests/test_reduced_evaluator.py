@@ -65,7 +65,8 @@ def _compare(problem, K=5, substeps=2, grading=0, tf=None, seed=0):
     J_ref, g_ref = float(out[0]), np.asarray(out[1]).ravel()
     J, gU, gtf = ev.value_grad(U, tf)
     g = np.concatenate([gU.ravel(order="F")] + ([[gtf]] if tf is not None else []))
-    assert J == pytest.approx(J_ref, rel=1e-12)
+    # J to 1e-10 as the gradient: -ffast-math may reorder the herd's sums, and how far that moves J depends on the CPU's FMA
+    assert J == pytest.approx(J_ref, rel=1e-10)
     assert np.linalg.norm(g - g_ref) <= 1e-10 * np.linalg.norm(g_ref)
     X, T = ev.rollout(U, tf)
     # the states to rounding, as a herd with close evaders amplifies it over the horizon (J's sum averages it out)
