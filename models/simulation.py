@@ -5,7 +5,10 @@ smooth -- a segment of the schedule with constant controls, or a feedback law be
 switches -- in one run, restarted only where the controls switch (or a hysteresis law changes mode),
 and reports the output times inside the stretch from that one run: the output grid does not change the
 trajectory (a restart at every output row would, on an unstable trajectory: each restart starts CVODES
-afresh, and the instability amplifies what that costs).  With the default tolerances
+afresh, and the instability amplifies what that costs).  Herds of :data:`NONSTIFF_FROM_EVADERS` evaders or
+more are integrated by Adams' method with functional iteration (CVODES's non-stiff mode): BDF's Newton
+iteration factorises the dense Jacobian of a state of 4 (M + N) entries, which dominates a large herd's
+run; a stretch on which Adams fails is integrated again by BDF.  With the default tolerances
 (``rtol = atol = 1e-10``) final positions are right to about 1e-8 over the paper's horizons (checked in
 the tests against a hundred times tighter run).  An optional ``quadrature`` (a function of the state and
 the controls, e.g. a problem's cost integrand, :mod:`ocp.costs`) is integrated alongside.
@@ -24,18 +27,29 @@ from .herding import HerdingModel
 from .schedules import Schedule, Segment
 from .trajectory import Trajectory
 
-__all__ = ["simulate", "simulate_intervals", "advance", "Simulator", "SimulationError", "DEFAULT_RTOL", "DEFAULT_ATOL"]
+__all__ = ["simulate", "simulate_intervals", "advance", "Simulator", "SimulationError", "DEFAULT_RTOL", "DEFAULT_ATOL",
+           "NONSTIFF_FROM_EVADERS", "integration_method"]
 
 DEFAULT_RTOL = 1e-10
 DEFAULT_ATOL = 1e-10
 # Switching times of a hysteresis law are located to this many time units.
 EVENT_TOL = 1e-10
+# Herds of this many evaders or more are integrated by Adams' method (the module docstring), where BDF's dense
+# Newton iteration is what the run costs (docs/large-herds.md has the timings); no experiment of the paper's is that large.
+NONSTIFF_FROM_EVADERS = 32
+# CVODES's options of each method ("bdf": its default, Newton iteration with a dense direct solver).
+_METHOD_OPTIONS = {"bdf": {}, "adams": {"linear_multistep_method": "adams", "nonlinear_solver_iteration": "functional"}}
 # Integrators kept per simulator (each output grid of a stretch, normalised to [0, 1], is one integrator).
 _CACHE_SIZE = 128
 
 
 class SimulationError(RuntimeError):
     """The integrator failed (typically agents collided, where f_e is singular)."""
+
+
+def integration_method(model: HerdingModel) -> str:
+    """CVODES's method for ``model``: "adams" for herds of :data:`NONSTIFF_FROM_EVADERS` evaders or more, else "bdf"."""
+    return "adams" if model.n_evaders >= NONSTIFF_FROM_EVADERS else "bdf"
 
 
 @dataclass
@@ -57,6 +71,7 @@ class Simulator:
     def __init__(self, model: HerdingModel, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, max_steps: int = 200000):
         self._model = weakref.ref(model)
         self.options = {"reltol": float(rtol), "abstol": float(atol), "max_num_steps": int(max_steps)}
+        self.method = integration_method(model)
         self._integrators: OrderedDict = OrderedDict()
         self._feedback_fns: dict = {}
 
@@ -65,9 +80,11 @@ class Simulator:
         # A weak reference, so the per-model cache below does not keep models alive.
         return self._model()
 
-    def _integrator(self, law, mode: int, quadrature, fractions: tuple) -> ca.Function:
-        """CVODES over one stretch, reporting at ``fractions`` of it; controls as parameters (``law`` None) or a feedback law's."""
-        key = (law, mode, id(quadrature), fractions)
+    def _integrator(self, law, mode: int, quadrature, fractions: tuple, method: str | None = None) -> ca.Function:
+        """CVODES over one stretch, reporting at ``fractions`` of it; controls as parameters (``law`` None) or a feedback law's;
+        by ``method`` (default: :attr:`method`)."""
+        method = method or self.method
+        key = (law, mode, id(quadrature), fractions, method)
         hit = self._integrators.get(key)
         if hit is not None and hit[0] is quadrature:
             self._integrators.move_to_end(key)
@@ -84,7 +101,7 @@ class Simulator:
         if quadrature is not None:
             quad.append(ca.vec(quadrature(x, kp, kc)))
         dae = {"x": x, "p": p, "ode": h * model.rhs(x, kp, kc), "quad": h * ca.vertcat(*quad)}
-        fun = ca.integrator("simulate", "cvodes", dae, 0.0, list(fractions), self.options)
+        fun = ca.integrator("simulate", "cvodes", dae, 0.0, list(fractions), self.options | _METHOD_OPTIONS[method])
         self._integrators[key] = (quadrature, fun)
         if len(self._integrators) > _CACHE_SIZE:
             self._integrators.popitem(last=False)
@@ -94,20 +111,24 @@ class Simulator:
         """Integrate from ``x`` over a stretch of length ``h`` in one run: the states and cumulative quadratures at the
         ``fractions`` (increasing, in (0, 1]) of it.  Constant controls, or (``law``) a feedback law in ``mode``."""
         fractions = tuple(round(float(f), 13) for f in fractions)
-        fun = self._integrator(law, mode, quadrature, fractions)
         p = [h] if law is not None else np.concatenate([[h], np.asarray(kappa_p, float).ravel(), np.asarray(kappa_c, float).ravel()])
         try:
-            out = fun(x0=x, p=p)
+            out = self._integrator(law, mode, quadrature, fractions)(x0=x, p=p)
         except RuntimeError as exc:
-            raise SimulationError(f"integrator failed: {exc}") from None
+            if self.method == "bdf":
+                raise SimulationError(f"integrator failed: {exc}") from None
+            try:  # a stretch too stiff for functional iteration
+                out = self._integrator(law, mode, quadrature, fractions, "bdf")(x0=x, p=p)
+            except RuntimeError as exc_bdf:
+                raise SimulationError(f"integrator failed: {exc_bdf}") from None
         states = np.asarray(out["xf"]).reshape(-1, len(fractions), order="F").T
         if not np.all(np.isfinite(states)):
             raise SimulationError("the state became non-finite (agents collided?)")
         return _Run(states, np.asarray(out["qf"]).reshape(-1, len(fractions), order="F").T)
 
-    def constant_step(self) -> ca.Function:
+    def constant_step(self, method: str | None = None) -> ca.Function:
         """CVODES over one stretch of constant controls to its end (no extra quadrature): ``p = [h, kappa_p, kappa_c]``."""
-        return self._integrator(None, 0, None, (1.0,))
+        return self._integrator(None, 0, None, (1.0,), method)
 
     def _law_functions(self, law, mode: int):
         """The law's controls ``x -> (kappa_p, kappa_c)`` and switch function ``x -> g`` (None) in ``mode``."""
@@ -305,14 +326,21 @@ def advance(model: HerdingModel, starts, steps, kappa_p, kappa_c, rtol: float = 
     if steps.shape != (K,) or np.any(steps < 0):
         raise ValueError(f"steps must be {K} values >= 0")
     params = np.vstack([steps[None, :], np.asarray(kappa_p, float).reshape(K, -1).T, np.asarray(kappa_c, float).reshape(K, -1).T])
-    step = _simulator(model, rtol, atol).constant_step()
+    simulator = _simulator(model, rtol, atol)
     moving = steps > 0
     ends = starts.copy()
     if moving.any():
+        def run(method=None):
+            return np.asarray(simulator.constant_step(method).map(int(moving.sum()))(x0=starts[moving].T, p=params[:, moving])["xf"]).T
         try:
-            out = np.asarray(step.map(int(moving.sum()))(x0=starts[moving].T, p=params[:, moving])["xf"]).T
+            out = run()
         except RuntimeError as exc:
-            raise SimulationError(f"integrator failed: {exc}") from None
+            if simulator.method == "bdf":
+                raise SimulationError(f"integrator failed: {exc}") from None
+            try:  # as in Simulator.stretch: rows too stiff for functional iteration
+                out = run("bdf")
+            except RuntimeError as exc_bdf:
+                raise SimulationError(f"integrator failed: {exc_bdf}") from None
         ends[moving] = out
     if not np.all(np.isfinite(ends)):
         raise SimulationError("the state became non-finite (agents collided?)")

@@ -216,3 +216,41 @@ def test_first_within_and_first_radius_exceeds_interpolate_between_rows():
     assert traj.first_within([5.0, 0.0], 0.25) is None
     assert traj.first_radius_exceeds(0.15) == pytest.approx(1.5)
     assert traj.first_radius_exceeds(0.2) is None  # reaching the threshold is not exceeding it
+
+
+def _large_herd(n=32):
+    model = HerdingModel(2, n)
+    rng = np.random.default_rng(3)
+    return model, model.initial_state([[-1.0, 0.0], [-1.0, -0.5]], rng.uniform(-0.4, 0.4, (n, 2)))
+
+
+def test_a_large_herd_is_integrated_by_adams_and_agrees_with_bdf():
+    from models import simulation
+
+    model, x0 = _large_herd()
+    assert simulation.integration_method(model) == "adams" and simulation.integration_method(HerdingModel(4, 16)) == "bdf"
+    schedule = PiecewiseSchedule([0.0, 1.0, 2.0], [[1.0, 1.0], [1.0, 0.5]], [[0.5, -0.5], [0.0, 1.0]])
+    adams = simulate(model, x0, schedule, 3.0, samples=7, rtol=1e-10, atol=1e-10)
+    bdf_simulator = simulation.Simulator(model, 1e-10, 1e-10)
+    bdf_simulator.method = "bdf"
+    bdf = bdf_simulator.run(x0, schedule, 3.0, samples=7)
+    np.testing.assert_allclose(adams.states, bdf.states, atol=1e-7)
+    assert not np.allclose(adams.states[-1], x0)  # the herd moved: the comparison is not of two copies of x0
+
+
+def test_a_stretch_on_which_adams_fails_is_integrated_again_by_bdf(monkeypatch):
+    from models import simulation
+
+    model, x0 = _large_herd()
+    schedule = ConstantSchedule(1.0, 0.5)
+    bdf = simulation.Simulator(model, 1e-10, 1e-10)
+    bdf.method = "bdf"
+    expected = bdf.run(x0, schedule, 2.0, samples=3).states
+    # Adams allowed one step fails on every stretch: what comes back is BDF's
+    monkeypatch.setitem(simulation._METHOD_OPTIONS, "adams", simulation._METHOD_OPTIONS["adams"] | {"max_num_steps": 1})
+    failing = simulation.Simulator(model, 1e-10, 1e-10)
+    with pytest.raises(RuntimeError):
+        failing._integrator(None, 0, None, (1.0,))(x0=x0, p=np.concatenate([[2.0], [1.0, 1.0], [0.5, 0.5]]))
+    np.testing.assert_allclose(failing.run(x0, schedule, 2.0, samples=3).states, expected, rtol=0, atol=1e-12)
+    ends = simulation.advance(model, x0[None, :], [2.0], [[1.0, 1.0]], [[0.5, 0.5]])
+    np.testing.assert_allclose(ends[0], expected[-1], atol=1e-7)
