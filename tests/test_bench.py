@@ -317,3 +317,18 @@ def test_bench_default_leaves_out_the_herds(tmp_path, monkeypatch, capsys):
     assert "obstacle" in ran and "gate " not in ran and "gate-16" not in ran
     pond = next(r for r in quick["world"] if r["problem"] == "obstacle")  # twice fig7's collocation total of the same run
     assert pond["target_s"] == 2 * 0.5 and pond["ratio"] == 1.0 and pond["met"]
+
+
+def test_kept_rows_from_before_the_verification_are_not_verified_and_break_nothing(tmp_path, monkeypatch):
+    """scaling.json's collocation rows measured before rows were verified have no ``verified``: a run of another method
+    keeps them, and the target size's row counts as not verified (it was: KeyError after the whole study had run)."""
+    import problems.app.benchmark as bench
+
+    old = bench._scale_row(bench.SCALE_TARGET["N"], "collocation", copy.deepcopy(RECORDED[1])) | {"measured": "2026-12-15T11:00:59+00:00"}
+    del old["verified"]
+    assert old["converged"] and old["total_s"] < bench.SCALE_TARGET["seconds"]  # so that only the missing verification can fail it
+    (tmp_path / "scaling.json").write_text(json.dumps({"rows": [old]}))
+    monkeypatch.setattr(bench, "run_isolated", _recorded_child([]))
+    study = run_scale((1,), out_dir=tmp_path, quiet=True, plot=False)
+    assert [(r["transcription"], r["N"]) for r in study["rows"]] == [("collocation", 1), ("collocation", bench.SCALE_TARGET["N"])]
+    assert study["methods"]["collocation"]["target_met"] is False  # converged in time, but never verified

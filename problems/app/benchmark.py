@@ -487,7 +487,7 @@ def run_scale(sizes=SCALE_SIZES, out_dir="results", quiet: bool = False, wall_li
     for t in names:
         big = next((r for r in rows if r["transcription"] == t and r["N"] == SCALE_TARGET["N"] and "error" not in r), None)
         if big is not None:
-            study["methods"][t]["target_met"] = bool(outcome.met(big["status"], big["verified"], big["total_s"], SCALE_TARGET["seconds"])
+            study["methods"][t]["target_met"] = bool(outcome.met(big["status"], big.get("verified", False), big["total_s"], SCALE_TARGET["seconds"])
                                                      and big["peak_gb"] <= SCALE_TARGET["peak_gb"])
     study.update({k: v for k, v in study["methods"][names[0]].items() if k != "fitted_on"})
     lines = [",".join(SCALE_COLUMNS)]
