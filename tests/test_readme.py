@@ -50,11 +50,15 @@ def fragments() -> dict[str, str]:
         "fig7 time": f"solves in under a second ({_row(bench['guidance'], 'fig7', 'collocation')['total_s']:.2f} s, `gbr bench`)",
         "fig7 iterations": f"(Figure 7: {_summary('fig7')['iterations']}, `results/fig7`)",
         "scale": f"N = 16 evaders in {scale[16]['total_s']:.0f} s, N = 32 in {scale[32]['total_s'] / 60:.1f} min",
-        "reduced": (f"solves N = 16 in {reduced[16]['total_s']:.0f} s, N = 32 in {reduced[32]['total_s']:.0f} s and N = 64 in "
-                    f"{reduced[64]['total_s'] / 60:.1f} min (peak memory {reduced[64]['peak_gb']:.2f} GB), each to IPOPT's acceptable level"
-                    f"{'' if all(reduced[n]['status'] == 'Solved_To_Acceptable_Level' for n in (16, 32, 64)) else ' (the status moved)'}"),
-        "reduced 64": (f"(re-simulation gap {reduced[64]['max_position_error']:.1e}), so that row is "
-                       f"{'verified' if reduced[64]['verified'] else 'not verified'}"),
+        "reduced": (f"solves N = 16 in {reduced[16]['total_s']:.0f} s, N = 32 in {reduced[32]['total_s']:.0f} s, N = 64 in "
+                    f"{reduced[64]['total_s']:.0f} s and N = 128 in {reduced[128]['total_s']:.0f} s (peak memory {reduced[128]['peak_gb']:.2f} GB), "
+                    f"each to IPOPT's full tolerance (Solve_Succeeded)"
+                    f"{'' if all(reduced[n]['status'] == 'Solve_Succeeded' for n in (16, 32, 64, 128)) else ' (the status moved)'}"),
+        "reduced verified": (f"{'every row verified' if all(reduced[n]['verified'] for n in (16, 32, 64, 128)) else 'NOT every row verified'} "
+                             f"(the largest re-simulation gap {max(reduced[n]['max_position_error'] for n in (16, 32, 64, 128)):.1e}, at N = "
+                             f"{max((16, 32, 64, 128), key=lambda n: reduced[n]['max_position_error'])}); with the verification each row took at most "
+                             f"{max(reduced[n]['wall_s'] for n in (16, 32, 64, 128)):.0f} s"),
+        "reduced evaluation": f"({reduced[64]['evaluation_ms']:.1f} ms per evaluation at N = 64)",
         "peer": (f"rockit takes {c['total_s']:.1f} s by collocation and {m['total_s']:.1f} s by multiple shooting,\n"
                  f"against gbr's {c['gbr_total_s']:.2f} s and {m['gbr_total_s']:.2f} s ({c['rockit_over_gbr']:.0f}× and {m['rockit_over_gbr']:.0f}×)"),
         "fig5": f"κc ≈ {fig5['fit']['kappa_c']:.4f}, t_f ≈ {fig5['fit']['final_time']:.3f}",
