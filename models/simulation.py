@@ -254,7 +254,12 @@ def _simulator(model, rtol, atol) -> Simulator:
     key = (rtol, atol)
     if key not in per_model:
         per_model[key] = Simulator(model, rtol, atol)
-    return per_model[key]
+    simulator = per_model[key]
+    # The cache is keyed by equality: the simulator may have been built for another, equal model, which can be collected
+    # while this one is in use (its weak reference then reads None); point it at the caller's, alive for the call.
+    if simulator.model is not model:
+        simulator._model = weakref.ref(model)
+    return simulator
 
 
 def simulate(

@@ -254,3 +254,21 @@ def test_a_stretch_on_which_adams_fails_is_integrated_again_by_bdf(monkeypatch):
     np.testing.assert_allclose(failing.run(x0, schedule, 2.0, samples=3).states, expected, rtol=0, atol=1e-12)
     ends = simulation.advance(model, x0[None, :], [2.0], [[1.0, 1.0]], [[0.5, 0.5]])
     np.testing.assert_allclose(ends[0], expected[-1], atol=1e-7)
+
+
+def test_a_cached_simulator_outlives_the_equal_model_it_was_built_for():
+    """The simulators are cached per model by equality: one built for a model that has since been collected serves an
+    equal one (it read its dead weak reference as None: "'NoneType' object has no attribute 'n_states'")."""
+    import gc
+
+    from models import simulation
+
+    first = HerdingModel(1, 1)
+    x0 = first.initial_state([[-3.0, 0.0]], [[0.0, 0.0]])
+    expected = simulate(first, x0, ConstantSchedule(1.0, 0.9094), 2.0, samples=3).final_state
+    second = HerdingModel(1, 1)
+    assert second == first and second is not first
+    simulator = simulation._simulator(second, simulation.DEFAULT_RTOL, simulation.DEFAULT_ATOL)
+    del first
+    gc.collect()
+    np.testing.assert_allclose(simulator.run(x0, ConstantSchedule(1.0, 0.9094), 2.0, samples=3).final_state, expected, rtol=0, atol=0)
