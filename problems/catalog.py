@@ -453,17 +453,18 @@ def _fig19():
 
 
 def _fig19_optimal():
-    """fig19's set-up as an optimal control problem: the three drivers lead the herd to (4, 4) in minimum time while every
-    evader stays within 0.3 of the evaders' barycenter at every time (the threshold at which fig19's law releases)."""
+    """fig19's set-up as an optimal control problem: the three drivers lead the herd to (4, 4) in minimum time, solved in the
+    reduced space from the controls of fig19's feedback law (gain and release).  No radius constraint: held within 0.3 by a
+    collocation path constraint the optimum never touched (its multiplier 7e-7) and did not verify at K = 40 (drift 5.8e-3);
+    the comparison with the law reports the herd's largest radius instead."""
     d = _fig19()
-    d.pop("schedule")
-    d["name"], d["figure"] = "optimal-three-drivers-held", "fig19-optimal"
+    law = d.pop("schedule")
+    d["name"], d["figure"] = "optimal-three-drivers-herd", "fig19-optimal"
     d["description"] = ("the optimal-control counterpart of feedback4 (fig19): 3x16, drivers (-1, 0), (-1, -2), (0, -1), evaders uniform in "
-                        "[-0.2, 0.2]^2 (seed 0, at least 0.04 apart), target (4, 4), minimum time delta = (0.001, 0.01), t_f free in [0.5, 30], "
-                        "every evader within 0.3 of the evaders' barycenter at every time")
+                        "[-0.2, 0.2]^2 (seed 0, at least 0.04 apart), target (4, 4), minimum time delta = (0.001, 0.01), t_f free in [0.5, 30]")
     d |= _guidance([4.0, 4.0], 0.001, 0.01, [0.5, 30.0])
-    d["world"] = {"herd_radius": 0.3}
-    d["method"] = {"transcription": "collocation", "intervals": 40}
+    d["warm_start"] = {"kind": "feedback", "gain": law["gain"], "release": law["release"]}
+    d["method"] = {"transcription": "single-shooting", "intervals": 40}
     return d
 
 
@@ -581,7 +582,7 @@ _ENTRIES = [
     _Entry("fig18-off-line", "feedback3-off-line", "as fig18, the driver off the line behind the herd", lambda: _off_line(_fig18, "fig18-off-line")),
     _Entry("fig19", "feedback4", "as fig18 with three drivers", _fig19),
     _Entry("fig17-optimal", "feedback1-optimal", "fig17's set-up solved: one driver, the herd to (4, 4) in minimum time", _fig17_optimal),
-    _Entry("fig19-optimal", "feedback4-optimal", "fig19's set-up solved: the herd held within 0.3, in minimum time", _fig19_optimal),
+    _Entry("fig19-optimal", "feedback4-optimal", "fig19's set-up solved: three drivers, the herd to (4, 4) in minimum time", _fig19_optimal),
     _Entry("obstacle", "world-pond", "Figure 7 with a pond across its path", _obstacle),
     _Entry("obstacle-both", "world-pond-both", "as obstacle, the driver keeping out too", lambda: _obstacle("both")),
     _Entry("gate", "world-gate", "a herd of 8 through a gate into a pen", _gate),

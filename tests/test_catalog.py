@@ -73,7 +73,7 @@ def test_named_problem_round_trips_and_builds(alias, tmp_path):
     from ocp.methods import SingleShooting
 
     # the herds without a world are solved in the reduced space (docs/large-herds.md), the others by a transcription
-    assert isinstance(spec.method(), SingleShooting if alias in ("fig14", "fig15", "fig17-optimal") else (DirectCollocation, MultipleShooting))
+    assert isinstance(spec.method(), SingleShooting if alias in ("fig14", "fig15", "fig17-optimal", "fig19-optimal") else (DirectCollocation, MultipleShooting))
     spec.solver()
     objective = spec["objective"]
     if objective is not None and objective["kind"] != "waypoints":
