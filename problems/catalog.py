@@ -512,18 +512,31 @@ def _gate(count: int = 8, drivers=GATE_DRIVERS, intervals: int = 40):
     return d
 
 
-# The corridor: centre line from (-1.5, 0) east to (2, 0), then north to (2, 2.5), walls 0.9 apart (about three radii of the
-# herd's initial spread, 0.29): each wall two fence segments meeting at the bend.
-CORRIDOR_WALLS = [{"start": [-1.5, -0.45], "end": [2.45, -0.45]}, {"start": [2.45, -0.45], "end": [2.45, 2.5]},
-                  {"start": [-1.5, 0.45], "end": [1.55, 0.45]}, {"start": [1.55, 0.45], "end": [1.55, 2.5]}]
+# The corridor: centre line from (-1.5, 0) east to (2, 0), then north to (2, 2.5), 0.9 wide (about three radii of the herd's
+# initial spread, 0.29).  Each wall is a solid block CORRIDOR_WALL thick on the corridor's outer side, not a thin fence: a thin
+# fence is a two-sided keep-out, and an agent of the warm start that has crossed one sits on it with no gradient back (IPOPT
+# ends infeasible, multipliers near 1e13); a block's keep-out is one-sided and pushes a straying agent back in.  The inner
+# wall is two blocks meeting at the bend's inner corner (1.55, 0.45), the outer wall two meeting at (2.45, -0.45).
+CORRIDOR_WALL = 0.3
+_T = CORRIDOR_WALL
+CORRIDOR_WALLS = [
+    {"name": "south-wall", "shape": "rectangle", "center": [(-1.5 + 2.45 + _T) / 2, -0.45 - _T / 2], "width": 2.45 + _T + 1.5, "height": _T},
+    {"name": "east-wall", "shape": "rectangle", "center": [2.45 + _T / 2, (-0.45 - _T + 2.5) / 2], "width": _T, "height": 2.5 + 0.45 + _T},
+    {"name": "north-wall", "shape": "rectangle", "center": [(-1.5 + 1.55) / 2, 0.45 + _T / 2], "width": 1.55 + 1.5, "height": _T},
+    {"name": "west-wall", "shape": "rectangle", "center": [1.55 - _T / 2, (0.45 + 2.5) / 2], "width": _T, "height": 2.5 - 0.45},
+]
+# Staggered behind the herd: three drivers 0.15 apart across the corridor repel each other (psi_d) through its walls within
+# 0.5 s whatever their controls; (-0.8, +-0.3) and (-1.1, 0) stay inside with kappa_c = +-2.
+CORRIDOR_DRIVERS = [[-0.8, -0.3], [-1.1, 0.0], [-0.8, 0.3]]
 
 
 def _corridor():
-    d = _doc("corridor", "corridor", "herding along a corridor with one right-angle bend: 3x8, evaders uniform in [-0.2, 0.2]^2 (seed 0, at "
-             "least 0.04 apart), walls at y = -0.45 and 0.45 from x = -1.5 east to the bend, then at x = 1.55 and 2.45 north to y = 2.5, target (2, 2.2), minimum "
-             "time delta = (0.001, 0.01), t_f free in [0.5, 30]", [[-0.8, -0.15], [-0.8, 0.0], [-0.8, 0.15]], HERD8)
+    d = _doc("corridor", "corridor", "herding along a corridor with one right-angle bend: 3x8, drivers (-0.8, -0.3), (-1.1, 0), (-0.8, 0.3), "
+             "evaders uniform in [-0.2, 0.2]^2 (seed 0, at least 0.04 apart), walls (solid blocks on the corridor's outer sides, kept out of "
+             "by every agent) east from behind the herd to the bend, then north past the target (2, 2.2), minimum "
+             "time delta = (0.001, 0.01), t_f free in [0.5, 30]", CORRIDOR_DRIVERS, HERD8)
     d |= _guidance([2.0, 2.2], 0.001, 0.01, [0.5, 30.0])
-    d["world"] = {"fences": [w | {"thickness": 0.02} for w in CORRIDOR_WALLS]}
+    d["world"] = {"obstacles": [w | {"agents": "both"} for w in copy.deepcopy(CORRIDOR_WALLS)]}
     d["method"] = {"transcription": "collocation", "intervals": 40}
     return d
 

@@ -234,3 +234,58 @@ def test_the_closed_loop_honours_the_world(fig7):
     assert result.accepted and result.summary["reached"]
     assert np.min(np.linalg.norm(E - POND_CENTRE, axis=1)) >= 0.3 - 1e-3
     assert result.summary["constraints"]["pond"]["largest"] <= 1e-3
+
+
+# --------------------------------------------------------------------------- the corridor's walls
+
+
+def _corridor_inside(points):
+    """How far each point (n, 2) is outside the catalogue corridor's free space (0 inside)."""
+    P = np.asarray(points, float)
+
+    def box(x0, x1, y0, y1):
+        return np.hypot(np.maximum(np.maximum(x0 - P[:, 0], P[:, 0] - x1), 0), np.maximum(np.maximum(y0 - P[:, 1], P[:, 1] - y1), 0))
+
+    return np.minimum(box(-1.5, 2.45, -0.45, 0.45), box(1.55, 2.45, -0.45, 2.5))
+
+
+def test_a_corridor_wall_pushes_a_straying_agent_back_which_a_thin_fence_does_not():
+    """Why the corridor's walls are blocks: an agent 0.1 past the south wall violates the block, and the block's gradient
+    points back into the corridor; a thin fence along the same line is satisfied there (it keeps out of the fence's line only),
+    so a warm start that crossed it leaves IPOPT nothing to pull back."""
+    walls = {o.name: o for o in catalog.get("corridor").world().keep_outs}
+    assert set(walls) == {"south-wall", "east-wall", "north-wall", "west-wall"} and all(o.agents == "both" for o in walls.values())
+    p = ca.MX.sym("p", 2)
+    stray = np.array([0.5, -0.55])
+    block = ca.Function("g", [p], [walls["south-wall"].shape.keep_out(p, 0.0), ca.gradient(walls["south-wall"].shape.keep_out(p, 0.0), p)])
+    value, grad = (np.asarray(v).ravel() for v in block(stray))
+    assert value[0] == pytest.approx(0.1 + np.log(4) / walls["south-wall"].shape.sharpness, abs=1e-3)  # violated by how far it strayed (plus the smooth maximum's margin)
+    assert grad[1] < -0.99  # keep_out <= 0 is restored by moving north, back in
+    fence = Fence((-1.5, -0.45), (2.45, -0.45), 0.02)
+    assert float(Obstacle(fence, "both").violations(np.zeros((0, 2)), stray[None, :])[0]) < 0  # the fence: satisfied out there
+    # every corner of the free space is outside every block, every point 0.05 into a wall is inside its block
+    inside = np.array([[-1.4, 0.44], [-1.4, -0.44], [1.54, 0.44], [2.44, -0.44], [2.44, 2.49], [1.56, 2.49]])
+    assert all(np.all(o.violations(np.zeros((0, 2)), inside) < 0) for o in walls.values())
+    into = np.array([[0.0, -0.5], [2.5, 1.0], [0.0, 0.5], [1.5, 1.5]])
+    assert np.all(_corridor_inside(into) > 0.04)
+    for name, q in zip(("south-wall", "east-wall", "north-wall", "west-wall"), into):
+        assert walls[name].violations(np.zeros((0, 2)), q[None, :])[0] == pytest.approx(0.05, abs=1e-6), name
+
+
+def test_the_corridor_starts_where_its_drivers_can_stay_inside():
+    """The catalogue corridor's drivers, staggered, stay inside its walls under kappa_c = (-2, 0, 2) for 1.5 s; three drivers 0.15
+    apart across it (the first set-up) repel each other through the walls whatever their controls (kappa_c = -5, 0, 5: the most
+    inward)."""
+    from models import ConstantSchedule, simulate
+
+    spec = catalog.get("corridor")
+    problem = spec.problem()
+    L = problem.model.layout
+
+    def driver_excursion(x0, kc):
+        traj = simulate(problem.model, x0, ConstantSchedule(np.ones(3), np.array(kc, float)), 1.5, samples=151)
+        return max(float(np.max(_corridor_inside(L.driver_positions(x)))) for x in traj.states)
+
+    assert driver_excursion(problem.x0, [-2.0, 0.0, 2.0]) == 0.0
+    crowded = L.pack(np.array([[-0.8, -0.15], [-0.8, 0.0], [-0.8, 0.15]]), L.evader_positions(problem.x0))
+    assert driver_excursion(crowded, [-5.0, 0.0, 5.0]) > 0.1
