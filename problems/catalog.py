@@ -518,13 +518,21 @@ def _gate(count: int = 8, drivers=GATE_DRIVERS, intervals: int = 40):
 # ends infeasible, multipliers near 1e13); a block's keep-out is one-sided and pushes a straying agent back in.  The inner
 # wall is two blocks meeting at the bend's inner corner (1.55, 0.45), the outer wall two meeting at (2.45, -0.45).
 CORRIDOR_WALL = 0.3
-_T = CORRIDOR_WALL
-CORRIDOR_WALLS = [
-    {"name": "south-wall", "shape": "rectangle", "center": [(-1.5 + 2.45 + _T) / 2, -0.45 - _T / 2], "width": 2.45 + _T + 1.5, "height": _T},
-    {"name": "east-wall", "shape": "rectangle", "center": [2.45 + _T / 2, (-0.45 - _T + 2.5) / 2], "width": _T, "height": 2.5 + 0.45 + _T},
-    {"name": "north-wall", "shape": "rectangle", "center": [(-1.5 + 1.55) / 2, 0.45 + _T / 2], "width": 1.55 + 1.5, "height": _T},
-    {"name": "west-wall", "shape": "rectangle", "center": [1.55 - _T / 2, (0.45 + 2.5) / 2], "width": _T, "height": 2.5 - 0.45},
-]
+
+
+def corridor_walls(half_width: float = 0.45, thickness: float = CORRIDOR_WALL) -> list:
+    """The corridor's four wall blocks (rectangles), the centre line from (-1.5, 0) east to (2, 0) then north to (2, 2.5),
+    ``half_width`` either side of it."""
+    h, t = half_width, thickness
+    return [
+        {"name": "south-wall", "shape": "rectangle", "center": [(-1.5 + 2 + h + t) / 2, -h - t / 2], "width": 3.5 + h + t, "height": t},
+        {"name": "east-wall", "shape": "rectangle", "center": [2 + h + t / 2, (-h - t + 2.5) / 2], "width": t, "height": 2.5 + h + t},
+        {"name": "north-wall", "shape": "rectangle", "center": [(-1.5 + 2 - h) / 2, h + t / 2], "width": 3.5 - h, "height": t},
+        {"name": "west-wall", "shape": "rectangle", "center": [2 - h - t / 2, (h + 2.5) / 2], "width": t, "height": 2.5 - h},
+    ]
+
+
+CORRIDOR_WALLS = corridor_walls()
 # Staggered behind the herd: three drivers 0.15 apart across the corridor repel each other (psi_d) through its walls within
 # 0.5 s whatever their controls; (-0.8, +-0.3) and (-1.1, 0) stay inside with kappa_c = +-2.
 CORRIDOR_DRIVERS = [[-0.8, -0.3], [-1.1, 0.0], [-0.8, 0.3]]
