@@ -495,20 +495,28 @@ def _obstacle(agents: str = "evaders"):
 HERD8 = HERD16 | {"count": 8}
 GATE_DRIVERS = [[-0.8, -0.5], [-0.8, 0.0], [-0.8, 0.5]]
 FOUR_GATE_DRIVERS = [[-0.8, -0.6], [-0.8, -0.2], [-0.8, 0.2], [-0.8, 0.6]]
-GATE_FENCES = [{"start": [1.5, -3.0], "end": [1.5, -0.235], "thickness": 0.02}, {"start": [1.5, 0.235], "end": [1.5, 3.0], "thickness": 0.02}]
+def gate_fences(post: float) -> list:
+    """The fence along x = 1.5 (thickness 0.02) with a gate from y = -post to post: two segments."""
+    return [{"start": [1.5, -3.0], "end": [1.5, -post], "thickness": 0.02}, {"start": [1.5, post], "end": [1.5, 3.0], "thickness": 0.02}]
+
+
+# The gate's posts: the herd of 8 passes a gate from -0.235 to 0.235 without touching it (it contracts on its own as the
+# drivers push it: both fences' multipliers 1e-7, the optimum fig7-like J 0.0577197 with or without them), so its gate is
+# narrower, and both posts are active.
+GATE_POST = 0.14
 GATE_PEN = {"shape": "rectangle", "center": [2.1, 0.0], "width": 0.8, "height": 0.8}
 
 
-def _gate(count: int = 8, drivers=GATE_DRIVERS, intervals: int = 40):
-    """A herd (fig14's draw, ``count`` evaders) led in minimum time through a gate in a straight fence across its way -- 0.45
-    between the posts, about three radii of a contracted herd of 8 (0.15) and narrower than the herd's initial spread (its
-    radius 0.29, so it must contract to pass) -- into a pen behind the fence."""
+def _gate(count: int = 8, drivers=GATE_DRIVERS, intervals: int = 40, post: float = GATE_POST):
+    """A herd (fig14's draw, ``count`` evaders) led in minimum time through a gate in a straight fence across its way -- 2 post
+    between the posts, narrower than the herd's initial spread (its radius 0.29, so it must contract to pass) -- into a pen
+    behind the fence."""
     alias = "gate" if count == 8 else f"gate-{count}"
     d = _doc(alias, alias, f"herding through a gate: {len(drivers)}x{count}, evaders uniform in [-0.2, 0.2]^2 (seed 0, at least 0.04 apart), "
-             "a fence along x = 1.5 (thickness 0.02) with a gate from y = -0.235 to 0.235, a square pen 0.8 wide centred on (2.1, 0) that every evader is in "
+             f"a fence along x = 1.5 (thickness 0.02) with a gate from y = {-post:g} to {post:g}, a square pen 0.8 wide centred on (2.1, 0) that every evader is in "
              "at t_f, target (2.1, 0), minimum time delta = (0.001, 0.01), t_f free in [0.5, 30]", drivers, HERD8 | {"count": count})
     d |= _guidance([2.1, 0.0], 0.001, 0.01, [0.5, 30.0])
-    d["world"] = {"fences": copy.deepcopy(GATE_FENCES), "pen": dict(GATE_PEN)}
+    d["world"] = {"fences": gate_fences(post), "pen": dict(GATE_PEN)}
     d["method"] = {"transcription": "collocation", "intervals": intervals}
     return d
 
@@ -542,10 +550,13 @@ CORRIDOR_DRIVERS = [[-0.8, -0.3], [-1.1, 0.0], [-0.8, 0.3]]
 def _corridor():
     d = _doc("corridor", "corridor", "herding along a corridor with one right-angle bend: 3x8, drivers (-0.8, -0.3), (-1.1, 0), (-0.8, 0.3), "
              "evaders uniform in [-0.2, 0.2]^2 (seed 0, at least 0.04 apart), walls (solid blocks on the corridor's outer sides, kept out of "
-             "by every agent) east from behind the herd to the bend, then north past the target (2, 2.2), minimum "
+             "by the evaders) east from behind the herd to the bend, then north past the target (2, 2.2), minimum "
              "time delta = (0.001, 0.01), t_f free in [0.5, 30]", CORRIDOR_DRIVERS, HERD8)
     d |= _guidance([2.0, 2.2], 0.001, 0.01, [0.5, 30.0])
-    d["world"] = {"obstacles": [w | {"agents": "both"} for w in copy.deepcopy(CORRIDOR_WALLS)]}
+    # The evaders keep out of the walls, the drivers may cross them (dogs over hedges): kept out by every agent, no start
+    # tried (the constant fit, the feedback law, a route by the bend, the legs solved in turn, a width continuation) ends
+    # in an optimum (problems/notes/corridor.md).
+    d["world"] = {"obstacles": [w | {"agents": "evaders"} for w in copy.deepcopy(CORRIDOR_WALLS)]}
     d["method"] = {"transcription": "collocation", "intervals": 40}
     return d
 

@@ -254,7 +254,7 @@ def test_a_corridor_wall_pushes_a_straying_agent_back_which_a_thin_fence_does_no
     points back into the corridor; a thin fence along the same line is satisfied there (it keeps out of the fence's line only),
     so a warm start that crossed it leaves IPOPT nothing to pull back."""
     walls = {o.name: o for o in catalog.get("corridor").world().keep_outs}
-    assert set(walls) == {"south-wall", "east-wall", "north-wall", "west-wall"} and all(o.agents == "both" for o in walls.values())
+    assert set(walls) == {"south-wall", "east-wall", "north-wall", "west-wall"} and all(o.agents == "evaders" for o in walls.values())
     p = ca.MX.sym("p", 2)
     stray = np.array([0.5, -0.55])
     block = ca.Function("g", [p], [walls["south-wall"].shape.keep_out(p, 0.0), ca.gradient(walls["south-wall"].shape.keep_out(p, 0.0), p)])
