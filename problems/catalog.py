@@ -454,7 +454,7 @@ def _fig19():
 
 def _fig19_optimal():
     """fig19's set-up as an optimal control problem: the three drivers lead the herd to (4, 4) in minimum time, solved in the
-    reduced space from the controls of fig19's feedback law (gain and release).  No radius constraint: held within 0.3 by a
+    reduced space from the controls of fig19's feedback law without its release.  No radius constraint: held within 0.3 by a
     collocation path constraint the optimum never touched (its multiplier 7e-7) and did not verify at K = 40 (drift 5.8e-3);
     the comparison with the law reports the herd's largest radius instead."""
     d = _fig19()
@@ -463,7 +463,8 @@ def _fig19_optimal():
     d["description"] = ("the optimal-control counterpart of feedback4 (fig19): 3x16, drivers (-1, 0), (-1, -2), (0, -1), evaders uniform in "
                         "[-0.2, 0.2]^2 (seed 0, at least 0.04 apart), target (4, 4), minimum time delta = (0.001, 0.01), t_f free in [0.5, 30]")
     d |= _guidance([4.0, 4.0], 0.001, 0.01, [0.5, 30.0])
-    d["warm_start"] = {"kind": "feedback", "gain": law["gain"], "release": law["release"]}
+    # The law without its release: from the law with it (t_f 15.85) IPOPT ends in a local optimum slower than the law itself.
+    d["warm_start"] = {"kind": "feedback", "gain": law["gain"]}
     d["method"] = {"transcription": "single-shooting", "intervals": 40}
     return d
 
@@ -502,7 +503,7 @@ def gate_fences(post: float) -> list:
 
 # The gate's posts: the herd of 8 passes a gate from -0.235 to 0.235 without touching it (it contracts on its own as the
 # drivers push it: both fences' multipliers 1e-7, the optimum fig7-like J 0.0577197 with or without them), so its gate is
-# narrower, and both posts are active.
+# narrower, and both posts are active; the herd of 16 touches both posts of that wider gate.
 GATE_POST = 0.14
 GATE_PEN = {"shape": "rectangle", "center": [2.1, 0.0], "width": 0.8, "height": 0.8}
 
@@ -618,7 +619,7 @@ _ENTRIES = [
     _Entry("obstacle", "world-pond", "Figure 7 with a pond across its path", _obstacle),
     _Entry("obstacle-both", "world-pond-both", "as obstacle, the driver keeping out too", lambda: _obstacle("both")),
     _Entry("gate", "world-gate", "a herd of 8 through a gate into a pen", _gate),
-    _Entry("gate-16", "world-gate-16", "a herd of 16 through a gate into a pen", lambda: _gate(16, FOUR_GATE_DRIVERS)),
+    _Entry("gate-16", "world-gate-16", "a herd of 16 through a gate into a pen", lambda: _gate(16, FOUR_GATE_DRIVERS, post=0.235)),
     _Entry("corridor", "world-corridor", "a herd of 8 along a corridor with a bend", _corridor),
 ]
 

@@ -289,3 +289,25 @@ def test_the_corridor_starts_where_its_drivers_can_stay_inside():
     assert driver_excursion(problem.x0, [-2.0, 0.0, 2.0]) == 0.0
     crowded = L.pack(np.array([[-0.8, -0.15], [-0.8, 0.0], [-0.8, 0.15]]), L.evader_positions(problem.x0))
     assert driver_excursion(crowded, [-5.0, 0.0, 5.0]) > 0.1
+
+
+# The walls of the committed corridor optimum that are not active (problems/notes/corridor.md: the herd cuts the inner corner).
+INACTIVE_WALLS = {("corridor", "south-wall"), ("corridor", "east-wall")}
+
+
+@pytest.mark.parametrize("alias", ["obstacle", "obstacle-both", "gate", "gate-16", "corridor"])
+def test_every_obstacle_and_fence_of_a_scenario_is_active_on_its_committed_optimum(alias):
+    """results/<scenario>: verified, and every obstacle and fence has a positive multiplier on the optimum (removing it
+    changes the optimum), but the corridor's two outer walls, named above; each is the catalogue's, by name."""
+    from pathlib import Path
+
+    summary = json.loads((Path(__file__).resolve().parent.parent / "results" / alias / "summary.json").read_text())
+    assert summary["verified"] and summary["status"] == "Solve_Succeeded"
+    world = catalog.get(alias).world()
+    names = {o.name for o in world.keep_outs}
+    constraints = summary["verification"]["constraints"]
+    assert names and names <= set(constraints)
+    for name in names:
+        assert constraints[name]["largest"] <= summary["verify_tolerance"], name  # kept out on the re-simulation
+        active = constraints[name]["multiplier"] > 1e-4
+        assert active is ((alias, name) not in INACTIVE_WALLS), (alias, name, constraints[name])
