@@ -77,7 +77,7 @@ def _bisect(g, a: float, b: float, ga: float) -> float:
             break
         gm = g(m)
         if gm < 0:
-            a, ga = m, gm
+            a = m
         else:
             b = m
     return float(0.5 * (a + b))

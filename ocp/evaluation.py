@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from models import PiecewiseSchedule, SimulationError, Trajectory, final_error, miss, simulate
+from models import PiecewiseSchedule, Trajectory, final_error, miss, simulate
 
 from .costs import price, pricing
 

@@ -29,7 +29,7 @@ Every keep-out row is a distance (gradient of norm one in the agent's position),
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 

@@ -18,7 +18,6 @@ import pytest
 from models import HerdingModel
 from models.kernels import ESCOBEDO_2016, KO_ZUAZUA_2020, KernelSet
 from ocp import ControlBounds, GuidanceProblem, Horizon, SolverOptions, StabilizationProblem, WaypointsProblem, adjoint, solve
-from ocp.methods import DirectCollocation
 from ocp.options import VERIFY_TOLERANCE
 from ocp.methods import SingleShooting
 from ocp.reduced import IPOPT_DEFAULTS, OPTIMUM_FRACTION, REFINE_FRACTION, discretisation, ipopt_options
