@@ -59,6 +59,8 @@ def fragments() -> dict[str, str]:
                              f"{max((16, 32, 64, 128), key=lambda n: reduced[n]['max_position_error'])}); with the verification each row took at most "
                              f"{max(reduced[n]['wall_s'] for n in (16, 32, 64, 128)):.0f} s"),
         "reduced evaluation": f"({reduced[64]['evaluation_ms']:.1f} ms per evaluation at N = 64)",
+        "reduced 256": (f"N = 256 was attempted and is {'solved' if reduced[256]['verified'] else 'not solved'}: {reduced[256]['status']} after "
+                        f"{reduced[256]['iterations']} iterations"),
         "peer": (f"rockit takes {c['total_s']:.1f} s by collocation and {m['total_s']:.1f} s by multiple shooting,\n"
                  f"against gbr's {c['gbr_total_s']:.2f} s and {m['gbr_total_s']:.2f} s ({c['rockit_over_gbr']:.0f}× and {m['rockit_over_gbr']:.0f}×)"),
         "fig5": f"κc ≈ {fig5['fit']['kappa_c']:.4f}, t_f ≈ {fig5['fit']['final_time']:.3f}",
