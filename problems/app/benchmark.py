@@ -218,11 +218,11 @@ def _timed(spec_dict: dict, repeats: int, wall_limit: float, peer: str | None = 
 
 def _line(row: dict) -> str:
     if "error" in row:
-        return f"{row['problem']:<8}{row.get('transcription', ''):<19} ERROR {row['error']}"
+        return f"{row['problem']:<7} {row.get('transcription', ''):<19} ERROR {row['error']}"
     target = row.get("target_s")
     goal = "target –" if target is None else f"target {target:g} s{' met' if row['met'] else ' NOT met'}"
     runs = "one run" if row["runs"] == 1 else f"median of {row['runs']}"
-    return (f"{row['problem']:<8}{row.get('transcription', ''):<19} build {row['build_s']:6.2f} s  warm {row['warm_start_s']:6.2f} s  "
+    return (f"{row['problem']:<7} {row.get('transcription', ''):<19} build {row['build_s']:6.2f} s  warm {row['warm_start_s']:6.2f} s  "
             f"solve {row['solve_s']:7.2f} s  total {row['total_s']:7.2f} s ({goal}, {runs})  "
             f"{row['iterations']:4d} it  {row['peak_gb']:.2f} GB  {row['status']}")
 
@@ -311,7 +311,7 @@ def bench_peer(gbr_rows, repeats: int = 5, quiet: bool = False, wall_limit: floa
 
 
 def _peer_line(row: dict) -> str:
-    head = f"{row['problem']:<8}{row['transcription']:<19} rockit"
+    head = f"{row['problem']:<7} {row['transcription']:<19} rockit"
     if "error" in row:
         return f"{head} ERROR {row['error']}"
     ratio = f"  {row['rockit_over_gbr']:.1f} x gbr's {row['gbr_total_s']:.2f} s (gbr J {row['gbr_J']:.7g})" if "rockit_over_gbr" in row else ""
