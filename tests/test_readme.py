@@ -132,9 +132,9 @@ def test_the_readmes_python_example_runs_and_plots(tmp_path, monkeypatch):
 def test_results_notes_read_their_numbers_from_the_summaries():
     """results/README.md's prose takes every number it cites from a summary.json that gbr reproduce writes."""
     from problems import catalog
-    from problems.app import results_notes
+    from problems.app import results_notes, results_readme
 
-    summaries = {path.parent.name: json.loads(path.read_text()) for path in RESULTS.glob("*/summary.json")}
+    summaries = results_readme.read_summaries(RESULTS)  # each summary.json, and a study written beside it (fig19's readings.json)
     notes = catalog.notes()
     for alias, text in notes.items():
         cited = {m.group(1) for m in results_notes.PLACEHOLDER.finditer(text)}
@@ -161,7 +161,7 @@ def test_gbr_reproduce_writes_that_readme_from_the_folder_it_finds(tmp_path, cap
     from problems.app.reproduce import reproduce
 
     # results/'s ownership marker too: gbr reproduce writes only into a reproduce tree of its own (or a new folder)
-    for path in [*RESULTS.glob("*/summary.json"), *RESULTS.glob("*/comparison.json"), RESULTS / "bench.json", RESULTS / "scaling.json",
+    for path in [*RESULTS.glob("*/summary.json"), *RESULTS.glob("*/readings.json"), *RESULTS.glob("*/comparison.json"), RESULTS / "bench.json", RESULTS / "scaling.json",
                  *RESULTS.glob("sweeps/**/table.csv"), RESULTS / ".gbr-output.json"]:
         target = tmp_path / path.relative_to(RESULTS)
         target.parent.mkdir(parents=True, exist_ok=True)
