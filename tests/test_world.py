@@ -311,3 +311,14 @@ def test_every_obstacle_and_fence_of_a_scenario_is_active_on_its_committed_optim
         assert constraints[name]["largest"] <= summary["verify_tolerance"], name  # kept out on the re-simulation
         active = constraints[name]["multiplier"] > 1e-4
         assert active is ((alias, name) not in INACTIVE_WALLS), (alias, name, constraints[name])
+
+
+def test_fig19s_optimum_holds_the_herd_within_the_release_threshold():
+    """fig19-optimal has no radius constraint (problems/notes/fig19-optimal.md): its re-simulated herd stays within fig19's
+    release threshold 0.3 at every row, so it is also an optimum with that bound imposed; the law's herd does not."""
+    from pathlib import Path
+
+    comparison = json.loads((Path(__file__).resolve().parent.parent / "results" / "fig19-optimal-vs-fig19" / "comparison.json").read_text())
+    rows = {v["variant"]: v for v in comparison["variants"]}
+    threshold = catalog.get("fig19")["schedule"]["release"][0]
+    assert rows["optimal"]["success"] and rows["optimal"]["max_herd_radius"] < threshold < rows["feedback"]["max_herd_radius"]
