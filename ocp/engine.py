@@ -155,7 +155,7 @@ def solve_problem(problem, method, warm_start, solver: SolverOptions, kind_defau
              "n_constraints": int(tr.lbg.size), "margins": margins, "multipliers": _multipliers(tr, np.asarray(result["lam_g"]).ravel())},
     )
     report("phase", name="verification")
-    return finish(sol, solver, seconds)
+    return warm_start.settle(finish(sol, solver, seconds))
 
 
 def finish(sol: Solution, solver: SolverOptions, seconds: dict) -> Solution:

@@ -20,10 +20,13 @@ from .options import SolverOptions, check_ipopt_options
 from .barycenter import BarycenterWarmStart
 from .warmstart import ConstantWarmStart, DetourWarmStart, FeedbackWarmStart, OffBangOffWarmStart, SolutionWarmStart, WarmStart, WarmStartError
 
-__all__ = ["MultiStartWarmStart", "ChosenStart", "Start", "default_starts", "CHOICE_RULE"]
+__all__ = ["MultiStartWarmStart", "ChosenStart", "Start", "default_starts", "CHOICE_RULE", "KEPT_RULE"]
 
 # J's this close (relative) count as the same optimum: IPOPT's tolerance leaves differences of this order between two runs to one optimum.
 J_TIE = 1e-6
+# When the outer solve from the chosen start is not what a multi-start returns (ChosenStart.settle).
+KEPT_RULE = ("the chosen start's own solution, as the solve from it ended worse by more than 1e-6 (relative) or unverified; "
+             "the solve it replaced is under resolve")
 CHOICE_RULE = ("the lowest J among the starts that converged and are verified; if none is verified, the lowest J among those that "
                "converged; J's within 1e-6 (relative) of it are the same optimum, and the earliest such start is kept; "
                "if none converged, the first start's own guess (a warning)")
@@ -229,6 +232,20 @@ class ChosenStart(WarmStart):
 
     def describe(self) -> dict:
         return {k: (list(v) if isinstance(v, list) else v) for k, v in self.record.items()}
+
+    def settle(self, solution):
+        """The solve from the chosen start, or that start's own solution where it is verified and the solve from it ends
+        worse (by more than :data:`J_TIE`, relative) or unverified: the solve re-simulates the start's controls for its
+        states and IPOPT's barrier starts afresh, so it can end in a nearby optimum (a pond's constraint points make several).
+        The kept solution records the solve it replaced under ``warm_start.kept``, and the seconds of the whole run."""
+        best = getattr(self.source, "source", None)
+        if not isinstance(self.source, SolutionWarmStart) or not getattr(best, "success", False) or not best.verified:
+            return solution
+        J, J_best = solution.cost["total"], best.cost["total"]
+        if solution.success and solution.verified and not J_best < J - J_TIE * abs(J):
+            return solution
+        kept = {"rule": KEPT_RULE, "resolve": {"J": J, "status": solution.status, "iterations": solution.iterations, "verified": solution.verified}}
+        return replace(best, warm_start=solution.warm_start | {"kept": kept}, seconds=dict(solution.seconds), warnings=list(best.warnings))
 
 
 def _choose(records: list[dict]) -> int | None:

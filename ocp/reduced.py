@@ -333,4 +333,4 @@ def solve_single_shooting(problem, method: SingleShooting, warm_start, solver, s
     )
     seconds["solve"] += time.perf_counter() - t_solve  # the rollout of the optimum included, as the phase display counts it
     report("phase", name="verification")
-    return finish(sol, solver, seconds)
+    return warm_start.settle(finish(sol, solver, seconds))

@@ -118,6 +118,11 @@ class WarmStart:
         (:class:`ocp.multistart.MultiStartWarmStart` solves its starts and returns the chosen one, its record with it)."""
         return self
 
+    def settle(self, solution):
+        """What a solve from this warm start returns, given the solution it reached: that solution, unless the warm start
+        holds a better one (:class:`ocp.multistart.ChosenStart`: the chosen start's own optimum)."""
+        return solution
+
 
 def final_time_in_bounds(problem, t: float, what: str) -> float:
     lo, hi = problem.horizon.bounds
@@ -544,6 +549,9 @@ class DetourWarmStart(WarmStart):
 
     def resolve(self, problem):
         return replace(self, start=self.start.resolve(problem))
+
+    def settle(self, solution):
+        return self.start.settle(solution)
 
     def initial(self, problem):
         return self.start.initial(problem)

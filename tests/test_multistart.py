@@ -148,3 +148,30 @@ def test_cli_exit_2_for_a_bad_multi_start_table(tmp_path, capsys):
     assert main(["solve", str(bad), "--out", str(tmp_path / "o"), "--quiet", "--no-plot"]) == 2
     err = capsys.readouterr().err.strip()
     assert "warm_start.starts[0].gain" in err and "Traceback" not in err and len(err.splitlines()) == 1
+
+
+def test_the_chosen_starts_own_optimum_is_kept_when_the_solve_from_it_ends_worse(fig7_run):
+    """ChosenStart.settle: the outer solve from the chosen start is returned unless the start's own optimum is verified and
+    the solve ends worse by more than J_TIE (a nearby optimum: obstacle's re-solve ended 2e-4 above its chosen start)."""
+    from dataclasses import replace
+
+    from ocp.multistart import J_TIE, KEPT_RULE, ChosenStart
+    from ocp.warmstart import SolutionWarmStart
+
+    best = fig7_run[0]
+    assert best.success and best.verified
+    chosen = ChosenStart(SolutionWarmStart(best), {"kind": "multi-start", "chosen": 0})
+    J = best.cost["total"]
+    worse = replace(best, cost=best.cost | {"total": J * (1 + 10 * J_TIE)}, iterations=99, warm_start={"kind": "multi-start", "chosen": 0},
+                    seconds={"solve": 5.0})
+    kept = chosen.settle(worse)
+    assert kept.cost["total"] == J and kept.iterations == best.iterations and kept.seconds == {"solve": 5.0}
+    assert kept.warm_start["kept"] == {"rule": KEPT_RULE, "resolve": {"J": worse.cost["total"], "status": best.status, "iterations": 99,
+                                                                       "verified": True}}
+    # within J_TIE, or better: the solve's own result
+    for J_solve in (J * (1 + 0.5 * J_TIE), J * (1 - 1e-3)):
+        same = replace(best, cost=best.cost | {"total": J_solve})
+        assert chosen.settle(same) is same
+    # an unverified solve gives way to a verified start even at a lower J
+    unverified = replace(best, cost=best.cost | {"total": J * 0.5}, verification=best.verification | {"max_position_error": 1.0})
+    assert not unverified.verified and chosen.settle(unverified).cost["total"] == J
