@@ -455,7 +455,7 @@ def _fig19():
 def _fig19_optimal():
     """fig19's set-up as an optimal control problem: the three drivers lead the herd to (4, 4) in minimum time, solved in the
     reduced space from the controls of fig19's feedback law without its release.  No radius constraint: held within 0.3 by a
-    collocation path constraint the optimum never touched (its multiplier 7e-7) and did not verify at K = 40 (drift 5.8e-3);
+    collocation path constraint the optimum never touched, and that solve did not verify at K = 40 (problems/notes/fig19-optimal.md);
     the comparison with the law reports the herd's largest radius instead."""
     d = _fig19()
     law = d.pop("schedule")
@@ -463,7 +463,7 @@ def _fig19_optimal():
     d["description"] = ("the optimal-control counterpart of feedback4 (fig19): 3x16, drivers (-1, 0), (-1, -2), (0, -1), evaders uniform in "
                         "[-0.2, 0.2]^2 (seed 0, at least 0.04 apart), target (4, 4), minimum time delta = (0.001, 0.01), t_f free in [0.5, 30]")
     d |= _guidance([4.0, 4.0], 0.001, 0.01, [0.5, 30.0])
-    # The law without its release: from the law with it (t_f 15.85) IPOPT ends in a local optimum slower than the law itself.
+    # The law without its release: from the law with it IPOPT ends in a local optimum slower than the law itself.
     d["warm_start"] = {"kind": "feedback", "gain": law["gain"]}
     d["method"] = {"transcription": "single-shooting", "intervals": 40}
     return d
@@ -502,7 +502,7 @@ def gate_fences(post: float) -> list:
 
 
 # The gate's posts: the herd of 8 passes a gate from -0.235 to 0.235 without touching it (it contracts on its own as the
-# drivers push it: both fences' multipliers 1e-7, the optimum fig7-like J 0.0577197 with or without them), so its gate is
+# drivers push it: both fences' multipliers vanish, problems/notes/gate.md), so its gate is
 # narrower, and both posts are active; the herd of 16 touches both posts of that wider gate.
 GATE_POST = 0.14
 GATE_PEN = {"shape": "rectangle", "center": [2.1, 0.0], "width": 0.8, "height": 0.8}
@@ -525,7 +525,7 @@ def _gate(count: int = 8, drivers=GATE_DRIVERS, intervals: int = 40, post: float
 # The corridor: centre line from (-1.5, 0) east to (2, 0), then north to (2, 2.5), 0.9 wide (about three radii of the herd's
 # initial spread, 0.29).  Each wall is a solid block CORRIDOR_WALL thick on the corridor's outer side, not a thin fence: a thin
 # fence is a two-sided keep-out, and an agent of the warm start that has crossed one sits on it with no gradient back (IPOPT
-# ends infeasible, multipliers near 1e13); a block's keep-out is one-sided and pushes a straying agent back in.  The inner
+# ends infeasible); a block's keep-out is one-sided and pushes a straying agent back in.  The inner
 # wall is two blocks meeting at the bend's inner corner (1.55, 0.45), the outer wall two meeting at (2.45, -0.45).
 CORRIDOR_WALL = 0.3
 
