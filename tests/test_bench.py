@@ -332,3 +332,22 @@ def test_kept_rows_from_before_the_verification_are_not_verified_and_break_nothi
     study = run_scale((1,), out_dir=tmp_path, quiet=True, plot=False)
     assert [(r["transcription"], r["N"]) for r in study["rows"]] == [("collocation", 1), ("collocation", bench.SCALE_TARGET["N"])]
     assert study["methods"]["collocation"]["target_met"] is False  # converged in time, but never verified
+
+
+def test_a_closed_loop_row_is_the_median_of_its_repeated_loops(monkeypatch):
+    """bench_closed_loop runs ``repeats`` loops (each in its own process: stubbed here) and keeps the loop whose step median
+    is the median of theirs, listing them all; one loop of fig18-mpc's 13 steps alone scattered 147-203 ms."""
+    import problems.app.benchmark as bench
+
+    medians = iter([0.30, 0.10, 0.20])
+    calls = []
+
+    def child(spec_dict, wall_limit, peer=None, blas="numpy"):
+        calls.append(peer)
+        m = next(medians)
+        return {"seconds": {"build": 0.1, "solve": 1.0}, "peak_gb": 0.1, "median_s": m, "max_s": 2 * m, "steps": 13, "failed_steps": 0}
+
+    monkeypatch.setattr(bench, "run_isolated", child)
+    (row,) = bench.bench_closed_loop(["fig18-mpc"], repeats=3)
+    assert calls == ["mpc"] * 3 and row["loops"] == 3 and row["step_medians_s"] == [0.30, 0.10, 0.20]
+    assert row["median_s"] == 0.20 and row["max_s"] == 0.40 and row["met"] is (0.20 <= bench.MPC_BENCH["fig18-mpc"]["median_s"])

@@ -338,9 +338,10 @@ def bench_stabilization(aliases, repeats: int = 3, quiet: bool = False, wall_lim
     return rows
 
 
-def bench_closed_loop(aliases, wall_limit: float = WALL_LIMIT, blas: str = "numpy") -> list[dict]:
-    """The MPC loop's step solve times on the real-time targets (:data:`MPC_BENCH`), no mismatch: one loop
-    each, in its own process (its rows are medians over the loop's steps already)."""
+def bench_closed_loop(aliases, wall_limit: float = WALL_LIMIT, blas: str = "numpy", repeats: int = 1) -> list[dict]:
+    """The MPC loop's step solve times on the real-time targets (:data:`MPC_BENCH`), no mismatch: ``repeats`` loops
+    each, every one in its own process; the row is the loop whose step median is the median of the loops' (a loop of
+    13 steps alone scatters by a quarter around it), ``step_medians_s`` lists them all."""
     rows = []
     for alias in aliases:
         target = MPC_BENCH[alias]
@@ -351,15 +352,19 @@ def bench_closed_loop(aliases, wall_limit: float = WALL_LIMIT, blas: str = "nump
             doc.pop("plant", None)
         else:
             doc = catalog.get(alias, {"intervals": target["intervals"]} if target["intervals"] else None).to_dict()
-        r = _timed(doc | {"mpc": {"step": target["step"]}}, 1, wall_limit, peer="mpc", blas=blas)
-        row = {"problem": alias, "step": target["step"], "target_s": target["median_s"], **r}
+        loops = [_timed(doc | {"mpc": {"step": target["step"]}}, 1, wall_limit, peer="mpc", blas=blas) for _ in range(max(1, int(repeats)))]
+        timed = [r for r in loops if r.get("median_s") is not None]
+        r = sorted(timed, key=lambda r: r["median_s"])[(len(timed) - 1) // 2] if timed else loops[-1]
+        row = {"problem": alias, "step": target["step"], "target_s": target["median_s"], **r, "loops": len(loops),
+               "step_medians_s": [r["median_s"] for r in timed]}
         if "median_s" in row:
             row["met"] = bool(row["median_s"] is not None and row["median_s"] <= target["median_s"])
         rows.append(row)
         if "error" in row:
             print(f"mpc {alias:<7} ERROR {row['error']}", flush=True)
         elif "median_s" in row:
-            print(f"mpc {alias:<7} step {row['step']:g}: {row['steps']} steps, step solve median {row['median_s'] * 1e3:.1f} ms, max "
+            loops = "" if row["loops"] == 1 else f" (the median loop of {row['loops']}: " + ", ".join(f"{m * 1e3:.1f}" for m in row["step_medians_s"]) + " ms)"
+            print(f"mpc {alias:<7} step {row['step']:g}: {row['steps']} steps, step solve median {row['median_s'] * 1e3:.1f} ms{loops}, max "
                   f"{row['max_s'] * 1e3:.1f} ms (target {row['target_s'] * 1e3:g} ms {'met' if row['met'] else 'NOT met'}), "
                   f"{row['failed_steps']} failed", flush=True)
     return rows
@@ -623,7 +628,7 @@ def main(args) -> int:
     result["world"] = bench_world([a for a in only if a in WORLD_TARGETS], result["guidance"], repeats, wall_limit=wall, blas=blas)
     if PEER_PROBLEM in only:
         result["peer"] = bench_peer(result["guidance"], repeats, wall_limit=wall, blas=peer_blas)
-    result["mpc"] = bench_closed_loop([a for a in only if a in MPC_BENCH], wall, blas)
+    result["mpc"] = bench_closed_loop([a for a in only if a in MPC_BENCH], wall, blas, repeats)
     result["wall_s"] = time.perf_counter() - t0
     if not both and repeats == 1:  # the quick look: how long it took, and how busy the machine was
         result["quick_look"] = {"wall_s": result["wall_s"], "measured": datetime.now(timezone.utc).isoformat(timespec="seconds"),
