@@ -112,19 +112,24 @@ class Simulator:
         ``fractions`` (increasing, in (0, 1]) of it.  Constant controls, or (``law``) a feedback law in ``mode``."""
         fractions = tuple(round(float(f), 13) for f in fractions)
         p = [h] if law is not None else np.concatenate([[h], np.asarray(kappa_p, float).ravel(), np.asarray(kappa_c, float).ravel()])
-        try:
-            out = self._integrator(law, mode, quadrature, fractions)(x0=x, p=p)
-        except RuntimeError as exc:
-            if self.method == "bdf":
-                raise SimulationError(f"integrator failed: {exc}") from None
-            try:  # a stretch too stiff for functional iteration
-                out = self._integrator(law, mode, quadrature, fractions, "bdf")(x0=x, p=p)
-            except RuntimeError as exc_bdf:
-                raise SimulationError(f"integrator failed: {exc_bdf}") from None
+        out = self.integrate(lambda method: self._integrator(law, mode, quadrature, fractions, method)(x0=x, p=p))
         states = np.asarray(out["xf"]).reshape(-1, len(fractions), order="F").T
         if not np.all(np.isfinite(states)):
             raise SimulationError("the state became non-finite (agents collided?)")
         return _Run(states, np.asarray(out["qf"]).reshape(-1, len(fractions), order="F").T)
+
+    def integrate(self, run):
+        """``run(method)`` by this simulator's method, and again by BDF where Adams' functional iteration fails (a stretch too
+        stiff for it); a failure of the last raises :class:`SimulationError`."""
+        try:
+            return run(self.method)
+        except RuntimeError as exc:
+            if self.method == "bdf":
+                raise SimulationError(f"integrator failed: {exc}") from None
+        try:
+            return run("bdf")
+        except RuntimeError as exc:
+            raise SimulationError(f"integrator failed: {exc}") from None
 
     def constant_step(self, method: str | None = None) -> ca.Function:
         """CVODES over one stretch of constant controls to its end (no extra quadrature): ``p = [h, kappa_p, kappa_c]``."""
@@ -335,18 +340,8 @@ def advance(model: HerdingModel, starts, steps, kappa_p, kappa_c, rtol: float = 
     moving = steps > 0
     ends = starts.copy()
     if moving.any():
-        def run(method=None):
-            return np.asarray(simulator.constant_step(method).map(int(moving.sum()))(x0=starts[moving].T, p=params[:, moving])["xf"]).T
-        try:
-            out = run()
-        except RuntimeError as exc:
-            if simulator.method == "bdf":
-                raise SimulationError(f"integrator failed: {exc}") from None
-            try:  # as in Simulator.stretch: rows too stiff for functional iteration
-                out = run("bdf")
-            except RuntimeError as exc_bdf:
-                raise SimulationError(f"integrator failed: {exc_bdf}") from None
-        ends[moving] = out
+        ends[moving] = simulator.integrate(
+            lambda method: np.asarray(simulator.constant_step(method).map(int(moving.sum()))(x0=starts[moving].T, p=params[:, moving])["xf"]).T)
     if not np.all(np.isfinite(ends)):
         raise SimulationError("the state became non-finite (agents collided?)")
     return ends

@@ -496,6 +496,8 @@ def _obstacle(agents: str = "evaders"):
 HERD8 = HERD16 | {"count": 8}
 GATE_DRIVERS = [[-0.8, -0.5], [-0.8, 0.0], [-0.8, 0.5]]
 FOUR_GATE_DRIVERS = [[-0.8, -0.6], [-0.8, -0.2], [-0.8, 0.2], [-0.8, 0.6]]
+
+
 def gate_fences(post: float) -> list:
     """The fence along x = 1.5 (thickness 0.02) with a gate from y = -post to post: two segments."""
     return [{"start": [1.5, -3.0], "end": [1.5, -post], "thickness": 0.02}, {"start": [1.5, post], "end": [1.5, 3.0], "thickness": 0.02}]
@@ -509,8 +511,8 @@ GATE_PEN = {"shape": "rectangle", "center": [2.1, 0.0], "width": 0.8, "height": 
 
 
 def _gate(count: int = 8, drivers=GATE_DRIVERS, intervals: int = 40, post: float = GATE_POST):
-    """A herd (fig14's draw, ``count`` evaders) led in minimum time through a gate in a straight fence across its way -- 2 post
-    between the posts, narrower than the herd's initial spread (its radius 0.29, so it must contract to pass) -- into a pen
+    """A herd (fig14's draw, ``count`` evaders) led in minimum time through a gate in a straight fence across its way -- from
+    y = -post to post, narrower than the herd's initial spread (its radius 0.29, so it must contract to pass) -- into a pen
     behind the fence."""
     alias = "gate" if count == 8 else f"gate-{count}"
     d = _doc(alias, alias, f"herding through a gate: {len(drivers)}x{count}, evaders uniform in [-0.2, 0.2]^2 (seed 0, at least 0.04 apart), "

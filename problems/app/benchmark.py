@@ -353,18 +353,18 @@ def bench_closed_loop(aliases, wall_limit: float = WALL_LIMIT, blas: str = "nump
         else:
             doc = catalog.get(alias, {"intervals": target["intervals"]} if target["intervals"] else None).to_dict()
         loops = [_timed(doc | {"mpc": {"step": target["step"]}}, 1, wall_limit, peer="mpc", blas=blas) for _ in range(max(1, int(repeats)))]
-        timed = [r for r in loops if r.get("median_s") is not None]
-        r = sorted(timed, key=lambda r: r["median_s"])[(len(timed) - 1) // 2] if timed else loops[-1]
-        row = {"problem": alias, "step": target["step"], "target_s": target["median_s"], **r, "loops": len(loops),
-               "step_medians_s": [r["median_s"] for r in timed]}
+        timed = sorted((loop for loop in loops if loop.get("median_s") is not None), key=lambda loop: loop["median_s"])
+        median_loop = timed[(len(timed) - 1) // 2] if timed else loops[-1]
+        row = {"problem": alias, "step": target["step"], "target_s": target["median_s"], **median_loop, "loops": len(loops),
+               "step_medians_s": [loop["median_s"] for loop in loops if loop.get("median_s") is not None]}
         if "median_s" in row:
             row["met"] = bool(row["median_s"] is not None and row["median_s"] <= target["median_s"])
         rows.append(row)
         if "error" in row:
             print(f"mpc {alias:<7} ERROR {row['error']}", flush=True)
         elif "median_s" in row:
-            loops = "" if row["loops"] == 1 else f" (the median loop of {row['loops']}: " + ", ".join(f"{m * 1e3:.1f}" for m in row["step_medians_s"]) + " ms)"
-            print(f"mpc {alias:<7} step {row['step']:g}: {row['steps']} steps, step solve median {row['median_s'] * 1e3:.1f} ms{loops}, max "
+            of = "" if row["loops"] == 1 else f" (the median loop of {row['loops']}: " + ", ".join(f"{m * 1e3:.1f}" for m in row["step_medians_s"]) + " ms)"
+            print(f"mpc {alias:<7} step {row['step']:g}: {row['steps']} steps, step solve median {row['median_s'] * 1e3:.1f} ms{of}, max "
                   f"{row['max_s'] * 1e3:.1f} ms (target {row['target_s'] * 1e3:g} ms {'met' if row['met'] else 'NOT met'}), "
                   f"{row['failed_steps']} failed", flush=True)
     return rows
