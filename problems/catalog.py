@@ -545,21 +545,19 @@ def corridor_walls(half_width: float = 0.45, thickness: float = CORRIDOR_WALL) -
 
 
 CORRIDOR_WALLS = corridor_walls()
-# Staggered behind the herd: three drivers 0.15 apart across the corridor repel each other (psi_d) through its walls within
-# 0.5 s whatever their controls; (-0.8, +-0.3) and (-1.1, 0) stay inside with kappa_c = +-2.
-CORRIDOR_DRIVERS = [[-0.8, -0.3], [-1.1, 0.0], [-0.8, 0.3]]
+# One driver behind the herd on the corridor's centre line.  Three drivers repel each other (psi_d) across a corridor this
+# narrow: side by side they are pushed through its walls whatever their controls, and staggered no start tried ended in
+# an optimum with every agent kept out (problems/notes/corridor.md).
+CORRIDOR_DRIVERS = [[-1.1, 0.0]]
 
 
 def _corridor():
-    d = _doc("corridor", "corridor", "herding along a corridor with one right-angle bend: 3x8, drivers (-0.8, -0.3), (-1.1, 0), (-0.8, 0.3), "
+    d = _doc("corridor", "corridor", "herding along a corridor with one right-angle bend: 1x8, driver (-1.1, 0), "
              "evaders uniform in [-0.2, 0.2]^2 (seed 0, at least 0.04 apart), walls (solid blocks on the corridor's outer sides, kept out of "
-             "by the evaders) east from behind the herd to the bend, then north past the target (2, 2.2), minimum "
+             "by the driver and the evaders) east from behind the herd to the bend, then north past the target (2, 2.2), minimum "
              "time delta = (0.001, 0.01), t_f free in [0.5, 30]", CORRIDOR_DRIVERS, HERD8)
     d |= _guidance([2.0, 2.2], 0.001, 0.01, [0.5, 30.0])
-    # The evaders keep out of the walls, the drivers may cross them (dogs over hedges): kept out by every agent, no start
-    # tried (the constant fit, the feedback law, a route by the bend, the legs solved in turn, a width continuation) ends
-    # in an optimum (problems/notes/corridor.md).
-    d["world"] = {"obstacles": [w | {"agents": "evaders"} for w in copy.deepcopy(CORRIDOR_WALLS)]}
+    d["world"] = {"obstacles": [w | {"agents": "both"} for w in copy.deepcopy(CORRIDOR_WALLS)]}
     d["method"] = {"transcription": "collocation", "intervals": 40}
     return d
 
@@ -622,7 +620,7 @@ _ENTRIES = [
     _Entry("obstacle-both", "world-pond-both", "as obstacle, the driver keeping out too", lambda: _obstacle("both")),
     _Entry("gate", "world-gate", "a herd of 8 through a gate into a pen", _gate),
     _Entry("gate-16", "world-gate-16", "a herd of 16 through a gate into a pen", lambda: _gate(16, FOUR_GATE_DRIVERS, post=0.235)),
-    _Entry("corridor", "world-corridor", "a herd of 8 along a corridor with a bend", _corridor),
+    _Entry("corridor", "world-corridor", "a driver leads a herd of 8 along a corridor with a bend", _corridor),
 ]
 
 # Bare figN of a two-variant figure: (variant a, its meaning), (variant b, its meaning); and the paper's label.

@@ -39,7 +39,7 @@ KIND = {
 SIZE = {"fig1a": "1x5", "fig1b": "1x5", "fig8a": "2x1", "fig8b": "2x1", "fig9a": "2x1", "fig9b": "2x1", "fig10a": "2x2",
         "fig10b": "2x2", "fig12": "2x1", "fig12-fine": "2x1", "fig8a-tf": "2x1", "fig8b-tf": "2x1", "fig8b-tf-k100": "2x1", "fig13": "4x1", "fig13-sum": "4x1", "fig13-sum-k100": "4x1", "fig13-sum-k400": "4x1", "fig14": "4x16", "fig15": "4x16", "fig16b": "2x1", "fig17": "1x16",
         "fig18": "1x16", "fig19": "3x16", "fig17-off-line": "1x16", "fig18-off-line": "1x16",
-        "fig17-optimal": "1x16", "fig19-optimal": "3x16", "gate": "3x8", "gate-16": "4x16", "corridor": "3x8"}
+        "fig17-optimal": "1x16", "fig19-optimal": "3x16", "gate": "3x8", "gate-16": "4x16", "corridor": "1x8"}
 
 
 def test_every_figure_of_the_design_is_named():

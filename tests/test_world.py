@@ -254,7 +254,7 @@ def test_a_corridor_wall_pushes_a_straying_agent_back_which_a_thin_fence_does_no
     points back into the corridor; a thin fence along the same line is satisfied there (it keeps out of the fence's line only),
     so a warm start that crossed it leaves IPOPT nothing to pull back."""
     walls = {o.name: o for o in catalog.get("corridor").world().keep_outs}
-    assert set(walls) == {"south-wall", "east-wall", "north-wall", "west-wall"} and all(o.agents == "evaders" for o in walls.values())
+    assert set(walls) == {"south-wall", "east-wall", "north-wall", "west-wall"} and all(o.agents == "both" for o in walls.values())
     p = ca.MX.sym("p", 2)
     stray = np.array([0.5, -0.55])
     block = ca.Function("g", [p], [walls["south-wall"].shape.keep_out(p, 0.0), ca.gradient(walls["south-wall"].shape.keep_out(p, 0.0), p)])
@@ -272,33 +272,28 @@ def test_a_corridor_wall_pushes_a_straying_agent_back_which_a_thin_fence_does_no
         assert walls[name].violations(np.zeros((0, 2)), q[None, :])[0] == pytest.approx(0.05, abs=1e-6), name
 
 
-def test_the_corridor_starts_where_its_drivers_can_stay_inside():
-    """The catalogue corridor's drivers, staggered, stay inside its walls under kappa_c = (-2, 0, 2) for 1.5 s; three drivers 0.15
-    apart across it (the first set-up) repel each other through the walls whatever their controls (kappa_c = -5, 0, 5: the most
-    inward)."""
+def test_three_drivers_side_by_side_are_pushed_through_the_corridors_walls():
+    """Why the catalogue corridor has one driver: three drivers 0.15 apart across it repel each other (psi_d) through its walls
+    within 1.5 s whatever their controls (kappa_c = -5, 0, 5: the most inward)."""
     from models import ConstantSchedule, simulate
+    from problems import from_dict
+
+    def driver_excursion(spec, kc):
+        problem = spec.problem()
+        traj = simulate(problem.model, problem.x0, ConstantSchedule(np.ones(len(kc)), np.array(kc, float)), 1.5, samples=151)
+        return max(float(np.max(_corridor_inside(problem.model.layout.driver_positions(x)))) for x in traj.states)
 
     spec = catalog.get("corridor")
-    problem = spec.problem()
-    L = problem.model.layout
-
-    def driver_excursion(x0, kc):
-        traj = simulate(problem.model, x0, ConstantSchedule(np.ones(3), np.array(kc, float)), 1.5, samples=151)
-        return max(float(np.max(_corridor_inside(L.driver_positions(x)))) for x in traj.states)
-
-    assert driver_excursion(problem.x0, [-2.0, 0.0, 2.0]) == 0.0
-    crowded = L.pack(np.array([[-0.8, -0.15], [-0.8, 0.0], [-0.8, 0.15]]), L.evader_positions(problem.x0))
-    assert driver_excursion(crowded, [-5.0, 0.0, 5.0]) > 0.1
-
-
-# The walls of the committed corridor optimum that are not active (problems/notes/corridor.md: the herd cuts the inner corner).
-INACTIVE_WALLS = {("corridor", "south-wall"), ("corridor", "east-wall")}
+    assert spec.size == "1x8"
+    doc = spec.to_dict()
+    crowded = doc | {"agents": doc["agents"] | {"drivers": [[-0.8, -0.15], [-0.8, 0.0], [-0.8, 0.15]]}}
+    assert driver_excursion(from_dict(crowded), [-5.0, 0.0, 5.0]) > 0.1
 
 
 @pytest.mark.parametrize("alias", ["obstacle", "obstacle-both", "gate", "gate-16", "corridor"])
 def test_every_obstacle_and_fence_of_a_scenario_is_active_on_its_committed_optimum(alias):
     """results/<scenario>: verified, and every obstacle and fence has a positive multiplier on the optimum (removing it
-    changes the optimum), but the corridor's two outer walls, named above; each is the catalogue's, by name."""
+    changes the optimum); each is the catalogue's, by name."""
     from pathlib import Path
 
     summary = json.loads((Path(__file__).resolve().parent.parent / "results" / alias / "summary.json").read_text())
@@ -309,8 +304,7 @@ def test_every_obstacle_and_fence_of_a_scenario_is_active_on_its_committed_optim
     assert names and names <= set(constraints)
     for name in names:
         assert constraints[name]["largest"] <= summary["verify_tolerance"], name  # kept out on the re-simulation
-        active = constraints[name]["multiplier"] > 1e-4
-        assert active is ((alias, name) not in INACTIVE_WALLS), (alias, name, constraints[name])
+        assert constraints[name]["multiplier"] > 1e-4, (alias, name, constraints[name])
 
 
 def test_fig19s_optimum_holds_the_herd_within_the_release_threshold():

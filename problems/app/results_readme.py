@@ -118,7 +118,7 @@ def world(summaries: dict) -> str:
         check = s.get("verification") if isinstance(s.get("verification"), dict) else {}
         again = check.get("resimulated") or {}
         secs = sum(s.get("seconds", {}).values()) if isinstance(s.get("seconds"), dict) else None
-        held = "; ".join(f"{name}: {c['largest']:.2g} ({_fmt(c.get('multiplier'))})" for name, c in check.get("constraints", {}).items()) or "–"
+        held = "; ".join(f"{name}: {c['largest']:.2g} ({_fmt(c.get('multiplier'))})" for name, c in sorted(check.get("constraints", {}).items())) or "–"
         lines.append(f"| {alias} | {s.get('size', '–')} | {s.get('status')} | {_verified(s)} | {_fmt((s.get('cost') or {}).get('total'))} | "
                      f"{_fmt((again.get('cost') or {}).get('total'))} | {_fmt(s.get('final_time'))} | {_fmt(again.get('miss'))} | "
                      f"{_fmt(s.get('iterations'))} | {_fmt(secs)} | {held} |")
