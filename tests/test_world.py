@@ -221,6 +221,24 @@ def test_a_world_file_solves_round_its_obstacle_and_records_it(tmp_path):
     assert (out / "trajectory.png").stat().st_size > 0
 
 
+def test_a_herd_radius_holds_the_herd_together():
+    """[world] herd_radius: fig10b's two evaders, 1.0 apart at the start, spread to about 0.84 from their barycenter on their
+    optimum; with the radius held at 0.6 the solve is verified, the constraint is active (its multiplier), the re-simulated
+    herd keeps within 0.6 at every sample, and J is above the unconstrained optimum's on the same grid."""
+    doc = catalog.get("fig10b").to_dict() | {"warm_start": {"kind": "constant"}, "method": {"transcription": "collocation", "intervals": 40}}
+    doc.pop("world", None)
+    free_spec, held_spec = from_dict(doc), from_dict(doc | {"world": {"herd_radius": 0.6}})
+    free = ocp.solve(free_spec.problem(), free_spec.method(), free_spec.warm_start(), free_spec.solver())
+    held = ocp.solve(held_spec.problem(), held_spec.method(), held_spec.warm_start(), held_spec.solver())
+    spread = lambda sol: sol.sample(np.linspace(0.0, sol.final_time, 801)).herd_radius()  # noqa: E731
+    assert free.verified and np.max(spread(free)) > 0.8
+    assert held.verified and held.status == "Solve_Succeeded"
+    radius = held.verification["constraints"]["herd-radius"]
+    assert radius["multiplier"] > 1e-3 and radius["largest"] <= 0
+    assert np.max(spread(held)) <= 0.6 + 1e-6
+    assert held.cost["total"] > free.cost["total"]
+
+
 def test_the_closed_loop_honours_the_world(fig7):
     """MPC plans with the world's constraints in every step's NLP: on a plant with 1 % more evader friction than the model,
     the plant's own run keeps out of the pond (summary's constraints: the largest value along the run)."""
