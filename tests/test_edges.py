@@ -570,7 +570,12 @@ def test_a_value_that_cannot_apply_is_refused_in_one_line(tmp_path, capsys, monk
     from problems.app import benchmark, compare, mpc, reproduce, runner, sweep
 
     if any(a.startswith(("--python", "--workers", "--scheduler", "--memory-limit")) for a in args) and args[0] == "sweep":
-        pytest.importorskip("distributed")
+        distributed = pytest.importorskip("distributed")
+        if "--scheduler" in args and "--workers" not in args:
+            # Nothing listens at the address: the real connection is refused however long gbr's 10 s timeout waits, so it
+            # waits 1 s here (the message, not the timeout's length, is what this case checks).
+            real_client = distributed.Client
+            monkeypatch.setattr(distributed, "Client", lambda address, **kwargs: real_client(address, **{**kwargs, "timeout": "1s"}))
     # Refused before any work: a run, a bench or a sweep that starts is this test's failure, at once.
     for module, name in ((runner, "run_solve"), (runner, "run_simulate"), (runner, "run_fit"), (mpc, "run_mpc_spec"), (compare, "compare"),
                          (reproduce, "reproduce"), (benchmark, "bench_guidance"), (benchmark, "run_scale"), (sweep, "run_sweep")):
