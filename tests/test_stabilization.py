@@ -42,13 +42,17 @@ def pair_problem(final_time=10.0):
     return StabilizationProblem(PAIR, PAIR_X0, [0.5, 0.5], final_time, 0.01, 0.01)
 
 
-def dense_state_term(sol, samples=8001):
+def dense_state_term(sol, samples=8001, dense=None):
     """delta_3 int (1/N) sum_i |u_ei'|^2 + (factor / M) sum_j (|u_dj - u_f|^2 + |u_dj'|^2) dt by the trapezoidal rule on
-    the dense solution: independent of the transcription's quadrature; factor = M for driver_terms = "sum"."""
+    the dense solution: independent of the transcription's quadrature; factor = M for driver_terms = "sum".
+    ``dense``: ``sol.dense`` on those ``samples`` times, when the caller has it already (it is seconds on 8001 times)."""
     problem = sol.problem
     model, L = problem.model, problem.model.layout
     t = np.linspace(0.0, problem.final_time, samples)
-    X = sol.dense(t).states
+    if dense is None:
+        dense = sol.dense(t)
+    np.testing.assert_array_equal(dense.times, t)
+    X = dense.states
     evaders = sum(np.sum(X[:, L.evader_velocity(i)] ** 2, axis=1) for i in range(model.n_evaders)) / model.n_evaders
     drivers = sum(np.sum((X[:, L.driver_position(j)] - problem.target) ** 2 + X[:, L.driver_velocity(j)] ** 2, axis=1)
                   for j in range(model.n_drivers)) / model.n_drivers
@@ -340,7 +344,11 @@ def test_fig13_summed_reproduces_the_papers_pair():
     # J's terms as they enter: delta_1 sum_j int kappa_c^2 = delta_1 M (running), and the state term
     # integrated independently of the transcription's quadrature, from the dense solution
     assert sol.cost["running"] == pytest.approx(0.1 * 4 * sol.running_unweighted, rel=1e-12)
-    assert sol.cost["state"] == pytest.approx(dense_state_term(sol), rel=2e-3)
+    # The dense solution on the 8001 times, once for the three integrals below: it is the model, nodes and controls
+    # simulated between the nodes, which the cost's driver_terms do not enter.
+    t = np.linspace(0.0, problem.final_time, 8001)
+    dense = sol.dense(t)
+    assert sol.cost["state"] == pytest.approx(dense_state_term(sol, dense=dense), rel=2e-3)
     # summary.json says which cost it is
     summary = solution_summary(sol, spec.name)
     assert summary["objective"] == {"kind": "stabilization", "target": [1.0, 1.0], "delta_running": 0.1, "delta_state": 0.1, "driver_terms": "sum"}
@@ -349,12 +357,12 @@ def test_fig13_summed_reproduces_the_papers_pair():
     # of the state term changes, the evaders' speeds are a mean over the evaders in both
     printed = summary["cost_as_printed"]
     mean = replace(problem, driver_terms="mean")
+    assert replace(sol, problem=mean).model is sol.model  # the same dense solution
     assert printed["running"] == pytest.approx(0.1 * sol.running_unweighted, rel=1e-9)
     assert printed["evaders"] == pytest.approx(sol.cost["evaders"], rel=1e-3)
-    assert printed["state"] == pytest.approx(dense_state_term(replace(sol, problem=mean)), rel=2e-3)
+    assert printed["state"] == pytest.approx(dense_state_term(replace(sol, problem=mean), dense=dense), rel=2e-3)
     # not the summed term divided by M: that would divide the evaders' speed term delta_3 int (1/N) sum |u_ei'|^2 by M too
-    t = np.linspace(0.0, problem.final_time, 8001)
-    speeds = np.trapezoid(np.sum(sol.dense(t).states[:, sol.layout.evader_velocity(0)] ** 2, axis=1), t) * problem.delta_state
+    speeds = np.trapezoid(np.sum(dense.states[:, sol.layout.evader_velocity(0)] ** 2, axis=1), t) * problem.delta_state
     assert printed["state"] - sol.cost["state"] / 4 == pytest.approx(0.75 * speeds, rel=0.02)
     assert printed["total"] == pytest.approx(printed["evaders"] + printed["state"] + printed["running"], rel=1e-12)
 
