@@ -86,13 +86,19 @@ def test_laws_are_never_confused_by_the_simulator_cache():
     model = HerdingModel(1, 1)
     x0 = model.initial_state([[-3.0, 0.0]], [[0.0, 0.0]])
     fresh = {t: Simulator(model).run(x0, FeedbackSchedule(HerdingFeedback(t)), 1.0, samples=3).final_state for t in ((-1.0, 1.0), (4.0, 4.0))}
-    for k in range(30):
-        target = (-1.0, 1.0) if k % 2 == 0 else (4.0, 4.0)
-        law = HerdingFeedback(target)
-        xf = simulate(model, x0, FeedbackSchedule(law), 1.0, samples=3).final_state
-        np.testing.assert_allclose(xf, fresh[target], atol=1e-9)
-        del law
-        gc.collect()
+    # The objects made before the loop (the whole session's, late in the suite) are frozen out of the collections: each
+    # gc.collect() then collects what the loop made, laws included, without walking the session's heap 30 times.
+    gc.freeze()
+    try:
+        for k in range(30):
+            target = (-1.0, 1.0) if k % 2 == 0 else (4.0, 4.0)
+            law = HerdingFeedback(target)
+            xf = simulate(model, x0, FeedbackSchedule(law), 1.0, samples=3).final_state
+            np.testing.assert_allclose(xf, fresh[target], atol=1e-9)
+            del law
+            gc.collect()
+    finally:
+        gc.unfreeze()
 
 
 def test_running_cost_between_rows_is_exact_for_constant_controls():
