@@ -15,7 +15,7 @@ import math
 from .toml_literals import value_text
 
 __all__ = ["ProblemFileError", "Invalid", "fail", "show", "type_name", "is_number", "number", "nonnegative", "positive", "integer",
-           "boolean", "string", "choice", "known_keys", "array", "point", "points", "interval", "per_agent", "times", "rows", "release",
+           "boolean", "string", "choice", "required", "known_keys", "array", "point", "points", "interval", "per_agent", "times", "rows", "release",
            "MAX_COORDINATE"]
 
 # Coordinates beyond this overflow the kernels' powers of distances (1/r^4 of 1e300 is 0, r^2 is inf).
@@ -245,6 +245,13 @@ def release(v, key) -> list[float]:
     if not 0 < lower < upper:
         fail(key, "must be [upper, lower] with 0 < lower < upper (release above upper, resume below lower)", v)
     return [upper, lower]
+
+
+def required(table, key, path, fix):
+    """``table[key]``, or an Invalid naming ``path.key`` and the ``fix`` when it is missing."""
+    if key not in table:
+        raise Invalid(f"{path}.{key}", f"{path}.{key} is missing; {fix}")
+    return table[key]
 
 
 def known_keys(table: dict, path: str, allowed, kind=None, by_kind=None, hints=None):

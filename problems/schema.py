@@ -5,6 +5,7 @@ implements it.  :func:`check_document` checks a document given as nested dicts
 (what ``tomllib`` returns) and returns the fields of a :class:`problems.spec.ProblemSpec`;
 a violation raises :class:`Invalid`, turned into :class:`ProblemFileError` (whose
 one-line message names the offending key and the fix) by :func:`problems.spec.validate`.
+The ``[world]`` table's checks are :mod:`problems.world_table`'s.
 """
 
 from __future__ import annotations
@@ -15,8 +16,9 @@ import numpy as np
 
 from . import defaults
 from .checks import (Invalid, ProblemFileError, array, boolean, choice, fail, integer, interval, known_keys, nonnegative, number, per_agent, point,
-                     points, positive, release, rows, show, string, times, type_name)
+                     points, positive, release, required, rows, show, string, times, type_name)
 from .herd import evader_positions, uniform_herd
+from .world_table import WORLD_KEYS, check_world
 
 __all__ = ["ProblemFileError", "check_document", "KINDS", "MAX_EVADERS", "TABLES", "DRIVER_TERMS"]
 
@@ -62,14 +64,6 @@ SOLVER_KEYS = ("max_iter", "tol", "hessian", "derivatives", "parallel", "jit", "
 PLANT_KEYS = ("friction", "kernel_gains", "acceleration_noise", "measurement_noise", "seed")
 KERNEL_GAIN_KEYS = ("f_d", "f_e", "psi_d", "psi_e")
 MPC_KEYS = ("step", "horizon", "window", "duration", "max_iter", "step_time_limit")
-# [world]: obstacles, fences and a pen (ocp.world), the problem's constraints.
-WORLD_KEYS = ("obstacles", "fences", "pen", "fence_clearance", "herd_radius")
-SHAPE_KEYS = {"circle": ("shape", "center", "radius"), "rectangle": ("shape", "center", "width", "height", "angle"),
-              "polygon": ("shape", "vertices")}
-OBSTACLE_KEYS = ("agents", "clearance", "name")
-FENCE_KEYS = ("start", "end", "thickness")
-PEN_KEYS = ("from_time", "clearance")
-WORLD_AGENTS = ("evaders", "drivers", "both")
 SCHEDULE_KEYS = {
     "constant": ("kind", "final_time", "kappa_p", "kappa_c"),
     "off-bang-off": ("kind", "final_time", "kappa_p", "kappa_c", "t_on", "t_off"),
@@ -131,28 +125,22 @@ def _table(data: dict, key: str, required=False):
     return v
 
 
-def _required(table, key, path, fix):
-    if key not in table:
-        raise Invalid(f"{path}.{key}", f"{path}.{key} is missing; {fix}")
-    return table[key]
-
-
 def _check_agents(raw) -> dict:
     _check_keys(raw, "agents", AGENT_KEYS)
     out = {}
-    drivers = _required(raw, "drivers", "agents", "give the drivers' positions, e.g. drivers = [[-3.0, 0.0]]")
+    drivers = required(raw, "drivers", "agents", "give the drivers' positions, e.g. drivers = [[-3.0, 0.0]]")
     if isinstance(drivers, list) and not drivers:
         fail("agents.drivers", "is empty: give at least one driver [x, y]", drivers)
     out["drivers"] = points(drivers, "agents.drivers", "one per driver")
-    evaders = _required(raw, "evaders", "agents", "give the evaders' positions, e.g. evaders = [[0.0, 0.0]]")
+    evaders = required(raw, "evaders", "agents", "give the evaders' positions, e.g. evaders = [[0.0, 0.0]]")
     if isinstance(evaders, dict):
         _check_keys(evaders, "agents.evaders", UNIFORM_KEYS)
-        box = _required(evaders, "uniform", "agents.evaders", "give uniform = [[xlo, xhi], [ylo, yhi]]")
+        box = required(evaders, "uniform", "agents.evaders", "give uniform = [[xlo, xhi], [ylo, yhi]]")
         if not isinstance(box, list) or len(box) != 2:
             fail("agents.evaders.uniform", "is not a box; give [[xlo, xhi], [ylo, yhi]]", box)
         box = [interval(box[0], "agents.evaders.uniform[0]", strict=True, what="[xlo, xhi]"),
                interval(box[1], "agents.evaders.uniform[1]", strict=True, what="[ylo, yhi]")]
-        count = integer(_required(evaders, "count", "agents.evaders", "give count = 16 (the number of evaders)"), "agents.evaders.count", 1, MAX_EVADERS)
+        count = integer(required(evaders, "count", "agents.evaders", "give count = 16 (the number of evaders)"), "agents.evaders.count", 1, MAX_EVADERS)
         seed = integer(evaders.get("seed", 0), "agents.evaders.seed", 0)
         out["evaders"] = {"uniform": box, "count": count, "seed": seed}
         if "min_separation" in evaders:
@@ -285,10 +273,10 @@ def _check_objective(raw) -> dict:
     _check_keys(raw, "objective", OBJECTIVE_KEYS[kind], kind, OBJECTIVE_KEYS)
     out = {"kind": kind}
     if kind == "waypoints":
-        out["waypoints"] = points(_required(raw, "waypoints", "objective", "give waypoints = [[x1, y1], [x2, y2], ...]"), "objective.waypoints", "the points to pass, in order")
+        out["waypoints"] = points(required(raw, "waypoints", "objective", "give waypoints = [[x1, y1], [x2, y2], ...]"), "objective.waypoints", "the points to pass, in order")
         out["primary"] = choice(raw.get("primary", WAYPOINT_PRIMARY[0]), "objective.primary", WAYPOINT_PRIMARY)
     else:
-        out["target"] = point(_required(raw, "target", "objective", "give target = [x, y]"), "objective.target")
+        out["target"] = point(required(raw, "target", "objective", "give target = [x, y]"), "objective.target")
     weight = " (a weight of the cost)"
     default = defaults.objective(kind)
     for key in ("delta_running", "delta_state" if kind == "stabilization" else "delta_time"):
@@ -396,10 +384,10 @@ def _check_warm_start(raw, n_drivers, n_evaders, bounds, model, controls, warnin
             _check_in_bounds(out["final_time"], "warm_start.final_time", bounds)
     elif kind == "piecewise":
         fix = "give times, kappa_p and kappa_c (value k holds on [times[k], times[k+1]))"
-        out["times"] = times(_required(raw, "times", "warm_start", fix), "warm_start.times")
+        out["times"] = times(required(raw, "times", "warm_start", fix), "warm_start.times")
         k = len(out["times"]) - 1
-        out["kappa_p"] = rows(_required(raw, "kappa_p", "warm_start", fix), "warm_start.kappa_p", n_drivers, k)
-        out["kappa_c"] = rows(_required(raw, "kappa_c", "warm_start", fix), "warm_start.kappa_c", n_drivers, k)
+        out["kappa_p"] = rows(required(raw, "kappa_p", "warm_start", fix), "warm_start.kappa_p", n_drivers, k)
+        out["kappa_c"] = rows(required(raw, "kappa_c", "warm_start", fix), "warm_start.kappa_c", n_drivers, k)
         if bounds is not None and not bounds[0] <= out["times"][-1] <= bounds[1]:
             raise Invalid("warm_start.times", f"warm_start.times ends at {out['times'][-1]!r} (the final time), outside horizon.bounds = {show(list(bounds))}; widen the bounds or change the times")
     elif kind == "feedback":
@@ -410,7 +398,7 @@ def _check_warm_start(raw, n_drivers, n_evaders, bounds, model, controls, warnin
             out["final_time"] = positive(raw["final_time"], "warm_start.final_time")
             _check_in_bounds(out["final_time"], "warm_start.final_time", bounds)
     elif kind == "solution":
-        out["path"] = string(_required(raw, "path", "warm_start", 'give path = "results/fig7/trajectory.csv"'), "warm_start.path")
+        out["path"] = string(required(raw, "path", "warm_start", 'give path = "results/fig7/trajectory.csv"'), "warm_start.path")
     elif kind == "barycenter":
         out["intervals"] = integer(raw.get("intervals", 25), "warm_start.intervals", 1)
         out["kappa_c"] = number(raw.get("kappa_c", 0.0), "warm_start.kappa_c")
@@ -422,7 +410,7 @@ def _check_warm_start(raw, n_drivers, n_evaders, bounds, model, controls, warnin
                                f"give fewer (1 is the barycenter)")
             out["representatives"] = n
     elif kind == "route":  # the off-bang-off chain through these points, then the target (a way round a world's walls)
-        out["route"] = points(_required(raw, "route", "warm_start", "give route = [[x, y], ...] (the points to pass before the target)"),
+        out["route"] = points(required(raw, "route", "warm_start", "give route = [[x, y], ...] (the points to pass before the target)"),
                               "warm_start.route", "the points to pass before the target")
         out["kappa_c"] = positive(raw.get("kappa_c", 1.0), "warm_start.kappa_c", " (the chain's circumvention while on)")
     elif kind == "multi-start":
@@ -542,11 +530,11 @@ def _check_solver(raw) -> dict:
 
 
 def _check_schedule(raw, n_drivers, objective) -> dict:
-    kind = choice(_required(raw, "kind", "schedule", "give kind = " + ", ".join(f'"{k}"' for k in SCHEDULE_KEYS)), "schedule.kind", tuple(SCHEDULE_KEYS))
+    kind = choice(required(raw, "kind", "schedule", "give kind = " + ", ".join(f'"{k}"' for k in SCHEDULE_KEYS)), "schedule.kind", tuple(SCHEDULE_KEYS))
     _check_keys(raw, "schedule", SCHEDULE_KEYS[kind], kind, SCHEDULE_KEYS)
     out = {"kind": kind}
     if kind != "piecewise":
-        out["final_time"] = positive(_required(raw, "final_time", "schedule", "give final_time = 15.0 (how long to simulate)"), "schedule.final_time")
+        out["final_time"] = positive(required(raw, "final_time", "schedule", "give final_time = 15.0 (how long to simulate)"), "schedule.final_time")
     if kind == "constant":
         out["kappa_p"] = per_agent(raw.get("kappa_p", 1.0), "schedule.kappa_p", n_drivers, "driver")
         out["kappa_c"] = per_agent(raw.get("kappa_c", 0.0), "schedule.kappa_c", n_drivers, "driver")
@@ -554,18 +542,18 @@ def _check_schedule(raw, n_drivers, objective) -> dict:
         out["kappa_p"] = per_agent(raw.get("kappa_p", 1.0), "schedule.kappa_p", n_drivers, "driver")
         out["kappa_c"] = per_agent(raw.get("kappa_c", 1.0), "schedule.kappa_c", n_drivers, "driver")
         out["t_on"] = nonnegative(raw.get("t_on", 2.0), "schedule.t_on")
-        out["t_off"] = number(_required(raw, "t_off", "schedule", "give t_off (when kappa_c switches off)"), "schedule.t_off")
+        out["t_off"] = number(required(raw, "t_off", "schedule", "give t_off (when kappa_c switches off)"), "schedule.t_off")
         if out["t_off"] < out["t_on"]:
             fail("schedule.t_off", f"is before schedule.t_on = {out['t_on']!r}; give t_on <= t_off", out["t_off"])
         if out["t_off"] > out["final_time"]:
             fail("schedule.t_off", f"is after schedule.final_time = {out['final_time']!r}; give t_off <= final_time", out["t_off"])
     elif kind == "piecewise":
         fix = "give times, kappa_p and kappa_c (value k holds on [times[k], times[k+1]))"
-        out["times"] = times(_required(raw, "times", "schedule", fix), "schedule.times")
+        out["times"] = times(required(raw, "times", "schedule", fix), "schedule.times")
         out["final_time"] = positive(raw.get("final_time", out["times"][-1]), "schedule.final_time")
         k = len(out["times"]) - 1
-        out["kappa_p"] = rows(_required(raw, "kappa_p", "schedule", fix), "schedule.kappa_p", n_drivers, k)
-        out["kappa_c"] = rows(_required(raw, "kappa_c", "schedule", fix), "schedule.kappa_c", n_drivers, k)
+        out["kappa_p"] = rows(required(raw, "kappa_p", "schedule", fix), "schedule.kappa_p", n_drivers, k)
+        out["kappa_c"] = rows(required(raw, "kappa_c", "schedule", fix), "schedule.kappa_c", n_drivers, k)
     elif kind == "feedback":
         out["gain"] = nonnegative(raw.get("gain", 3.0), "schedule.gain")
         if "release" in raw:
@@ -635,166 +623,7 @@ def check_document(data, source: str = "<dict>") -> dict:
     plant = None if raw_plant is None else _check_plant(raw_plant, model, n_drivers, n_evaders, objective)
     mpc = None if raw_mpc is None else _check_mpc(raw_mpc, objective, horizon, method)
     raw_world = _table(data, "world")
-    world = None if raw_world is None else _check_world(raw_world, agents, model, objective, horizon)
+    world = None if raw_world is None else check_world(raw_world, agents, model, objective, horizon)
     tables = {"model": model, "agents": agents, "objective": objective, "horizon": horizon, "controls": controls,
               "warm_start": warm, "method": method, "solver": solver, "schedule": schedule, "plant": plant, "mpc": mpc, "world": world}
     return {"name": name, "tables": tables, "description": description, "figure": figure, "warnings": warnings}
-
-
-# --------------------------------------------------------------------------- [world]
-
-
-def _check_shape(raw: dict, key: str, kinds, extra_keys) -> dict:
-    """One shape: ``shape = "circle"`` (center, radius), ``"rectangle"`` (center, width, height, angle in degrees) or
-    ``"polygon"`` (convex, vertices in order), with the table's own keys ``extra_keys`` beside."""
-    shape = choice(_required(raw, "shape", key, 'give shape = "' + '", "'.join(kinds) + '"'), f"{key}.shape", tuple(kinds))
-    known_keys(raw, key, SHAPE_KEYS[shape] + tuple(extra_keys), shape, {k: SHAPE_KEYS[k] for k in kinds})
-    out = {"shape": shape}
-    if shape == "circle":
-        out["center"] = point(_required(raw, "center", key, "give center = [x, y]"), f"{key}.center")
-        out["radius"] = positive(_required(raw, "radius", key, "give radius = 0.3"), f"{key}.radius")
-    elif shape == "rectangle":
-        out["center"] = point(_required(raw, "center", key, "give center = [x, y]"), f"{key}.center")
-        out["width"] = positive(_required(raw, "width", key, "give width = 0.5"), f"{key}.width")
-        out["height"] = positive(_required(raw, "height", key, "give height = 0.5"), f"{key}.height")
-        out["angle"] = number(raw.get("angle", 0.0), f"{key}.angle")
-    else:
-        out["vertices"] = points(_required(raw, "vertices", key, "give vertices = [[x1, y1], [x2, y2], [x3, y3], ...]"), f"{key}.vertices",
-                                 "the corners of a convex polygon, in order")
-    return out
-
-
-def world_shape(shape: dict):
-    """The :mod:`ocp.world` shape of a checked shape table (casadi is not loaded)."""
-    from math import radians
-
-    from ocp.world import Circle, Polygon, rectangle
-
-    if shape["shape"] == "circle":
-        return Circle(tuple(shape["center"]), shape["radius"])
-    if shape["shape"] == "rectangle":
-        return rectangle(shape["center"], shape["width"], shape["height"], radians(shape["angle"]))
-    return Polygon(tuple(map(tuple, shape["vertices"])))
-
-
-def _on(key: str, build):
-    """``build()``, an ocp.world ParameterError reported on the file's ``key``."""
-    from ocp.errors import ParameterError
-
-    try:
-        return build()
-    except ParameterError as exc:
-        raise Invalid(key, f"{key}: {exc}") from None
-
-
-def _herd_spacing(agents: dict) -> float | None:
-    """How far apart the herd keeps its evaders: ``min_separation`` of a uniform draw, else the closest two at the start."""
-    ev = agents["evaders"]
-    if isinstance(ev, dict) and ev.get("min_separation", 0.0) > 0:
-        return float(ev["min_separation"])
-    P = evader_positions(agents)
-    if len(P) < 2:
-        return None
-    d = np.linalg.norm(P[:, None] - P[None, :], axis=-1) + np.diag(np.full(len(P), np.inf))
-    return float(np.min(d))
-
-
-def _check_world(raw, agents, model, objective, horizon) -> dict:
-    """``[world]``: ``[[world.obstacles]]`` (a shape, who keeps out: evaders, drivers or both, a clearance), ``[[world.fences]]``
-    (segments with a thickness that every agent keeps out of: a fence with a gate is two) and ``[world.pen]`` (a convex shape
-    every evader is inside at t_f, or from ``from_time`` on); checked against the start and the herd's spacing."""
-    from ocp.world import Fence
-
-    if objective is None:
-        raise Invalid("world", "[world] constrains an optimisation; add an [objective] or remove [world]")
-    known_keys(raw, "world", WORLD_KEYS)
-    out = {"obstacles": [], "fences": [], "fence_clearance": nonnegative(raw.get("fence_clearance", 0.0), "world.fence_clearance")}
-    dp, ep = np.asarray(agents["drivers"], float), evader_positions(agents)
-    if "herd_radius" in raw:  # every evader within this of the barycenter at every time
-        out["herd_radius"] = positive(raw["herd_radius"], "world.herd_radius", " (a distance from the evaders' barycenter)")
-        start = float(np.max(np.linalg.norm(ep - ep.mean(axis=0), axis=1)))
-        if start > out["herd_radius"]:
-            raise Invalid("world.herd_radius", f"world.herd_radius = {out['herd_radius']:g}: the herd starts wider ({start:.3g} from its "
-                                               "barycenter); raise it or start the herd closer")
-    for i, entry in enumerate(array(raw.get("obstacles", []), "world.obstacles", 'a list of tables, e.g. [{shape = "circle", center = [0, 0], radius = 0.3}]')):
-        key = f"world.obstacles[{i}]"
-        if not isinstance(entry, dict):
-            fail(key, 'is not a table; give e.g. {shape = "circle", center = [0, 0], radius = 0.3}', entry)
-        o = _check_shape(entry, key, ("circle", "rectangle", "polygon"), OBSTACLE_KEYS)
-        o["agents"] = choice(entry.get("agents", "evaders"), f"{key}.agents", WORLD_AGENTS)
-        o["clearance"] = nonnegative(entry.get("clearance", 0.0), f"{key}.clearance")
-        if "name" in entry:
-            o["name"] = string(entry["name"], f"{key}.name")
-        shape = _on(key, lambda: world_shape(o))
-        inside = _inside(shape, o["clearance"], dp if o["agents"] != "evaders" else np.zeros((0, 2)), ep if o["agents"] != "drivers" else np.zeros((0, 2)))
-        if inside:
-            raise Invalid(key, f"{key}: {inside} starts inside it (with its clearance {o['clearance']:g}); move the agent or the obstacle")
-        out["obstacles"].append(o)
-    fences = []
-    for i, entry in enumerate(array(raw.get("fences", []), "world.fences", "a list of tables, e.g. [{start = [1, -3], end = [1, -0.2], thickness = 0.02}]")):
-        key = f"world.fences[{i}]"
-        if not isinstance(entry, dict):
-            fail(key, "is not a table; give e.g. {start = [1, -3], end = [1, -0.2], thickness = 0.02}", entry)
-        known_keys(entry, key, FENCE_KEYS)
-        f = {"start": point(_required(entry, "start", key, "give start = [x, y]"), f"{key}.start"),
-             "end": point(_required(entry, "end", key, "give end = [x, y]"), f"{key}.end"),
-             "thickness": positive(entry.get("thickness", 0.02), f"{key}.thickness")}
-        fence = _on(key, lambda: Fence(tuple(f["start"]), tuple(f["end"]), f["thickness"]))
-        inside = _inside(fence, out["fence_clearance"], dp, ep)
-        if inside:
-            raise Invalid(key, f"{key}: {inside} starts on the fence (with its thickness and clearance); move the agent or the fence")
-        fences.append(fence), out["fences"].append(f)
-    spacing = _herd_spacing(agents)
-    for i, a in enumerate(fences):
-        for j in range(i + 1, len(fences)):
-            touching = _segment_gap(a, fences[j]) <= -min(a.thickness, fences[j].thickness) / 2  # joined walls: no gate between them
-            gap = _segment_gap(a, fences[j]) - 2 * out["fence_clearance"]
-            if spacing is not None and not touching and gap < spacing:
-                raise Invalid(f"world.fences[{j}]", f"world.fences[{i}] and world.fences[{j}] leave a gate {max(gap, 0.0):.3g} wide, narrower than the "
-                                                    f"herd keeps its evaders apart ({spacing:.3g}); widen the gate or close it")
-    if "pen" in raw:
-        pen = raw["pen"]
-        if not isinstance(pen, dict):
-            fail("world.pen", 'is not a table; give [world.pen] with shape = "rectangle", center, width, height', pen)
-        p = _check_shape(pen, "world.pen", ("rectangle", "polygon"), PEN_KEYS)
-        p["clearance"] = nonnegative(pen.get("clearance", 0.0), "world.pen.clearance")
-        if "from_time" in pen:
-            p["from_time"] = nonnegative(pen["from_time"], "world.pen.from_time")
-            if horizon is None or horizon.get("final_time") == "free":
-                raise Invalid("world.pen.from_time", "world.pen.from_time needs a fixed final time (the grid moves with a free one); "
-                                                     "fix horizon.final_time or remove from_time (the pen then holds at t_f)")
-        region = _on("world.pen", lambda: world_shape(p))
-        n = len(ep)
-        if spacing is not None and (region.width - 2 * p["clearance"] < spacing or region.area < n * spacing**2 * 3**0.5 / 2):
-            raise Invalid("world.pen", f"world.pen is too small for {n} evaders kept {spacing:.3g} apart (width {region.width:.3g}, area "
-                                       f"{region.area:.3g}); make it larger")
-        out["pen"] = p
-    return out
-
-
-def _inside(shape, clearance: float, drivers, evaders) -> str | None:
-    """Which agent (if any) starts inside ``shape`` grown by ``clearance``: "driver 1", "evader 3", ..."""
-    from ocp.world import Polygon
-
-    for what, P in (("driver", drivers), ("evader", evaders)):
-        if len(P) == 0:
-            continue
-        depth = clearance - (shape.outside(P) if isinstance(shape, Polygon) else shape.distance(P))
-        if np.max(depth) > 0:
-            return f"{what} {int(np.argmax(depth)) + 1}"
-    return None
-
-
-def _segment_gap(a, b) -> float:
-    """The distance between two fences' capsules (their segments' distance less half of each thickness)."""
-    A0, A1, B0, B1 = (np.asarray(p, float) for p in (a.start, a.end, b.start, b.end))
-    candidates = [a.distance(np.array([B0, B1])) + a.thickness / 2, b.distance(np.array([A0, A1])) + b.thickness / 2]
-    d = float(np.min(np.concatenate(candidates)))
-    da, db = A1 - A0, B1 - B0
-    denom = da[0] * db[1] - da[1] * db[0]
-    if abs(denom) > 1e-15:  # crossing segments touch
-        t = ((B0 - A0)[0] * db[1] - (B0 - A0)[1] * db[0]) / denom
-        u = ((B0 - A0)[0] * da[1] - (B0 - A0)[1] * da[0]) / denom
-        if 0 <= t <= 1 and 0 <= u <= 1:
-            d = 0.0
-    return d - a.thickness / 2 - b.thickness / 2

@@ -242,7 +242,7 @@ class ProblemSpec:
             return None
         from ocp.world import Fence, Obstacle, Pen, World
 
-        from .schema import world_shape
+        from .world_table import world_shape
 
         obstacles = tuple(Obstacle(world_shape(o), o["agents"], o["clearance"], o.get("name", f"obstacle-{i + 1}"))
                           for i, o in enumerate(w["obstacles"]))
