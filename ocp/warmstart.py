@@ -185,7 +185,8 @@ class ConstantWarmStart(WarmStart):
         kp_val = problem.controls.pursuit[1]
         lo_c, hi_c = problem.controls.circumvention
         bound = 0.98 * model.stability_bound(kp_val)
-        lo_c, hi_c = max(lo_c, -bound), min(hi_c, bound)
+        if max(lo_c, -bound) <= min(hi_c, bound):  # bounds beyond the stability bound alone are all the problem allows
+            lo_c, hi_c = max(lo_c, -bound), min(hi_c, bound)
         pattern = self._pattern(model)
         if self.kappa_c is None and -1 in pattern:
             # Driver j gets signs[j] * c: every one of them must lie within the bounds.

@@ -163,6 +163,18 @@ def test_constant_warm_start_fits_kappa_c_for_a_given_final_time():
     assert miss_at_10(schedule.kappa_c) <= min(miss_at_10(schedule.kappa_c + d) for d in (-0.02, 0.02))
 
 
+def test_constant_warm_start_within_bounds_beyond_the_stability_bound():
+    """Circumvention bounds that lie wholly beyond Theorem 2.1's bound (kappa_c fixed at 5, the bound about 2 here) leave the
+    fit no stable value: it fits within the problem's own bounds instead of failing (a fuzzed file once ended in IPOPT's
+    "LBX > UBX" error)."""
+    from ocp import ControlBounds
+
+    p = GuidanceProblem(ONE, X0, [-1.0, 1.0], 0.001, 0.01, Horizon(None, (0.5, 12.0)), ControlBounds(circumvention=(5.0, 5.0)))
+    assert ONE.stability_bound(1.0) < 5.0
+    kc, tf = ConstantWarmStart().fit(p)
+    assert kc == 5.0 and 0.5 <= tf <= 12.0
+
+
 def test_mirrored_constant_warm_start_lands_the_barycenter():
     from ocp.warmstart import WarmStartError
     from problems import catalog
