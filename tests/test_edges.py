@@ -77,6 +77,14 @@ def fig3(tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="module")
+def fig2_tree(tmp_path_factory):
+    """A reproduce tree of fig2 (``gbr reproduce --only fig2``, as a user runs it), written once; each test takes a copy."""
+    tree = tmp_path_factory.mktemp("fig2-tree") / "results"
+    assert gbr("reproduce", "--only", "fig2", "--out", tree, "--quiet")[0] == 0
+    return tree
+
+
 # --------------------------------------------------------------------------- 1. the user's files
 
 
@@ -99,9 +107,8 @@ def test_reproduce_into_a_folder_of_the_users_refuses_before_it_runs(tmp_path):
     assert snapshot(project) == before
 
 
-def test_a_reproduce_tree_is_never_wiped_by_a_solve(tmp_path):
-    tree = tmp_path / "results"
-    assert gbr("reproduce", "--only", "fig2", "--out", tree, "--quiet")[0] == 0
+def test_a_reproduce_tree_is_never_wiped_by_a_solve(tmp_path, fig2_tree):
+    tree = shutil.copytree(fig2_tree, tmp_path / "results", symlinks=True)
     assert staging.owner(tree)["kind"] == "reproduce" and (tree / "index.json").is_file()
     before = snapshot(tree)
     for target in (tree, tree / "fig2"):
@@ -512,9 +519,8 @@ def test_with_the_home_folder_unwritable_the_shim_is_built_once_into_one_folder(
 # --------------------------------------------------------------------------- 5. messages that say what happened
 
 
-def test_an_interrupted_reproduce_names_what_it_replaced_and_what_it_left(tmp_path):
-    tree = tmp_path / "results"
-    assert gbr("reproduce", "--only", "fig2", "--out", tree, "--quiet")[0] == 0
+def test_an_interrupted_reproduce_names_what_it_replaced_and_what_it_left(tmp_path, fig2_tree):
+    tree = shutil.copytree(fig2_tree, tmp_path / "results", symlinks=True)
     readme, index = (tree / "README.md").read_bytes(), (tree / "index.json").read_bytes()
     code, _, err = gbr("reproduce", "--only", "fig2,fig3,fig7", "--out", tree, "--quiet", env={"GBR_TEST_INTERRUPT": "fig7:SIGTERM"})
     assert code == 130
