@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -102,15 +103,24 @@ def test_two_runs_to_one_folder_never_mix_their_files(tmp_path):
 # --------------------------------------------------------------------------- interrupts
 
 
-def _interrupt(args, phase, sig, tmp_path, previous=True):
+@pytest.fixture(scope="module")
+def previous_fig7(tmp_path_factory):
+    """A run's results (gbr solve fig7 --intervals 20), written once: each interrupted run is pointed at a copy."""
+    out = tmp_path_factory.mktemp("previous") / "out"
+    assert main(["solve", "fig7", "--out", str(out), "--quiet", "--no-plot", "--intervals", "20"]) == 0
+    return out
+
+
+def _interrupt(args, phase, sig, tmp_path, previous=None):
     """``gbr args --out tmp/out`` with the test hook (problems.app.interrupts) sending ``sig`` when the run enters ``phase``;
-    (exit status, stderr).  The previous results, when there are some, must be byte-identical after, and no scratch left.
+    (exit status, stderr).  The previous results (a copy of the folder ``previous``), when there are some, must be
+    byte-identical after, and no scratch left.
 
     No sleep and no clock: the hook signals at the phase itself, whatever the machine's speed (the child waits there to be
     killed, so the phase it reports is the one it was in)."""
     out = tmp_path / "out"
     if previous:
-        assert main(["solve", "fig7", "--out", str(out), "--quiet", "--no-plot", "--intervals", "20"]) == 0
+        shutil.copytree(previous, out)
         before = {p.name: p.read_bytes() for p in out.iterdir()}
     code, _, err = gbr(*args, "--out", out, env={"GBR_TEST_INTERRUPT": f"{phase}:{sig.name}"})
     if previous:
@@ -120,8 +130,8 @@ def _interrupt(args, phase, sig, tmp_path, previous=True):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
-def test_an_interrupt_during_the_solve_ends_the_run_and_writes_nothing(tmp_path, sig):
-    code, err = _interrupt(["solve", "fig7", "--no-plot"], "solve", sig, tmp_path)
+def test_an_interrupt_during_the_solve_ends_the_run_and_writes_nothing(tmp_path, sig, previous_fig7):
+    code, err = _interrupt(["solve", "fig7", "--no-plot"], "solve", sig, tmp_path, previous=previous_fig7)
     assert code == 130
     assert err.strip().splitlines()[-1] == "gbr: interrupted during solve; nothing was written (the previous results are as they were)"
     assert "Traceback" not in err
@@ -130,7 +140,7 @@ def test_an_interrupt_during_the_solve_ends_the_run_and_writes_nothing(tmp_path,
 @pytest.mark.parametrize("phase", ["start-up", "imports", "parsing", "checking the input", "build", "warm start", "verification",
                                    "writing", "plots", "replacing the folder"])
 def test_an_interrupt_in_each_phase_says_which_and_writes_nothing(tmp_path, phase):
-    code, err = _interrupt(["solve", "fig7", "--intervals", "20"], phase, signal.SIGINT, tmp_path, previous=False)
+    code, err = _interrupt(["solve", "fig7", "--intervals", "20"], phase, signal.SIGINT, tmp_path)
     assert code == 130
     lines = err.strip().splitlines()
     assert lines[-1].startswith(f"gbr: interrupted during {phase}; nothing was written") and "Traceback" not in err, err
