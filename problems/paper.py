@@ -121,27 +121,27 @@ def stabilization(target, delta, final_time, herd=False, intervals=100):
 
 def fig1a():
     d = doc("multi-circumvention", "fig1a",
-             "fig. multi (left): 1 driver, 5 evaders, circumvention kappa_p = 1, kappa_c = 1 on [0, 15] -> rotation; "
-             "initial data not given by the paper: driver at (-3, 0), evaders on a pentagon of radius 0.1 about the origin",
-             SIMUS1_DRIVERS, PENTAGON)
+            "fig. multi (left): 1 driver, 5 evaders, circumvention kappa_p = 1, kappa_c = 1 on [0, 15] -> rotation; "
+            "initial data not given by the paper: driver at (-3, 0), evaders on a pentagon of radius 0.1 about the origin",
+            SIMUS1_DRIVERS, PENTAGON)
     d["schedule"] = {"kind": "constant", "final_time": 15.0, "kappa_p": 1.0, "kappa_c": 1.0}
     return d
 
 
 def fig1b():
     d = doc("multi-circumvention-then-pursuit", "fig1b",
-             "fig. multi (right): as fig1a but kappa_c = 1 on [0, 10], then 0 (pursuit) until 15 -> linear motion; "
-             "initial data not given by the paper: driver at (-3, 0), evaders on a pentagon of radius 0.1 about the origin",
-             SIMUS1_DRIVERS, PENTAGON)
+            "fig. multi (right): as fig1a but kappa_c = 1 on [0, 10], then 0 (pursuit) until 15 -> linear motion; "
+            "initial data not given by the paper: driver at (-3, 0), evaders on a pentagon of radius 0.1 about the origin",
+            SIMUS1_DRIVERS, PENTAGON)
     d["schedule"] = {"kind": "piecewise", "final_time": 15.0, "times": [0.0, 10.0, 15.0], "kappa_p": [[1.0, 1.0]], "kappa_c": [[1.0, 0.0]]}
     return d
 
 
 def fig3():
     d = doc("off-bang-off", "fig3",
-             "simus1: off-bang-off control, kappa_c = 1 on [2, t_off], u_d = (-3, 0), u_e = (0, 0), target (-1, 1); "
-             "paper: t_off = 9.256, t_f = 13.0421 (refit t_off, t_f with ocp.fit_off_bang_off)",
-             SIMUS1_DRIVERS, ORIGIN)
+            "simus1: off-bang-off control, kappa_c = 1 on [2, t_off], u_d = (-3, 0), u_e = (0, 0), target (-1, 1); "
+            "paper: t_off = 9.256, t_f = 13.0421 (refit t_off, t_f with ocp.fit_off_bang_off)",
+            SIMUS1_DRIVERS, ORIGIN)
     d |= guidance([-1.0, 1.0], 0.001, 0.0, [0.5, 20.0])
     d["warm_start"] = {"kind": "off-bang-off", "t_on": 2.0, "kappa_c": 1.0}
     d["schedule"] = {"kind": "off-bang-off", "final_time": 13.0421, "kappa_p": 1.0, "kappa_c": 1.0, "t_on": 2.0, "t_off": 9.256}
@@ -150,9 +150,9 @@ def fig3():
 
 def fig4():
     d = doc("multi-target", "fig4",
-             "multi_target: one evader led through 6 waypoints by concatenated off-bang-off controls; "
-             "initial data not given by the paper: as simus1 (u_d = (-3, 0), u_e = (0, 0)); picture only",
-             SIMUS1_DRIVERS, ORIGIN)
+            "multi_target: one evader led through 6 waypoints by concatenated off-bang-off controls; "
+            "initial data not given by the paper: as simus1 (u_d = (-3, 0), u_e = (0, 0)); picture only",
+            SIMUS1_DRIVERS, ORIGIN)
     # The paper's method is the chain; the multi-phase OCP it warm-starts is solved beside it (fig4-multiphase reports that).
     d["objective"] = {"kind": "waypoints", "waypoints": [[3.0, 3.0], [4.5, 5.0], [6.0, 1.0], [9.0, 3.0], [7.5, 5.0], [6.0, 7.0]],
                       "primary": "off-bang-off"}
@@ -201,9 +201,9 @@ def grid(factory, alias, intervals):
 
 def fig5():
     d = doc("constant-control", "fig5",
-             "simus2: constant control kappa_p = 1, kappa_c = 0.9094 for t_f = 8.555 (the fit with the paper's kernels) "
-             "brings the evader to (-1, 1); paper's text: running cost 7.0682, t_f 8.5467",
-             SIMUS1_DRIVERS, ORIGIN)
+            "simus2: constant control kappa_p = 1, kappa_c = 0.9094 for t_f = 8.555 (the fit with the paper's kernels) "
+            "brings the evader to (-1, 1); paper's text: running cost 7.0682, t_f 8.5467",
+            SIMUS1_DRIVERS, ORIGIN)
     d |= guidance([-1.0, 1.0], 0.001, 0.0, [0.5, 12.0])
     d["warm_start"] = {"kind": "constant"}
     d["schedule"] = {"kind": "constant", "final_time": 8.555, "kappa_p": 1.0, "kappa_c": 0.9094}
@@ -212,9 +212,9 @@ def fig5():
 
 def fig5_escobedo():
     d = doc("constant-control-escobedo", "fig5-escobedo",
-             "simus2 caption: constant control kappa_c = 1.5662 for t_f = 5.1727, which reaches (-1, 1) with the "
-             "escobedo-2016 kernels (not the paper's)",
-             SIMUS1_DRIVERS, ORIGIN, kernels="escobedo-2016")
+            "simus2 caption: constant control kappa_c = 1.5662 for t_f = 5.1727, which reaches (-1, 1) with the "
+            "escobedo-2016 kernels (not the paper's)",
+            SIMUS1_DRIVERS, ORIGIN, kernels="escobedo-2016")
     d |= guidance([-1.0, 1.0], 0.001, 0.0, [0.5, 12.0])
     d["warm_start"] = {"kind": "constant"}
     d["schedule"] = {"kind": "constant", "final_time": 5.1727, "kappa_p": 1.0, "kappa_c": 1.5662}
@@ -224,17 +224,17 @@ def fig5_escobedo():
 def fig5_caption():
     # Evidence for fig5's note: the caption's pair simulated with the paper's own kernels misses (-1, 1).
     d = doc("constant-control-caption", "fig5-caption",
-             "simus2 caption's constant control kappa_c = 1.5662 for t_f = 5.1727 simulated with the paper's kernels "
-             "(ko-zuazua-2020): where the evader ends", SIMUS1_DRIVERS, ORIGIN)
+            "simus2 caption's constant control kappa_c = 1.5662 for t_f = 5.1727 simulated with the paper's kernels "
+            "(ko-zuazua-2020): where the evader ends", SIMUS1_DRIVERS, ORIGIN)
     d["schedule"] = {"kind": "constant", "final_time": 5.1727, "kappa_p": 1.0, "kappa_c": 1.5662}
     return d
 
 
 def fig6():
     d = doc("min-running-cost", "fig6",
-             "simus3: 1x1, minimum running cost delta = (0.001, 0), target (-1, 1); t_f free in [0.5, 12] "
-             "(delta_2 = 0 prices no time: t_f drifts to its upper bound); paper: running 4.8546, t_f 8.4470",
-             SIMUS1_DRIVERS, ORIGIN)
+            "simus3: 1x1, minimum running cost delta = (0.001, 0), target (-1, 1); t_f free in [0.5, 12] "
+            "(delta_2 = 0 prices no time: t_f drifts to its upper bound); paper: running 4.8546, t_f 8.4470",
+            SIMUS1_DRIVERS, ORIGIN)
     d |= guidance([-1.0, 1.0], 0.001, 0.0, [0.5, 12.0])
     d["warm_start"] = {"kind": "constant"}
     return d
@@ -242,9 +242,9 @@ def fig6():
 
 def fig7():
     d = doc("min-time", "fig7",
-             "simus4: 1x1, minimum time delta = (0.001, 0.01), target (-1, 1), t_f free in [0.5, 12]; "
-             "paper: t_f 6.9884, running 6.9923, kappa_p = 1",
-             SIMUS1_DRIVERS, ORIGIN)
+            "simus4: 1x1, minimum time delta = (0.001, 0.01), target (-1, 1), t_f free in [0.5, 12]; "
+            "paper: t_f 6.9884, running 6.9923, kappa_p = 1",
+            SIMUS1_DRIVERS, ORIGIN)
     d |= guidance([-1.0, 1.0], 0.001, 0.01, [0.5, 12.0])
     d["warm_start"] = {"kind": "constant"}
     return d
@@ -254,13 +254,13 @@ def two_drivers(variant):
     alias = "fig8" + variant
     if variant == "a":
         d = doc("two-drivers-running-cost", alias,
-                 "simus5 (running cost): 2x1, u_d = (-3, +-0.5), target (-1, 1), delta = (0.001, 0), t_f free in [0.5, 15]; "
-                 "paper: t_f 10.1166, running 3.0268", [[-3.0, 0.5], [-3.0, -0.5]], ORIGIN)
+                "simus5 (running cost): 2x1, u_d = (-3, +-0.5), target (-1, 1), delta = (0.001, 0), t_f free in [0.5, 15]; "
+                "paper: t_f 10.1166, running 3.0268", [[-3.0, 0.5], [-3.0, -0.5]], ORIGIN)
         d |= guidance([-1.0, 1.0], 0.001, 0.0, [0.5, 15.0])
     else:
         d = doc("two-drivers-min-time", alias,
-                 "simus5 (minimum time): 2x1, u_d = (-3, +-0.5), target (-1, 1), delta = (0.001, 0.01), t_f free in [0.5, 15]; "
-                 "paper: t_f 6.9578, running 5.6042", [[-3.0, 0.5], [-3.0, -0.5]], ORIGIN)
+                "simus5 (minimum time): 2x1, u_d = (-3, +-0.5), target (-1, 1), delta = (0.001, 0.01), t_f free in [0.5, 15]; "
+                "paper: t_f 6.9578, running 5.6042", [[-3.0, 0.5], [-3.0, -0.5]], ORIGIN)
         d |= guidance([-1.0, 1.0], 0.001, 0.01, [0.5, 15.0])
     # fig8b starts from pure pursuit (t_f mid-bounds): of the multi-start's starts it reaches the best optimum known
     # (results/README.md, local optima), where the constant-control fit stops at a worse one.
@@ -272,10 +272,10 @@ def opposite_drivers(variant):
     alias = "fig9" + variant
     what = ("running cost", "(0.001, 0)", "running-cost") if variant == "a" else ("minimum time", "(0.001, 0.01)", "min-time")
     d = doc(f"two-drivers-opposite-{what[2]}", alias,
-             f"simus6 ({what[0]}): 2x1, u_d = (-2, -2), (2, -2), u_e = (0, 0), target (0, -3) (the caption's; the text says "
-             f"(-3, 0)), delta = {what[1]}, t_f free in [0.5, 15]; paper: symmetric kappa_c, kappa_p = 1; "
-             "warm start: a hand guess, kappa_c = -1.5 / +1.5 on [0, 4] then 0 until 10.58",
-             [[-2.0, -2.0], [2.0, -2.0]], ORIGIN)
+            f"simus6 ({what[0]}): 2x1, u_d = (-2, -2), (2, -2), u_e = (0, 0), target (0, -3) (the caption's; the text says "
+            f"(-3, 0)), delta = {what[1]}, t_f free in [0.5, 15]; paper: symmetric kappa_c, kappa_p = 1; "
+            "warm start: a hand guess, kappa_c = -1.5 / +1.5 on [0, 4] then 0 until 10.58",
+            [[-2.0, -2.0], [2.0, -2.0]], ORIGIN)
     d |= guidance([0.0, -3.0], 0.001, 0.0 if variant == "a" else 0.01, [0.5, 15.0])
     d["warm_start"] = {"kind": "piecewise", "times": [0.0, 4.0, 10.58], "kappa_p": [[1.0, 1.0], [1.0, 1.0]], "kappa_c": [[-1.5, 0.0], [1.5, 0.0]]}
     return d
@@ -285,10 +285,10 @@ def two_by_two(variant):
     alias = "fig10" + variant
     what = ("running cost", "(0.01, 0)", "running-cost") if variant == "a" else ("minimum time", "(0.01, 0.1)", "min-time")
     d = doc(f"two-by-two-{what[2]}", alias,
-             f"simus7 ({what[0]}): 2x2, u_d = (-4, +-3), u_e = (-2, +-0.5), target (2, 0) (the caption's; the text says (0, 0)), "
-             f"delta = {what[1]}, t_f free in [0.5, 15]; warm start: mirrored constant kappa_c (-c for the upper driver, +c for the "
-             f"lower, c and t_f fitted); pictures only",
-             [[-4.0, 3.0], [-4.0, -3.0]], [[-2.0, 0.5], [-2.0, -0.5]])
+            f"simus7 ({what[0]}): 2x2, u_d = (-4, +-3), u_e = (-2, +-0.5), target (2, 0) (the caption's; the text says (0, 0)), "
+            f"delta = {what[1]}, t_f free in [0.5, 15]; warm start: mirrored constant kappa_c (-c for the upper driver, +c for the "
+            f"lower, c and t_f fitted); pictures only",
+            [[-4.0, 3.0], [-4.0, -3.0]], [[-2.0, 0.5], [-2.0, -0.5]])
     d |= guidance([2.0, 0.0], 0.01, 0.0 if variant == "a" else 0.1, [0.5, 15.0])
     # Pure pursuit (kappa_c = 0) puts the drivers between the evaders and splits the herd (its
     # barycenter stops at x = 0.63); a common kappa_c turns both drivers the same way.  Mirrored
@@ -302,16 +302,16 @@ def two_by_two(variant):
 
 def fig11():
     d = doc("stabilize-one-driver", "fig11",
-             "simus8-0: stabilisation at (1, 1), 1x1, u_d = (-1, 0), u_e = (0, 0), friction 10, delta_1 = delta_3 = 0.01, "
-             "t_f = 60; paper: final error 0.12362, running 229.0", [[-1.0, 0.0]], ORIGIN, friction=10.0)
+            "simus8-0: stabilisation at (1, 1), 1x1, u_d = (-1, 0), u_e = (0, 0), friction 10, delta_1 = delta_3 = 0.01, "
+            "t_f = 60; paper: final error 0.12362, running 229.0", [[-1.0, 0.0]], ORIGIN, friction=10.0)
     return d | stabilization([1.0, 1.0], 0.01, 60.0, intervals=200)
 
 
 def fig12():
     d = doc("stabilize-two-drivers", "fig12",
-             "simus8-1: stabilisation at (1, 1), 2x1, u_d = (-1, 1), (1, -1), u_e = (0, 0), friction 10, "
-             "delta_1 = delta_3 = 0.01, t_f = 60; paper: final error 0.01340, running 187.7",
-             [[-1.0, 1.0], [1.0, -1.0]], ORIGIN, friction=10.0)
+            "simus8-1: stabilisation at (1, 1), 2x1, u_d = (-1, 1), (1, -1), u_e = (0, 0), friction 10, "
+            "delta_1 = delta_3 = 0.01, t_f = 60; paper: final error 0.01340, running 187.7",
+            [[-1.0, 1.0], [1.0, -1.0]], ORIGIN, friction=10.0)
     return d | stabilization([1.0, 1.0], 0.01, 60.0, intervals=200)
 
 
@@ -332,8 +332,8 @@ HERD_METHOD = {"transcription": "single-shooting", "intervals": 100, "substeps":
 
 def fig13():
     d = doc("stabilize-four-drivers", "fig13",
-             "simus8: stabilisation at (1, 1), 4x1, u_d = (+-1, 0), (0, +-1), u_e = (0, 0), friction 10, "
-             "delta_1 = delta_3 = 0.1, t_f = 40; paper: final error 0.001306, running 13.94", FOUR_DRIVERS, ORIGIN, friction=10.0)
+            "simus8: stabilisation at (1, 1), 4x1, u_d = (+-1, 0), (0, +-1), u_e = (0, 0), friction 10, "
+            "delta_1 = delta_3 = 0.1, t_f = 40; paper: final error 0.001306, running 13.94", FOUR_DRIVERS, ORIGIN, friction=10.0)
     return d | stabilization([1.0, 1.0], 0.1, 40.0)
 
 
@@ -350,14 +350,14 @@ def fig13_sum():
 
 def fig14():
     d = doc("stabilize-herd", "fig14",
-             "simus9: stabilisation at (1, 1), 4x16, drivers as simus8, 16 evaders uniform in [-0.2, 0.2]^2 (seed 0), "
-             "friction 10, delta_1 = delta_3 = 0.1, t_f = 40; warm start: the barycenter's 4x1 solution; pictures only", FOUR_DRIVERS, HERD16, friction=10.0)
+            "simus9: stabilisation at (1, 1), 4x16, drivers as simus8, 16 evaders uniform in [-0.2, 0.2]^2 (seed 0), "
+            "friction 10, delta_1 = delta_3 = 0.1, t_f = 40; warm start: the barycenter's 4x1 solution; pictures only", FOUR_DRIVERS, HERD16, friction=10.0)
     return d | stabilization([1.0, 1.0], 0.1, 40.0, herd=True) | {"method": HERD_METHOD}
 
 
 def fig15():
     d = doc("stabilize-herd-no-flocking", "fig15",
-             "simus10: as simus9 (fig14) without flocking (psi_e = 0); pictures only", FOUR_DRIVERS, HERD16, friction=10.0, flocking=False)
+            "simus10: as simus9 (fig14) without flocking (psi_e = 0); pictures only", FOUR_DRIVERS, HERD16, friction=10.0, flocking=False)
     return d | stabilization([1.0, 1.0], 0.1, 40.0, herd=True) | {"method": HERD_METHOD}
 
 

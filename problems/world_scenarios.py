@@ -49,8 +49,8 @@ def gate(count: int = 8, drivers=GATE_DRIVERS, intervals: int = 40, post: float 
     behind the fence."""
     alias = "gate" if count == 8 else f"gate-{count}"
     d = doc(alias, alias, f"herding through a gate: {len(drivers)}x{count}, evaders uniform in [-0.2, 0.2]^2 (seed 0, at least 0.04 apart), "
-             f"a fence along x = 1.5 (thickness 0.02) with a gate from y = {-post:g} to {post:g}, a square pen 0.8 wide centred on (2.1, 0) that every evader is in "
-             "at t_f, target (2.1, 0), minimum time delta = (0.001, 0.01), t_f free in [0.5, 30]", drivers, HERD8 | {"count": count})
+            f"a fence along x = 1.5 (thickness 0.02) with a gate from y = {-post:g} to {post:g}, a square pen 0.8 wide centred on (2.1, 0) that every evader is in "
+            "at t_f, target (2.1, 0), minimum time delta = (0.001, 0.01), t_f free in [0.5, 30]", drivers, HERD8 | {"count": count})
     d |= guidance([2.1, 0.0], 0.001, 0.01, [0.5, 30.0])
     d["world"] = {"fences": gate_fences(post), "pen": dict(GATE_PEN)}
     d["method"] = {"transcription": "collocation", "intervals": intervals}
@@ -86,9 +86,9 @@ CORRIDOR_DRIVERS = [[-1.1, 0.0]]
 
 def corridor():
     d = doc("corridor", "corridor", "herding along a corridor with one right-angle bend: 1x8, driver (-1.1, 0), "
-             "evaders uniform in [-0.2, 0.2]^2 (seed 0, at least 0.04 apart), walls (solid blocks on the corridor's outer sides, kept out of "
-             "by the driver and the evaders) east from behind the herd to the bend, then north past the target (2, 2.2), minimum "
-             "time delta = (0.001, 0.01), t_f free in [0.5, 30], K = 80 after a solve on K / 2 (method.continuation = 2)", CORRIDOR_DRIVERS, HERD8)
+            "evaders uniform in [-0.2, 0.2]^2 (seed 0, at least 0.04 apart), walls (solid blocks on the corridor's outer sides, kept out of "
+            "by the driver and the evaders) east from behind the herd to the bend, then north past the target (2, 2.2), minimum "
+            "time delta = (0.001, 0.01), t_f free in [0.5, 30], K = 80 after a solve on K / 2 (method.continuation = 2)", CORRIDOR_DRIVERS, HERD8)
     d |= guidance([2.0, 2.2], 0.001, 0.01, [0.5, 30.0])
     d["world"] = {"obstacles": [w | {"agents": "both"} for w in copy.deepcopy(CORRIDOR_WALLS)]}
     # Solved on K = 40 first: from the constant fit a solve on K = 80 ends in a slower local optimum.  K = 80's finer points
