@@ -326,11 +326,11 @@ def test_radau_collocation_converges_at_order_2d_minus_1(degree, form):
     assert _slope(hs, errs) == pytest.approx(2 * degree - 1, abs=0.5)
 
 
-def test_a_grid_too_coarse_for_the_dynamics_is_reported():
+def test_a_grid_too_coarse_for_the_dynamics_is_reported(fig7_solutions):
     """Four implicit-Euler intervals cannot follow Figure 7: the solve says its states are not a trajectory."""
     coarse = solve(fig7(), DirectCollocation(intervals=4, degree=1))
     assert coarse.verification["max_interval_error"] > 1e-3
     assert any("local error" in w and "more intervals" in w for w in coarse.warnings)
-    fine = solve(fig7(), DirectCollocation())
+    fine = fig7_solutions["collocation"]  # solve(fig7(), DirectCollocation()), solved once for the module
     assert fine.verification["max_interval_error"] < 1e-6
     assert not any("local error" in w for w in fine.warnings)
