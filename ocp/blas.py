@@ -160,16 +160,15 @@ def _exported(defined) -> list[str]:
 def _unprovided(real: str, defined, names) -> list[str]:
     """Symbols casadi's libraries import from ``real`` that the shim would not define (its data symbols, say)."""
     provided, defined = set(names), {parts[2] for parts in defined if len(parts) == 3}
-    directory, missing = os.path.dirname(real), set()
-    for path in glob.glob(os.path.join(directory, "*.so*")):
-        if os.path.realpath(path) == os.path.realpath(real) or os.path.islink(path):
-            continue
-        try:
-            needed = {parts[1] for parts in _nm("--undefined-only", path) if len(parts) == 2}
-        except subprocess.CalledProcessError:
-            continue
-        missing |= (needed & defined) - provided
-    return sorted(missing)
+    directory = os.path.dirname(real)
+    paths = sorted(p for p in glob.glob(os.path.join(directory, "*.so*")) if os.path.realpath(p) != os.path.realpath(real) and not os.path.islink(p))
+    if not paths:
+        return []
+    # One nm over every library, not one per library (a process each took seconds): only the union of what they import
+    # matters, and nm reads on past a file it cannot read (its status is then not 0, and that file adds nothing).
+    out = subprocess.run(["nm", "-D", "--undefined-only", *paths], capture_output=True, text=True, timeout=60).stdout
+    needed = {parts[1] for parts in (line.split() for line in out.splitlines()) if len(parts) == 2}
+    return sorted((needed & defined) - provided)
 
 
 def shim_source(real: str, fast: str, names) -> str:

@@ -261,3 +261,22 @@ def test_a_failed_compile_leaves_no_part_file_and_removes_nothing(tmp_path, monk
     with pytest.raises(subprocess.CalledProcessError):
         blas._build(real, fast)
     assert os.listdir(tmp_path / "gbr") == [older.name] and older.read_bytes() == b"old"  # the working older build stays
+
+
+@needs_shim
+def test_the_symbols_a_library_imports_that_the_shim_does_not_forward_are_found(tmp_path):
+    """_unprovided, with one nm over the folder: a library that imports a BLAS's data symbol (which the shim does not
+    forward, only functions) is found, beside a file nm cannot read (skipped, as one nm per file skipped it)."""
+    cc = shutil.which("gcc") or shutil.which("cc")
+    (tmp_path / "real.c").write_text("int blas_flag_ = 1;\nvoid ddot_(void) {}\n")
+    (tmp_path / "user.c").write_text("extern int blas_flag_;\nvoid ddot_(void);\nint use(void) { ddot_(); return blas_flag_; }\n")
+    real = tmp_path / "libreal.so"
+    subprocess.run([cc, "-shared", "-fPIC", "-o", str(real), str(tmp_path / "real.c")], check=True)
+    subprocess.run([cc, "-shared", "-fPIC", "-o", str(tmp_path / "libuser.so"), str(tmp_path / "user.c"), "-L", str(tmp_path), "-lreal"],
+                   check=True)
+    (tmp_path / "libbroken.so").write_text("not a library")
+    defined = blas._nm("--defined-only", str(real))
+    names = blas._exported(defined)
+    assert "ddot_" in names and "blas_flag_" not in names
+    assert blas._unprovided(str(real), defined, names) == ["blas_flag_"]
+    assert blas._unprovided(str(real), defined, names + ["blas_flag_"]) == []
