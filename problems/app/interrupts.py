@@ -145,7 +145,7 @@ def install() -> dict:
 
 def in_process() -> dict:
     """For a command that runs in this process: the three signals raise KeyboardInterrupt (which its clean-up sees and
-    :func:`problems.app.cli._run` reports); returns the handlers to restore."""
+    :func:`problems.app.execute.run_command` reports); returns the handlers to restore."""
     if _STATE["main"] is None:  # embedded (problems.app.cli.run_here): this process is the command's
         _STATE["main"] = os.getpid()
     previous = {}
