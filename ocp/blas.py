@@ -164,8 +164,8 @@ def _unprovided(real: str, defined, names) -> list[str]:
     paths = sorted(p for p in glob.glob(os.path.join(directory, "*.so*")) if os.path.realpath(p) != os.path.realpath(real) and not os.path.islink(p))
     if not paths:
         return []
-    # One nm over every library, not one per library (a process each took seconds): only the union of what they import
-    # matters, and nm reads on past a file it cannot read (its status is then not 0, and that file adds nothing).
+    # One nm over every library, not one process per library (which made the first build slow): only the union of what
+    # they import matters, and nm reads on past a file it cannot read (its status is then not 0, and that file adds nothing).
     out = subprocess.run(["nm", "-D", "--undefined-only", *paths], capture_output=True, text=True, timeout=60).stdout
     needed = {parts[1] for parts in (line.split() for line in out.splitlines()) if len(parts) == 2}
     return sorted((needed & defined) - provided)

@@ -58,7 +58,7 @@ WARM_START_KEYS = {
 }
 # A start of warm_start.starts: a [warm_start] table of its own kind (not multi-start), plus IPOPT options for its solve.
 START_KEYS = ("options",)
-METHOD_KEYS = ("transcription", "intervals", "degree", "scheme", "form", "substeps", "integrator", "start_grading", "continuation")
+METHOD_KEYS = ("transcription", "intervals", "degree", "scheme", "form", "substeps", "integrator", "start_grading")
 SOLVER_KEYS = ("max_iter", "tol", "hessian", "derivatives", "parallel", "jit", "options", "verify_tolerance", "memory_limit_gb")
 # [plant] and [mpc]: the closed loop of `gbr mpc` (ocp.mpc, models.plant).
 PLANT_KEYS = ("friction", "kernel_gains", "acceleration_noise", "measurement_noise", "seed")
@@ -467,12 +467,7 @@ def check_method(raw, waypoints: bool = False, kind: str | None = None) -> dict:
         "substeps": integer(merged["substeps"], "method.substeps", 1),
         "integrator": choice(merged["integrator"], "method.integrator", INTEGRATORS),
         "start_grading": _grading(merged["start_grading"]),
-        # Grid continuation (ocp.solve's): c >= 2 solves on intervals // c first and refines from that solution.
-        "continuation": integer(merged.get("continuation", 1), "method.continuation", 1, MAX_INTERVALS),
     }
-    if waypoints and out["continuation"] >= 2:
-        raise Invalid("method.continuation", f"method.continuation = {out['continuation']}: a waypoints problem's multi-phase solve starts from "
-                                             "its off-bang-off chain, not from a coarser grid; remove method.continuation")
     if out["transcription"] == "single-shooting" and kind not in (None, "stabilization", "guidance"):
         raise Invalid("method.transcription", f'method.transcription = "single-shooting" solves stabilisation and guidance problems (only the '
                        f'controls and t_f are unknowns, within their bounds); this objective is "{kind}": use "collocation" or "multiple-shooting"')

@@ -277,12 +277,6 @@ class ProblemSpec:
                 return SingleShooting(m["intervals"], m["substeps"], grading)
             return DirectCollocation(m["intervals"], m["degree"], m["scheme"], m["form"], grading)
 
-    def continuation(self) -> int | None:
-        """``[method] continuation``: ``c`` (>= 2) for :func:`ocp.solve`'s grid continuation (a solve on ``intervals // c``
-        first, the solve on ``intervals`` from it), or None (one solve)."""
-        c = int(self.tables["method"].get("continuation", 1))
-        return c if c >= 2 else None
-
     def warm_start(self):
         """The warm start of ``[warm_start]`` (:mod:`ocp.warmstart`); without the table, the constant-control fit."""
         return self._warm_start(self.tables["warm_start"])

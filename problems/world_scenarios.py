@@ -88,10 +88,10 @@ def corridor():
     d = doc("corridor", "corridor", "herding along a corridor with one right-angle bend: 1x8, driver (-1.1, 0), "
             "evaders uniform in [-0.2, 0.2]^2 (seed 0, at least 0.04 apart), walls (solid blocks on the corridor's outer sides, kept out of "
             "by the driver and the evaders) east from behind the herd to the bend, then north past the target (2, 2.2), minimum "
-            "time delta = (0.001, 0.01), t_f free in [0.5, 30], K = 80 after a solve on K / 2 (method.continuation = 2)", CORRIDOR_DRIVERS, HERD8)
+            "time delta = (0.001, 0.01), t_f free in [0.5, 30], K = 40", CORRIDOR_DRIVERS, HERD8)
     d |= guidance([2.0, 2.2], 0.001, 0.01, [0.5, 30.0])
     d["world"] = {"obstacles": [w | {"agents": "both"} for w in copy.deepcopy(CORRIDOR_WALLS)]}
-    # Solved on K = 40 first: from the constant fit a solve on K = 80 ends in a slower local optimum.  K = 80's finer points
-    # need a smaller back-off, so the refined optimum runs nearer the walls (ocp.terms).
-    d["method"] = {"transcription": "collocation", "intervals": 80, "continuation": 2}
+    # K = 40: its back-off keeps the driver off the east wall on the way round the bend, so every wall is active
+    # (problems/notes/corridor.md: on finer grids the smaller back-off leaves the east wall inactive or IPOPT ends in a slower optimum).
+    d["method"] = {"transcription": "collocation", "intervals": 40}
     return d

@@ -279,7 +279,7 @@ def test_defaults_as_in_the_design():
     spec = parse(MINIMAL)
     assert spec.kind == "guidance" and spec.size == "1x1"
     assert spec["method"] == {"transcription": "collocation", "intervals": 100, "degree": 3, "scheme": "radau", "form": "second-order",
-                              "substeps": 4, "integrator": "rk4", "start_grading": "auto", "continuation": 1}
+                              "substeps": 4, "integrator": "rk4", "start_grading": "auto"}
     assert spec["solver"] == {"max_iter": 3000, "tol": 1e-8, "hessian": "exact", "derivatives": "structured", "parallel": 1, "jit": False,
                               "verify_tolerance": 1e-3,
                               "options": {}}

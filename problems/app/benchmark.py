@@ -107,7 +107,7 @@ def _solve_once(spec_dict: dict, wall_limit: float) -> dict:
 
     spec = from_dict(spec_dict)
     solver = replace(spec.solver(), time_limit=float(wall_limit))
-    sol = solve(spec.problem(), spec.method(), spec.warm_start(), solver, continuation=spec.continuation())
+    sol = solve(spec.problem(), spec.method(), spec.warm_start(), solver)
     v = sol.verification
     return {
         "status": sol.status,

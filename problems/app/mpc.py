@@ -64,9 +64,6 @@ def _require_loop(spec) -> None:
 def _plan_settings(spec, args):
     from .runner import method_overrides
 
-    if spec.continuation():
-        raise ProblemFileError(f"method.continuation = {spec.continuation()}: gbr mpc starts each step from the last plan, not from a coarser "
-                               "grid; remove method.continuation (gbr solve uses it)", "method.continuation")
     method = spec.method(**method_overrides(args))
     solver = spec.solver(max_iter=getattr(args, "max_iter", None), memory_limit_gb=getattr(args, "memory_limit", None))
     return method, spec.warm_start(), solver

@@ -91,7 +91,7 @@ def run_solve(spec, args, out: Path, progress=None) -> tuple[dict, object]:
     warm = spec.warm_start()
     solver = spec.solver(max_iter=getattr(args, "max_iter", None), verbose=getattr(args, "verbose", False),
                          memory_limit_gb=getattr(args, "memory_limit", None))
-    sol = solve(problem, method, warm, solver, continuation=spec.continuation(), progress=progress)
+    sol = solve(problem, method, warm, solver, progress=progress)
     progress.start("writing")
     world = spec.world()
     summary = write_solution(out, sol, spec.name, paper_numbers(spec), extra={"world": world.describe()} if world is not None else None)

@@ -47,7 +47,7 @@ def _one(alias: str, transcription: str, change: dict) -> dict:
     solver = spec.solver()
     solver = replace(solver, options={**solver.options, "max_wall_time": WALL_LIMIT, **change.get("options", {})})
     t0 = time.perf_counter()
-    sol = solve(spec.problem(), spec.method(), spec.warm_start(), solver, continuation=spec.continuation())
+    sol = solve(spec.problem(), spec.method(), spec.warm_start(), solver)
     return {"status": sol.status, "iterations": int(sol.iterations), "J": float(sol.cost["total"]),
             "seconds": time.perf_counter() - t0, "n_variables": int(sol.raw.get("n_variables", 0))}
 
