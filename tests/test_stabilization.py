@@ -279,8 +279,16 @@ def test_continuation_and_limited_memory_reach_the_same_optimum(pair_solutions):
     ref = pair_solutions["second-order"]
     p = pair_problem()
     warm = ConstantWarmStart(0.0, 10.0)
-    cont = solve(p, DirectCollocation(40), warm, continuation=4)
+    bound = []  # the grids a warm start is bound to (a multi-start solves its starts on it): the coarse solve's, not K = 40
+
+    class Recording(ConstantWarmStart):
+        def for_solve(self, method, solver, progress=None):
+            bound.append(method.intervals)
+            return self
+
+    cont = solve(p, DirectCollocation(40), Recording(0.0, 10.0), continuation=4)
     assert cont.success and cont.warm_start["kind"] == "continuation" and cont.warm_start["from"][0]["intervals"] == 10
+    assert bound == [10]
     assert "continuation" in cont.seconds
     assert cont.cost["total"] == pytest.approx(ref.cost["total"], rel=1e-5)
     lbfgs = solve(p, DirectCollocation(40), warm, SolverOptions(hessian="limited-memory", tol=1e-6, max_iter=1000))
