@@ -147,8 +147,8 @@ def _paths():
     return real, (fast[0] if fast else None)
 
 
-def _nm(*args) -> list[list[str]]:
-    out = subprocess.run(["nm", "-D", *args], capture_output=True, text=True, check=True, timeout=60).stdout
+def _nm(*args, check: bool = True) -> list[list[str]]:
+    out = subprocess.run(["nm", "-D", *args], capture_output=True, text=True, check=check, timeout=60).stdout
     return [line.split() for line in out.splitlines()]
 
 
@@ -166,8 +166,7 @@ def _unprovided(real: str, defined, names) -> list[str]:
         return []
     # One nm over every library, not one process per library (which made the first build slow): only the union of what
     # they import matters, and nm reads on past a file it cannot read (its status is then not 0, and that file adds nothing).
-    out = subprocess.run(["nm", "-D", "--undefined-only", *paths], capture_output=True, text=True, timeout=60).stdout
-    needed = {parts[1] for parts in (line.split() for line in out.splitlines()) if len(parts) == 2}
+    needed = {parts[1] for parts in _nm("--undefined-only", *paths, check=False) if len(parts) == 2}
     return sorted((needed & defined) - provided)
 
 
