@@ -103,8 +103,6 @@ def solve(problem, method=None, warm_start=None, solver: SolverOptions | None = 
         method.check(problem, solver)  # a problem it cannot solve fails now
     check_ipopt_options(solver.options)  # a bad option fails now, not after the build
     check_resources(problem, method, solver.memory_limit_gb, warm_start=warm_start)  # nor a problem (or its warm start) too large for the machine
-    if not _continuation_grids(method, continuation):  # with a continuation, the coarsest solve binds it to its own grid
-        warm_start = warm_start.for_solve(method, solver, progress)  # a warm start that solves (multi-start) solves as this solve does
     with blas.solve_threads():  # the warm starts' small IPOPT fits too: one thread, and the same rounding, throughout
         return _solve(problem, method, warm_start, solver, continuation, progress)
 
@@ -120,7 +118,9 @@ def dispatch(problem, method, warm_start, solver: SolverOptions, seconds: dict |
 def _solve(problem, method, warm_start, solver, continuation, progress) -> Solution:
     seconds = {}
     coarse = _continuation_grids(method, continuation)
-    if coarse:
+    if not coarse:  # with a continuation, the coarsest solve binds the warm start to its own grid
+        warm_start = warm_start.for_solve(method, solver, progress)  # a warm start that solves (multi-start) solves as this solve does
+    else:
         t0 = time.perf_counter()
         steps = []
         for K in coarse:
