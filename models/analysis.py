@@ -67,8 +67,8 @@ def _relative_force(kernels: KernelSet, kappa_p: float):
     return f
 
 
-def _bisect(g, a: float, b: float, ga: float) -> float:
-    """Root of ``g`` in ``[a, b]`` where ``ga = g(a) < 0 <= g(b)``, to machine precision."""
+def _bisect(g, a: float, b: float) -> float:
+    """Root of ``g`` in ``[a, b]`` where ``g(a) < 0 <= g(b)``, to machine precision."""
     # Bisection halves the bracket every step: robust for any continuous g, and
     # 100 halvings of a bracket from a geometric grid reach rounding level.
     for _ in range(200):
@@ -95,7 +95,7 @@ def _first_upcrossing(g, r_from: float = _R_MIN):
         for r in grid[1:]:
             gr = g(r)
             if np.isfinite(prev_g) and np.isfinite(gr) and prev_g < 0 <= gr:
-                return _bisect(g, prev_r, r, prev_g)
+                return _bisect(g, prev_r, r)
             prev_r, prev_g = r, gr
     return None
 
