@@ -2,6 +2,7 @@
 transcriptions, their check on the re-simulation, and [world] in problem files."""
 
 import json
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -14,6 +15,8 @@ from ocp.warmstart import ConstantWarmStart, DetourWarmStart
 from ocp.world import Circle, Fence, Obstacle, Pen, Polygon, World, rectangle
 from problems import ProblemFileError, catalog, from_dict
 from problems.app.cli import run_here
+
+RESULTS = Path(__file__).resolve().parent.parent / "results"
 
 POND_CENTRE = np.array([-0.25, 0.75])
 
@@ -312,9 +315,7 @@ def test_three_drivers_side_by_side_are_pushed_through_the_corridors_walls():
 def test_every_obstacle_and_fence_of_a_scenario_is_active_on_its_committed_optimum(alias):
     """results/<scenario>: verified, and every obstacle and fence has a positive multiplier on the optimum (removing it
     changes the optimum); each is the catalogue's, by name."""
-    from pathlib import Path
-
-    summary = json.loads((Path(__file__).resolve().parent.parent / "results" / alias / "summary.json").read_text())
+    summary = json.loads((RESULTS / alias / "summary.json").read_text())
     assert summary["verified"] and summary["status"] == "Solve_Succeeded"
     world = catalog.get(alias).world()
     names = {o.name for o in world.keep_outs}
@@ -328,9 +329,7 @@ def test_every_obstacle_and_fence_of_a_scenario_is_active_on_its_committed_optim
 def test_fig19s_optimum_holds_the_herd_within_the_release_threshold():
     """fig19-optimal has no radius constraint (problems/notes/fig19-optimal.md): its re-simulated herd stays within fig19's
     release threshold 0.3 at every row, so it is also an optimum with that bound imposed; the law's herd does not."""
-    from pathlib import Path
-
-    comparison = json.loads((Path(__file__).resolve().parent.parent / "results" / "fig19-optimal-vs-fig19" / "comparison.json").read_text())
+    comparison = json.loads((RESULTS / "fig19-optimal-vs-fig19" / "comparison.json").read_text())
     rows = {v["variant"]: v for v in comparison["variants"]}
     threshold = catalog.get("fig19")["schedule"]["release"][0]
     assert rows["optimal"]["success"] and rows["optimal"]["max_herd_radius"] < threshold < rows["feedback"]["max_herd_radius"]
